@@ -1,0 +1,44 @@
+# The two commands of the README: `make demo` and `make test`.
+PYTHON ?= python3.11
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test install bench diagram clean sysdeps
+
+# open3d needs libusb-1.0 from the system.  Installed here when run as root; otherwise we stop with the line to run.
+sysdeps:
+	@if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
+	  if [ "$$(id -u)" = "0" ]; then \
+	    echo "Installing libusb-1.0-0 (needed by open3d)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0; \
+	  else \
+	    echo "open3d needs libusb-1.0. Run:  sudo apt-get update && sudo apt-get install -y libusb-1.0-0"; exit 1; \
+	  fi; \
+	fi
+
+$(STAMP): pyproject.toml | sysdeps
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "Python 3.11 is required ($(PYTHON) not found)"; exit 1; }
+	@[ -x $(PY) ] || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e ".[test,bench]"
+	@touch $(STAMP)
+
+install: sysdeps $(STAMP)
+
+demo: install
+	$(PY) -m scenarios.station_demo --quick
+
+test: install
+	$(PY) -m pytest -q
+
+bench: install
+	$(PY) -m benchmarks.station_rtf
+	$(PY) -m benchmarks.registration_speed
+
+# Regenerates docs/station.svg from Drake's GetGraphvizString() (needs Debian's graphviz for `dot`).
+diagram: install
+	$(PY) -m diagrams.render_graphviz docs/station.svg
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

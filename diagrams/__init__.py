@@ -1,0 +1,1 @@
+"""Builders that wire MultibodyPlants (FANUC arms, tools, objects, contact) and the skills into Diagrams."""

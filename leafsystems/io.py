@@ -1,0 +1,91 @@
+"""Atomic, pickle-free persistence of learned models (``.npz`` and JSON).
+
+Every learned artefact in this project is written through these helpers: the data goes to a temporary file in the
+destination folder, is flushed, and is then renamed over the target, so a crash never leaves a half-written model.
+Each file carries a ``format`` tag naming the writer; loaders call :func:`check_format` and refuse foreign files.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+__all__ = ["atomic_save_npz", "atomic_write_json", "load_npz", "read_json", "check_format"]
+
+_FORMAT_KEY = "__format__"
+
+
+def _atomic_write(path: Path, write) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_save_npz(path: str | os.PathLike, fmt: str, **arrays: np.ndarray) -> None:
+    """Saves ``arrays`` to ``path`` (an ``.npz``) atomically, tagged with the format name ``fmt``."""
+    if _FORMAT_KEY in arrays:
+        raise ValueError(f"array name {_FORMAT_KEY!r} is reserved")
+    payload = {k: np.asarray(v) for k, v in arrays.items()}
+    payload[_FORMAT_KEY] = np.array(fmt)
+    _atomic_write(Path(path), lambda f: np.savez(f, **payload))
+
+
+def atomic_write_json(path: str | os.PathLike, obj: Any, fmt: str | None = None) -> None:
+    """Writes ``obj`` as JSON to ``path`` atomically; with ``fmt`` the object (a dict) is tagged with it."""
+    if fmt is not None:
+        if not isinstance(obj, Mapping):
+            raise ValueError("obj must be a mapping when fmt is given")
+        obj = {**obj, _FORMAT_KEY: fmt}
+    text = json.dumps(obj, indent=2, sort_keys=False, default=_json_default)
+    _atomic_write(Path(path), lambda f: f.write(text.encode()))
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def check_format(found: str | None, fmt: str, path) -> None:
+    """Raises ``ValueError`` unless ``found`` is the format tag ``fmt`` this project wrote."""
+    if found != fmt:
+        raise ValueError(f"{path}: not a {fmt!r} file written by skill-learning (format tag: {found!r})")
+
+
+def load_npz(path: str | os.PathLike, fmt: str) -> dict[str, np.ndarray]:
+    """Loads an ``.npz`` written by :func:`atomic_save_npz` with format ``fmt`` (never unpickles)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: cannot be read as .npz ({e})") from e
+    tag = arrays.pop(_FORMAT_KEY, None)
+    check_format(None if tag is None else str(tag), fmt, path)
+    return arrays
+
+
+def read_json(path: str | os.PathLike, fmt: str | None = None) -> Any:
+    """Reads JSON; with ``fmt`` checks (and strips) the format tag."""
+    try:
+        obj = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: cannot be read as JSON ({e})") from e
+    if fmt is not None:
+        check_format(obj.pop(_FORMAT_KEY, None) if isinstance(obj, dict) else None, fmt, path)
+    return obj

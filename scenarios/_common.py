@@ -1,0 +1,180 @@
+"""What every scenario shares: the command line, typed YAML configs, the out folder, trial pools and replays.
+
+A scenario module defines a config ``@dataclass`` and a ``run(config, ctx) -> dict`` returning the results; its
+``__main__`` block calls :func:`scenario_main`.  Common flags::
+
+    --quick        small sizes (< 2 min)          --trials N   number of independent trials
+    --seed S       base seed                      --jobs J     trials in a process pool of J workers
+    --out DIR      default out/NAME/              --meshcat    serve Meshcat live and print its URL
+    --config FILE  YAML overriding the defaults   --no-replay  skip the Meshcat recording (replay.html)
+
+The defaults of a scenario come from its dataclass, then from ``scenarios/NAME.yaml`` if present, then from
+``--config``; all three are loaded with :func:`pydrake.common.yaml.yaml_load_typed` into the dataclass.
+``results.json`` always has a top-level ``"summary"`` object of named figures.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import multiprocessing
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+from tqdm import tqdm
+
+from leafsystems.io import atomic_write_json
+
+__all__ = ["ScenarioContext", "scenario_main", "load_config", "map_trials", "save_figure"]
+
+SCENARIO_DIR = Path(__file__).resolve().parent
+
+
+@dataclass
+class ScenarioContext:
+    """Run-time options of one scenario run (everything that is not the experiment's config)."""
+
+    name: str
+    out_dir: Path
+    quick: bool = False
+    trials: int | None = None
+    seed: int = 0
+    jobs: int = 1
+    meshcat: Any = None  # pydrake.geometry.Meshcat or None; always optional
+    replay: bool = True
+
+    def trials_or(self, default: int, quick_default: int) -> int:
+        """The trial count: ``--trials`` if given, else ``quick_default`` under ``--quick``, else ``default``."""
+        if self.trials is not None:
+            return self.trials
+        return quick_default if self.quick else default
+
+    def recording_meshcat(self):
+        """The Meshcat to record a replay into (the live one, or a private headless one), or None with --no-replay."""
+        if self.meshcat is not None:
+            return self.meshcat
+        if not self.replay:
+            return None
+        from pydrake.geometry import Meshcat
+
+        self.meshcat = Meshcat()
+        return self.meshcat
+
+    def save_replay(self, meshcat=None) -> Path | None:
+        """Writes ``replay.html`` (Meshcat's self-contained ``StaticHtml()``) to the out folder."""
+        meshcat = meshcat if meshcat is not None else self.meshcat
+        if meshcat is None:
+            return None
+        path = self.out_dir / "replay.html"
+        path.write_text(meshcat.StaticHtml())
+        return path
+
+
+def load_config(config_type: type, name: str | None = None, config_file: str | None = None, data: str | None = None):
+    """Loads a typed config: dataclass defaults, then ``scenarios/NAME.yaml``, then ``config_file`` or ``data``."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    config = config_type()
+    default_file = SCENARIO_DIR / f"{name}.yaml" if name else None
+    if default_file is not None and default_file.exists():
+        config = yaml_load_typed(schema=config_type, filename=str(default_file), defaults=config)
+    if config_file is not None:
+        if not Path(config_file).exists():
+            raise ValueError(f"--config: no such file {config_file!r}")
+        config = yaml_load_typed(schema=config_type, filename=str(config_file), defaults=config)
+    if data is not None:
+        config = yaml_load_typed(schema=config_type, data=data, defaults=config)
+    return config
+
+
+def _parser(name: str, description: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"python -m scenarios.{name}", description=description)
+    p.add_argument("--quick", action="store_true", help="small sizes, finishes in under ~2 minutes")
+    p.add_argument("--trials", type=int, default=None, help="number of trials (default: the scenario's)")
+    p.add_argument("--seed", type=int, default=0, help="base random seed")
+    p.add_argument("--jobs", type=int, default=1, help="independent trials in a pool of J processes")
+    p.add_argument("--out", type=Path, default=None, help=f"output folder (default out/{name}/)")
+    p.add_argument("--meshcat", action="store_true", help="serve Meshcat live and print its URL")
+    p.add_argument("--no-replay", action="store_true", help="do not record replay.html")
+    p.add_argument("--config", default=None, help="YAML file overriding the scenario config")
+    return p
+
+
+def scenario_main(
+    name: str,
+    config_type: type,
+    run: Callable[[Any, ScenarioContext], dict],
+    description: str,
+    argv: Sequence[str] | None = None,
+) -> dict:
+    """Parses the common flags, loads the config, runs ``run(config, ctx)`` and writes ``results.json``."""
+    args = _parser(name, description).parse_args(argv)
+    if args.trials is not None and args.trials < 1:
+        raise SystemExit("--trials must be >= 1")
+    if args.jobs < 1:
+        raise SystemExit("--jobs must be >= 1")
+    config = load_config(config_type, name, args.config)
+    out_dir = (args.out or Path("out") / name).resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    meshcat = None
+    if args.meshcat:
+        from pydrake.geometry import StartMeshcat
+
+        meshcat = StartMeshcat()
+        print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    ctx = ScenarioContext(
+        name=name, out_dir=out_dir, quick=args.quick, trials=args.trials, seed=args.seed, jobs=args.jobs,
+        meshcat=meshcat, replay=not args.no_replay,
+    )
+    t0 = time.perf_counter()
+    results = run(config, ctx)
+    if "summary" not in results:
+        raise RuntimeError(f"scenario {name} returned no 'summary'")
+    results = {
+        "scenario": name,
+        "summary": results["summary"],
+        **{k: v for k, v in results.items() if k != "summary"},
+        "config": dataclasses.asdict(config),
+        "options": {"quick": ctx.quick, "trials": ctx.trials, "seed": ctx.seed, "jobs": ctx.jobs},
+        "wall_time_s": time.perf_counter() - t0,
+    }
+    atomic_write_json(out_dir / "results.json", results)
+    replay = ctx.save_replay()
+    print(f"\n{name}: results in {out_dir / 'results.json'}")
+    for png in sorted(out_dir.glob("*.png")):
+        print(f"  plot:   {png}")
+    if replay is not None:
+        print(f"  replay: {replay}")
+    print("summary:")
+    for k, v in results["summary"].items():
+        print(f"  {k}: {v}")
+    if args.meshcat and sys.stdin is not None and sys.stdin.isatty():
+        input("Meshcat is still serving; press Enter to exit. ")
+    return results
+
+
+def map_trials(fn: Callable, items: Iterable, jobs: int = 1, desc: str = "trials") -> list:
+    """``[fn(item) for item in items]`` with a progress bar; with ``jobs > 1`` in a spawn-started process pool.
+
+    Drake's ``MonteCarloSimulation`` is serial from Python; a process pool is how independent trials use both cores.
+    ``fn`` must be a module-level function (it is pickled to the workers).
+    """
+    items = list(items)
+    if jobs <= 1 or len(items) <= 1:
+        return [fn(item) for item in tqdm(items, desc=desc, leave=False, file=sys.stderr)]
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        return list(tqdm(pool.map(fn, items), total=len(items), desc=desc, leave=False, file=sys.stderr))
+
+
+def save_figure(fig, ctx: ScenarioContext, filename: str) -> Path:
+    """Saves a matplotlib figure as PNG in the out folder and closes it."""
+    import matplotlib.pyplot as plt
+
+    path = ctx.out_dir / filename
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return path
