@@ -1,0 +1,729 @@
+"""Structure Preserved Registration (SPR), dissertation Sec. 4.4, with the corrections this project measured.
+
+SPR moves a source point set ``X`` (N, D) onto a target ``Y`` (M, D), D = 2 or 3, by EM on a Gaussian mixture whose
+centroids are the warped source points, regularised by a smooth global motion (Gaussian kernel, weight λ) and by the
+local structure of ``X`` (MLLE weights, weight τ).
+
+Notation (normalised coordinates throughout the EM)::
+
+    X  (N, D)  source points             Y   (M, D)  target points
+    G  (N, N)  G_ij = g(x_i - x_j) = exp(-|x_i - x_j|^2 / (2 β^2))       (Theorem 3, Eq. 4.22)
+    W  (N, D)  kernel weights            T(z) = z + Σ_n w_n g(z - x_n)     (displacement form, see below)
+    P  (N, M)  P_nm = p(n | y_m)         Eq. (4.8), with the uniform outlier weight μ (``w``)
+    Φ  (N, N)  Σ_l S^(l)ᵀ S^(l)          Eq. (4.33), from the MLLE weights of Eqs. (4.12)-(4.17)
+
+Corrections to the printed equations (each checked by a test or the benchmark):
+
+1. **Displacement form.** (4.34)/(4.36) as printed take T(X) = G W, so the smoothness term E_Global = Tr(WᵀGW)
+   penalises T itself and pulls the shape toward the origin.  We use CPD's convention T(X) = X + G W, i.e. the
+   regularised field is the displacement v(z) = T(z) - z.  Derivation of the M-step from (4.29) with X̄ = X + GW
+   and the local term on the displacement (correction 2)::
+
+       Q̃(W) = -1/(2σ²) Σ_nm P_nm |y_m - x_n - (GW)_n|² - λ/2 Tr(WᵀGW) - τ/2 Tr((GW)ᵀ Φ (GW)) + const
+       ∂Q̃/∂W = 1/σ² G [P Y - d(P1) X - d(P1) G W] - λ G W - τ G Φ G W = 0
+       (multiply by σ², cancel the invertible G on the left)
+       [d(P1) G + λσ² I + τσ² Φ G] W = P Y - d(P1) X                                   (4.34, corrected)
+
+   The matrix of (4.34) is kept; only its right-hand side changes (P Y → P Y - d(P1) X).  σ² then follows (4.35)
+   with T(X) = X + GW in place of GW:  σ² = Σ_nm P_nm |y_m - T(x_n)|² / (N_P D).
+2. **Local term on the displacement.** E_Local = Σ_nl |Σ_i S_ni^(l) v(x_i)|² with v = GW.  On T(X) itself (as in
+   4.18/4.32) and with the curve choice of L, it rewards shrinking and collapses the shape at large τ.  Since every
+   row of S^(l) sums to one and reconstructs x_n, rigid and affine displacements cost (almost) nothing.
+3. **Woodbury.** With G ≈ U Λ Uᵀ (top eigenpairs) and A = d(P1) + τσ²Φ, c = λσ²::
+
+       (A U Λ Uᵀ + c I)⁻¹ = 1/c [I - A U (c Λ⁻¹ + Uᵀ A U)⁻¹ Uᵀ]
+                         = 1/c [I - (1/c) A U (Λ⁻¹ + (1/c) Uᵀ A U)⁻¹ Uᵀ]
+
+   (4.37) as printed lacks the factor 1/c = 1/(λσ²) in front of the inner inverse.
+
+Acceleration (Sec. 4.4, chosen automatically by size; each path is tested against the dense one):
+
+* ``solver="lowrank"``: randomised top eigenpairs of G (no N×N matrix is stored), kept down to a relative eigenvalue
+  of ``1e-9``; the M-step then costs O(N k²) with the corrected Woodbury identity.  After convergence W is projected
+  onto span(U) so that ``transform`` (which evaluates the exact kernel) equals ``X_warped`` at the source points
+  (the Nyström extension of the low-rank field).
+* ``estep="truncated"``: once σ is small, kernel sums are truncated at |y - x̄|² > 2 σ² · 20 (relative weight
+  < 2e-9) and evaluated on KD-trees; P is then a sparse matrix.
+* Exponents are clamped at -700 before ``np.exp`` (numpy's exp is 10-20× slower for subnormal results).
+
+Beyond the dissertation: ``estimate_w=True`` estimates the outlier weight μ by EM (μ ← 1 - N_P/M, the M-step of the
+mixing weight of (4.2)-(4.3), with a proper uniform density 1/V of the target's bounding box in place of (4.4)'s
+1/M); ``robust_normalize=True`` re-normalises the target with the inlier posteriors
+r_m = Σ_n P_nm of a first registration and registers again, so uniform outliers no longer shift and shrink the target.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+__all__ = [
+    "SprParams",
+    "SprResult",
+    "register",
+    "similarity",
+    "mlle_weights",
+    "local_structure_matrix",
+    "gaussian_kernel",
+    "kernel_eigs",
+    "initial_sigma2",
+    "mstep_dense",
+    "mstep_lowrank",
+]
+
+_EXP_CLAMP = -700.0  # exp(-700) ~ 1e-304 is still a normal double
+_TRUNC_CUT = 20.0  # truncated E-step drops kernel values below exp(-20) ~ 2e-9
+_SIGMA2_MIN = 1e-10  # floor on σ² in normalised units (exact matches drive σ² to 0)
+_RANK_RTOL = 1e-9  # numerical rank of the MLLE difference matrices D_n
+_EIG_RTOL = 1e-9  # low-rank G keeps eigenvalues >= _EIG_RTOL * λ_max
+_W_MIN, _W_MAX = 1e-4, 0.99  # range of the EM-estimated outlier weight (μ = 0 would be absorbing)
+
+
+@dataclass
+class SprParams:
+    """Parameters of :func:`register`.
+
+    Attributes
+    ----------
+    beta : float
+        Width β of the Gaussian kernel g (normalised units), Theorem 3.  Larger is more rigid.
+    lam : float
+        Weight λ of the global smoothness term E_Global, Eq. (4.21).
+    tau : float
+        Weight τ of the local-structure term E_Local, Eq. (4.21).  Both terms enter the M-step as λσ², τσ², so they
+        fade as σ² shrinks; τ = 10 (the dissertation's) barely acts, τ ≈ 1e2-1e3 is where it pays.
+    k : int
+        Number K of nearest neighbours for the MLLE weights, Eq. (4.12).
+    w : float
+        Weight μ of the uniform outlier component, Eq. (4.3), in [0, 1).  With ``estimate_w`` the initial value.
+    max_iter : int
+        Maximum EM iterations.
+    tol : float
+        Convergence when the relative change of the objective Q̃ (4.29) between iterations is below ``tol``.
+    normalize : bool
+        Normalise X and Y each to zero mean and unit total variance (Sec. 4.5) and map back afterwards.
+    sigma2_init : float or None
+        Initial σ² in the target's units (e.g. the previous frame's ``SprResult.sigma2``); None: from the data.
+    estimate_w : bool
+        Estimate μ by EM each iteration (beyond the dissertation).
+    robust_normalize : bool
+        Re-normalise the target with the inlier posteriors of a first pass (beyond the dissertation).
+    solver : str
+        ``"auto"``, ``"dense"`` or ``"lowrank"`` M-step.
+    estep : str
+        ``"auto"``, ``"dense"`` or ``"truncated"`` E-step.
+
+    Defaults: β = 2, λ = 3, K = 5, μ = 0.1 are the dissertation's (Sec. 4.5); τ = 300 replaces its τ = 10 — the
+    single value that met every accuracy target of ``scenarios/registration_benchmark`` (occlusion gains grow with
+    τ up to ~1e3 while deformation errors start to rise above a few hundred).
+    """
+
+    beta: float = 2.0
+    lam: float = 3.0
+    tau: float = 300.0
+    k: int = 5
+    w: float = 0.1
+    max_iter: int = 150
+    tol: float = 1e-6
+    normalize: bool = True
+    sigma2_init: float | None = None
+    estimate_w: bool = False
+    robust_normalize: bool = False
+    solver: str = "auto"
+    estep: str = "auto"
+
+    def validate(self) -> None:
+        """Raises ``ValueError`` naming the first invalid field."""
+        for name in ("beta", "lam", "tol"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"SprParams.{name} must be a finite number > 0, got {v!r}")
+        if not (isinstance(self.tau, (int, float)) and math.isfinite(self.tau) and self.tau >= 0):
+            raise ValueError(f"SprParams.tau must be a finite number >= 0, got {self.tau!r}")
+        if not (isinstance(self.w, (int, float)) and 0.0 <= self.w < 1.0):
+            raise ValueError(f"SprParams.w (outlier weight μ) must be in [0, 1), got {self.w!r}")
+        if not (isinstance(self.k, (int, np.integer)) and self.k >= 1):
+            raise ValueError(f"SprParams.k must be an integer >= 1, got {self.k!r}")
+        if not (isinstance(self.max_iter, (int, np.integer)) and self.max_iter >= 1):
+            raise ValueError(f"SprParams.max_iter must be an integer >= 1, got {self.max_iter!r}")
+        if self.sigma2_init is not None and not (math.isfinite(self.sigma2_init) and self.sigma2_init > 0):
+            raise ValueError(f"SprParams.sigma2_init must be None or a finite number > 0, got {self.sigma2_init!r}")
+        if self.solver not in ("auto", "dense", "lowrank"):
+            raise ValueError(f"SprParams.solver must be 'auto', 'dense' or 'lowrank', got {self.solver!r}")
+        if self.estep not in ("auto", "dense", "truncated"):
+            raise ValueError(f"SprParams.estep must be 'auto', 'dense' or 'truncated', got {self.estep!r}")
+
+
+@dataclass
+class SprResult:
+    """The outcome of :func:`register`: the transformation T and the final EM state.
+
+    Attributes
+    ----------
+    X_warped : (N, D) ndarray
+        T(X), Eq. (4.36) in the displacement form, in Y's frame.
+    P : (N, M) ndarray or scipy.sparse.csr_array
+        Posteriors p(n | y_m), Eq. (4.8) (sparse when the truncated E-step ran last).
+    sigma2 : float
+        Final σ² in Y's units (pass it as ``sigma2_init`` to warm-start a tracker).
+    Q : float
+        Objective Q̃ of (4.29) (displacement form, normalised coordinates) at the final (W, σ²).
+    iterations : int
+        EM iterations run.
+    converged : bool
+        True if the relative change of Q̃ fell below ``tol`` (or σ² reached its floor) within ``max_iter``.
+    w : float
+        Outlier weight μ at the end (differs from ``params.w`` only with ``estimate_w``).
+    """
+
+    X_warped: np.ndarray
+    P: np.ndarray
+    sigma2: float
+    Q: float
+    iterations: int
+    converged: bool
+    w: float
+    beta: float
+    W: np.ndarray = field(repr=False)  # (N, D) kernel weights, normalised units
+    X_norm: np.ndarray = field(repr=False)  # (N, D) normalised source
+    x_mean: np.ndarray = field(repr=False)
+    x_scale: float = field(repr=False)
+    y_mean: np.ndarray = field(repr=False)
+    y_scale: float = field(repr=False)
+
+    def _kernel_at(self, Z: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
+        Z = _as_points(Z, name, dim=self.X_norm.shape[1], min_points=0)
+        Zn = (Z - self.x_mean) / self.x_scale
+        return Zn, gaussian_kernel(Zn, self.X_norm, self.beta)
+
+    def transform(self, Z: np.ndarray) -> np.ndarray:
+        """T at arbitrary points, Eq. (4.22) in the displacement form.
+
+        Parameters
+        ----------
+        Z : (K, D) array, in X's frame.
+
+        Returns
+        -------
+        (K, D) ndarray, in Y's frame.
+        """
+        Zn, Gz = self._kernel_at(Z, "Z")
+        return (Zn + Gz @ self.W) * self.y_scale + self.y_mean
+
+    def jacobian(self, Z: np.ndarray) -> np.ndarray:
+        """∂T/∂z at arbitrary points (for pose transfer, Eqs. 5.4, 6.5, 7.2).
+
+        With T(z) = s_y (z̃ + Σ_n w_n g(z̃ - x_n)) + m_y, z̃ = (z - m_x)/s_x:
+        ∂T/∂z = (s_y/s_x) [I - 1/β² Σ_n g(z̃ - x_n) w_n (z̃ - x_n)ᵀ].
+
+        Parameters
+        ----------
+        Z : (K, D) array, in X's frame.
+
+        Returns
+        -------
+        (K, D, D) ndarray; ``J[k, a, b] = ∂T_a/∂z_b`` at ``Z[k]``.
+        """
+        Zn, Gz = self._kernel_at(Z, "Z")
+        D = Zn.shape[1]
+        GW = Gz @ self.W  # (K, D)
+        outer = GW[:, :, None] * Zn[:, None, :] - np.einsum("kn,na,nb->kab", Gz, self.W, self.X_norm)
+        J = np.eye(D)[None] - outer / self.beta**2
+        return J * (self.y_scale / self.x_scale)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Validation and small helpers
+
+
+def _as_points(A, name: str, dim: int | None = None, min_points: int = 1) -> np.ndarray:
+    try:
+        A = np.asarray(A, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name} must be a numeric (n, D) array ({e})") from e
+    if A.ndim != 2:
+        raise ValueError(f"{name} must be a 2-D array of shape (n, D), got shape {A.shape}")
+    if dim is None and A.shape[1] not in (2, 3):
+        raise ValueError(f"{name} must have D = 2 or 3 columns, got D = {A.shape[1]}")
+    if dim is not None and A.shape[1] != dim:
+        raise ValueError(f"{name} must have D = {dim} columns, got {A.shape[1]}")
+    if A.shape[0] < min_points:
+        raise ValueError(f"{name} must have at least {min_points} point(s), got {A.shape[0]}")
+    if not np.all(np.isfinite(A)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return A
+
+
+def _normalization(A: np.ndarray, name: str, weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Mean and scale s with Σ w |a - m|² / Σ w = s² (zero mean, unit total variance, Sec. 4.5)."""
+    if weights is None:
+        mean = A.mean(axis=0)
+        var = np.mean(np.sum((A - mean) ** 2, axis=1))
+    else:
+        wsum = weights.sum()
+        mean = weights @ A / wsum
+        var = weights @ np.sum((A - mean) ** 2, axis=1) / wsum
+    scale = math.sqrt(var)
+    if not scale > 1e-12 * (1.0 + float(np.abs(A).max())):
+        raise ValueError(f"{name}: all points are identical (zero spread); registration is undefined")
+    return mean, scale
+
+
+def gaussian_kernel(A: np.ndarray, B: np.ndarray, beta: float) -> np.ndarray:
+    """g(a_i - b_j) = exp(-|a_i - b_j|² / (2β²)), Theorem 3.  A (n, D), B (m, D) -> (n, m)."""
+    d2 = _sqdist(A, B)
+    d2 *= -0.5 / beta**2
+    np.maximum(d2, _EXP_CLAMP, out=d2)
+    return np.exp(d2, out=d2)
+
+
+def _sqdist(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    d2 = A @ (-2.0 * B.T)
+    d2 += np.einsum("ij,ij->i", A, A)[:, None]
+    d2 += np.einsum("ij,ij->i", B, B)[None, :]
+    np.maximum(d2, 0.0, out=d2)
+    return d2
+
+
+def initial_sigma2(X: np.ndarray, Y: np.ndarray) -> float:
+    """σ² = Σ_nm |x_n - y_m|² / (D N M) in O((N + M) D) (CPD's initialisation)."""
+    N, D = X.shape
+    M = Y.shape[0]
+    s = M * np.sum(X * X) + N * np.sum(Y * Y) - 2.0 * X.sum(0) @ Y.sum(0)
+    return float(s) / (D * N * M)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Local structure: MLLE weights (4.12)-(4.17) and Φ (4.33)
+
+
+def _knn(X: np.ndarray, k: int) -> np.ndarray:
+    """Indices (N, k) of the k nearest other points (robust to duplicates, where self may not come first)."""
+    _, idx = cKDTree(X).query(X, k=k + 1)
+    idx = np.asarray(idx).reshape(len(X), k + 1)
+    is_self = idx == np.arange(len(X))[:, None]
+    order = np.argsort(is_self, axis=1, kind="stable")  # non-self first, in distance order
+    return np.take_along_axis(idx, order, axis=1)[:, :k]
+
+
+def mlle_weights(X: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The L suboptimal MLLE weight vectors of every point, Eqs. (4.12)-(4.17).
+
+    For each x_n with neighbour indices I_n (K nearest) and D_n = [x_i - x_n]_{i∈I_n} (D, K):
+
+    * S* (4.15): with y_0 the projection of 1_K on null(D_n), S* = y_0 / (1ᵀ y_0) if y_0 ≠ 0, else
+      (D_nᵀD_n)⁺ 1 / (1ᵀ (D_nᵀD_n)⁺ 1) (the branch for singular D_nᵀD_n; duplicates and collinear points).
+    * L = K - rank(D_n) (at least 1): the number of (numerically) zero singular values of D_n, so for points of a
+      curve or plane L grows by itself; V (K, L) the right singular vectors of the L smallest singular values.
+    * α = |Vᵀ 1_K| / √L, h = (α 1_L - Vᵀ 1_K) / |α 1_L - Vᵀ 1_K| (0 if that vector is 0), H = I - 2 h hᵀ (4.17).
+    * S^(l) = (1 - α) S* + V H[:, l], l = 1..L (4.16).  Each S^(l) sums to one (H maps Vᵀ1 to α 1_L).
+
+    Parameters
+    ----------
+    X : (N, D) array.
+    k : int, number of neighbours K (N ≥ K + 1).
+
+    Returns
+    -------
+    idx : (N, K) int ndarray, neighbour indices I_n.
+    S : (N, Lmax, K) ndarray, S[n, l] = S_n^(l) (rows l ≥ L_n are zero).
+    L : (N,) int ndarray, L_n.
+    """
+    X = _as_points(X, "X")
+    N, D = X.shape
+    if not (isinstance(k, (int, np.integer)) and k >= 1):
+        raise ValueError(f"k must be an integer >= 1, got {k!r}")
+    if N < k + 1:
+        raise ValueError(f"X must have at least k + 1 = {k + 1} points for k = {k} neighbours, got N = {N}")
+    idx = _knn(X, k)
+    Dn = np.transpose(X[idx] - X[:, None, :], (0, 2, 1))  # (N, D, K)
+    _, s, Vh = np.linalg.svd(Dn, full_matrices=True)  # s (N, min(D, K)), Vh (N, K, K)
+    smax = s[:, :1]
+    rank = np.sum(s > _RANK_RTOL * np.maximum(smax, 1e-300), axis=1) * (smax[:, 0] > 0)
+    L = np.maximum(k - rank, 1)
+    S = np.zeros((N, int(L.max()), k))
+    ones = np.ones(k)
+    for Lg in np.unique(L):
+        rows = np.flatnonzero(L == Lg)
+        V = np.transpose(Vh[rows, k - Lg :, :], (0, 2, 1))  # (n, K, L): the L smallest singular directions
+        Vt1 = V.sum(axis=1)  # (n, L) = Vᵀ 1_K
+        # S* (4.15): projection of 1 on the null space (rank < K), else the pseudo-inverse branch.
+        r = rank[rows]
+        null_mask = (np.arange(k)[None, :] >= r[:, None]).astype(float)  # (n, K) columns of V_full in null(D_n)
+        Vfull = np.transpose(Vh[rows], (0, 2, 1))  # (n, K, K)
+        y0 = np.einsum("nij,nj->ni", Vfull, null_mask * Vfull.sum(axis=1))  # V0 V0ᵀ 1
+        y0sum = y0.sum(axis=1)
+        Sstar = np.empty((len(rows), k))
+        ok = y0sum > 1e-10 * k
+        Sstar[ok] = y0[ok] / y0sum[ok, None]
+        if np.any(~ok):
+            Gn = np.einsum("ndi,ndj->nij", Dn[rows[~ok]], Dn[rows[~ok]])
+            z = np.einsum("nij,j->ni", np.linalg.pinv(Gn, hermitian=True), ones)
+            Sstar[~ok] = z / z.sum(axis=1, keepdims=True)
+        alpha = np.linalg.norm(Vt1, axis=1) / math.sqrt(Lg)  # (n,)
+        hv = alpha[:, None] - Vt1  # α 1_L - Vᵀ 1_K
+        hn = np.linalg.norm(hv, axis=1)
+        h = np.where(hn[:, None] > 1e-12, hv / np.maximum(hn, 1e-300)[:, None], 0.0)
+        H = np.eye(Lg)[None] - 2.0 * h[:, :, None] * h[:, None, :]  # (n, L, L)
+        VH = np.einsum("nkl,nlm->nmk", V, H)  # (n, L, K): row l = V H[:, l]
+        S[rows, :Lg, :] = (1.0 - alpha)[:, None, None] * Sstar[:, None, :] + VH
+    return idx, S, L
+
+
+def local_structure_matrix(X: np.ndarray, k: int) -> sp.csr_array:
+    """Φ = Σ_l S^(l)ᵀ S^(l), Eq. (4.33), as a sparse (N, N) matrix.
+
+    S^(l) (N, N) has row n equal to -1 at column n and S_n^(l) at the neighbours I_n (Eq. 4.18's convention), so
+    E_Local(V) = Σ_nl |Σ_i S_ni^(l) v_i|² = Tr(Vᵀ Φ V).
+    """
+    idx, S, L = mlle_weights(X, k)
+    N = len(idx)
+    rows, cols, vals = [], [], []
+    r0 = 0
+    for l in range(S.shape[1]):
+        pts = np.flatnonzero(L > l)
+        ri = r0 + np.arange(len(pts))
+        rows += [ri, np.repeat(ri, k)]
+        cols += [pts, idx[pts].ravel()]
+        vals += [-np.ones(len(pts)), S[pts, l, :].ravel()]
+        r0 += len(pts)
+    B = sp.csr_array((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r0, N))
+    return (B.T @ B).tocsr()
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Low-rank G (Sec. 4.4)
+
+
+def _kernel_matmul(X: np.ndarray, V: np.ndarray, beta: float, chunk: int = 1 << 21) -> np.ndarray:
+    """G @ V without storing G (row blocks of about ``chunk`` entries)."""
+    N = len(X)
+    step = max(1, chunk // N)
+    out = np.empty((N, V.shape[1]))
+    for i in range(0, N, step):
+        out[i : i + step] = gaussian_kernel(X[i : i + step], X, beta) @ V
+    return out
+
+
+def kernel_eigs(X: np.ndarray, beta: float, rtol: float = _EIG_RTOL, seed: int = 0, max_rank: int | None = None):
+    """Top eigenpairs of G by a randomised range finder with power iterations (Halko et al.), Sec. 4.4.
+
+    The rank k is grown (doubling) until the smallest kept eigenvalue is below ``rtol`` × the largest; eigenvalues
+    below that are dropped.
+
+    Returns
+    -------
+    U : (N, k) ndarray with orthonormal columns, lam : (k,) ndarray (descending), or ``None`` when more than
+    ``max_rank`` (default N/4) eigenpairs would be needed (use the dense solver then).
+    """
+    N = len(X)
+    max_rank = max_rank if max_rank is not None else max(N // 4, 1)
+    rng = np.random.default_rng(seed)
+    k = min(max(int(round(N ** (1.0 / 3.0))) * 4, 32), max_rank)
+    while True:
+        p = min(k + 10, N)
+        Qm = np.linalg.qr(_kernel_matmul(X, rng.standard_normal((N, p)), beta))[0]
+        for _ in range(2):
+            Qm = np.linalg.qr(_kernel_matmul(X, Qm, beta))[0]
+        GQ = _kernel_matmul(X, Qm, beta)
+        lam, Vb = np.linalg.eigh(Qm.T @ GQ)
+        lam, Vb = lam[::-1], Vb[:, ::-1]
+        keep = lam >= rtol * lam[0]
+        if not keep[-1] or p >= N:
+            n = int(keep.sum())
+            return Qm @ Vb[:, :n], lam[:n]
+        if k >= max_rank:
+            return None
+        k = min(2 * k, max_rank)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# EM
+
+
+@dataclass
+class _Estep:
+    P: object  # (N, M) ndarray or csr_array
+    P1: np.ndarray  # (N,)
+    Pt1: np.ndarray  # (M,)
+    PY: np.ndarray  # (N, D)
+    Np: float
+
+
+def _estep_dense(Xw, Y, yy, sigma2, c) -> _Estep:
+    """Eq. (4.8): P_nm = e_nm / (Σ_n e_nm + c), e_nm = exp(-|y_m - x̄_n|²/(2σ²))."""
+    A = Xw @ (Y.T * (1.0 / sigma2))
+    A -= (0.5 / sigma2) * np.einsum("ij,ij->i", Xw, Xw)[:, None]
+    A -= (0.5 / sigma2) * yy[None, :]
+    np.minimum(A, 0.0, out=A)
+    np.maximum(A, _EXP_CLAMP, out=A)
+    np.exp(A, out=A)
+    den = A.sum(axis=0)
+    den += c
+    A *= 1.0 / den
+    P1 = A.sum(axis=1)
+    Pt1 = A.sum(axis=0)
+    return _Estep(A, P1, Pt1, A @ Y, float(P1.sum()))
+
+
+def _estep_truncated(Xw, Y, tree_y, sigma2, c) -> _Estep:
+    """Eq. (4.8) with the kernel sums truncated at |y_m - x̄_n|² > 2σ² · _TRUNC_CUT (KD-trees)."""
+    N, M = len(Xw), len(Y)
+    r = math.sqrt(2.0 * sigma2 * _TRUNC_CUT)
+    D = cKDTree(Xw).sparse_distance_matrix(tree_y, r, output_type="coo_matrix")
+    e = np.exp(np.maximum(D.data**2 * (-0.5 / sigma2), _EXP_CLAMP))
+    P = sp.csr_array((e, (D.row, D.col)), shape=(N, M))
+    den = np.asarray(P.sum(axis=0)).ravel() + c
+    den[den <= 0] = 1.0  # no centroid in reach and μ = 0: the point carries no weight
+    P = P @ sp.diags_array(1.0 / den)
+    P = sp.csr_array(P)
+    P1 = np.asarray(P.sum(axis=1)).ravel()
+    Pt1 = np.asarray(P.sum(axis=0)).ravel()
+    return _Estep(P, P1, Pt1, P @ Y, float(P1.sum()))
+
+
+def _outlier_constant(sigma2: float, w: float, N: int, u: float, D: int) -> float:
+    """The uniform term of (4.8)'s denominator: (2πσ²)^{D/2} μ N u / (1 - μ), u the uniform density.
+
+    (4.4) takes u = 1/M, which is what :func:`register` uses with a fixed μ (the dissertation's and CPD's choice).
+    It is not a density over space, and an EM estimate of μ with it collapses to 0; with ``estimate_w`` u is
+    1/V, V the volume of the target's bounding box (normalised units).
+    """
+    return (2.0 * math.pi * sigma2) ** (D / 2.0) * w * N * u / (1.0 - w)
+
+
+def mstep_dense(G: np.ndarray, C: np.ndarray, P1: np.ndarray, R: np.ndarray, sigma2: float) -> np.ndarray:
+    """Solves the corrected (4.34) densely: [d(P1) G + σ² C] W = R with C = τ Φ G + λ I.
+
+    Parameters
+    ----------
+    G : (N, N) kernel matrix, C : (N, N) = τ Φ G + λ I, P1 : (N,) = P 1, R : (N, D) = P Y - d(P1) X,
+    sigma2 : σ².
+
+    Returns
+    -------
+    W : (N, D) ndarray.
+    """
+    A = P1[:, None] * G
+    A += sigma2 * C
+    return scipy.linalg.solve(A, R, check_finite=False, overwrite_a=True)
+
+
+def mstep_lowrank(U, lamG, PhiU, P1, R, lam: float, tau: float, sigma2: float) -> np.ndarray:
+    """Solves the corrected (4.34) with G ≈ U Λ Uᵀ by the corrected Woodbury identity (module docstring, item 3).
+
+    W = 1/c [R - A U (c Λ⁻¹ + Uᵀ A U)⁻¹ Uᵀ R],  A = d(P1) + τσ² Φ,  c = λσ².
+
+    Parameters
+    ----------
+    U : (N, k) orthonormal eigenvectors of G, lamG : (k,) eigenvalues, PhiU : (N, k) = Φ U or None (τ = 0),
+    P1 : (N,), R : (N, D), lam : λ, tau : τ, sigma2 : σ².
+
+    Returns
+    -------
+    W : (N, D) ndarray.
+    """
+    c = lam * sigma2
+    AU = P1[:, None] * U
+    if PhiU is not None:
+        AU += (tau * sigma2) * PhiU
+    inner = U.T @ AU
+    inner.flat[:: len(lamG) + 1] += c / lamG
+    return (R - AU @ np.linalg.solve(inner, U.T @ R)) / c
+
+
+def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
+    """EM on normalised data.  Returns (W, GW, E-step, σ², Q, iterations, converged, μ, U) ."""
+    N, D = Xn.shape
+    M = Yn.shape[0]
+    beta, lam, tau = float(params.beta), float(params.lam), float(params.tau)
+    w = float(params.w)
+    use_lowrank = params.solver == "lowrank" or (params.solver == "auto" and N > 600)
+    U = lamG = None
+    if use_lowrank:
+        eig = kernel_eigs(Xn, beta)
+        if eig is None and params.solver == "lowrank":
+            eig = kernel_eigs(Xn, beta, max_rank=N)
+        if eig is not None:
+            U, lamG = eig
+        use_lowrank = eig is not None
+    if not use_lowrank:
+        G = gaussian_kernel(Xn, Xn, beta)
+    Phi = local_structure_matrix(Xn, params.k) if tau > 0 else None
+    C = PhiU = None
+    if not use_lowrank:
+        C = lam * np.eye(N) if Phi is None else tau * (Phi @ G) + lam * np.eye(N)  # (4.34): d(P1) G + σ² C
+    elif Phi is not None:
+        PhiU = Phi @ U  # (N, k)
+    yy = np.einsum("ij,ij->i", Yn, Yn)
+    if params.estimate_w:
+        ext = Yn.max(axis=0) - Yn.min(axis=0)
+        u = 1.0 / float(np.prod(np.maximum(ext, 1e-3 * ext.max())))
+        w = min(max(w, _W_MIN), _W_MAX)
+    else:
+        u = 1.0 / M
+    tree_y = None
+    trunc_ok = params.estep == "truncated" or (params.estep == "auto" and N * M >= 250_000)
+    Xw = Xn.copy()
+    GW = np.zeros_like(Xn)
+    W = np.zeros_like(Xn)
+    Q_prev = None
+    Q = -np.inf
+    converged = False
+    restarted = False
+    it = 0
+    for it in range(1, int(params.max_iter) + 1):
+        c = _outlier_constant(sigma2, w, N, u, D)
+        if trunc_ok and (params.estep == "truncated" or 2.0 * sigma2 * _TRUNC_CUT < 0.25):
+            if tree_y is None:
+                tree_y = cKDTree(Yn)
+            E = _estep_truncated(Xw, Yn, tree_y, sigma2, c)
+        else:
+            E = _estep_dense(Xw, Yn, yy, sigma2, c)
+        if E.Np <= 1e-9 * M:
+            # Every target point is explained as an outlier: σ² (e.g. a warm start) is far below the residuals.
+            # Restart σ² from the data instead of stalling; a second collapse means the sets do not overlap.
+            if restarted:
+                raise ValueError("registration lost every correspondence (all target points explained as "
+                                 "outliers); lower SprParams.w or check that X and Y overlap")
+            restarted = True
+            sigma2 = initial_sigma2(Xw, Yn)
+            continue
+        # M-step (4.34) corrected: [d(P1) G + λσ² I + τσ² Φ G] W = P Y - d(P1) X.
+        R = E.PY - E.P1[:, None] * Xn
+        if not use_lowrank:
+            W = mstep_dense(G, C, E.P1, R, sigma2)
+            GW = G @ W
+        else:
+            W = mstep_lowrank(U, lamG, PhiU, E.P1, R, lam, tau, sigma2)
+            GW = U @ (lamG[:, None] * (U.T @ W))
+        Xw = Xn + GW
+        # σ² (4.35) with T(X) = X + GW.
+        yPy = float(E.Pt1 @ yy)
+        resid = yPy - 2.0 * float(np.sum(Xw * E.PY)) + float(E.P1 @ np.einsum("ij,ij->i", Xw, Xw))
+        sigma2_new = max(resid / (E.Np * D), _SIGMA2_MIN)
+        if params.estimate_w:
+            w = min(max(1.0 - E.Np / M, _W_MIN), _W_MAX)  # M-step of the mixing weight of (4.2)-(4.3)
+        # Objective (4.29), displacement form; the data term equals -N_P D/2 at the σ² just computed.
+        reg = lam * float(np.sum(W * GW))
+        if Phi is not None:
+            reg += tau * float(np.sum(GW * (Phi @ GW)))
+        Q = -0.5 * resid / sigma2_new - 0.5 * E.Np * D * math.log(sigma2_new) - 0.5 * reg
+        sigma2 = sigma2_new
+        if Q_prev is not None and abs(Q - Q_prev) <= params.tol * max(abs(Q_prev), 1.0):
+            converged = True
+            break
+        if sigma2 <= _SIGMA2_MIN:
+            converged = True
+            break
+        Q_prev = Q
+    if use_lowrank:
+        W = U @ (U.T @ W)  # Nyström-consistent weights: the exact kernel then reproduces X̄ at X
+    return W, Xw, E, sigma2, Q, it, converged, w
+
+
+def register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> SprResult:
+    """Registers the source ``X`` onto the target ``Y`` by SPR (Sec. 4.4; corrections in the module docstring).
+
+    Parameters
+    ----------
+    X : (N, D) array, source (moved), D = 2 or 3, N ≥ k + 1.
+    Y : (M, D) array, target, M ≥ 1.
+    params : SprParams, default ``SprParams()``.
+
+    Returns
+    -------
+    SprResult
+    """
+    params = SprParams() if params is None else params
+    params.validate()
+    X = _as_points(X, "X")
+    Y = _as_points(Y, "Y", dim=X.shape[1])
+    if X.shape[0] < params.k + 1:
+        raise ValueError(f"X must have at least k + 1 = {params.k + 1} points (SprParams.k = {params.k}), "
+                         f"got N = {X.shape[0]}")
+    if params.normalize:
+        x_mean, x_scale = _normalization(X, "X")
+        y_mean, y_scale = _normalization(Y, "Y") if len(Y) > 1 else (Y[0].copy(), x_scale)
+    else:
+        _normalization(X, "X")  # still refuse a degenerate source
+        x_mean, x_scale = np.zeros(X.shape[1]), 1.0
+        y_mean, y_scale = np.zeros(X.shape[1]), 1.0
+    Xn = (X - x_mean) / x_scale
+    passes = 2 if (params.robust_normalize and params.normalize) else 1
+    for p in range(passes):
+        Yn = (Y - y_mean) / y_scale
+        if params.sigma2_init is not None:
+            sigma2 = params.sigma2_init / y_scale**2
+        else:
+            sigma2 = initial_sigma2(Xn, Yn)
+        W, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2)
+        if p + 1 < passes:
+            r = np.asarray(E.Pt1).ravel()  # inlier posterior of each target point
+            if r.sum() > 1e-9 * len(Y) and len(Y) > 1:
+                y_mean, y_scale = _normalization(Y, "Y", weights=r)
+    return SprResult(
+        X_warped=Xw * y_scale + y_mean, P=E.P, sigma2=float(sigma2 * y_scale**2), Q=float(Q), iterations=it,
+        converged=converged, w=float(w), beta=float(params.beta), W=W, X_norm=Xn, x_mean=x_mean,
+        x_scale=float(x_scale), y_mean=y_mean, y_scale=float(y_scale),
+    )
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Similarity η (6.2)
+
+
+def _log_likelihood_ref(Xw: np.ndarray, Y: np.ndarray, sigma2: float, w: float) -> float:
+    """Σ_m log[(1-μ)/N Σ_n exp(-|y_m - x̄_n|²/(2σ²)) + μ (2πσ²)^{D/2} / M]  (≤ 0).
+
+    The mixture log-likelihood (4.5) scaled by (2πσ²)^{D/2} per point, so that each term is ≤ 0 for any σ².
+    """
+    N, D = Xw.shape
+    M = len(Y)
+    A = -_sqdist(Xw, Y) / (2.0 * sigma2)
+    amax = A.max(axis=0)
+    s = np.exp(np.maximum(A - amax, _EXP_CLAMP)).sum(axis=0)
+    inl = np.log((1.0 - w) / N) + amax + np.log(s)
+    out = math.log(max(w, 1e-300) * min((2.0 * math.pi * sigma2) ** (D / 2.0), 1.0) / M)
+    return float(np.sum(np.logaddexp(inl, out)))
+
+
+def similarity(X_s: np.ndarray, X_t: np.ndarray, params: SprParams | None = None) -> float:
+    """Similarity η of Eq. (6.2): η = Q_t^t / Q_s^t, 1.0 for identical sets, dropping with deformation.
+
+    (6.2) as printed divides the final registration objectives Q; registering X_t to itself drives σ² to zero and
+    its Q to +∞ (the -N_P D/2 log σ² term), so the ratio is ill-posed.  Here both Q are the mixture log-likelihood
+    of the target, scaled so that every term is ≤ 0 (:func:`_log_likelihood_ref`), evaluated in the target's
+    normalised frame at one fixed bandwidth σ_η = 2 × the median nearest-neighbour spacing of X_t:
+    Q_s^t with the centroids T(X_s) of the SPR registration X_s → X_t, Q_t^t with the centroids X_t themselves.
+    η is clipped to [0, 1] (a warped set can explain X_t marginally better than X_t itself).
+
+    Parameters
+    ----------
+    X_s : (N, D) source set, X_t : (M, D) target set, params : SprParams for the registration.
+
+    Returns
+    -------
+    float in [0, 1].
+    """
+    params = SprParams() if params is None else params
+    X_s = _as_points(X_s, "X_s")
+    X_t = _as_points(X_t, "X_t", dim=X_s.shape[1], min_points=2)
+    res = register(X_s, X_t, params)
+    mean, scale = res.y_mean, res.y_scale
+    Yn = (X_t - mean) / scale
+    Xw = (res.X_warped - mean) / scale
+    d_nn = cKDTree(Yn).query(Yn, k=2)[0][:, 1]
+    sig = 2.0 * float(np.median(d_nn))
+    if not sig > 0:
+        sig = 2.0 * float(np.mean(d_nn)) or 1e-3
+    w = max(float(params.w), 1e-3)
+    q_tt = _log_likelihood_ref(Yn, Yn, sig**2, w)
+    q_st = _log_likelihood_ref(Xw, Yn, sig**2, w)
+    if q_st >= 0.0:
+        return 1.0
+    return float(min(max(q_tt / q_st, 0.0), 1.0))

@@ -1,0 +1,301 @@
+"""Tests of leafsystems.spr: closed forms, finite differences, pycpd, and the dense path as references."""
+import math
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from pycpd import DeformableRegistration
+
+from leafsystems import spr
+from leafsystems.spr import SprParams, register, similarity
+
+
+def _rotation(rng, D, max_deg):
+    if D == 2:
+        a = math.radians(rng.uniform(-max_deg, max_deg))
+        return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    a = math.radians(rng.uniform(-max_deg, max_deg))
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
+
+
+def _blob(rng, n, D):
+    """A smooth random closed curve (2-D) or surface-ish cloud (3-D)."""
+    if D == 2:
+        t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+        r = 1 + 0.3 * np.sin(3 * t + rng.uniform(0, 6)) + 0.1 * np.cos(5 * t)
+        return np.c_[2 * r * np.cos(t), r * np.sin(t)]
+    X = rng.normal(size=(n, 3)) * [1.5, 1.0, 0.6]
+    return X
+
+
+def _warp(X, rng, amp=0.3):
+    """A smooth random non-rigid warp."""
+    D = X.shape[1]
+    c = rng.normal(size=(4, D))
+    a = rng.normal(size=(4, D)) * amp
+    g = np.exp(-0.5 * ((X[:, None, :] - c[None]) ** 2).sum(-1))
+    return X + g @ a
+
+
+@pytest.mark.parametrize("D", [2, 3])
+def test_rigid_copy_is_recovered(D):
+    rng = np.random.default_rng(1 + D)
+    for _ in range(3):
+        X = _blob(rng, 80, D)
+        Y = rng.uniform(0.7, 1.5) * X @ _rotation(rng, D, 20).T + rng.normal(size=D) * 2
+        res = register(X, Y, SprParams(beta=10.0, lam=1.0, tau=0.0))
+        assert res.converged
+        assert np.abs(res.X_warped - Y).max() < 1e-3 * np.abs(Y).max()
+        res = register(X, Y, SprParams(beta=10.0, lam=1.0, tau=300.0))
+        assert np.abs(res.X_warped - Y).max() < 1e-3 * np.abs(Y).max()
+
+
+def test_matches_pycpd_without_local_term():
+    """With τ = 0 and no normalisation SPR's EM is CPD's; pycpd (target X, source Y) must agree."""
+    rng = np.random.default_rng(7)
+    X = _blob(rng, 60, 2)
+    Y = _warp(X, rng)[rng.permutation(60)[:50]] + 0.01 * rng.normal(size=(50, 2))
+    params = SprParams(beta=2.0, lam=3.0, tau=0.0, w=0.1, normalize=False, max_iter=40, tol=1e-300)
+    res = register(X, Y, params)
+    cpd = DeformableRegistration(X=Y, Y=X, alpha=3.0, beta=2.0, w=0.1, max_iterations=40, tolerance=0.0)
+    TY, _ = cpd.register()
+    assert res.iterations == 40 == cpd.iteration
+    np.testing.assert_allclose(res.X_warped, TY, atol=1e-7)
+    np.testing.assert_allclose(res.sigma2, cpd.sigma2, rtol=1e-6)
+    np.testing.assert_allclose(res.P, cpd.P, atol=1e-8)
+
+
+def _objective(W, Xn, Yn, P, G, Phi, lam, tau, sigma2):
+    """Q̃(W) of (4.29) in the displacement form, from the sums of (4.21) directly."""
+    T = Xn + G @ W
+    d2 = ((Yn[None, :, :] - T[:, None, :]) ** 2).sum(-1)
+    V = G @ W
+    local = np.sum(V * (Phi @ V))
+    return -np.sum(P * d2) / (2 * sigma2) - lam / 2 * np.sum(W * (G @ W)) - tau / 2 * local
+
+
+def test_corrected_mstep_is_the_maximiser():
+    """The corrected (4.34) zeroes the gradient of Q̃(W) (finite differences) and beats the printed form."""
+    rng = np.random.default_rng(3)
+    X = _blob(rng, 30, 2)
+    Y = _warp(X, rng)
+    P = rng.uniform(0, 1, (30, 30)) ** 4
+    P /= P.sum(0, keepdims=True) * 1.1
+    beta, lam, tau, sigma2 = 2.0, 3.0, 50.0, 0.05
+    G = spr.gaussian_kernel(X, X, beta)
+    Phi = spr.local_structure_matrix(X, 5).toarray()
+    P1 = P.sum(1)
+    R = P @ Y - P1[:, None] * X
+    W = spr.mstep_dense(G, tau * Phi @ G + lam * np.eye(30), P1, R, sigma2)
+    eps = 1e-6
+    for (n, d) in [(0, 0), (7, 1), (19, 0), (29, 1)]:
+        E = np.zeros_like(W)
+        E[n, d] = eps
+        g = (_objective(W + E, X, Y, P, G, Phi, lam, tau, sigma2)
+             - _objective(W - E, X, Y, P, G, Phi, lam, tau, sigma2)) / (2 * eps)
+        assert abs(g) < 1e-4
+    W_printed = np.linalg.solve(P1[:, None] * G + lam * sigma2 * np.eye(30) + tau * sigma2 * Phi @ G, P @ Y)
+    # the printed solution maximises the T(X) = GW model; read as a displacement it is worse
+    assert _objective(W, X, Y, P, G, Phi, lam, tau, sigma2) > _objective(W_printed, X, Y, P, G, Phi, lam, tau,
+                                                                           sigma2)
+
+
+def test_woodbury_equals_dense_solve():
+    """With the full eigendecomposition of G the corrected Woodbury solve is exact; the printed (4.37) is not."""
+    rng = np.random.default_rng(4)
+    X = _blob(rng, 40, 3)
+    G = spr.gaussian_kernel(X, X, 1.0)
+    lamG, U = np.linalg.eigh(G)
+    Phi = spr.local_structure_matrix(X, 5)
+    P1 = rng.uniform(0.1, 2.0, 40)
+    R = rng.normal(size=(40, 3))
+    lam, tau, sigma2 = 3.0, 30.0, 0.02
+    W_dense = spr.mstep_dense(G, tau * (Phi @ G) + lam * np.eye(40), P1, R, sigma2)
+    W_low = spr.mstep_lowrank(U, lamG, Phi @ U, P1, R, lam, tau, sigma2)
+    np.testing.assert_allclose(W_low, W_dense, rtol=1e-6, atol=1e-6 * np.abs(W_dense).max())
+    # (4.37) as printed: 1/c [I - A U (Λ⁻¹ + UᵀAU / c)⁻¹ Uᵀ]
+    c = lam * sigma2
+    AU = P1[:, None] * U + tau * sigma2 * (Phi @ U)
+    W_printed = (R - AU @ np.linalg.solve(np.diag(1 / lamG) + U.T @ AU / c, U.T @ R)) / c
+    assert np.abs(W_printed - W_dense).max() > 1e-2 * np.abs(W_dense).max()
+
+
+def test_jacobian_matches_finite_differences_and_transform_matches_warped():
+    rng = np.random.default_rng(5)
+    for D in (2, 3):
+        X = _blob(rng, 70, D)
+        Y = 1.3 * _warp(X, rng) + 0.5
+        res = register(X, Y)
+        np.testing.assert_allclose(res.transform(X), res.X_warped, atol=1e-10)
+        Z = X[:5] + 0.1 * rng.normal(size=(5, D))
+        J = res.jacobian(Z)
+        assert J.shape == (5, D, D)
+        h = 1e-5
+        J_fd = np.stack([(res.transform(Z + h * e) - res.transform(Z - h * e)) / (2 * h) for e in np.eye(D)], axis=2)
+        np.testing.assert_allclose(J, J_fd, atol=1e-6)
+
+
+def test_mlle_weights_sum_to_one_and_reconstruct_a_plane():
+    rng = np.random.default_rng(6)
+    # points of a random plane in 3-D: every weight vector reconstructs x_n exactly
+    B = np.linalg.qr(rng.normal(size=(3, 3)))[0][:, :2]
+    X = rng.normal(size=(60, 2)) @ B.T + rng.normal(size=3)
+    idx, S, L = spr.mlle_weights(X, 6)
+    assert idx.shape == (60, 6) and np.all(L >= 6 - 2)
+    for n in range(60):
+        for l in range(L[n]):
+            assert abs(S[n, l].sum() - 1) < 1e-10
+            np.testing.assert_allclose(S[n, l] @ X[idx[n]], X[n], atol=1e-10)
+        assert np.all(S[n, L[n]:] == 0)
+    # general 2-D points: L = K - D, sums to one, exact reconstruction (K > D)
+    X = rng.normal(size=(50, 2))
+    idx, S, L = spr.mlle_weights(X, 5)
+    assert np.all(L == 3)
+    np.testing.assert_allclose(S.sum(-1), 1.0, atol=1e-10)
+    np.testing.assert_allclose(np.einsum("nlk,nkd->nld", S, X[idx]), np.repeat(X[:, None], 3, 1), atol=1e-10)
+    # Φ annihilates constant and affine displacement fields: S^(l) 1 = 0 and S^(l) X = 0
+    Phi = spr.local_structure_matrix(X, 5)
+    assert np.abs(Phi @ np.ones(50)).max() < 1e-10
+    assert np.abs(Phi @ (X @ rng.normal(size=(2, 2)))).max() < 1e-9
+
+
+def test_mlle_handles_duplicates_and_collinear_points():
+    rng = np.random.default_rng(8)
+    line = np.c_[np.linspace(0, 1, 30), 2 * np.linspace(0, 1, 30)]
+    dup = np.vstack([line, line[:10]])
+    for X in (line, dup, np.vstack([np.zeros((8, 3)), rng.normal(size=(20, 3))])):
+        idx, S, L = spr.mlle_weights(X, 5)
+        assert np.all(np.isfinite(S))
+        for n in range(len(X)):
+            np.testing.assert_allclose(S[n, : L[n]].sum(-1), 1.0, atol=1e-9)
+    res = register(line, 1.5 * line + 1.0)
+    assert np.all(np.isfinite(res.X_warped))
+    res = register(dup, dup[::-1] * 0.9)
+    assert np.all(np.isfinite(res.X_warped))
+
+
+def test_estep_matches_eq_4_8_and_truncated_path():
+    rng = np.random.default_rng(9)
+    X = _blob(rng, 50, 3)
+    Y = _warp(X, rng)[:40]
+    sigma2, w = 0.02, 0.2
+    c = spr._outlier_constant(sigma2, w, 50, 1 / 40, 3)
+    E = spr._estep_dense(X, Y, (Y * Y).sum(1), sigma2, c)
+    d2 = ((Y[None] - X[:, None]) ** 2).sum(-1)
+    e = np.exp(-d2 / (2 * sigma2))
+    P_ref = e / (e.sum(0) + (2 * np.pi * sigma2) ** 1.5 * w * 50 / ((1 - w) * 40))
+    np.testing.assert_allclose(E.P, P_ref, atol=1e-14)
+    Et = spr._estep_truncated(X, Y, spr.cKDTree(Y), sigma2, c)
+    assert sp.issparse(Et.P)
+    # stated tolerance: dropped kernel values are < exp(-20) ~ 2e-9, so P entries move by < 2e-9 / denominator
+    np.testing.assert_allclose(Et.P.toarray(), P_ref, atol=1e-7)
+    np.testing.assert_allclose(Et.PY, E.PY, atol=1e-7)
+
+
+def test_lowrank_and_truncated_paths_agree_with_dense():
+    """Stated tolerance: 1e-4 of the target's scale on T(X) for both accelerated paths."""
+    rng = np.random.default_rng(10)
+    X = _blob(rng, 400, 3)
+    Y = _warp(X, rng, 0.2)[rng.permutation(400)[:350]]
+    base = SprParams(solver="dense", estep="dense")
+    ref = register(X, Y, base)
+    scale = np.abs(Y).max()
+    for kw in ({"solver": "lowrank"}, {"estep": "truncated"}, {"solver": "lowrank", "estep": "truncated"}):
+        p = SprParams(**{**base.__dict__, **kw})
+        res = register(X, Y, p)
+        assert abs(res.iterations - ref.iterations) <= 3
+        assert np.abs(res.X_warped - ref.X_warped).max() < 1e-4 * scale, kw
+        assert np.abs(res.transform(X) - res.X_warped).max() < 1e-4 * scale, kw
+
+
+def test_kernel_eigs_reproduce_G():
+    rng = np.random.default_rng(11)
+    X = _blob(rng, 300, 3)
+    X = (X - X.mean(0)) / np.sqrt(((X - X.mean(0)) ** 2).sum(1).mean())  # normalised, as the solver sees it
+    G = spr.gaussian_kernel(X, X, 2.0)
+    U, lam = spr.kernel_eigs(X, 2.0)
+    assert U.shape[1] < 300 // 4
+    np.testing.assert_allclose(U.T @ U, np.eye(len(lam)), atol=1e-10)
+    assert np.abs(U @ np.diag(lam) @ U.T - G).max() < 1e-6 * lam[0]
+
+
+def test_similarity_is_one_for_identical_sets_and_drops_with_deformation():
+    rng = np.random.default_rng(12)
+    X = _blob(rng, 90, 2)
+    assert similarity(X, X) == pytest.approx(1.0, abs=1e-3)
+    etas = []
+    for amp in (0.1, 0.4, 0.8):
+        etas.append(np.mean([similarity(X, _warp(X, np.random.default_rng(s), amp)) for s in range(3)]))
+    assert etas[0] > etas[1] > etas[2]
+    other = rng.uniform(-2, 2, (90, 2))
+    assert similarity(X, other) < etas[0]
+
+
+def test_sigma2_init_and_units():
+    rng = np.random.default_rng(13)
+    X = _blob(rng, 60, 2)
+    Y = 10.0 * _warp(X, rng, 0.1)
+    res = register(X, Y)
+    # σ² is reported in Y's units: the P-weighted mean squared residual of (4.35)
+    d2 = ((Y[None] - res.X_warped[:, None]) ** 2).sum(-1)
+    assert res.sigma2 == pytest.approx(np.sum(res.P * d2) / (res.P.sum() * 2), rel=0.05)
+    # sigma2_init in Y's units: the data's own initial σ² reproduces the default run
+    mx, sx = X.mean(0), np.sqrt(((X - X.mean(0)) ** 2).sum(1).mean())
+    my, sy = Y.mean(0), np.sqrt(((Y - Y.mean(0)) ** 2).sum(1).mean())
+    s2 = spr.initial_sigma2((X - mx) / sx, (Y - my) / sy) * sy**2
+    res2 = register(X, Y, SprParams(sigma2_init=s2))
+    np.testing.assert_allclose(res2.X_warped, res.X_warped, atol=1e-9)
+    # a warm start far below the residuals (every point an outlier) restarts σ² from the data instead of stalling
+    res3 = register(X + 0.5, Y, SprParams(sigma2_init=1e-12))
+    assert res3.converged and np.abs(res3.X_warped - res.X_warped).max() < 1e-2 * np.abs(Y).max()
+
+
+def test_estimated_outlier_weight_tracks_the_true_fraction():
+    rng = np.random.default_rng(14)
+    X = _blob(rng, 80, 2)
+    truth = _warp(X, rng, 0.1)
+    Y = np.vstack([truth, rng.uniform(-3, 3, (160, 2)) + [1.0, 0.5]])
+    res = register(X, Y, SprParams(estimate_w=True, robust_normalize=True))
+    assert 0.5 < res.w < 0.8  # true outlier fraction 2/3
+    fixed = register(X, Y, SprParams())
+    assert np.linalg.norm(res.X_warped - truth, axis=1).mean() < np.linalg.norm(fixed.X_warped - truth, axis=1).mean()
+
+
+@pytest.mark.parametrize(
+    "X, Y, params, match",
+    [
+        (np.full((10, 2), np.nan), np.zeros((10, 2)), None, "X contains NaN"),
+        (np.ones((10, 2)), np.r_[np.ones((9, 2)), [[np.inf, 0]]], None, "Y contains NaN or inf"),
+        (np.zeros((10, 4)), np.zeros((10, 4)), None, "D = 2 or 3"),
+        (np.random.default_rng(0).normal(size=(10, 2)), np.zeros((10, 3)), None, "Y must have D = 2"),
+        (np.random.default_rng(0).normal(size=(5, 2)), np.zeros((10, 2)), None, "at least k \\+ 1"),
+        (np.zeros((0, 2)), np.zeros((10, 2)), None, "X must have at least"),
+        (np.random.default_rng(0).normal(size=(10, 2)), np.zeros((0, 2)), None, "Y must have at least 1"),
+        (np.ones((10, 3)), np.random.default_rng(0).normal(size=(10, 3)), None, "X: all points are identical"),
+        (np.random.default_rng(0).normal(size=(10, 3)), np.ones((10, 3)), None, "Y: all points are identical"),
+        (np.zeros(10), np.zeros((10, 2)), None, "2-D array"),
+        (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(w=1.0), "SprParams.w"),
+        (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(beta=-1), "SprParams.beta"),
+        (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(k=0), "SprParams.k"),
+        (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(solver="x"), "SprParams.solver"),
+        (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(sigma2_init=0.0), "sigma2_init"),
+    ],
+)
+def test_bad_input_raises_value_error(X, Y, params, match):
+    with pytest.raises(ValueError, match=match):
+        register(X, Y, params)
+
+
+def test_bad_input_to_result_methods_and_similarity():
+    rng = np.random.default_rng(15)
+    X = _blob(rng, 30, 2)
+    res = register(X, X + 0.1)
+    with pytest.raises(ValueError, match="Z must have D = 2"):
+        res.transform(np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="Z contains NaN"):
+        res.jacobian(np.full((1, 2), np.nan))
+    with pytest.raises(ValueError, match="X_t must have at least 2"):
+        similarity(X, X[:1])
