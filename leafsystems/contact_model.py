@@ -1,0 +1,605 @@
+"""Three-point contact of a tilted peg in a round hole: the misalignment model of Ch. 2 (Eqs. 2.1–2.34).
+
+Conventions (the dissertation's Fig. 2.3 and 2.4, re-derived here):
+
+- Peg frame P: origin O_P at the centre of the peg's end face, z^P along the peg axis pointing *into the peg* (away
+  from the hole), x^P chosen so the hole is symmetric about the x^P–z^P plane, with the side contact P_c on the −x^P
+  side (Eq. 2.14).  The station's TCP frame T has z out of the peg, z_T = −z^P: see :func:`planar_wrench_from_tcp`.
+- Hole frame H: origin O_H at the centre of the bore's top edge (the circle of radius R on which all three contacts
+  lie; with a chamfer it is the circle where the chamfer meets the bore, ``chamfer`` below the top face), z^H along
+  the bore axis pointing out of the hole, y^H ∥ y^P.  The pose of P in H is Eq. (2.13): R_HP = R_y(−α) and
+  p_HP = [ΔO_x^H, 0, ΔO_z^H].
+- Forces: (F_x, F_z, M_y) is the resultant of the contact forces *applied to the peg by the hole*, about O_P,
+  expressed in P.  Pressing the peg along −x^P and −z^P gives F_x, F_z > 0.
+
+Derivation check (all printed equations of Sec. 2.2–2.3 were re-derived; none is wrong, three remarks):
+
+- (2.13) is called "from the hole coordinates to the peg coordinates" but maps peg coordinates to hole coordinates
+  (p^H = T_P^H p^P): it is the pose of P in H, as its last column (the position of O_P in H) says.
+- (2.23)–(2.27) follow from (2.20)–(2.22) exactly; (2.28) is (2.11) times sin²α with (2.23)–(2.24) substituted; (2.29)
+  is the root of (2.28) after putting R = r in its geometry only (then (2.28) in t = tan(α/2) is the quadratic
+  r·A·t² + 2r·B·t − C = 0; with R ≠ r it is the quartic solved by :func:`estimate_tilt` ``method="exact"``).
+- The friction directions of Fig. 2.3 (+z^P at P_c, +x^P at P_e) are those of a peg being pushed *into* the wedge
+  (contacts loading, as with compliant contacts).  A rigid sliding motion that keeps all three contacts slips P_c and
+  P_e in senses that reverse one of the two, so the model is one of fully mobilised friction under loading; the
+  measured M_y then depends on how far friction is mobilised (drake_notes.md).  With F_z − μF_x ≤ 0 the side
+  contact's friction alone carries the press and the model has no three-point solution (F_e ≤ 0): for the
+  dissertation's 30 N / 10 N press that is every μ ≥ 1/3.
+
+Everything is vectorised: array arguments broadcast against each other.  Pure functions raise ``ValueError`` on bad
+input or outside three-point contact; :func:`estimate_tilt_flagged` is the variant for vectorised and run-time use that
+returns a validity mask instead of raising.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "PegHole", "three_point_geometry", "three_point_wrench", "contact_forces", "estimate_tilt",
+    "estimate_tilt_flagged", "hole_offset_in_peg", "fit_friction", "chamfer_capture", "three_point_possible",
+    "position_error_bound", "tilt_error_bound", "errors_within_bounds", "planar_wrench_from_tcp",
+    "hole_pose_in_tcp", "misalignment_from_tcp_wrench", "closed_form_error", "plot_closed_form_error",
+]
+
+METHODS = ("exact", "closed_form")
+_BISECTION_STEPS = 64  # the interval (α_min, π/2) is < 1.6 rad wide: 2⁻⁶⁴ · 1.6 is below double resolution
+
+
+@dataclass(frozen=True)
+class PegHole:
+    """Peg and hole dimensions in metres (Table 2.1: Ø25.400 H7 hole, Ø25.370 h7 peg, 1 mm chamfer).
+
+    Parameters
+    ----------
+    hole_radius : float
+        R, radius of the bore.
+    peg_radius : float
+        r < R, radius of the peg.
+    chamfer : float
+        w ≥ 0, chamfer width at the hole's mouth (Eq. 2.1).
+    """
+
+    hole_radius: float = 0.0127
+    peg_radius: float = 0.012685
+    chamfer: float = 0.001
+
+    def __post_init__(self):
+        for name in ("hole_radius", "peg_radius", "chamfer"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0 or (v == 0 and name != "chamfer"):
+                raise ValueError(f"PegHole.{name} must be a finite positive length in metres, got {v!r}")
+        if not self.peg_radius < self.hole_radius:
+            raise ValueError(f"PegHole.peg_radius ({self.peg_radius}) must be smaller than hole_radius "
+                             f"({self.hole_radius}): the peg must fit the hole")
+
+    @property
+    def clearance(self) -> float:
+        """Radial clearance R − r in metres."""
+        return self.hole_radius - self.peg_radius
+
+    @property
+    def alpha_min(self) -> float:
+        """acos(r/R) in rad (Eq. 2.3), computed as 2·asin(√((R − r)/2R)) to keep precision at µm clearances."""
+        return 2.0 * np.arcsin(np.sqrt(self.clearance / (2.0 * self.hole_radius)))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Input checks
+
+
+def _finite(name: str, x) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {x!r}")
+    return a
+
+
+def _check_mu(mu) -> np.ndarray:
+    m = _finite("mu", mu)
+    if np.any(m < 0) or np.any(m >= 1):
+        raise ValueError(f"mu must lie in [0, 1) (the model divides by 1 − μ²), got {mu!r}")
+    return m
+
+
+def _check_method(method: str) -> None:
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+
+
+def _check_three_point_alpha(alpha, g: PegHole) -> np.ndarray:
+    a = _finite("alpha", alpha)
+    if np.any(a <= g.alpha_min) or np.any(a >= np.pi / 2):
+        raise ValueError(f"alpha must lie in (acos(r/R), π/2) = ({g.alpha_min:.6g}, {np.pi / 2:.6g}) rad for "
+                         f"three-point contact (Eq. 2.3), got {alpha!r}")
+    return a
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Geometry and statics
+
+
+def _geometry(a: np.ndarray, g: PegHole):
+    """(s, c, R − r·c, G) with G = r·cos²α − 2R·cosα + r, in forms that keep precision when R − r ≪ R."""
+    R, r = g.hole_radius, g.peg_radius
+    s, c = np.sin(a), np.cos(a)
+    one_minus_c = 2.0 * np.sin(a / 2) ** 2
+    R_minus_rc = g.clearance + r * one_minus_c
+    G = r * one_minus_c ** 2 - 2.0 * g.clearance * c
+    return s, c, R_minus_rc, G
+
+
+def three_point_geometry(alpha, g: PegHole):
+    """h(α) and β(α) of the three-point contact, Eqs. (2.23)–(2.24).
+
+    Parameters
+    ----------
+    alpha : array_like, shape (...)
+        Tilt in rad, in (acos(r/R), π/2).
+    g : PegHole
+
+    Returns
+    -------
+    h : ndarray, shape (...)
+        Height of P_c above the end face along z^P, m: 2(R − r cosα)/sinα (Eq. 2.23).
+    beta : ndarray, shape (...)
+        Angle between O_P→P_e1 and y^P, rad: asin((r cos²α − 2R cosα + r)/(r sin²α)) (Eq. 2.24); −π/2 at
+        α = acos(r/R) (the two end-face contacts merge: two-point contact), → π/2 as α → π/2.
+    """
+    a = _check_three_point_alpha(alpha, g)
+    s, _, R_minus_rc, G = _geometry(a, g)
+    return 2.0 * R_minus_rc / s, np.arcsin(np.clip(G / (g.peg_radius * s * s), -1.0, 1.0))
+
+
+def three_point_wrench(alpha, g: PegHole, mu, F_c, F_e):
+    """Resultant wrench of the three contact forces on the peg at O_P in P, Eqs. (2.6)–(2.8).
+
+    Parameters
+    ----------
+    alpha : array_like, shape (...)
+        Tilt in rad, in (acos(r/R), π/2).
+    g : PegHole
+    mu : array_like, shape (...)
+        Coulomb friction coefficient in [0, 1).
+    F_c, F_e : array_like, shape (...)
+        Normal force at the side contact P_c (along +x^P) and at *each* end-face contact P_e1, P_e2 (along +z^P), N ≥ 0.
+
+    Returns
+    -------
+    F_x, F_z, M_y : ndarray, shape (...)
+        N, N, N·m: F_x = F_c + 2μF_e, F_z = μF_c + 2F_e, M_y = F_c·h + μF_c·r + 2F_e·r·sinβ.
+    """
+    a = _check_three_point_alpha(alpha, g)
+    m = _check_mu(mu)
+    Fc, Fe = _finite("F_c", F_c), _finite("F_e", F_e)
+    if np.any(Fc < 0) or np.any(Fe < 0):
+        raise ValueError(f"F_c and F_e are normal-force magnitudes and must be ≥ 0, got F_c={F_c!r}, F_e={F_e!r}")
+    s, _, R_minus_rc, G = _geometry(a, g)
+    h = 2.0 * R_minus_rc / s
+    r_sin_beta = G / (s * s)
+    out = (Fc + 2 * m * Fe, m * Fc + 2 * Fe, Fc * h + m * Fc * g.peg_radius + 2 * Fe * r_sin_beta)
+    return tuple(np.array(v) for v in np.broadcast_arrays(*out))
+
+
+def contact_forces(F_x, F_z, mu):
+    """Normal forces from the measured resultant, Eqs. (2.9)–(2.10).
+
+    Returns
+    -------
+    F_c, F_e : ndarray, shape (...)
+        (F_x − μF_z)/(1 − μ²) and (F_z − μF_x)/(2(1 − μ²)) in N.  Negative values mean the forces are not those of
+        a three-point contact with fully mobilised friction.
+    """
+    Fx, Fz, m = _finite("F_x", F_x), _finite("F_z", F_z), _check_mu(mu)
+    d = 1.0 - m * m
+    return (Fx - m * Fz) / d, (Fz - m * Fx) / (2.0 * d)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Tilt estimation
+
+
+def _moment_residual(a, g, mu, A, B, My):
+    """(1 − μ²)·(M_y,model(α) − M_y) with A = F_z − μF_x, B = F_x − μF_z: Eq. (2.11), strictly increasing in α on
+    (acos(r/R), π/2) when A, B ≥ 0 (dh/dα = 2(r − R cosα)/sin²α and d(r sinβ)/dα = 2(R + R cos²α − 2r cosα)/sin³α
+    are both positive there)."""
+    s, _, R_minus_rc, G = _geometry(a, g)
+    return B * (2.0 * R_minus_rc / s + mu * g.peg_radius) + A * G / (s * s) - (1.0 - mu * mu) * My
+
+
+def _exact_root(A, B, My, g, mu, clip: bool):
+    """Vectorised bisection for the root of Eq. (2.28) on (acos(r/R), π/2).
+
+    Returns (alpha, bracketed).  Where the residual does not change sign over the interval, alpha is the nearer end
+    if ``clip`` (a continuous extension, used by the friction fit) and NaN otherwise.
+    """
+    lo = np.full(np.broadcast(A, B, My, mu).shape, g.alpha_min)
+    hi = np.full_like(lo, np.pi / 2)
+    f_lo = _moment_residual(lo, g, mu, A, B, My)
+    f_hi = _moment_residual(hi, g, mu, A, B, My)
+    bracketed = (f_lo <= 0) & (f_hi >= 0)
+    for _ in range(_BISECTION_STEPS):
+        mid = 0.5 * (lo + hi)
+        up = _moment_residual(mid, g, mu, A, B, My) > 0
+        hi = np.where(up, mid, hi)
+        lo = np.where(up, lo, mid)
+    alpha = 0.5 * (lo + hi)
+    if clip:
+        alpha = np.where(bracketed, alpha, np.where(f_lo > 0, g.alpha_min, np.pi / 2))
+    else:
+        alpha = np.where(bracketed, alpha, np.nan)
+    return alpha, bracketed
+
+
+def _closed_form(Fx, Fz, My, g, mu):
+    """Eq. (2.29) literally; NaN where F_z − μF_x = 0 or the discriminant is negative."""
+    r = g.peg_radius
+    A, B = Fz - mu * Fx, Fx - mu * Fz
+    C = (r * Fz - My) * mu ** 2 - r * Fx * mu + My
+    disc = r ** 2 * B ** 2 + r * A * C
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha = 2.0 * np.arctan(-B / A + np.sqrt(disc) / (r * A))
+    return np.where((A != 0) & (disc >= 0), alpha, np.nan)
+
+
+def estimate_tilt_flagged(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", rel_tol: float = 1e-9):
+    """Tilt from the measured wrench, with a validity mask instead of exceptions (for arrays and running systems).
+
+    Parameters
+    ----------
+    F_x, F_z, M_y : array_like, shape (...)
+        Resultant on the peg at O_P in P (N, N, N·m); non-finite entries are reported invalid.
+    g : PegHole
+    mu : array_like, shape (...)
+        Friction coefficient in [0, 1) (validated: a bad μ is a programming error and raises).
+    method : {"exact", "closed_form"}
+        ``"exact"``: the unique root of Eq. (2.28) on (acos(r/R), π/2), no R ≈ r approximation.
+        ``"closed_form"``: Eq. (2.29) as printed (R ≈ r).
+    rel_tol : float
+        F_z − μF_x and F_x − μF_z must exceed ``rel_tol·(|F_x| + |F_z|)`` (both normal forces positive).
+
+    Returns
+    -------
+    alpha : ndarray, shape (...)
+        Estimated tilt in rad; NaN where the method yields no number (no root of (2.28) in the three-point range,
+        negative discriminant or F_z = μF_x in (2.29), non-finite input).  The closed form may return a number
+        outside (acos(r/R), π/2): it is kept (so its error can be plotted) but flagged invalid.
+    valid : ndarray of bool, shape (...)
+        True where the wrench is that of a three-point contact for this model: finite input, F_c > 0, F_e > 0 and
+        alpha in (acos(r/R), π/2).
+    """
+    _check_method(method)
+    m = _check_mu(mu)
+    Fx, Fz, My = (np.asarray(v, dtype=float) for v in (F_x, F_z, M_y))
+    Fx, Fz, My, m = np.broadcast_arrays(Fx, Fz, My, m)
+    finite = np.isfinite(Fx) & np.isfinite(Fz) & np.isfinite(My)
+    Fx, Fz, My = (np.where(finite, v, 0.0) for v in (Fx, Fz, My))
+    A, B = Fz - m * Fx, Fx - m * Fz
+    tol = rel_tol * (np.abs(Fx) + np.abs(Fz))
+    forces_ok = finite & (A > tol) & (B > tol)
+    if method == "exact":
+        alpha, _ = _exact_root(A, B, My, g, m, clip=False)
+    else:
+        alpha = _closed_form(Fx, Fz, My, g, m)
+    alpha = np.where(finite, alpha, np.nan)
+    with np.errstate(invalid="ignore"):
+        valid = forces_ok & (alpha > g.alpha_min) & (alpha < np.pi / 2)
+    return alpha, valid
+
+
+def estimate_tilt(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact"):
+    """Tilt α̂ of the peg against the hole from the measured wrench, Eq. (2.28) or (2.29).
+
+    Parameters and methods as :func:`estimate_tilt_flagged`.
+
+    Returns
+    -------
+    alpha : ndarray, shape (...)
+        Tilt in rad.
+
+    Raises
+    ------
+    ValueError
+        If an input is not finite, or any entry is not a three-point contact for the model (F_z − μF_x or
+        F_x − μF_z not positive, no root in (acos(r/R), π/2), negative discriminant of (2.29)); the message counts
+        the entries and names the first.
+    """
+    for name, v in (("F_x", F_x), ("F_z", F_z), ("M_y", M_y)):
+        _finite(name, v)
+    alpha, valid = estimate_tilt_flagged(F_x, F_z, M_y, g, mu, method)
+    if not np.all(valid):
+        bad = np.argwhere(~np.atleast_1d(valid))
+        Fx, Fz, My, m = (np.atleast_1d(np.broadcast_arrays(F_x, F_z, M_y, np.asarray(mu, float))[i])
+                         for i in range(4))
+        i = tuple(bad[0])
+        raise ValueError(
+            f"{len(bad)} wrench(es) are not a three-point contact for the {method!r} model (Eq. 2.28/2.29), e.g. "
+            f"F_x={Fx[i]:.6g} N, F_z={Fz[i]:.6g} N, M_y={My[i]:.6g} N·m, mu={m[i]:.6g} "
+            f"(F_z − μF_x = {Fz[i] - m[i] * Fx[i]:.3g}, estimate {np.atleast_1d(alpha)[i]!r} rad)")
+    return alpha
+
+
+def hole_offset_in_peg(alpha, g: PegHole) -> np.ndarray:
+    """Position d_P of the hole centre O_H in the peg frame P, Eqs. (2.30)–(2.32).
+
+    Parameters
+    ----------
+    alpha : array_like, shape (...)
+        Tilt in rad, in (acos(r/R), π/2).
+    g : PegHole
+
+    Returns
+    -------
+    d_P : ndarray, shape (..., 3)
+        [R cosα − r, 0, (R cos²α − 2r cosα + R)/sinα] in m.
+    """
+    a = _check_three_point_alpha(alpha, g)
+    R, r = g.hole_radius, g.peg_radius
+    one_minus_c = 2.0 * np.sin(a / 2) ** 2
+    c = np.cos(a)
+    x = g.clearance - R * one_minus_c
+    z = (R * one_minus_c ** 2 + 2.0 * c * g.clearance) / np.sin(a)
+    return np.stack([x, np.zeros_like(x), z], axis=-1)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Friction regression
+
+
+def fit_friction(wrenches, alphas, g: PegHole, mu0: float = 0.4, method: str = "exact") -> float:
+    """Friction coefficient μ* = argmin_μ Σ (α_i − α̂_i(μ))², Eq. (2.34), by a bounded local search from ``mu0``.
+
+    Parameters
+    ----------
+    wrenches : array_like, shape (n, 3)
+        Measured [F_x, F_z, M_y] per calibration pose (N, N, N·m), in P.
+    alphas : array_like, shape (n,)
+        True tilts in rad.
+    g : PegHole
+    mu0 : float
+        Start of the search (the nominal μ).  Friction is searched in [0, μ_max), μ_max = min(1, min F_z/F_x,
+        min F_x/F_z) — beyond it the model has F_e or F_c < 0 — and a ``mu0`` above is moved just inside: with the
+        dissertation's 30 N / 10 N press and μ0 = 0.4 the search starts at 0.333.
+    method : {"exact", "closed_form"}
+        Estimator inside the loss.  For the exact root, wrenches whose root leaves the three-point range are
+        scored at the nearer end of the range (a continuous loss); for (2.29), a missing value scores π.
+
+    Returns
+    -------
+    mu : float
+    """
+    from scipy.optimize import least_squares
+
+    _check_method(method)
+    W = _finite("wrenches", wrenches)
+    a = _finite("alphas", alphas)
+    if W.ndim != 2 or W.shape[1] != 3 or W.shape[0] == 0:
+        raise ValueError(f"wrenches must have shape (n, 3) with n ≥ 1, got {W.shape}")
+    if a.shape != (W.shape[0],):
+        raise ValueError(f"alphas must have shape ({W.shape[0]},) to match wrenches, got {a.shape}")
+    if not (np.isfinite(mu0) and 0 <= mu0 < 1):
+        raise ValueError(f"mu0 must lie in [0, 1), got {mu0!r}")
+    Fx, Fz, My = W.T
+    if np.any(Fx <= 0) or np.any(Fz <= 0):
+        raise ValueError("wrenches must have F_x > 0 and F_z > 0 (the peg pressed along −x^P and −z^P); "
+                         f"got F_x={Fx}, F_z={Fz}")
+    mu_max = min(1.0, float(np.min(Fz / Fx)), float(np.min(Fx / Fz)))
+    upper = mu_max * (1.0 - 1e-6)
+
+    def residual(x):
+        m = x[0]
+        if method == "exact":
+            est, _ = _exact_root(Fz - m * Fx, Fx - m * Fz, My, g, m, clip=True)
+        else:
+            est = np.nan_to_num(_closed_form(Fx, Fz, My, g, m), nan=np.pi + a)
+        return est - a
+
+    x0 = min(mu0, 0.999 * upper)
+    sol = least_squares(residual, [x0], bounds=([0.0], [upper]), xtol=1e-12, ftol=1e-14, gtol=1e-14)
+    return float(sol.x[0])
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Contact conditions and error bounds (Sec. 2.2)
+
+
+def chamfer_capture(L_PH, alpha, g: PegHole):
+    """True where the peg lands on the chamfer, not the surrounding face: L_PH < R − r cosα + w, Eq. (2.1).
+
+    ``L_PH`` (m) is the lateral distance from O_P to O_H along the hole's radius; ``alpha`` the tilt in rad.
+    """
+    L, a = _finite("L_PH", L_PH), _finite("alpha", alpha)
+    return L < g.hole_radius - g.peg_radius * np.cos(a) + g.chamfer
+
+
+def three_point_possible(alpha, g: PegHole):
+    """True where the tilt admits three-point contact: α > acos(r/R), Eq. (2.3) (equivalently 2r/cosα > 2R, 2.2)."""
+    return np.abs(_finite("alpha", alpha)) > g.alpha_min
+
+
+def position_error_bound(alpha, g: PegHole):
+    """R − r cosα + w (m), the bound of Eq. (2.4) on |L̂_PH − L_PH| (≈ w)."""
+    return g.hole_radius - g.peg_radius * np.cos(_finite("alpha", alpha)) + g.chamfer
+
+
+def tilt_error_bound(g: PegHole) -> float:
+    """acos(r/R) (rad), the bound of Eq. (2.5) on |α̂ − α| (2.785° for Table 2.1)."""
+    return g.alpha_min
+
+
+def errors_within_bounds(L_hat, L_PH, alpha_hat, alpha, g: PegHole):
+    """True where both estimation errors satisfy Eqs. (2.4) and (2.5), so that compensation leaves three-point contact."""
+    L_hat, L, ah, a = (_finite(n, v) for n, v in
+                       (("L_hat", L_hat), ("L_PH", L_PH), ("alpha_hat", alpha_hat), ("alpha", alpha)))
+    return (np.abs(L_hat - L) < position_error_bound(a, g)) & (np.abs(ah - a) < tilt_error_bound(g))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# 3-D wrench ↔ the planar model (azimuth)
+
+
+def planar_wrench_from_tcp(wrench_tcp, min_lateral_force: float = 1e-6):
+    """The planar (F_x, F_z, M_y) of the model from a 3-D TCP wrench, for a hole tilted in any direction.
+
+    The TCP frame T (``models/testbed.py``) has its origin at O_P and z_T out of the peg, z_T = −z^P.  The hole is
+    symmetric about x^P–z^P and the side contact pushes the peg along +x^P (F_x = F_c + 2μF_e > 0), so x^P is the
+    direction of the lateral force: x^P = [cosψ, sinψ, 0]_T, y^P = z^P × x^P = [sinψ, −cosψ, 0]_T, z^P = [0, 0, −1]_T.
+
+    Parameters
+    ----------
+    wrench_tcp : array_like, shape (..., 6)
+        Wrench on the peg by the environment about the TCP, expressed in T, in Drake SpatialForce order
+        [τx, τy, τz, fx, fy, fz] (N·m, N).
+    min_lateral_force : float
+        Below this lateral force (N) the azimuth is undefined and the entry is invalid.
+
+    Returns
+    -------
+    F_x, F_z, M_y : ndarray, shape (...)
+        The model's inputs, in P.
+    psi : ndarray, shape (...)
+        Azimuth ψ = atan2(fy, fx) of x^P in T, rad.
+    off_plane : ndarray, shape (..., 3)
+        [F_y, M_x, M_z] in P, zero for the symmetric three-point contact (a consistency check).
+    valid : ndarray of bool, shape (...)
+        Finite wrench with lateral force ≥ ``min_lateral_force``.
+    """
+    w = np.asarray(wrench_tcp, dtype=float)
+    if w.shape[-1:] != (6,):
+        raise ValueError(f"wrench_tcp must have shape (..., 6) [τx τy τz fx fy fz], got {w.shape}")
+    tau, f = w[..., :3], w[..., 3:]
+    psi = np.arctan2(f[..., 1], f[..., 0])
+    cp, sp = np.cos(psi), np.sin(psi)
+    Fx = cp * f[..., 0] + sp * f[..., 1]
+    Fy = sp * f[..., 0] - cp * f[..., 1]
+    Fz = -f[..., 2]
+    Mx = cp * tau[..., 0] + sp * tau[..., 1]
+    My = sp * tau[..., 0] - cp * tau[..., 1]
+    Mz = -tau[..., 2]
+    valid = np.all(np.isfinite(w), axis=-1) & (np.hypot(f[..., 0], f[..., 1]) >= min_lateral_force)
+    return Fx, Fz, My, psi, np.stack([Fy, Mx, Mz], axis=-1), valid
+
+
+def _R_TP(psi):
+    """(..., 3, 3) rotation of P in T for azimuth ψ: columns x^P, y^P, z^P in T."""
+    cp, sp = np.cos(psi), np.sin(psi)
+    zero, one = np.zeros_like(cp), np.ones_like(cp)
+    return np.stack([np.stack([cp, sp, zero], -1), np.stack([sp, -cp, zero], -1),
+                     np.stack([zero, zero, -one], -1)], axis=-1)
+
+
+def hole_pose_in_tcp(alpha, psi, g: PegHole):
+    """Pose of the hole frame H in the TCP frame T from the tilt and azimuth: maps d_P back to 3-D.
+
+    Parameters
+    ----------
+    alpha : array_like, shape (...)
+        Tilt in rad, in (acos(r/R), π/2).
+    psi : array_like, shape (...)
+        Azimuth of x^P in T (from :func:`planar_wrench_from_tcp`).
+    g : PegHole
+
+    Returns
+    -------
+    R_TH : ndarray, shape (..., 3, 3)
+        Orientation of H in T: R_TP · R_PH with R_PH = R_y(α) (the transpose of Eq. 2.13's rotation); its third
+        column is the hole axis z^H in T (pointing out of the hole, so ≈ −z_T).
+    p_TH : ndarray, shape (..., 3)
+        O_H in T, m: R_TP · d_P with d_P of Eqs. (2.30)–(2.32).
+    """
+    a, p = np.broadcast_arrays(_check_three_point_alpha(alpha, g), _finite("psi", psi))
+    R_TP = _R_TP(p)
+    s, c = np.sin(a), np.cos(a)
+    zero, one = np.zeros_like(s), np.ones_like(s)
+    R_PH = np.stack([np.stack([c, zero, -s], -1), np.stack([zero, one, zero], -1),
+                     np.stack([s, zero, c], -1)], axis=-1)
+    return R_TP @ R_PH, np.einsum("...ij,...j->...i", R_TP, hole_offset_in_peg(a, g))
+
+
+def misalignment_from_tcp_wrench(wrench_tcp, g: PegHole, mu, method: str = "exact",
+                                 min_lateral_force: float = 1e-6):
+    """Tilt, azimuth and hole position in the TCP frame from a 3-D TCP wrench (flag variant, never raises on data).
+
+    :func:`planar_wrench_from_tcp`, then :func:`estimate_tilt_flagged`, then :func:`hole_pose_in_tcp`.
+
+    Parameters
+    ----------
+    wrench_tcp : array_like, shape (..., 6)
+        [τx τy τz fx fy fz] on the peg by the environment, about O_P, in T (z_T out of the peg).
+    g, mu, method
+        As :func:`estimate_tilt_flagged`.
+    min_lateral_force : float
+        As :func:`planar_wrench_from_tcp`.
+
+    Returns
+    -------
+    alpha : ndarray, shape (...)
+        Tilt in rad (NaN where no estimate).
+    psi : ndarray, shape (...)
+        Azimuth of x^P in T, rad.
+    p_TH : ndarray, shape (..., 3)
+        Hole centre O_H in T, m (NaN where invalid).
+    valid : ndarray of bool, shape (...)
+    """
+    Fx, Fz, My, psi, _, ok = planar_wrench_from_tcp(wrench_tcp, min_lateral_force)
+    alpha, valid = estimate_tilt_flagged(Fx, Fz, My, g, mu, method)
+    valid = valid & ok
+    safe = np.where(valid, alpha, 0.5 * (g.alpha_min + np.pi / 2))
+    _, p_TH = hole_pose_in_tcp(safe, psi, g)
+    return np.where(valid, alpha, np.nan), psi, np.where(valid[..., None], p_TH, np.nan), valid
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The closed form's error (a figure the dissertation does not have)
+
+
+def closed_form_error(alpha, g: PegHole, mu, F_x: float = 30.0, F_z: float = 10.0):
+    """Error of the exact root and of Eq. (2.29) on noiseless wrenches of :func:`three_point_wrench`.
+
+    The wrench at each α has the given press F_x, F_z (the dissertation's 30 N and 10 N); F_c, F_e follow from
+    (2.9)–(2.10) and M_y from (2.8).
+
+    Returns
+    -------
+    err_exact, err_closed : ndarray, shape (...)
+        α̂ − α in rad; NaN where the method yields no value.
+    """
+    Fc, Fe = contact_forces(F_x, F_z, mu)
+    if np.any(Fc <= 0) or np.any(Fe <= 0):
+        raise ValueError(f"F_x={F_x}, F_z={F_z} with mu={mu} give F_c={Fc}, F_e={Fe}: not a three-point contact "
+                         "(need F_z − μF_x > 0 and F_x − μF_z > 0)")
+    a = _check_three_point_alpha(alpha, g)
+    Fx, Fz, My = three_point_wrench(a, g, mu, Fc, Fe)
+    ex, _ = estimate_tilt_flagged(Fx, Fz, My, g, mu, "exact")
+    cf, _ = estimate_tilt_flagged(Fx, Fz, My, g, mu, "closed_form")
+    return ex - a, cf - a
+
+
+def plot_closed_form_error(g: PegHole, mu, F_x: float = 30.0, F_z: float = 10.0, alpha_max_deg: float = 40.0,
+                           n: int = 400):
+    """Figure of α̂ − α over α for Eq. (2.29) and the exact root, one curve per μ; returns the matplotlib Figure.
+
+    ``mu`` is a float or a sequence of them.  Save the figure with ``scenarios._common.save_figure(fig, ctx, name)``.
+    The tilt axis starts 0.05° above acos(r/R).
+    """
+    import matplotlib.pyplot as plt
+
+    alpha = np.linspace(g.alpha_min + np.radians(0.05), np.radians(alpha_max_deg), n)
+    deg = np.degrees
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    worst_exact = np.zeros_like(alpha)
+    for m in np.atleast_1d(np.asarray(mu, dtype=float)):
+        err_exact, err_closed = closed_form_error(alpha, g, m, F_x, F_z)
+        worst_exact = np.fmax(worst_exact, np.abs(err_exact))
+        ax.plot(deg(alpha), deg(err_closed), label=f"closed form (2.29), μ = {m:g}")
+    ax.plot(deg(alpha), deg(worst_exact), "k--", label="exact root of (2.28), max |error| over μ")
+    band = deg(tilt_error_bound(g))
+    ax.axhspan(-band, band, color="0.92", zorder=0, label=f"±acos(r/R) = ±{band:.3f}°")
+    ax.axvline(deg(g.alpha_min), color="0.5", lw=0.8)
+    ax.set_xlabel("true tilt α (deg)")
+    ax.set_ylabel("α̂ − α (deg)")
+    ax.set_title(f"R − r = {1e6 * g.clearance:.1f} µm, F_x = {F_x:g} N, F_z = {F_z:g} N (noiseless)")
+    ax.legend(fontsize=8)
+    ax.grid(True, alpha=0.3)
+    return fig

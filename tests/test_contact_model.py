@@ -1,0 +1,291 @@
+"""Tests of the three-point contact model (Ch. 2) and its LeafSystem, each against a second computation."""
+import math
+
+import numpy as np
+import pytest
+
+from leafsystems.contact_model import (
+    PegHole, chamfer_capture, closed_form_error, contact_forces, errors_within_bounds, estimate_tilt,
+    estimate_tilt_flagged, fit_friction, hole_offset_in_peg, hole_pose_in_tcp, misalignment_from_tcp_wrench,
+    planar_wrench_from_tcp, plot_closed_form_error, position_error_bound, three_point_geometry, three_point_possible,
+    three_point_wrench, tilt_error_bound,
+)
+
+G = PegHole(hole_radius=0.0127, peg_radius=0.012685, chamfer=0.001)
+CALIBRATION_TILTS = np.radians([10.36, 15.75, 20.38, 26.47])  # Sec. 2.4
+
+
+def _random_contacts(rng, n, mu_max=0.6):
+    alpha = rng.uniform(G.alpha_min + np.radians(0.5), np.radians(40.0), n)
+    mu = rng.uniform(0.0, mu_max, n)
+    return alpha, mu, rng.uniform(1.0, 60.0, n), rng.uniform(0.5, 20.0, n)
+
+
+def _R_HP(a):
+    """Eq. (2.13)'s rotation: peg coordinates to hole coordinates."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0, -s], [0, 1, 0], [s, 0, c]])
+
+
+def test_geometry_puts_the_three_contacts_on_the_rim_and_matches_2_25_to_2_32():
+    rng = np.random.default_rng(0)
+    R, r = G.hole_radius, G.peg_radius
+    for a in rng.uniform(G.alpha_min + 1e-3, np.radians(60), 50):
+        h, beta = three_point_geometry(a, G)
+        d_P = hole_offset_in_peg(a, G)
+        R_HP = _R_HP(a)
+        p_HP = -R_HP @ d_P  # O_P in H from O_H in P
+        # (2.25)-(2.27), transcribed from the text
+        np.testing.assert_allclose(p_HP, [R - r * math.cos(a), 0, (r * math.cos(a) ** 2 - 2 * R * math.cos(a) + r)
+                                          / math.sin(a)], atol=1e-12)
+        for p_P in ([-r, 0, h], [-r * math.sin(beta), -r * math.cos(beta), 0], [-r * math.sin(beta),
+                                                                                r * math.cos(beta), 0]):
+            p_H = R_HP @ np.array(p_P) + p_HP  # (2.20)-(2.22)
+            assert abs(p_H[2]) < 1e-12 and abs(np.hypot(p_H[0], p_H[1]) - R) < 1e-12
+        # the side contact is at -x^H, the end-face contacts are symmetric about x^H-z^H
+        np.testing.assert_allclose(R_HP @ np.array([-r, 0, h]) + p_HP, [-R, 0, 0], atol=1e-12)
+        # the peg's lowest end-face point is inside the bore, below the rim
+        low = R_HP @ np.array([-r, 0, 0]) + p_HP
+        assert low[2] < 0 and abs(low[0]) < R
+
+
+def test_wrench_equals_the_sum_of_the_contact_forces_and_moments():
+    rng = np.random.default_rng(1)
+    alpha, mu, F_c, F_e = _random_contacts(rng, 40)
+    Fx, Fz, My = three_point_wrench(alpha, G, mu, F_c, F_e)
+    h, beta = three_point_geometry(alpha, G)
+    r = G.peg_radius
+    for i in range(alpha.size):
+        points = [np.array([-r, 0, h[i]]), np.array([-r * np.sin(beta[i]), -r * np.cos(beta[i]), 0]),
+                  np.array([-r * np.sin(beta[i]), r * np.cos(beta[i]), 0])]
+        forces = [F_c[i] * np.array([1, 0, mu[i]])] + [F_e[i] * np.array([mu[i], 0, 1])] * 2  # Fig. 2.3
+        f = sum(forces)
+        m = sum(np.cross(p, q) for p, q in zip(points, forces))
+        np.testing.assert_allclose([f[0], f[2], m[1]], [Fx[i], Fz[i], My[i]], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose([f[1], m[0], m[2]], 0, atol=1e-12)
+    np.testing.assert_allclose(contact_forces(Fx, Fz, mu), (F_c, F_e), rtol=1e-10)
+
+
+def test_exact_inverts_the_forward_model_to_1e_6_rad():
+    rng = np.random.default_rng(2)
+    alpha, mu, F_c, F_e = _random_contacts(rng, 5000)
+    Fx, Fz, My = three_point_wrench(alpha, G, mu, F_c, F_e)
+    est = estimate_tilt(Fx, Fz, My, G, mu, method="exact")
+    assert np.max(np.abs(est - alpha)) < 1e-6
+    # the dissertation's testbed press, 30 N / 10 N
+    Fc, Fe = contact_forces(30.0, 10.0, 0.289)
+    a = np.linspace(G.alpha_min + np.radians(0.5), np.radians(40), 200)
+    assert np.max(np.abs(estimate_tilt(*three_point_wrench(a, G, 0.289, Fc, Fe), G, 0.289) - a)) < 1e-6
+
+
+def test_exact_is_a_root_of_the_quartic_in_tan_half_alpha():
+    """Second computation: (2.28) times (1 + t²)² / 2 in t = tan(α/2), solved by numpy's companion matrix."""
+    rng = np.random.default_rng(3)
+    R, r = G.hole_radius, G.peg_radius
+    alpha, mu, F_c, F_e = _random_contacts(rng, 30)
+    Fx, Fz, My = three_point_wrench(alpha, G, mu, F_c, F_e)
+    # measured-looking perturbation: the root moves but stays in range
+    My = My * (1 + rng.uniform(-0.02, 0.02, My.shape))
+    est, valid = estimate_tilt_flagged(Fx, Fz, My, G, mu)
+    for i in np.flatnonzero(valid):
+        A, B = Fz[i] - mu[i] * Fx[i], Fx[i] - mu[i] * Fz[i]
+        C = (r * Fz[i] - My[i]) * mu[i] ** 2 - r * Fx[i] * mu[i] + My[i]
+        roots = np.roots([A * (R + r), 2 * B * (R + r), -2 * C, 2 * B * (R - r), -A * (R - r)])
+        t = roots[np.abs(roots.imag) < 1e-9].real
+        t = t[(t > math.tan(G.alpha_min / 2)) & (t < 1)]
+        assert t.size == 1
+        assert abs(2 * math.atan(t[0]) - est[i]) < 1e-8
+    assert valid.sum() >= 25
+
+
+def _eq_2_29(Fx, Fz, My, mu, r):
+    """Eq. (2.29) transcribed from the dissertation, scalar by scalar (NaN for a negative square root)."""
+    disc = r ** 2 * (Fx - mu * Fz) ** 2 + r * (Fz - mu * Fx) * ((r * Fz - My) * mu ** 2 - r * Fx * mu + My)
+    if disc < 0:
+        return math.nan
+    num = math.sqrt(disc)
+    return 2 * math.atan(-(Fx - mu * Fz) / (Fz - mu * Fx) + num / (r * (Fz - mu * Fx)))
+
+
+def test_closed_form_is_eq_2_29_literally():
+    rng = np.random.default_rng(4)
+    alpha, mu, F_c, F_e = _random_contacts(rng, 300)
+    Fx, Fz, My = three_point_wrench(alpha, G, mu, F_c, F_e)
+    est, _ = estimate_tilt_flagged(Fx, Fz, My, G, mu, method="closed_form")
+    ref = np.array([_eq_2_29(*v, G.peg_radius) for v in zip(Fx, Fz, My, mu)])
+    np.testing.assert_allclose(est, ref, rtol=1e-13, atol=1e-15)  # NaN where both have no value
+    assert np.isfinite(ref).mean() > 0.5
+    # with R = r the approximation is exact: it inverts the forward model of a zero-clearance geometry
+    g0 = PegHole(0.0127, 0.0127 * (1 - 1e-12), 0.001)
+    a = rng.uniform(np.radians(2), np.radians(40), 100)
+    w = three_point_wrench(a, g0, mu[:100], F_c[:100], F_e[:100])
+    np.testing.assert_allclose(estimate_tilt(*w, g0, mu[:100], method="closed_form"), a, atol=1e-6)
+
+
+def test_closed_form_error_grows_near_the_three_point_threshold():
+    a = np.radians([5.0, 10.0, 20.0])
+    err_exact, err_closed = closed_form_error(a, G, 0.0)
+    assert np.max(np.abs(err_exact)) < 1e-9
+    # measured: -4.33 deg at 5 deg, -0.67 deg at 10 deg (mu = 0, 30 N / 10 N)
+    assert abs(np.degrees(err_closed[0])) > 4.0 and abs(np.degrees(err_closed[2])) < 0.2
+
+
+def test_plot_closed_form_error(tmp_path):
+    fig = plot_closed_form_error(G, [0.0, 0.289])
+    fig.savefig(tmp_path / "e.png")
+    assert (tmp_path / "e.png").stat().st_size > 1000
+
+
+def _calibration_wrenches(mu):
+    Fc, Fe = contact_forces(30.0, 10.0, mu)
+    return np.stack(three_point_wrench(CALIBRATION_TILTS, G, mu, Fc, Fe), axis=-1)
+
+
+@pytest.mark.parametrize("mu", [0.289, 0.1, 0.32])
+def test_fit_friction_noiseless_four_points(mu):
+    assert abs(fit_friction(_calibration_wrenches(mu), CALIBRATION_TILTS, G, mu0=0.4) - mu) < 0.005
+
+
+def test_fit_friction_with_1N_force_noise():
+    """σ = 1 N on F_x and F_z of the four calibration wrenches (M_y exact), 40 independent calibration sets.
+
+    Measured over 200 sets: mean |μ̂ − μ| = 0.0097, 95th percentile 0.021, 3 % of sets beyond 0.03.
+    """
+    rng = np.random.default_rng(5)
+    W = _calibration_wrenches(0.289)
+    err = [abs(fit_friction(W + rng.normal(size=W.shape) * [1.0, 1.0, 0.0], CALIBRATION_TILTS, G) - 0.289)
+           for _ in range(40)]
+    assert np.mean(err) < 0.03 and np.percentile(err, 90) < 0.03
+
+
+def test_degenerate_and_bad_inputs_raise():
+    mu = 0.3
+    with pytest.raises(ValueError, match="three-point"):
+        estimate_tilt(30.0, mu * 30.0, 0.2, G, mu)  # F_z - mu F_x = 0: no end-face force
+    with pytest.raises(ValueError, match="three-point"):
+        estimate_tilt(30.0, 5.0, 0.2, G, mu)  # F_z - mu F_x < 0
+    Fc, Fe = contact_forces(30.0, 10.0, 0.2)
+    _, _, My_min = three_point_wrench(G.alpha_min + 1e-9, G, 0.2, Fc, Fe)
+    with pytest.raises(ValueError, match="three-point"):
+        estimate_tilt(30.0, 10.0, 0.9 * My_min, G, 0.2)  # below the threshold tilt: no root
+    with pytest.raises(ValueError, match="three-point"):
+        estimate_tilt(30.0, 10.0, -5.0, G, 0.2, method="closed_form")  # negative discriminant
+    for args, name in (((np.nan, 10.0, 0.2), "F_x"), ((30.0, 10.0, np.inf), "M_y")):
+        with pytest.raises(ValueError, match=name):
+            estimate_tilt(*args, G, 0.2)
+    with pytest.raises(ValueError, match="mu"):
+        estimate_tilt(30.0, 10.0, 0.2, G, 1.0)
+    with pytest.raises(ValueError, match="method"):
+        estimate_tilt(30.0, 10.0, 0.2, G, 0.2, method="newton")
+    with pytest.raises(ValueError, match="alpha"):
+        three_point_wrench(G.alpha_min * 0.9, G, 0.2, 10.0, 1.0)
+    with pytest.raises(ValueError, match="F_c"):
+        three_point_wrench(0.2, G, 0.2, -1.0, 1.0)
+    with pytest.raises(ValueError, match="peg_radius"):
+        PegHole(0.0127, 0.0128)
+    with pytest.raises(ValueError, match="wrenches"):
+        fit_friction(np.ones((4, 2)), CALIBRATION_TILTS, G)
+    with pytest.raises(ValueError, match="alphas"):
+        fit_friction(np.ones((4, 3)), CALIBRATION_TILTS[:3], G)
+    # the flag variant reports instead of raising
+    a, ok = estimate_tilt_flagged([30.0, 30.0, np.nan], [10.0, 9.0, 10.0], [0.2, 0.2, 0.2], G, 0.3)
+    assert ok.tolist() == [True, False, False] and np.isnan(a[2])
+
+
+def test_contact_conditions_and_bounds():
+    assert math.isclose(math.degrees(tilt_error_bound(G)), 2.785, abs_tol=5e-4)  # Sec. 2.4
+    assert math.isclose(tilt_error_bound(G), math.acos(G.peg_radius / G.hole_radius), rel_tol=1e-12)
+    assert three_point_possible(np.radians([2.7, 2.9]), G).tolist() == [False, True]
+    a = np.radians(10.0)
+    bound = G.hole_radius - G.peg_radius * math.cos(a) + G.chamfer
+    assert math.isclose(position_error_bound(a, G), bound)
+    assert chamfer_capture([bound - 1e-6, bound + 1e-6], a, G).tolist() == [True, False]
+    assert errors_within_bounds([0.0005, 0.0015], [0.0, 0.0], np.radians([11, 11]), a, G).tolist() == [True, False]
+    assert not errors_within_bounds(0.0, 0.0, a + 1.01 * tilt_error_bound(G), a, G)
+
+
+def _tcp_wrench(Fx, Fz, My, psi, rng):
+    """A 3-D TCP wrench for a hole leaning along azimuth psi (x^P = [cos, sin, 0]_T, z^P = -z_T)."""
+    x = np.array([math.cos(psi), math.sin(psi), 0.0])
+    y = np.array([math.sin(psi), -math.cos(psi), 0.0])
+    z = np.array([0.0, 0.0, -1.0])
+    return np.concatenate([My * y, Fx * x + Fz * z])
+
+
+def test_azimuth_round_trip_and_hole_pose_in_3d():
+    rng = np.random.default_rng(6)
+    R = G.hole_radius
+    for _ in range(30):
+        a, mu = rng.uniform(np.radians(5), np.radians(30)), rng.uniform(0.0, 0.3)
+        psi = rng.uniform(-math.pi, math.pi)
+        Fc, Fe = contact_forces(30.0, 10.0, mu)
+        Fx, Fz, My = three_point_wrench(a, G, mu, Fc, Fe)
+        w = _tcp_wrench(float(Fx), float(Fz), float(My), psi, rng)
+        fx, fz, my, psi_hat, off, ok = planar_wrench_from_tcp(w)
+        assert ok and abs(math.remainder(psi_hat - psi, 2 * math.pi)) < 1e-12
+        np.testing.assert_allclose([fx, fz, my], [Fx, Fz, My], rtol=1e-12)
+        np.testing.assert_allclose(off, 0.0, atol=1e-12)
+        alpha, psi2, p_TH, valid = misalignment_from_tcp_wrench(w, G, mu)
+        assert valid and abs(alpha - a) < 1e-9
+        R_TH, p = hole_pose_in_tcp(a, psi, G)
+        np.testing.assert_allclose(p_TH, p, atol=1e-15)
+        np.testing.assert_allclose(R_TH.T @ R_TH, np.eye(3), atol=1e-12)
+        assert math.isclose(R_TH[2, 2], -math.cos(a), rel_tol=1e-12)  # hole axis out of the hole, against z_T
+        # the three contacts, built in T from the peg geometry, lie on the rim circle of H
+        h, beta = three_point_geometry(a, G)
+        r = G.peg_radius
+        x = np.array([math.cos(psi), math.sin(psi), 0.0])
+        y = np.array([math.sin(psi), -math.cos(psi), 0.0])
+        z = np.array([0.0, 0.0, -1.0])
+        for q in (-r * x + h * z, -r * math.sin(beta) * x - r * math.cos(beta) * y,
+                  -r * math.sin(beta) * x + r * math.cos(beta) * y):
+            q_H = R_TH.T @ (q - p_TH)
+            assert abs(q_H[2]) < 1e-12 and abs(np.hypot(q_H[0], q_H[1]) - R) < 1e-12
+    # no lateral force: no azimuth
+    assert not planar_wrench_from_tcp(np.array([0, 0, 0, 0, 0, -10.0]))[-1]
+
+
+def test_estimator_leafsystem_on_fixed_inputs():
+    from pydrake.systems.analysis import Simulator
+
+    from leafsystems.ft_estimator import ESTIMATE_LAYOUT, FtMisalignmentEstimator
+
+    rng = np.random.default_rng(7)
+    mu, a, psi = 0.25, np.radians(15.0), 0.7
+    Fc, Fe = contact_forces(30.0, 10.0, mu)
+    w = _tcp_wrench(*(float(v) for v in three_point_wrench(a, G, mu, Fc, Fe)), psi, rng)
+    dut = FtMisalignmentEstimator(G, mu, period=1e-3, window=0.02)
+    assert dut.window_samples == 20
+    sim = Simulator(dut)
+    ctx = sim.get_mutable_context()
+    wrench_port, hold_port = dut.GetInputPort("wrench_tcp"), dut.GetInputPort("hold")
+    wrench_port.FixValue(ctx, w)
+    hold_port.FixValue(ctx, [1.0])
+    out = dut.GetOutputPort("estimate")
+    sim.AdvanceTo(0.010)  # window half full: nothing yet
+    assert out.Eval(ctx)[ESTIMATE_LAYOUT["valid"]] == 0 and np.isnan(out.Eval(ctx)[0])
+    sim.AdvanceTo(0.030)
+    e = out.Eval(ctx).copy()
+    assert e[ESTIMATE_LAYOUT["valid"]] == 1 and e[ESTIMATE_LAYOUT["samples"]] == 20
+    assert abs(e[ESTIMATE_LAYOUT["alpha"]] - a) < 1e-9 and abs(e[ESTIMATE_LAYOUT["psi"]] - psi) < 1e-12
+    np.testing.assert_allclose(e[ESTIMATE_LAYOUT["p_TH"]], hole_pose_in_tcp(a, psi, G)[1], atol=1e-12)
+    # a wrench that is not a three-point contact: the estimate is held, valid drops
+    wrench_port.FixValue(ctx, _tcp_wrench(30.0, 2.0, 0.2, psi, rng))
+    sim.AdvanceTo(0.060)  # the window holds only the new wrench since 0.050
+    e = out.Eval(ctx).copy()
+    assert e[ESTIMATE_LAYOUT["valid"]] == 0 and np.all(np.isfinite(e[:4]))
+    sim.AdvanceTo(0.065)
+    np.testing.assert_array_equal(out.Eval(ctx)[:4], e[:4])  # the last valid estimate (of a mixed window) is held
+    # NaN samples are skipped; releasing the hold keeps the estimate; a new hold invalidates it until refilled
+    wrench_port.FixValue(ctx, np.full(6, np.nan))
+    sim.AdvanceTo(0.070)
+    np.testing.assert_array_equal(out.Eval(ctx)[:4], e[:4])
+    wrench_port.FixValue(ctx, w)
+    hold_port.FixValue(ctx, [0.0])
+    sim.AdvanceTo(0.080)
+    np.testing.assert_array_equal(out.Eval(ctx)[:4], e[:4])
+    hold_port.FixValue(ctx, [1.0])
+    sim.AdvanceTo(0.090)
+    assert out.Eval(ctx)[ESTIMATE_LAYOUT["valid"]] == 0
+    sim.AdvanceTo(0.110)
+    assert out.Eval(ctx)[ESTIMATE_LAYOUT["valid"]] == 1 and abs(out.Eval(ctx)[0] - a) < 1e-9
