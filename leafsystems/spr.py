@@ -66,6 +66,7 @@ __all__ = [
     "SprResult",
     "register",
     "similarity",
+    "similarity_from_result",
     "mlle_weights",
     "local_structure_matrix",
     "gaussian_kernel",
@@ -692,19 +693,20 @@ def _log_likelihood_ref(Xw: np.ndarray, Y: np.ndarray, sigma2: float, w: float) 
     return float(np.sum(np.logaddexp(inl, out)))
 
 
+def _median_spacing(A: np.ndarray) -> float:
+    """Median nearest-neighbour distance (the mean if the median is 0, e.g. duplicated points; 1e-3 if all are)."""
+    d = cKDTree(A).query(A, k=2)[0][:, 1]
+    return float(np.median(d)) or float(np.mean(d)) or 1e-3
+
+
 def similarity(X_s: np.ndarray, X_t: np.ndarray, params: SprParams | None = None) -> float:
     """Similarity η of Eq. (6.2): η = Q_t^t / Q_s^t, 1.0 for identical sets, dropping with deformation.
 
-    (6.2) as printed divides the final registration objectives Q; registering X_t to itself drives σ² to zero and
-    its Q to +∞ (the -N_P D/2 log σ² term), so the ratio is ill-posed.  Here both Q are the mixture log-likelihood
-    of the target, scaled so that every term is ≤ 0 (:func:`_log_likelihood_ref`), evaluated in the target's
-    normalised frame at one fixed bandwidth σ_η = 2 × the median nearest-neighbour spacing of X_t:
-    Q_s^t with the centroids T(X_s) of the SPR registration X_s → X_t, Q_t^t with the centroids X_t themselves.
-    η is clipped to [0, 1] (a warped set can explain X_t marginally better than X_t itself).
+    Registers X_s → X_t with ``params`` and evaluates :func:`similarity_from_result`.
 
     Parameters
     ----------
-    X_s : (N, D) source set, X_t : (M, D) target set, params : SprParams for the registration.
+    X_s : (N, D) source set, X_t : (M, D) target set (M ≥ 2), params : SprParams for the registration.
 
     Returns
     -------
@@ -713,15 +715,34 @@ def similarity(X_s: np.ndarray, X_t: np.ndarray, params: SprParams | None = None
     params = SprParams() if params is None else params
     X_s = _as_points(X_s, "X_s")
     X_t = _as_points(X_t, "X_t", dim=X_s.shape[1], min_points=2)
-    res = register(X_s, X_t, params)
-    mean, scale = res.y_mean, res.y_scale
-    Yn = (X_t - mean) / scale
-    Xw = (res.X_warped - mean) / scale
-    d_nn = cKDTree(Yn).query(Yn, k=2)[0][:, 1]
-    sig = 2.0 * float(np.median(d_nn))
-    if not sig > 0:
-        sig = 2.0 * float(np.mean(d_nn)) or 1e-3
-    w = max(float(params.w), 1e-3)
+    return similarity_from_result(register(X_s, X_t, params), X_t)
+
+
+def similarity_from_result(result: SprResult, X_t: np.ndarray) -> float:
+    """η of Eq. (6.2) for a registration ``result`` of some X_s onto ``X_t``.
+
+    (6.2) as printed divides the final registration objectives Q; registering X_t to itself drives σ² to zero and
+    its Q to +∞ (the -N_P D/2 log σ² term), so the ratio is ill-posed.  Here both Q are the mixture log-likelihood
+    of the target, scaled so that every term is ≤ 0 (:func:`_log_likelihood_ref`), evaluated in the target's
+    normalised frame at one fixed bandwidth σ_η with the outlier weight μ of the registration (at least 1e-3):
+    Q_s^t with the centroids T(X_s), Q_t^t with the centroids X_t themselves (the ideal self-registration).
+    σ_η = ½ × the larger of the median nearest-neighbour spacings of X_t and T(X_s): wider bandwidths made every
+    smooth closed contour look alike (η > 0.9 between 2-, 3- and 5-lobed shapes), narrower ones punish sampling
+    noise.  η is clipped to [0, 1] (a warped set can explain X_t marginally better than X_t itself).
+
+    Parameters
+    ----------
+    result : SprResult of a registration onto X_t, X_t : (M, D) target set (M ≥ 2).
+
+    Returns
+    -------
+    float in [0, 1].
+    """
+    X_t = _as_points(X_t, "X_t", dim=result.X_warped.shape[1], min_points=2)
+    Yn = (X_t - result.y_mean) / result.y_scale
+    Xw = (result.X_warped - result.y_mean) / result.y_scale
+    sig = 0.5 * max(_median_spacing(Yn), _median_spacing(Xw))
+    w = max(float(result.w), 1e-3)
     q_tt = _log_likelihood_ref(Yn, Yn, sig**2, w)
     q_st = _log_likelihood_ref(Xw, Yn, sig**2, w)
     if q_st >= 0.0:
