@@ -38,12 +38,13 @@ import numpy as np
 
 __all__ = [
     "PegHole", "three_point_geometry", "three_point_wrench", "contact_forces", "estimate_tilt",
-    "estimate_tilt_flagged", "hole_offset_in_peg", "fit_friction", "chamfer_capture", "three_point_possible",
+    "estimate_tilt_flagged", "rim_contact_normals", "rim3d_moment", "hole_offset_in_peg", "fit_friction", "chamfer_capture", "three_point_possible",
     "position_error_bound", "tilt_error_bound", "errors_within_bounds", "planar_wrench_from_tcp",
     "hole_pose_in_tcp", "misalignment_from_tcp_wrench", "closed_form_error", "plot_closed_form_error",
 ]
 
-METHODS = ("exact", "closed_form")
+METHODS = ("exact", "closed_form", "rim3d")
+_RIM3D_GRID = 257  # tilts scanned for the increasing root of the rim3d moment
 _BISECTION_STEPS = 64  # the interval (α_min, π/2) is < 1.6 rad wide: 2⁻⁶⁴ · 1.6 is below double resolution
 
 
@@ -253,9 +254,11 @@ def estimate_tilt_flagged(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", 
     g : PegHole
     mu : array_like, shape (...)
         Friction coefficient in [0, 1) (validated: a bad μ is a programming error and raises).
-    method : {"exact", "closed_form"}
+    method : {"exact", "closed_form", "rim3d"}
         ``"exact"``: the unique root of Eq. (2.28) on (acos(r/R), π/2), no R ≈ r approximation.
         ``"closed_form"``: Eq. (2.29) as printed (R ≈ r).
+        ``"rim3d"``: the root of :func:`rim3d_moment` (edge–edge contact normals at P_e) on its main increasing
+        branch (not meant for tilts below ≈ 8°, see ``_rim3d_root``).
     rel_tol : float
         F_z − μF_x and F_x − μF_z must exceed ``rel_tol·(|F_x| + |F_z|)`` (both normal forces positive).
 
@@ -263,7 +266,7 @@ def estimate_tilt_flagged(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", 
     -------
     alpha : ndarray, shape (...)
         Estimated tilt in rad; NaN where the method yields no number (no root of (2.28) in the three-point range,
-        negative discriminant or F_z = μF_x in (2.29), non-finite input).  The closed form may return a number
+        negative discriminant or F_z = μF_x in (2.29), no rim3d root, non-finite input).  The closed form may return a number
         outside (acos(r/R), π/2): it is kept (so its error can be plotted) but flagged invalid.
     valid : ndarray of bool, shape (...)
         True where the wrench is that of a three-point contact for this model: finite input, F_c > 0, F_e > 0 and
@@ -280,8 +283,10 @@ def estimate_tilt_flagged(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", 
     forces_ok = finite & (A > tol) & (B > tol)
     if method == "exact":
         alpha, _ = _exact_root(A, B, My, g, m, clip=False)
-    else:
+    elif method == "closed_form":
         alpha = _closed_form(Fx, Fz, My, g, m)
+    else:
+        alpha = _rim3d_root(Fx, Fz, My, g, m)
     alpha = np.where(finite, alpha, np.nan)
     with np.errstate(invalid="ignore"):
         valid = forces_ok & (alpha > g.alpha_min) & (alpha < np.pi / 2)
@@ -289,7 +294,7 @@ def estimate_tilt_flagged(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", 
 
 
 def estimate_tilt(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact"):
-    """Tilt α̂ of the peg against the hole from the measured wrench, Eq. (2.28) or (2.29).
+    """Tilt α̂ of the peg against the hole from the measured wrench, Eq. (2.28) or (2.29) (or the rim3d model).
 
     Parameters and methods as :func:`estimate_tilt_flagged`.
 
@@ -318,6 +323,144 @@ def estimate_tilt(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact"):
             f"F_x={Fx[i]:.6g} N, F_z={Fz[i]:.6g} N, M_y={My[i]:.6g} N·m, mu={m[i]:.6g} "
             f"(F_z − μF_x = {Fz[i] - m[i] * Fx[i]:.3g}, estimate {np.atleast_1d(alpha)[i]!r} rad)")
     return alpha
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# 3-D rim contact: the edge–edge normals at P_e1, P_e2 (beyond the dissertation)
+
+
+def _rim_frames(a, g: PegHole):
+    """(h, sinβ, n_e1) for tilts a: n_e1 the unit contact normal at P_e1 in P (see :func:`rim_contact_normals`)."""
+    R, r = g.hole_radius, g.peg_radius
+    s, c, R_minus_rc, G = _geometry(a, g)
+    sb = np.clip(G / (r * s * s), -1.0, 1.0)
+    cb = np.sqrt(1.0 - sb * sb)
+    sbp = (R_minus_rc - r * c * sb) / R  # (2.21), x: R sinβ' = ΔO_x^H − r sinβ cosα
+    cbp = r * cb / R  # (2.21), y: R cosβ' = r cosβ
+    zero = np.zeros_like(sb)
+    t1 = np.stack([cb, -sb, zero], axis=-1)  # tangent of the peg's end-face rim at P_e1
+    t2 = np.stack([c * cbp, sbp, -s * cbp], axis=-1)  # tangent of the bore's rim at P_e1, R_PH·[cosβ', sinβ', 0]
+    n = np.cross(t1, t2)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    inward = np.stack([sb, cb, zero], axis=-1)  # towards the peg axis from P_e1
+    n *= np.sign(np.sum(n * inward, axis=-1))[..., None]
+    return 2.0 * R_minus_rc / s, sb, n
+
+
+def rim_contact_normals(alpha, g: PegHole):
+    """End-face contact P_e1 and its contact normal from the 3-D geometry of the two crossing rims, in P.
+
+    The end-face rim of the peg (circle of radius r in z^P = 0) crosses the bore's rim (circle of radius R in
+    z^H = 0) at P_e1, P_e2 (Eqs. 2.15–2.22 are exact in 3-D).  Two sharp edges that cross touch along their
+    common perpendicular, so the normal is n = t1 × t2 (t1: peg-rim tangent [cosβ, −sinβ, 0]; t2: bore-rim tangent
+    R_PH·[cosβ', sinβ', 0]), signed to push the peg towards its axis.  It lies in both edges' normal cones, and its
+    elevation above the bore's top plane stays below 45° for α ≤ 40° (a 45° chamfer does not change the contact).
+    The normal is nearly horizontal — 75–87° off the peg axis for 3–30° at the H7/h7 fit — so the rims mostly
+    squeeze the peg across y^P, unlike the planar model's n = z^P.  At α → acos(r/R) the rims become tangent
+    (t1 ∥ t2) and n is undefined.  P_e2 and its normal are the mirror images in y^P.
+
+    Returns
+    -------
+    p_e1 : ndarray, shape (..., 3)
+        [−r sinβ, −r cosβ, 0] (Eq. 2.15), m.
+    n_e1 : ndarray, shape (..., 3)
+        Unit normal of the force on the peg at P_e1.
+    """
+    a = _check_three_point_alpha(alpha, g)
+    _, sb, n = _rim_frames(a, g)
+    r = g.peg_radius
+    return np.stack([-r * sb, -r * np.sqrt(1 - sb * sb), np.zeros_like(sb)], axis=-1), n
+
+
+def _rim3d(a, g, mu, Fx, Fz):
+    """(M_y, F_c, F_e) of the rim3d model; NaN where its normal forces are not positive."""
+    h, sb, n = _rim_frames(a, g)
+    u = np.stack(np.broadcast_arrays(Fx, np.zeros_like(Fx), Fz), axis=-1)
+    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+    ut = u - np.sum(u * n, axis=-1, keepdims=True) * n
+    f = ut / np.linalg.norm(ut, axis=-1, keepdims=True)  # friction on the peg opposes a slip along −u
+    kx = n[..., 0] + mu * f[..., 0]
+    kz = n[..., 2] + mu * f[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        Fe = (Fz - mu * Fx) / (2.0 * (kz - mu * kx))
+        Fc = Fx - 2.0 * Fe * kx
+        My = Fc * (h + mu * g.peg_radius) + 2.0 * Fe * g.peg_radius * sb * kz
+    ok = (kz - mu * kx > 0) & (Fe > 0) & (Fc > 0)
+    return np.where(ok, My, np.nan), np.where(ok, Fc, np.nan), np.where(ok, Fe, np.nan)
+
+
+def rim3d_moment(alpha, g: PegHole, mu, F_x, F_z):
+    """M_y of a three-point contact with the 3-D rim normals, for a press that balances (F_x, F_z).
+
+    The planar statics (2.6)–(2.8) with the end-face forces along the edge–edge normals of
+    :func:`rim_contact_normals` instead of z^P.  Friction is fully mobilised as in Fig. 2.3: μF_c along +z^P at
+    P_c (whose normal x^P is exact: the bore's rim against the peg's side), and at P_e along the projection of the
+    press direction u = [F_x, 0, F_z]/|F| onto the contact's tangent plane (the peg slips along −u while it is
+    pushed into the wedge; in the planar model any such u gives +x^P).  With k = n_e1 + μ f_e1 (x and z parts)::
+
+        F_x = F_c + 2F_e k_x,   F_z = μF_c + 2F_e k_z,   M_y = F_c (h + μr) + 2F_e r sinβ k_z
+
+    (the moment of the rim forces about y^P is r sinβ times their z^P force because P_e lie in z^P = 0; their y^P
+    components, M_x and M_z cancel between P_e1 and P_e2).  With k = (μ, 1) this is (2.6)–(2.11) exactly.
+
+    Parameters
+    ----------
+    alpha : array_like, shape (...)
+        Tilt in rad, in (acos(r/R), π/2).
+    g : PegHole
+    mu : array_like, shape (...)
+        Friction coefficient in [0, 1).
+    F_x, F_z : array_like, shape (...)
+        The resultant on the peg at O_P in P (N), > 0.
+
+    Returns
+    -------
+    M_y, F_c, F_e : ndarray, shape (...)
+        N·m and N (F_e: normal force at each end-face contact).
+
+    Raises
+    ------
+    ValueError
+        On bad input, or where the press admits no positive normal forces in this model.
+    """
+    a = _check_three_point_alpha(alpha, g)
+    m = _check_mu(mu)
+    Fx, Fz = _finite("F_x", F_x), _finite("F_z", F_z)
+    if np.any(Fx <= 0) or np.any(Fz <= 0):
+        raise ValueError(f"F_x and F_z must be > 0 (the peg pressed along −x^P, −z^P), got {F_x!r}, {F_z!r}")
+    a, m, Fx, Fz = np.broadcast_arrays(a, m, Fx, Fz)
+    out = _rim3d(a, g, m, Fx, Fz)
+    if not np.all(np.isfinite(out[0])):
+        raise ValueError(f"no three-point contact with positive normal forces in the rim3d model for alpha={alpha!r}, "
+                         f"mu={mu!r}, F_x={F_x!r}, F_z={F_z!r}")
+    return out
+
+
+def _rim3d_root(Fx, Fz, My, g, mu):
+    """Root of rim3d M_y(α) = M_y on its main branch: a grid scan of (acos(r/R), π/2), then bisection.
+
+    The largest-α crossing from below is taken; NaN where there is none.  Within a few degrees of acos(r/R) the
+    rims approach tangency, the normals swing from −x^P towards ±y^P and M_y(α) rises, falls and rises again
+    (for a 3:1 press: extrema near 3.1° and 6.5–7.5°); roots on those branches are not taken, so the rim3d model
+    is not meant for tilts below ≈ 8°.
+    """
+    shape = np.broadcast(Fx, Fz, My, mu).shape
+    Fx, Fz, My, mu = (np.broadcast_to(v, shape).reshape(-1, 1) for v in (Fx, Fz, My, mu))
+    grid = np.linspace(g.alpha_min * (1 + 1e-6), np.pi / 2 * (1 - 1e-9), _RIM3D_GRID)[None, :]
+    with np.errstate(invalid="ignore"):
+        res = _rim3d(grid, g, mu, Fx, Fz)[0] - My
+        up = (res[:, :-1] < 0) & (res[:, 1:] >= 0)
+    found = up.any(axis=1)
+    k = up.shape[1] - 1 - np.argmax(up[:, ::-1], axis=1)  # the last (largest-α) increasing crossing
+    lo = grid[0, k].copy()
+    hi = grid[0, k + 1].copy()
+    for _ in range(_BISECTION_STEPS):
+        mid = 0.5 * (lo + hi)
+        with np.errstate(invalid="ignore"):
+            above = _rim3d(mid[:, None], g, mu, Fx, Fz)[0][:, 0] - My[:, 0] >= 0
+        hi = np.where(above, mid, hi)
+        lo = np.where(above, lo, mid)
+    return np.where(found, 0.5 * (lo + hi), np.nan).reshape(shape)
 
 
 def hole_offset_in_peg(alpha, g: PegHole) -> np.ndarray:
@@ -361,9 +504,9 @@ def fit_friction(wrenches, alphas, g: PegHole, mu0: float = 0.4, method: str = "
         Start of the search (the nominal μ).  Friction is searched in [0, μ_max), μ_max = min(1, min F_z/F_x,
         min F_x/F_z) — beyond it the model has F_e or F_c < 0 — and a ``mu0`` above is moved just inside: with the
         dissertation's 30 N / 10 N press and μ0 = 0.4 the search starts at 0.333.
-    method : {"exact", "closed_form"}
+    method : {"exact", "closed_form", "rim3d"}
         Estimator inside the loss.  For the exact root, wrenches whose root leaves the three-point range are
-        scored at the nearer end of the range (a continuous loss); for (2.29), a missing value scores π.
+        scored at the nearer end of the range (a continuous loss); for the others a missing value scores π.
 
     Returns
     -------
@@ -392,7 +535,7 @@ def fit_friction(wrenches, alphas, g: PegHole, mu0: float = 0.4, method: str = "
         if method == "exact":
             est, _ = _exact_root(Fz - m * Fx, Fx - m * Fz, My, g, m, clip=True)
         else:
-            est = np.nan_to_num(_closed_form(Fx, Fz, My, g, m), nan=np.pi + a)
+            est = np.nan_to_num(estimate_tilt_flagged(Fx, Fz, My, g, m, method)[0], nan=np.pi + a)
         return est - a
 
     x0 = min(mu0, 0.999 * upper)

@@ -289,3 +289,69 @@ def test_estimator_leafsystem_on_fixed_inputs():
     assert out.Eval(ctx)[ESTIMATE_LAYOUT["valid"]] == 0
     sim.AdvanceTo(0.110)
     assert out.Eval(ctx)[ESTIMATE_LAYOUT["valid"]] == 1 and abs(out.Eval(ctx)[0] - a) < 1e-9
+
+
+def test_rim_normals_are_the_common_perpendicular_of_the_two_rims():
+    """Second computation: the rim tangents by finite differences of the two circles, mapped with Eq. (2.13)."""
+    from leafsystems.contact_model import rim_contact_normals
+
+    R, r = G.hole_radius, G.peg_radius
+    for a in np.radians([4.0, 8.0, 15.0, 25.0, 40.0]):
+        p_e1, n = rim_contact_normals(a, G)
+        h, beta = three_point_geometry(a, G)
+        np.testing.assert_allclose(p_e1, [-r * math.sin(beta), -r * math.cos(beta), 0], atol=1e-15)
+        R_HP = _R_HP(a)
+        d_P = hole_offset_in_peg(a, G)
+        th = math.atan2(p_e1[1], p_e1[0])
+        p_H = R_HP @ (p_e1 - d_P)
+        ph = math.atan2(p_H[1], p_H[0])
+        e = 1e-7
+        t1 = (np.array([math.cos(th + e), math.sin(th + e), 0]) - np.array([math.cos(th - e), math.sin(th - e), 0]))
+        t2 = R_HP.T @ (np.array([math.cos(ph + e), math.sin(ph + e), 0]) - np.array([math.cos(ph - e),
+                                                                                     math.sin(ph - e), 0]))
+        assert abs(np.linalg.norm(n) - 1) < 1e-12
+        assert abs(n @ t1) / np.linalg.norm(t1) < 1e-8 and abs(n @ t2) / np.linalg.norm(t2) < 1e-8
+        # inside the peg rim's cone (towards the axis and up z^P) and the bore rim's cone (inwards, up, ≤ 45° chamfer)
+        assert n @ np.array([math.sin(beta), math.cos(beta), 0]) > 0 and n[2] > 0
+        n_H = R_HP @ n
+        assert n_H @ (-p_H / R) > 0 and 0 < n_H[2] < math.sqrt(0.5)
+
+
+def test_rim3d_statics_is_the_sum_of_its_contact_forces():
+    from leafsystems.contact_model import rim3d_moment, rim_contact_normals
+
+    rng = np.random.default_rng(8)
+    r = G.peg_radius
+    for _ in range(20):
+        a, mu, Fz = rng.uniform(np.radians(8), np.radians(40)), rng.uniform(0, 0.3), rng.uniform(9.5, 14)
+        My, Fc, Fe = rim3d_moment(a, G, mu, 30.0, Fz)
+        h, _ = three_point_geometry(a, G)
+        p1, n1 = rim_contact_normals(a, G)
+        mirror = np.array([1.0, -1.0, 1.0])
+        u = np.array([30.0, 0.0, Fz]) / math.hypot(30.0, Fz)
+        forces, points = [Fc * np.array([1.0, 0.0, mu])], [np.array([-r, 0.0, h])]
+        for p, n in ((p1, n1), (mirror * p1, mirror * n1)):
+            t = u - (u @ n) * n
+            forces.append(Fe * (n + mu * t / np.linalg.norm(t)))
+            points.append(p)
+            assert abs(np.linalg.norm(forces[-1] - Fe * n) - mu * Fe) < 1e-9  # friction μF_e, tangential
+        f = sum(forces)
+        m = sum(np.cross(p, q) for p, q in zip(points, forces))
+        np.testing.assert_allclose([f[0], f[2], m[1]], [30.0, Fz, My], rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose([f[1], m[0], m[2]], 0, atol=1e-10)
+
+
+def test_rim3d_inverts_its_own_forward_model_and_the_planar_model_reads_low():
+    from leafsystems.contact_model import rim3d_moment
+
+    rng = np.random.default_rng(9)
+    a = rng.uniform(np.radians(10), np.radians(40), 2000)
+    mu, Fz = rng.uniform(0, 0.3, a.size), rng.uniform(9.5, 14, a.size)
+    My, _, _ = rim3d_moment(a, G, mu, 30.0, Fz)
+    assert np.max(np.abs(estimate_tilt(30.0, Fz, My, G, mu, method="rim3d") - a)) < 1e-6
+    # the wrench of the rim3d model read by the planar exact root: low by 1.7-2.1 deg for mu = 0.289, 10-30 deg
+    a = np.radians([10.0, 20.0, 30.0])
+    planar = estimate_tilt(30.0, 10.0, rim3d_moment(a, G, 0.289, 30.0, 10.0)[0], G, 0.289)
+    assert np.all(np.degrees(planar - a) < -1.5)
+    with pytest.raises(ValueError, match="rim3d"):
+        rim3d_moment(np.radians(20), G, 0.4, 30.0, 10.0)  # F_z < μF_x: no positive end-face force
