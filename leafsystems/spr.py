@@ -60,6 +60,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
+from threadpoolctl import ThreadpoolController
 
 __all__ = [
     "SprParams",
@@ -81,6 +82,9 @@ _TRUNC_CUT = 20.0  # truncated E-step drops kernel values below exp(-20) ~ 2e-9
 _SIGMA2_MIN = 1e-10  # floor on σ² in normalised units (exact matches drive σ² to 0)
 _RANK_RTOL = 1e-9  # numerical rank of the MLLE difference matrices D_n
 _EIG_RTOL = 1e-9  # low-rank G keeps eigenvalues >= _EIG_RTOL * λ_max
+# SPR's matrices are small (N ≤ a few thousand, D ≤ 3): multi-threaded OpenBLAS only spins on them, and on a loaded
+# 2-core machine it made registrations 5-20× slower.  Every public entry point runs with one BLAS thread (7 µs).
+_BLAS = ThreadpoolController()
 _W_MIN, _W_MAX = 1e-4, 0.99  # range of the EM-estimated outlier weight (μ = 0 would be absorbing)
 
 
@@ -640,6 +644,11 @@ def register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> S
     -------
     SprResult
     """
+    with _BLAS.limit(limits=1, user_api="blas"):
+        return _register(X, Y, params)
+
+
+def _register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> SprResult:
     params = SprParams() if params is None else params
     params.validate()
     X = _as_points(X, "X")
