@@ -1,0 +1,94 @@
+"""The FANUC model against an independent computation from the published table (../shared/reference)."""
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.plant import MultibodyPlant
+
+import models
+
+# The published table: joint origin xyz, axis, limits, speed, effort (fanuc_lrmate200id7l.md).
+TABLE = [
+    ((0, 0, 0.330), (0, 0, 1), -2.967060, 2.967060, 6.457718, 600),
+    ((0.050, 0, 0), (0, 1, 0), -1.745329, 2.530727, 5.410521, 600),
+    ((0, 0, 0.440), (0, -1, 0), -1.221730, 3.717551, 7.155850, 300),
+    ((0, 0, 0.035), (-1, 0, 0), -3.316126, 3.316126, 9.599311, 70),
+    ((0.420, 0, 0), (0, -1, 0), -2.181662, 2.181662, 9.512044, 40),
+    ((0.080, 0, 0), (-1, 0, 0), -6.283185, 6.283185, 17.453293, 20),
+]
+MASSES = [5.09, 5.41, 10.9, 2.07, 3.07, 0.428, 0.0129]
+
+
+def _rot(axis, q):
+    """Rodrigues' formula."""
+    k = np.asarray(axis, float)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(q) * K + (1 - np.cos(q)) * K @ K
+
+
+def _fk_table(q):
+    """Flange pose in base_link by the product of the table's joint transforms (numpy, no Drake)."""
+    T = np.eye(4)
+    for (xyz, axis, *_), qi in zip(TABLE, q):
+        step = np.eye(4)
+        step[:3, :3] = _rot(axis, qi)
+        step[:3, 3] = xyz
+        T = T @ step
+    return T
+
+
+@pytest.fixture(scope="module")
+def arm():
+    plant = MultibodyPlant(0.0)
+    instance = models.add_fanuc(plant)
+    plant.Finalize()
+    return plant, instance
+
+
+def test_flange_at_zero(arm):
+    plant, instance = arm
+    ctx = plant.CreateDefaultContext()
+    X = plant.GetFrameByName("flange").CalcPoseInWorld(ctx)
+    np.testing.assert_allclose(X.translation(), [0.550, 0, 0.805], atol=1e-12)
+    np.testing.assert_allclose(_fk_table(np.zeros(6))[:3, 3], [0.550, 0, 0.805], atol=1e-12)
+    # tool0 = flange rotated by rpy (π, −π/2, 0): tool z out of the flange (along the flange's x at q = 0).
+    R_FT = plant.GetFrameByName("tool0").CalcPose(ctx, plant.GetFrameByName("flange")).rotation()
+    np.testing.assert_allclose(R_FT.matrix(), RollPitchYaw(np.pi, -np.pi / 2, 0).ToRotationMatrix().matrix(),
+                               atol=1e-12)
+    np.testing.assert_allclose(R_FT.matrix()[:, 2], [1, 0, 0], atol=1e-12)
+
+
+def test_forward_kinematics_random_poses(arm):
+    plant, instance = arm
+    ctx = plant.CreateDefaultContext()
+    rng = np.random.default_rng(0)
+    lo = np.array([t[2] for t in TABLE])
+    hi = np.array([t[3] for t in TABLE])
+    flange = plant.GetFrameByName("flange")
+    for _ in range(200):
+        q = rng.uniform(lo, hi)
+        plant.SetPositions(ctx, instance, q)
+        X = flange.CalcPoseInWorld(ctx).GetAsMatrix4()
+        np.testing.assert_allclose(X, _fk_table(q), atol=1e-12)
+
+
+def test_limits_and_mass(arm):
+    plant, instance = arm
+    np.testing.assert_allclose(plant.GetPositionLowerLimits(), [t[2] for t in TABLE])
+    np.testing.assert_allclose(plant.GetPositionUpperLimits(), [t[3] for t in TABLE])
+    np.testing.assert_allclose(plant.GetVelocityUpperLimits(), [t[4] for t in TABLE])
+    for k, joint in enumerate(models.FANUC_JOINTS):
+        assert plant.GetJointActuatorByName(joint, instance).effort_limit() == TABLE[k][5]
+    ctx = plant.CreateDefaultContext()
+    assert plant.CalcTotalMass(ctx, [instance]) == pytest.approx(26.98, abs=0.005)
+    assert plant.CalcTotalMass(ctx, [instance]) == pytest.approx(sum(MASSES), rel=1e-12)
+
+
+def test_second_arm_gets_its_own_name():
+    plant = MultibodyPlant(0.0)
+    a = models.add_fanuc(plant, "left")
+    b = models.add_fanuc(plant, "right", RigidTransform([1.2, 0, 0]))
+    plant.Finalize()
+    assert plant.GetModelInstanceName(a) == "left" and plant.GetModelInstanceName(b) == "right"
+    ctx = plant.CreateDefaultContext()
+    p = plant.GetFrameByName("flange", b).CalcPoseInWorld(ctx).translation()
+    np.testing.assert_allclose(p, [1.75, 0, 0.805], atol=1e-12)
