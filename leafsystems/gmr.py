@@ -1,0 +1,749 @@
+"""Gaussian mixture regression as a learned admittance, and its stability certificate (dissertation Sec. 3.3).
+
+The regressor
+-------------
+A GMM over the joint vector ``[w; ẋ_c]`` (inputs first, the array layout of the ``gmr`` library's ``GMM``) is fitted
+to demonstrations (Eq. 3.2–3.3) and conditioned on the wrench (Eq. 3.6).  In the mechanics reading of Eq. 3.9 it is a
+blend of N linear dampers: weights ``h^i(w)`` (3.7), admittances ``A^i = Σ^i_ẋw (Σ^i_w)⁻¹`` (3.8; printed as
+``Σ_x Σ_w⁻¹``, and it is ``dv × dw``, not "a square 6 × 6 matrix" unless dv = dw) and preloads
+``b^i = μ^i_ẋ − A^i μ^i_w`` whose blend is ``μ̄_ẋ`` (3.11).
+
+Conventions (shared with :mod:`leafsystems.ft_sensor` and :mod:`leafsystems.gmr_controller`)
+------------------------------------------------------------------------------------------
+- Tool frame T at the TCP (the peg tip), +z_T along the peg axis in the insertion direction.
+- Model input ``w`` (6,): the contact wrench **applied to the peg by the environment**, about the TCP, expressed in T,
+  in Drake's ``SpatialForce`` order ``[τx, τy, τz, fx, fy, fz]`` (N·m, N) — :data:`WRENCH_NAMES`.  (The dissertation
+  writes ``[F; M]``; only the order differs.)  A damped environment then reads ``w = −K_d ẋ`` with K_d ⪰ 0 for a
+  passive one, which is exactly Theorem 1's ``w_e = w_d − K_d ẋ`` with ``w_d = 0``.
+- Model output (4,): ``[v_x, v_y, ω_x, ω_y]`` in T (m/s, rad/s) — :data:`OUTPUT_NAMES`, the issue's order.
+- The 6-D system of Theorem 1 uses Drake's ``SpatialVelocity`` order ``ẋ = [ω_x, ω_y, ω_z, v_x, v_y, v_z]``
+  (:data:`TWIST_NAMES`); its gains ``K_P, K_I`` (6, 6) act on that order and ``K_d`` (6, 6) maps it to ``[τ; f]``.
+
+Embedding the 4-output block in the 6-D system of Theorem 1 (Sec. 3.4)
+----------------------------------------------------------------------
+``ẋ_c = E ŷ(w) + e_vz φ(f_z)`` with ``E`` (6, 4) the placement of :data:`OUTPUT_NAMES` in :data:`TWIST_NAMES`
+(:func:`embedding`), ``ω_z = 0`` (a zero row) and the feed rule of Sec. 3.4, ``v_z = max{0, 0.01 (1 − F_z/20)}``.
+Here the resistance ``F_z`` is the push of the hole back on the peg, ``F_z = −f_z``, so
+``φ(f_z) = max{0, v_f (1 + f_z / F_stop)}`` with v_f = 0.01 m/s, F_stop = 20 N (:class:`FeedRule`).  Write
+``φ(f) = v_f + σ(f) f`` with ``σ(f) = v_f/F_stop`` for ``f ≥ −F_stop`` and ``σ(f) = −v_f/f ∈ (0, v_f/F_stop)`` below:
+the feed is a damper whose admittance ``σ e_vz e_fzᵀ`` lies in the segment between ``0`` and ``(v_f/F_stop) e_vz e_fzᵀ``,
+plus the *constant* preload ``v_f e_vz``.  So the 6-D admittance lies in the convex hull of the 2N vertex dampers
+``Â^{i,k} = E A^i + a_k e_vz e_fzᵀ``, a_k ∈ {0, v_f/F_stop} (:func:`embedded_dampers`), and everything below is checked
+on those vertices.  A constant preload p only moves the equilibrium: with ``x̃ = x − K_I⁻¹ K_P p`` the control law of
+Theorem 1 reads ``τ = K_P(Ā w − ẋ) − K_I x̃ + G``, so it does not enter the certificate; the per-damper preloads
+``E b^i`` do, and must vanish (3.15).
+
+Theorem 1, re-derived (and where the print is off)
+-------------------------------------------------
+With ``V = ½ x̃ᵀ K_I x̃ + ½ ẋᵀ M_x ẋ`` (3.17; "x is the velocity" in the text is the position), the skew symmetry of
+``Ṁ_x − 2C_x`` (3.20; printed with ``Ċ_x``) and the contact wrench acting on the robot, ``M_x ẍ + C_x ẋ + G_x = τ + w``
+(the printed (3.19) leaves ``w`` out of the dynamics):
+
+    V̇ = −ẋᵀ [K_P Ā K_d + K_P + K_d] ẋ,   Ā = Σ h^i Â^i,   if every damper preload vanishes and K_I = K_Iᵀ.
+
+- (3.13) K_P ⪰ 0, (3.16) K_P Â^i K_d ⪰ 0 (symmetric part) and a passive environment K_d ⪰ 0 give V̇ ≤ 0 — Lyapunov
+  stability.  *Asymptotic* stability, claimed with K_P ⪰ 0 alone, needs strictness: K_P = 0 (or K_P = K_d = 0 without
+  contact) satisfies 3.13–3.16 and leaves the undamped oscillator M ẍ = −K_I x.  The condition the proof really uses is
+  ``Q^{i,k} = sym(K_P Â^{i,k} K_d + K_P + K_d) ≻ 0`` on every vertex ("dissipation"); it is implied by the printed
+  conditions when K_P ≻ 0 or K_d ≻ 0, and is much weaker than 3.16 (K_P and K_d add damping that 3.16 throws away).
+- The suggestion "choose K_P = K_dᵀ to satisfy 3.16" only moves the condition: K_dᵀ A K_d ⪰ 0 ⇔ A ⪰ 0 on range(K_d).
+- On the embedding with diagonal gains, 3.16 forces ``A^i[:, τz] = 0`` and ``A^i[:, fz] = 0``: the ω_z row and the
+  feed's a = 0 vertex put zeros on the diagonal of sym(K_P Â K_d), so any coupling to those columns makes it indefinite.
+  The dissipation condition has no such restriction.
+
+Beyond the dissertation (:func:`lyapunov_check`)
+------------------------------------------------
+- (a) If the energy certificate fails, an SDP (Drake ``MathematicalProgram``, PSD constraints, Clarabel) searches a
+  common quadratic Lyapunov function ``zᵀ P z`` of the closed loop ``ż = A_cl(M, Â) z``, z = [x̃; ẋ], over the convex
+  hull of the dampers and over given inertia matrices (Coriolis neglected: the local, slow-motion model of insertion).
+- (b) :func:`fit_stable_gmr`: the stable-by-construction fit — zero preloads (3.15) and an LMI on each A^i (3.16 or
+  dissipation) while minimising the training prediction error; the gates h(w) are unchanged.
+- (c) The sampled-data loop: the controller at period T against a stiff velocity servo whose spring (stiffness K_s)
+  carries the contact wrench, with the first-order wrench low-pass of the controller: vertex spectral radii and a
+  common discrete Lyapunov LMI (:func:`sampled_data_check`).
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.solvers import ClarabelSolver, MathematicalProgram
+
+from leafsystems.io import atomic_save_npz, load_npz
+
+__all__ = [
+    "WRENCH_NAMES", "OUTPUT_NAMES", "TWIST_NAMES", "FeedRule", "GmrModel", "fit_gmr", "fit_stable_gmr", "embedding",
+    "embedded_dampers", "Condition", "SdpResult", "SampledDataResult", "LyapunovReport", "lyapunov_check",
+    "sampled_data_check", "closed_loop_matrix",
+]
+
+WRENCH_NAMES = ("tau_x", "tau_y", "tau_z", "f_x", "f_y", "f_z")
+OUTPUT_NAMES = ("v_x", "v_y", "omega_x", "omega_y")
+TWIST_NAMES = ("omega_x", "omega_y", "omega_z", "v_x", "v_y", "v_z")
+_FORMAT = "skill-learning/gmr-model-v1"
+_IV_Z, _IF_Z = TWIST_NAMES.index("v_z"), WRENCH_NAMES.index("f_z")
+
+
+@dataclass(frozen=True)
+class FeedRule:
+    """The axial feed of Sec. 3.4: ``v_z = max{0, speed (1 − F_z/stop_force)}`` with the resistance ``F_z = −f_z``.
+
+    ``speed`` in m/s, ``stop_force`` in N; f_z is the environment's force on the peg along +z_T (see module docs).
+    """
+
+    speed: float = 0.01
+    stop_force: float = 20.0
+
+    def __post_init__(self):
+        if not (math.isfinite(self.speed) and self.speed >= 0):
+            raise ValueError(f"FeedRule.speed must be finite and ≥ 0, got {self.speed}")
+        if not (math.isfinite(self.stop_force) and self.stop_force > 0):
+            raise ValueError(f"FeedRule.stop_force must be finite and > 0, got {self.stop_force}")
+
+    def __call__(self, f_z):
+        """v_z (m/s) for the environment force f_z (N) on the peg along +z_T; scalar or array."""
+        return np.maximum(0.0, self.speed * (1.0 + np.asarray(f_z, float) / self.stop_force))
+
+    @property
+    def admittance(self) -> float:
+        """The slope v_f / F_stop (m/s per N): the feed's vertex damper is ``admittance · e_vz e_fzᵀ``."""
+        return self.speed / self.stop_force
+
+
+def _as_2d(X, name: str, ncols: int) -> tuple[np.ndarray, bool]:
+    X = np.asarray(X, dtype=float)
+    single = X.ndim == 1
+    X2 = X[None] if single else X
+    if X2.ndim != 2 or X2.shape[1] != ncols:
+        raise ValueError(f"{name} must have shape ({ncols},) or (n, {ncols}), got {X.shape}")
+    if not np.all(np.isfinite(X2)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return X2, single
+
+
+class GmrModel:
+    """A GMM over ``[w; y]`` conditioned on the first ``input_dim`` coordinates (Eq. 3.6–3.11).
+
+    Parameters
+    ----------
+    priors : (N,) mixing weights α^i > 0 summing to one.
+    means : (N, dw + dv) component means, inputs first.
+    covariances : (N, dw + dv, dw + dv) symmetric positive definite component covariances.
+    input_dim : dw, the number of leading input coordinates.
+
+    Inverses and log-determinants of the input blocks Σ^i_w are precomputed, so one :meth:`predict` of one wrench is
+    a handful of small array operations (see ``benchmarks/gmr_speed.py``).
+    """
+
+    def __init__(self, priors, means, covariances, input_dim: int):
+        priors = np.array(priors, dtype=float)
+        means = np.array(means, dtype=float)
+        covariances = np.array(covariances, dtype=float)
+        if priors.ndim != 1 or priors.size == 0:
+            raise ValueError(f"priors must have shape (N,) with N ≥ 1, got {priors.shape}")
+        n = priors.size
+        if means.ndim != 2 or means.shape[0] != n:
+            raise ValueError(f"means must have shape ({n}, D), got {means.shape}")
+        d = means.shape[1]
+        if covariances.shape != (n, d, d):
+            raise ValueError(f"covariances must have shape ({n}, {d}, {d}), got {covariances.shape}")
+        if not (isinstance(input_dim, (int, np.integer)) and 1 <= input_dim < d):
+            raise ValueError(f"input_dim must be an integer in [1, {d - 1}], got {input_dim!r}")
+        for name, a in (("priors", priors), ("means", means), ("covariances", covariances)):
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"{name} contains NaN or inf")
+        if np.any(priors <= 0) or abs(priors.sum() - 1.0) > 1e-8:
+            raise ValueError(f"priors must be positive and sum to one (sum = {priors.sum():.12g})")
+        if not np.allclose(covariances, covariances.transpose(0, 2, 1), rtol=1e-10, atol=0.0):
+            raise ValueError("covariances must be symmetric")
+        try:
+            np.linalg.cholesky(covariances)
+        except np.linalg.LinAlgError:
+            raise ValueError("covariances must be positive definite (regularise the fit)") from None
+        dw = int(input_dim)
+        self._priors, self._means, self._covariances, self._dw = priors, means, covariances, dw
+        for a in (priors, means, covariances):
+            a.flags.writeable = False
+        mu_w, mu_y = means[:, :dw], means[:, dw:]
+        S_w, S_yw = covariances[:, :dw, :dw], covariances[:, dw:, :dw]
+        L = np.linalg.cholesky(S_w)
+        L_inv = np.linalg.inv(L)  # (N, dw, dw); ‖L⁻¹(w − μ)‖² is the Mahalanobis distance
+        self._A = np.linalg.solve(S_w, S_yw.transpose(0, 2, 1)).transpose(0, 2, 1)  # (3.8), Σ_w symmetric
+        self._b = mu_y - np.einsum("nij,nj->ni", self._A, mu_w)  # damper preloads μ_y − A μ_w
+        log_det = 2.0 * np.log(np.diagonal(L, axis1=1, axis2=2)).sum(axis=1)
+        self._log_norm = np.log(priors) - 0.5 * (dw * math.log(2.0 * math.pi) + log_det)
+        # Stacked so that one matmul gives every component's whitened residual: L⁻¹w − L⁻¹μ.
+        self._L_inv_2d = L_inv.reshape(n * dw, dw)
+        self._L_inv_mu = np.einsum("nij,nj->ni", L_inv, mu_w).reshape(n * dw)
+        self._A_2d = self._A.reshape(n, -1)
+        for a in (self._A, self._b):
+            a.flags.writeable = False
+
+    # --- parameters -------------------------------------------------------------------------------------------
+    @property
+    def priors(self) -> np.ndarray:
+        """(N,) mixing weights α^i."""
+        return self._priors
+
+    @property
+    def means(self) -> np.ndarray:
+        """(N, dw + dv) component means, inputs first."""
+        return self._means
+
+    @property
+    def covariances(self) -> np.ndarray:
+        """(N, dw + dv, dw + dv) component covariances."""
+        return self._covariances
+
+    @property
+    def input_dim(self) -> int:
+        return self._dw
+
+    @property
+    def output_dim(self) -> int:
+        return self._means.shape[1] - self._dw
+
+    @property
+    def n_components(self) -> int:
+        return self._priors.size
+
+    @property
+    def admittances(self) -> np.ndarray:
+        """(N, dv, dw): ``A^i = Σ^i_ẋw (Σ^i_w)⁻¹``, Eq. (3.8)."""
+        return self._A
+
+    @property
+    def preloads(self) -> np.ndarray:
+        """(N, dv): the damper preloads ``b^i = μ^i_ẋ − A^i μ^i_w`` of Eq. (3.9); their h-blend is μ̄_ẋ (3.11)."""
+        return self._b
+
+    # --- evaluation -------------------------------------------------------------------------------------------
+    def _log_weights(self, W2: np.ndarray) -> np.ndarray:
+        r = (W2 @ self._L_inv_2d.T - self._L_inv_mu).reshape(W2.shape[0], self.n_components, self._dw)
+        return self._log_norm - 0.5 * np.einsum("nkj,nkj->nk", r, r)
+
+    def weights(self, W) -> np.ndarray:
+        """h^i(w) of Eq. (3.7). W (dw,) or (n, dw) → (N,) or (n, N); each row sums to one."""
+        W2, single = _as_2d(W, "W", self._dw)
+        logit = self._log_weights(W2)
+        logit -= logit.max(axis=1, keepdims=True)  # log-sum-exp: no underflow far from every component
+        h = np.exp(logit)
+        h /= h.sum(axis=1, keepdims=True)
+        return h[0] if single else h
+
+    def predict(self, W) -> np.ndarray:
+        """The conditional mean of Eq. (3.6) = Σ h^i(w) (b^i + A^i w) (3.9). W (dw,) or (n, dw) → (dv,) or (n, dv)."""
+        W2, single = _as_2d(W, "W", self._dw)
+        if single:  # the 1 kHz path: five small array operations
+            w = W2[0]
+            r = (self._L_inv_2d @ w - self._L_inv_mu).reshape(self.n_components, self._dw)
+            logit = self._log_norm - 0.5 * np.einsum("kj,kj->k", r, r)
+            h = np.exp(logit - logit.max())
+            h /= h.sum()
+            return h @ self._b + (h @ self._A_2d).reshape(self.output_dim, self._dw) @ w
+        h = self.weights(W2)
+        return h @ self._b + np.einsum("nk,kij,nj->ni", h, self._A, W2)
+
+    def preload(self, W) -> np.ndarray:
+        """μ̄_ẋ(w) = Σ h^i(w) b^i, Eq. (3.11). W (dw,) or (n, dw) → (dv,) or (n, dv)."""
+        return self.weights(W) @ self._b
+
+    @classmethod
+    def from_dampers(cls, priors, means_w, covariances_w, admittances, preloads=None,
+                     conditional_covariances=None) -> "GmrModel":
+        """The GMM whose GMR has the given gates and dampers (the inverse of Eq. 3.8–3.9).
+
+        Parameters
+        ----------
+        priors (N,), means_w (N, dw), covariances_w (N, dw, dw) : the gates (α^i, μ^i_w, Σ^i_w) of Eq. (3.7).
+        admittances (N, dv, dw) : A^i.  preloads (N, dv) : b^i (default zero, i.e. μ^i_ẋ = A^i μ^i_w, 3.15).
+        conditional_covariances (N, dv, dv) : Σ^i_ẋ|w (default 1e-6·I); only the likelihood depends on it.
+
+        Returns
+        -------
+        GmrModel with ``μ^i_ẋ = A^i μ^i_w + b^i``, ``Σ^i_ẋw = A^i Σ^i_w``, ``Σ^i_ẋ = Σ^i_ẋ|w + A^i Σ^i_w A^iᵀ``.
+        """
+        A = np.asarray(admittances, dtype=float)
+        mu_w = np.asarray(means_w, dtype=float)
+        S_w = np.asarray(covariances_w, dtype=float)
+        if A.ndim != 3 or mu_w.shape != (A.shape[0], A.shape[2]) or S_w.shape != (A.shape[0],) + (A.shape[2],) * 2:
+            raise ValueError(f"admittances (N, dv, dw), means_w (N, dw), covariances_w (N, dw, dw) disagree: "
+                             f"{A.shape}, {mu_w.shape}, {S_w.shape}")
+        n, dv, dw = A.shape
+        b = np.zeros((n, dv)) if preloads is None else np.asarray(preloads, dtype=float)
+        S_c = (np.broadcast_to(1e-6 * np.eye(dv), (n, dv, dv)) if conditional_covariances is None
+               else np.asarray(conditional_covariances, dtype=float))
+        if b.shape != (n, dv) or S_c.shape != (n, dv, dv):
+            raise ValueError(f"preloads must be ({n}, {dv}) and conditional_covariances ({n}, {dv}, {dv}), got "
+                             f"{b.shape}, {S_c.shape}")
+        S_yw = np.einsum("nij,njk->nik", A, S_w)
+        cov = np.block([[S_w, S_yw.transpose(0, 2, 1)], [S_yw, S_c + np.einsum("nij,nkj->nik", S_yw, A)]])
+        means = np.hstack([mu_w, np.einsum("nij,nj->ni", A, mu_w) + b])
+        return cls(priors, means, _sym(cov), dw)
+
+    # --- persistence ------------------------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> None:
+        """Writes the parameters to an ``.npz`` (atomic, no pickle) tagged ``skill-learning/gmr-model-v1``."""
+        atomic_save_npz(path, _FORMAT, priors=self._priors, means=self._means, covariances=self._covariances,
+                        input_dim=np.int64(self._dw))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "GmrModel":
+        """Reads a model written by :meth:`save`; a foreign or malformed file raises ``ValueError``."""
+        a = load_npz(path, _FORMAT)
+        missing = {"priors", "means", "covariances", "input_dim"} - set(a)
+        if missing:
+            raise ValueError(f"{path}: missing arrays {sorted(missing)}")
+        return cls(a["priors"], a["means"], a["covariances"], int(a["input_dim"]))
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# Fitting
+# ------------------------------------------------------------------------------------------------------------------
+def _check_data(W, V) -> tuple[np.ndarray, np.ndarray]:
+    W = np.asarray(W, dtype=float)
+    V = np.asarray(V, dtype=float)
+    if W.ndim != 2 or W.shape[0] == 0:
+        raise ValueError(f"W must have shape (n, dw) with n ≥ 1, got {W.shape}")
+    if V.ndim != 2 or V.shape[0] != W.shape[0]:
+        raise ValueError(f"V must have shape ({W.shape[0]}, dv) (one row per row of W), got {V.shape}")
+    for name, a in (("W", W), ("V", V)):
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name} contains NaN or inf")
+    return W, V
+
+
+def fit_gmr(W, V, n_components: int = 15, random_state: int = 0, *, reg_covar: float = 1e-6,
+            max_iter: int = 500) -> GmrModel:
+    """Fits the joint GMM of Eq. (3.2) by k-means initialisation + EM (scikit-learn ``GaussianMixture``).
+
+    Parameters
+    ----------
+    W : (n, dw) wrenches (see the module docs for the order and sign; SI units).
+    V : (n, dv) velocities, e.g. ``[v_x, v_y, ω_x, ω_y]`` (m/s, rad/s).
+    n_components : N (the dissertation uses 15).
+    random_state : seed of the k-means initialisation.
+    reg_covar : added to the diagonal of every covariance *of the standardised data* (each column scaled to unit
+        standard deviation before fitting), so the regularisation is relative to each channel's spread and no
+        component is singular even on a channel that is constant (e.g. τ_z ≡ 0).
+
+    Returns
+    -------
+    GmrModel in the original units.
+    """
+    from sklearn.mixture import GaussianMixture
+
+    W, V = _check_data(W, V)
+    if not (isinstance(n_components, (int, np.integer)) and 1 <= n_components <= W.shape[0]):
+        raise ValueError(f"n_components must be an integer in [1, n = {W.shape[0]}], got {n_components!r}")
+    if not reg_covar > 0:
+        raise ValueError(f"reg_covar must be > 0, got {reg_covar}")
+    X = np.hstack([W, V])
+    centre, scale = X.mean(axis=0), X.std(axis=0)
+    scale[scale == 0] = 1.0
+    gm = GaussianMixture(n_components=int(n_components), covariance_type="full", init_params="kmeans",
+                         reg_covar=reg_covar, max_iter=max_iter, random_state=random_state)
+    gm.fit((X - centre) / scale)
+    means = gm.means_ * scale + centre
+    covariances = gm.covariances_ * np.outer(scale, scale)
+    covariances = 0.5 * (covariances + covariances.transpose(0, 2, 1))
+    return GmrModel(gm.weights_ / gm.weights_.sum(), means, covariances, W.shape[1])
+
+
+def embedding(output_dim: int) -> np.ndarray:
+    """E (6, dv): places the model's outputs in the 6-D twist [ω; v] of Theorem 1.
+
+    dv = 4: :data:`OUTPUT_NAMES` → :data:`TWIST_NAMES` (ω_z and v_z rows zero); dv = 6: the identity (a model that
+    outputs the full twist in :data:`TWIST_NAMES` order).
+    """
+    if output_dim == 6:
+        return np.eye(6)
+    if output_dim != 4:
+        raise ValueError(f"the 6-D embedding needs a model with 4 ({OUTPUT_NAMES}) or 6 outputs, got {output_dim}")
+    E = np.zeros((6, 4))
+    for j, name in enumerate(OUTPUT_NAMES):
+        E[TWIST_NAMES.index(name), j] = 1.0
+    return E
+
+
+def _feed_vertices(feed: FeedRule | None) -> list[float]:
+    return [0.0] if feed is None or feed.speed == 0 else [0.0, feed.admittance]
+
+
+def embedded_dampers(m: GmrModel, feed: FeedRule | None = FeedRule()) -> np.ndarray:
+    """The vertex dampers of the 6-D admittance (module docs): (K, 6, 6) with K = N (no feed) or 2N.
+
+    Row order :data:`TWIST_NAMES`, column order :data:`WRENCH_NAMES`; vertex (i, k) is at index ``i·n_feed + k``.
+    """
+    if m.input_dim != 6:
+        raise ValueError(f"the 6-D embedding needs a model with 6 wrench inputs, got input_dim = {m.input_dim}")
+    E = embedding(m.output_dim)
+    if feed is not None and m.output_dim == 6:
+        raise ValueError("a 6-output model already commands v_z: pass feed=None")
+    A6 = np.einsum("ij,njk->nik", E, m.admittances)
+    out = []
+    for A in A6:
+        for a in _feed_vertices(feed):
+            Ak = A.copy()
+            Ak[_IV_Z, _IF_Z] += a
+            out.append(Ak)
+    return np.array(out)
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# Stability
+# ------------------------------------------------------------------------------------------------------------------
+def _sym(X):
+    return 0.5 * (X + np.swapaxes(X, -1, -2))
+
+
+def _min_eig(X) -> np.ndarray:
+    return np.linalg.eigvalsh(_sym(X))[..., 0]
+
+
+def _gain(K, name: str) -> np.ndarray:
+    K = np.asarray(K, dtype=float)
+    if K.shape == (6,):
+        K = np.diag(K)
+    if K.shape != (6, 6):
+        raise ValueError(f"{name} must have shape (6, 6) (or (6,) for a diagonal), got {K.shape}")
+    if not np.all(np.isfinite(K)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return K
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One checked condition: ``holds`` and a signed ``margin`` (≥ 0 when it holds; its unit is in ``detail``)."""
+
+    name: str
+    holds: bool
+    margin: float
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class SdpResult:
+    """The common-quadratic-Lyapunov search.  ``found`` iff ``t < 0`` in ``A_clᵀP + P A_cl ⪯ t I, I ⪯ P ⪯ κ I``."""
+
+    found: bool
+    t: float
+    P: np.ndarray | None
+    solver: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class SampledDataResult:
+    """The sampled-data loop: vertex matrices Φ (K, n, n), their spectral radii, and the common discrete LMI.
+
+    ``pinned`` lists the state coordinates removed as constant (axes no damper commands); Φ and P are on the rest.
+    """
+
+    spectral_radii: np.ndarray
+    lmi_found: bool
+    lmi_t: float
+    P: np.ndarray | None
+    Phi: np.ndarray = field(repr=False)
+    pinned: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+
+    @property
+    def max_spectral_radius(self) -> float:
+        return float(self.spectral_radii.max())
+
+
+@dataclass(frozen=True)
+class LyapunovReport:
+    """What :func:`lyapunov_check` found.
+
+    conditions : name → :class:`Condition`: "3.13", "3.14", "3.15", "3.16" (as printed, on the 6-D embedding),
+        "K_d ⪰ 0" (passive environment, the term the printed proof omits), "dissipation" (the strict condition the
+        proof needs) and, when a servo was given, "sampled_data".
+    theorem1 : the printed conditions 3.13–3.16 all hold.
+    certificate : "theorem1" (printed conditions + passive environment + strict dissipation), "energy" (V of 3.17
+        with the weaker dissipation condition), "sdp" (a common quadratic Lyapunov function), or None.
+    stable : a continuous-time certificate exists and, if checked, the sampled-data loop is certified too.
+    """
+
+    conditions: dict
+    theorem1: bool
+    certificate: str | None
+    stable: bool
+    dampers: np.ndarray = field(repr=False)
+    sdp: SdpResult | None = None
+    sampled: SampledDataResult | None = None
+
+    def failing(self) -> list[str]:
+        """Names of the conditions that do not hold, with their margins, for error messages."""
+        return [f"{c.name} (margin {c.margin:.3g}; {c.detail})" for c in self.conditions.values() if not c.holds]
+
+
+def _minimax_lmi(build, n: int, kappa: float):
+    """min t s.t. build(P, t) ⪰ 0 (a list of symmetric expressions) and I ⪯ P ⪯ κ I. Returns (t, P, solver)."""
+    prog = MathematicalProgram()
+    P = prog.NewSymmetricContinuousVariables(n, "P")
+    t = prog.NewContinuousVariables(1, "t")[0]
+    prog.AddPositiveSemidefiniteConstraint(P - np.eye(n))
+    prog.AddPositiveSemidefiniteConstraint(kappa * np.eye(n) - P)
+    for expr in build(P, t):
+        prog.AddPositiveSemidefiniteConstraint(expr)
+    prog.AddLinearCost(t)
+    solver = ClarabelSolver()
+    res = solver.Solve(prog)
+    if not res.is_success():
+        return math.inf, None, f"{solver.solver_id().name()}: {res.get_solution_result()}"
+    return float(res.GetSolution(t)), res.GetSolution(P), solver.solver_id().name()
+
+
+def closed_loop_matrix(M, K_P, K_I, K_d, A6) -> np.ndarray:
+    """A_cl (12, 12) of ``M ẍ = −K_I x̃ − (K_P A6 K_d + K_P + K_d) ẋ`` (Theorem 1 frozen at one damper), z = [x̃; ẋ]."""
+    D = K_P @ A6 @ K_d + K_P + K_d
+    M_inv = np.linalg.inv(M)
+    return np.block([[np.zeros((6, 6)), np.eye(6)], [-M_inv @ K_I, -M_inv @ D]])
+
+
+def _sdp_search(dampers, inertias, K_P, K_I, K_d, kappa: float) -> SdpResult:
+    mats = [closed_loop_matrix(M, K_P, K_I, K_d, A) for M in inertias for A in dampers]
+    # Balance: x̃ scaled by ω0 = sqrt(λmax(M⁻¹K_I)) and time by ω0, which leaves the Lyapunov property unchanged.
+    w0 = max(math.sqrt(max(np.abs(np.linalg.eigvals(np.linalg.solve(M, K_I))).max(), 1e-12)) for M in inertias)
+    T = np.diag(np.r_[np.ones(6), w0 * np.ones(6)])
+    T_inv = np.linalg.inv(T)
+    mats = [T_inv @ A @ T / w0 for A in mats]
+    t, P, solver = _minimax_lmi(lambda P, t: [t * np.eye(12) - (A.T @ P + P @ A) for A in mats], 12, kappa)
+    found = bool(t < -1e-8 * kappa)
+    detail = (f"{len(mats)} vertex systems (dampers × inertias); min t = {t:.3g} with I ⪯ P ⪯ {kappa:g} I "
+              f"(balanced coordinates, time scaled by ω0 = {w0:.3g} rad/s)")
+    return SdpResult(found=found, t=t, P=None if P is None else T_inv.T @ P @ T_inv, solver=solver, detail=detail)
+
+
+def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_time_constant: float = 5e-3,
+                       delay_steps: int = 1, kappa: float = 1e6) -> SampledDataResult:
+    """The sampled-data loop: the controller at period T against a stiff velocity servo and a rigid contact.
+
+    Model (per vertex damper Â, (6, 6) twist [ω; v] ← wrench [τ; f]): the servo tracks the commanded twist exactly
+    over each period, the environment is rigid, so the contact wrench is carried by the servo spring,
+    ``w_k = −K_s e_{k−d}`` with e the commanded-minus-allowed pose (rotation vector, translation) and d transport
+    delay steps; the controller low-passes it, ``w̄_{k+1} = w̄_k + α (w_k − w̄_k)`` with ``α = T/(τ + T)``, and holds
+    ``ẋ_c = Â w̄_{k+1}`` until the next sample: ``e_{k+1} = e_k + T ẋ_c``.  Preloads only shift the fixed point.
+
+    Parameters
+    ----------
+    dampers : (K, 6, 6) vertex dampers (:func:`embedded_dampers`).
+    servo_stiffness : (6, 6) or (6,) K_s in [rot; trans] order (N·m/rad, N/m).
+    period : T (s); filter_time_constant : τ (s), 0 for no filter.
+    delay_steps : d ≥ 0.  The default 1 is the structure of the station: a sampled F/T sensor updated at the same
+        instants as the controller hands it the reading latched one period earlier.  For a scalar damper a with
+        K_s, T = 1 ms, τ = 5 ms this model puts the stability limit at a·K_s·T ≈ 1.0 (d = 1) and 0.53 (d = 2), against
+        the ≲ 0.4 measured in simulation (drake_notes.md) — the real loop has more lag (the servo itself).
+
+    Returns
+    -------
+    SampledDataResult with the spectral radius of each vertex matrix Φ (necessary: every frozen damper must be
+    stable) and ``lmi_found``: a common P with ``Φᵀ P Φ − P ⪯ t I, t < 0`` (sufficient for any switching among the
+    vertices, since Φ is affine in Â and Φ ↦ Φᵀ P Φ is convex).
+    """
+    dampers = np.asarray(dampers, float)
+    if dampers.ndim != 3 or dampers.shape[1:] != (6, 6):
+        raise ValueError(f"dampers must have shape (K, 6, 6), got {dampers.shape}")
+    K_s = _gain(servo_stiffness, "servo_stiffness")
+    if not period > 0:
+        raise ValueError(f"period must be > 0, got {period}")
+    if not filter_time_constant >= 0:
+        raise ValueError(f"filter_time_constant must be ≥ 0, got {filter_time_constant}")
+    if not (isinstance(delay_steps, (int, np.integer)) and delay_steps >= 0):
+        raise ValueError(f"delay_steps must be an integer ≥ 0, got {delay_steps!r}")
+    T, d = period, int(delay_steps)
+    alpha = T / (filter_time_constant + T)
+    n = 12 + 6 * d  # z = [e_k, w̄_k, e_{k−1}, …, e_{k−d}]
+    I6, Z6 = np.eye(6), np.zeros((6, 6))
+    Phi = []
+    for A in dampers:
+        F = np.zeros((n, n))
+        # w_k = −K_s e_{k−d}: the block of z that holds e_{k−d}
+        sel = np.zeros((6, n))
+        sel[:, (0 if d == 0 else 6 + 6 * d):(6 if d == 0 else 12 + 6 * d)] = I6
+        w_k = -K_s @ sel
+        wbar_next = (1 - alpha) * np.hstack([Z6, I6, np.zeros((6, 6 * d))]) + alpha * w_k
+        e_next = np.hstack([I6, Z6, np.zeros((6, 6 * d))]) + T * A @ wbar_next
+        F[0:6] = e_next
+        F[6:12] = wbar_next
+        for j in range(d):  # shift register: e_{k−j} ← e_{k−j} from the previous step
+            F[12 + 6 * j:18 + 6 * j, (0 if j == 0 else 12 + 6 * (j - 1)):(6 if j == 0 else 18 + 6 * (j - 1))] = I6
+        Phi.append(F)
+    Phi = np.array(Phi)
+    # Axes the controller never commands (a zero row in every damper, e.g. ω_z) keep e constant: such a coordinate is
+    # a constant input to the rest of the loop (it moves the fixed point only) and is removed before the test.
+    unit = np.eye(n)
+    keep = np.array([not np.all(Phi[:, s, :] == unit[s]) for s in range(n)])
+    Phi = Phi[:, keep][:, :, keep]
+    rho = np.abs(np.linalg.eigvals(Phi)).max(axis=1)
+    pinned = np.flatnonzero(~keep)
+    if rho.max() >= 1.0:
+        return SampledDataResult(spectral_radii=rho, lmi_found=False, lmi_t=math.inf, P=None, Phi=Phi, pinned=pinned)
+    # Balance the wrench block against the pose block (N/m·m vs m) before the LMI.
+    s = max(np.abs(K_s).max(), 1e-12)
+    S = np.diag(np.r_[np.ones(6), s * np.ones(6), np.ones(6 * d)][keep])
+    S_inv = np.linalg.inv(S)
+    Phi_b = [S_inv @ F @ S for F in Phi]
+    t, P, _ = _minimax_lmi(lambda P, t: [t * np.eye(len(S)) + P - F.T @ P @ F for F in Phi_b], len(S), kappa)
+    return SampledDataResult(spectral_radii=rho, lmi_found=bool(t < -1e-8 * kappa), lmi_t=t,
+                             P=None if P is None else S_inv.T @ P @ S_inv, Phi=Phi, pinned=pinned)
+
+
+def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRule(), inertia=None,
+                   servo_stiffness=None, period: float = 1e-3, filter_time_constant: float = 5e-3,
+                   delay_steps: int = 1, rtol: float = 1e-8, preload_tol: float = 1e-9,
+                   kappa: float = 1e6) -> LyapunovReport:
+    """Theorem 1 (3.13–3.16) on the 6-D embedding, the corrected conditions, and the certificates beyond it.
+
+    Parameters
+    ----------
+    m : a model with 6 wrench inputs and 4 (:data:`OUTPUT_NAMES`) or 6 (:data:`TWIST_NAMES`) outputs.
+    K_P, K_I : (6, 6) or (6,) inner-loop gains on the twist [ω; v] (Theorem 1's τ_v = K_P(ẋ_c − ẋ) − K_I x).
+    K_d : (6, 6) or (6,) environment damping, w = −K_d ẋ (wrench on the peg, [τ; f] ← [ω; v]).
+    feed : the Sec. 3.4 feed rule included in the embedding (None for a 6-output model or no feed).
+    inertia : (6, 6) Cartesian inertia or (k, 6, 6) inertias spanning the workspace, for the SDP search (a); without
+        it the SDP is not run.
+    servo_stiffness : (6, 6) or (6,) K_s for the sampled-data check (c) with ``period``, ``filter_time_constant``,
+        ``delay_steps`` (see :func:`sampled_data_check`); without it the check is not run.
+    rtol : a semidefinite condition holds if its margin ≥ −rtol · (scale of the matrices); a definite one needs
+        margin > rtol · scale.  preload_tol : 3.15 holds if every ‖b^i‖ ≤ preload_tol (m/s, rad/s).
+
+    Returns
+    -------
+    LyapunovReport; margins are minimum eigenvalues of symmetric parts (units of the matrix), for 3.15 −max‖b^i‖.
+    """
+    K_P, K_I, K_d = _gain(K_P, "K_P"), _gain(K_I, "K_I"), _gain(K_d, "K_d")
+    dampers = embedded_dampers(m, feed)
+    nP, nI, nd = (np.linalg.norm(K, 2) for K in (K_P, K_I, K_d))
+    nA = max(np.linalg.norm(dampers, 2, axis=(1, 2)).max(), 1e-300)
+    C = {}
+
+    mP = float(_min_eig(K_P))
+    C["3.13"] = Condition("3.13", bool(mP >= -rtol * nP), mP, "K_P ⪰ 0: λmin(sym K_P)")
+    skew = np.linalg.norm(K_I - K_I.T, 2) / 2
+    mI = float(_min_eig(K_I)) if skew <= rtol * nI else -float(skew)
+    C["3.14"] = Condition("3.14", bool(mI > rtol * nI), mI,
+                          "K_I ≻ 0: λmin(K_I)" if skew <= rtol * nI else "K_I is not symmetric: −‖skew(K_I)‖₂")
+    b = np.linalg.norm(m.preloads, axis=1)
+    worst = int(b.argmax())
+    fp = "" if feed is None or feed.speed == 0 else (f"; the feed's constant preload {feed.speed:g} m/s on v_z only "
+                                                     f"shifts the equilibrium")
+    C["3.15"] = Condition("3.15", bool(b.max() <= preload_tol), -float(b.max()),
+                          f"μ̄_ẋ ≡ 0: −max_i ‖μ^i_ẋ − A^i μ^i_w‖ (worst damper {worst}){fp}")
+    S16 = _min_eig(K_P @ dampers @ K_d)
+    k16 = int(S16.argmin())
+    C["3.16"] = Condition("3.16", bool(S16.min() >= -rtol * nP * nA * nd), float(S16.min()),
+                          f"K_P A^i K_d ⪰ 0 on the 6-D embedding: min λmin(sym) (worst vertex {k16})")
+    md = float(_min_eig(K_d))
+    C["K_d ⪰ 0"] = Condition("K_d ⪰ 0", bool(md >= -rtol * nd), md, "passive environment: λmin(sym K_d)")
+    Sdis = _min_eig(K_P @ dampers @ K_d + K_P + K_d)
+    kdis = int(Sdis.argmin())
+    scale = nP * nA * nd + nP + nd
+    C["dissipation"] = Condition("dissipation", bool(Sdis.min() > rtol * scale), float(Sdis.min()),
+                                 f"sym(K_P Â K_d + K_P + K_d) ≻ 0 on every vertex: min λmin (worst vertex {kdis})")
+
+    theorem1 = all(C[k].holds for k in ("3.13", "3.14", "3.15", "3.16"))
+    base = C["3.14"].holds and C["3.15"].holds
+    certificate, sdp = None, None
+    if base and C["dissipation"].holds:
+        certificate = "theorem1" if theorem1 and C["K_d ⪰ 0"].holds else "energy"
+    elif base and inertia is not None:
+        M = np.asarray(inertia, float)
+        M = M[None] if M.ndim == 2 else M
+        if M.ndim != 3 or M.shape[1:] != (6, 6) or not np.all(np.isfinite(M)):
+            raise ValueError(f"inertia must be a finite (6, 6) or (k, 6, 6) array, got shape {M.shape}")
+        if np.any(_min_eig(M) <= 0) or not np.allclose(M, _sym(M)):
+            raise ValueError("inertia must be symmetric positive definite")
+        sdp = _sdp_search(dampers, M, K_P, K_I, K_d, kappa)
+        certificate = "sdp" if sdp.found else None
+
+    sampled = None
+    if servo_stiffness is not None:
+        n_feed = len(_feed_vertices(feed))
+        sampled = sampled_data_check(dampers[n_feed - 1::n_feed], servo_stiffness, period, filter_time_constant,
+                                     delay_steps, kappa)
+        rho = sampled.max_spectral_radius
+        C["sampled_data"] = Condition(
+            "sampled_data", bool(sampled.lmi_found), 1.0 - rho,
+            f"T = {period:g} s, τ = {filter_time_constant:g} s, d = {delay_steps}: 1 − max vertex spectral radius "
+            f"(ρ = {rho:.4g}); common discrete Lyapunov LMI {'found' if sampled.lmi_found else 'not found'} "
+            f"(t = {sampled.lmi_t:.3g})")
+    stable = certificate is not None and (sampled is None or sampled.lmi_found)
+    return LyapunovReport(conditions=C, theorem1=theorem1, certificate=certificate, stable=stable, dampers=dampers,
+                          sdp=sdp, sampled=sampled)
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# (b) Stable by construction
+# ------------------------------------------------------------------------------------------------------------------
+def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | None = FeedRule(),
+                   n_components: int = 15, random_state: int = 0, reg_covar: float = 1e-6,
+                   ridge: float = 1e-8) -> GmrModel:
+    """A GMR whose every damper satisfies 3.15 and an LMI by construction (SEDS-like, Khansari-Zadeh & Billard).
+
+    Fits :func:`fit_gmr`, keeps its gates (α^i, μ^i_w, Σ^i_w, hence h(w)), and re-solves all admittances jointly:
+
+        min_{A^1..A^N}  Σ_n ‖v_n − Σ_i h^i(w_n) A^i w_n‖² + ridge·tr(G)/N ‖A − A_0‖²
+        s.t.  sym(K_P Â^{i,k} K_d) ⪰ 0            (condition="3.16"),  or
+              sym(K_P Â^{i,k} K_d + K_P + K_d) ⪰ ε (condition="dissipation", ε = 1e-6 · scale),
+
+    over every vertex (i, k) of the embedding (module docs); the preloads are zero (μ^i_ẋ = A^i μ^i_w, 3.15), so the
+    prediction is linear in the A^i and the problem is a convex SDP (Drake MathematicalProgram, Clarabel).  The
+    joint covariances are rebuilt with the new cross blocks ``Σ_ẋw = A Σ_w`` and the old conditional covariance.
+
+    Parameters
+    ----------
+    W (n, 6), V (n, 4) : as :func:`fit_gmr`.  K_P, K_d : (6, 6) or (6,) gains the certificate is for.
+    condition : "3.16" (the printed condition) or "dissipation" (the weaker condition of the corrected proof).
+    """
+    if condition not in ("3.16", "dissipation"):
+        raise ValueError(f"condition must be '3.16' or 'dissipation', got {condition!r}")
+    K_P, K_d = _gain(K_P, "K_P"), _gain(K_d, "K_d")
+    m0 = fit_gmr(W, V, n_components, random_state, reg_covar=reg_covar)
+    W, V = _check_data(W, V)
+    N, dw, dv = m0.n_components, m0.input_dim, m0.output_dim
+    E = embedding(dv)
+    H = m0.weights(W)
+    F = (H[:, :, None] * W[:, None, :]).reshape(len(W), N * dw)  # v̂ = F θ, θ = stacked A^iᵀ (N·dw, dv)
+    G = F.T @ F
+    lam = ridge * np.trace(G) / N
+    theta0 = m0.admittances.transpose(0, 2, 1).reshape(N * dw, dv)
+    Gr = G + lam * np.eye(N * dw)
+    L = np.linalg.cholesky(Gr)
+    rhs = np.linalg.solve(L, F.T @ V + lam * theta0)  # ‖Lᵀθ − rhs‖² = objective + const
+    # Scaled for the solver: θ = θ_s θ̃, residual / ‖rhs‖, every LMI / c (a positive factor leaves it unchanged).
+    th_s = max(np.abs(theta0).max(), 1e-300)
+    r_s = max(np.linalg.norm(rhs), 1e-300)
+    verts = _feed_vertices(feed)
+    nP, nd = np.linalg.norm(K_P, 2), np.linalg.norm(K_d, 2)
+    c = nP * nd * max(th_s, verts[-1]) + (nP + nd if condition == "dissipation" else 0.0)
+    eps = 0.0 if condition == "3.16" else 1e-6 * (nP + nd) / c
+    prog = MathematicalProgram()
+    theta_t = prog.NewContinuousVariables(N * dw, dv, "theta")
+    s = prog.NewContinuousVariables(1, "s")[0]
+    # numpy checks the FP status flags after its object-dtype loops; Drake's symbolic arithmetic can leave
+    # FE_INVALID set there, which numpy reports as a spurious RuntimeWarning.  No float arithmetic of ours is muted.
+    with np.errstate(invalid="ignore"):
+        resid = ((L.T * (th_s / r_s)) @ theta_t - rhs / r_s).reshape(-1)
+        prog.AddLorentzConeConstraint(np.r_[s, resid])
+        prog.AddLinearCost(s)
+        for i in range(N):
+            A6 = (E * th_s) @ theta_t[i * dw:(i + 1) * dw, :].T
+            for a in verts:
+                Fz = np.zeros((6, 6))
+                Fz[_IV_Z, _IF_Z] = a
+                X = (K_P / c) @ (A6 + Fz) @ K_d
+                if condition == "dissipation":
+                    X = X + (K_P + K_d) / c
+                prog.AddPositiveSemidefiniteConstraint(0.5 * (X + X.T) - eps * np.eye(6))
+    res = ClarabelSolver().Solve(prog)
+    if not res.is_success():
+        raise ValueError(f"the constrained fit failed ({res.get_solution_result()}): condition {condition!r} may be "
+                         f"infeasible for these gains")
+    theta = th_s * res.GetSolution(theta_t)
+    A = theta.reshape(N, dw, dv).transpose(0, 2, 1)
+    S_cond = m0.covariances[:, dw:, dw:] - np.einsum("nij,nkj->nik", m0.admittances, m0.covariances[:, dw:, :dw])
+    return GmrModel.from_dampers(m0.priors, m0.means[:, :dw], m0.covariances[:, :dw, :dw], A, None, S_cond)
