@@ -38,13 +38,15 @@ import numpy as np
 
 __all__ = [
     "PegHole", "three_point_geometry", "three_point_wrench", "contact_forces", "estimate_tilt",
-    "estimate_tilt_flagged", "rim_contact_normals", "rim3d_moment", "hole_offset_in_peg", "fit_friction", "chamfer_capture", "three_point_possible",
-    "position_error_bound", "tilt_error_bound", "errors_within_bounds", "planar_wrench_from_tcp",
-    "hole_pose_in_tcp", "misalignment_from_tcp_wrench", "closed_form_error", "plot_closed_form_error",
+    "estimate_tilt_flagged", "rim_contact_normals", "rim3d_moment", "hole_offset_in_peg", "fit_friction",
+    "chamfer_capture", "three_point_possible", "position_error_bound", "tilt_error_bound", "errors_within_bounds",
+    "planar_wrench_from_tcp", "hole_pose_in_tcp", "misalignment_from_tcp_wrench", "closed_form_error",
+    "plot_closed_form_error",
 ]
 
 METHODS = ("exact", "closed_form", "rim3d")
 _RIM3D_GRID = 257  # tilts scanned for the increasing root of the rim3d moment
+_RIM3D_MAX_TILT = np.radians(45.0)  # upper end of the rim3d search (see _rim3d_root)
 _BISECTION_STEPS = 64  # the interval (α_min, π/2) is < 1.6 rad wide: 2⁻⁶⁴ · 1.6 is below double resolution
 
 
@@ -244,7 +246,8 @@ def _closed_form(Fx, Fz, My, g, mu):
     return np.where((A != 0) & (disc >= 0), alpha, np.nan)
 
 
-def estimate_tilt_flagged(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", rel_tol: float = 1e-9):
+def estimate_tilt_flagged(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", rel_tol: float = 1e-9,
+                          rim_elevation=None):
     """Tilt from the measured wrench, with a validity mask instead of exceptions (for arrays and running systems).
 
     Parameters
@@ -257,22 +260,25 @@ def estimate_tilt_flagged(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", 
     method : {"exact", "closed_form", "rim3d"}
         ``"exact"``: the unique root of Eq. (2.28) on (acos(r/R), π/2), no R ≈ r approximation.
         ``"closed_form"``: Eq. (2.29) as printed (R ≈ r).
-        ``"rim3d"``: the root of :func:`rim3d_moment` (edge–edge contact normals at P_e) on its main increasing
-        branch (not meant for tilts below ≈ 8°, see ``_rim3d_root``).
+        ``"rim3d"``: the root of :func:`rim3d_moment` (3-D contact normals at P_e) on its main increasing branch,
+        searched up to 45° (not meant for tilts below ≈ 8°, see ``_rim3d_root``).
     rel_tol : float
         F_z − μF_x and F_x − μF_z must exceed ``rel_tol·(|F_x| + |F_z|)`` (both normal forces positive).
+    rim_elevation : float or None
+        For ``"rim3d"``: the end-face contact normals, as :func:`rim_contact_normals`.
 
     Returns
     -------
     alpha : ndarray, shape (...)
         Estimated tilt in rad; NaN where the method yields no number (no root of (2.28) in the three-point range,
-        negative discriminant or F_z = μF_x in (2.29), no rim3d root, non-finite input).  The closed form may return a number
-        outside (acos(r/R), π/2): it is kept (so its error can be plotted) but flagged invalid.
+        negative discriminant or F_z = μF_x in (2.29), no rim3d root, non-finite input).  The closed form may
+        return a number outside (acos(r/R), π/2): it is kept (so its error can be plotted) but flagged invalid.
     valid : ndarray of bool, shape (...)
         True where the wrench is that of a three-point contact for this model: finite input, F_c > 0, F_e > 0 and
         alpha in (acos(r/R), π/2).
     """
     _check_method(method)
+    _check_elevation(rim_elevation)
     m = _check_mu(mu)
     Fx, Fz, My = (np.asarray(v, dtype=float) for v in (F_x, F_z, M_y))
     Fx, Fz, My, m = np.broadcast_arrays(Fx, Fz, My, m)
@@ -286,14 +292,14 @@ def estimate_tilt_flagged(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", 
     elif method == "closed_form":
         alpha = _closed_form(Fx, Fz, My, g, m)
     else:
-        alpha = _rim3d_root(Fx, Fz, My, g, m)
+        alpha = _rim3d_root(Fx, Fz, My, g, m, rim_elevation)
     alpha = np.where(finite, alpha, np.nan)
     with np.errstate(invalid="ignore"):
         valid = forces_ok & (alpha > g.alpha_min) & (alpha < np.pi / 2)
     return alpha, valid
 
 
-def estimate_tilt(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact"):
+def estimate_tilt(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", rim_elevation=None):
     """Tilt α̂ of the peg against the hole from the measured wrench, Eq. (2.28) or (2.29) (or the rim3d model).
 
     Parameters and methods as :func:`estimate_tilt_flagged`.
@@ -312,7 +318,7 @@ def estimate_tilt(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact"):
     """
     for name, v in (("F_x", F_x), ("F_z", F_z), ("M_y", M_y)):
         _finite(name, v)
-    alpha, valid = estimate_tilt_flagged(F_x, F_z, M_y, g, mu, method)
+    alpha, valid = estimate_tilt_flagged(F_x, F_z, M_y, g, mu, method, rim_elevation=rim_elevation)
     if not np.all(valid):
         bad = np.argwhere(~np.atleast_1d(valid))
         Fx, Fz, My, m = (np.atleast_1d(np.broadcast_arrays(F_x, F_z, M_y, np.asarray(mu, float))[i])
@@ -329,7 +335,7 @@ def estimate_tilt(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact"):
 # 3-D rim contact: the edge–edge normals at P_e1, P_e2 (beyond the dissertation)
 
 
-def _rim_frames(a, g: PegHole):
+def _rim_frames(a, g: PegHole, elevation=None):
     """(h, sinβ, n_e1) for tilts a: n_e1 the unit contact normal at P_e1 in P (see :func:`rim_contact_normals`)."""
     R, r = g.hole_radius, g.peg_radius
     s, c, R_minus_rc, G = _geometry(a, g)
@@ -338,16 +344,27 @@ def _rim_frames(a, g: PegHole):
     sbp = (R_minus_rc - r * c * sb) / R  # (2.21), x: R sinβ' = ΔO_x^H − r sinβ cosα
     cbp = r * cb / R  # (2.21), y: R cosβ' = r cosβ
     zero = np.zeros_like(sb)
-    t1 = np.stack([cb, -sb, zero], axis=-1)  # tangent of the peg's end-face rim at P_e1
-    t2 = np.stack([c * cbp, sbp, -s * cbp], axis=-1)  # tangent of the bore's rim at P_e1, R_PH·[cosβ', sinβ', 0]
-    n = np.cross(t1, t2)
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    inward = np.stack([sb, cb, zero], axis=-1)  # towards the peg axis from P_e1
-    n *= np.sign(np.sum(n * inward, axis=-1))[..., None]
+    if elevation is None:
+        t1 = np.stack([cb, -sb, zero], axis=-1)  # tangent of the peg's end-face rim at P_e1
+        t2 = np.stack([c * cbp, sbp, -s * cbp], axis=-1)  # tangent of the bore's rim at P_e1, R_PH·[cosβ', sinβ', 0]
+        n = np.cross(t1, t2)
+        n /= np.linalg.norm(n, axis=-1, keepdims=True)
+        inward = np.stack([sb, cb, zero], axis=-1)  # towards the peg axis from P_e1
+        n *= np.sign(np.sum(n * inward, axis=-1))[..., None]
+    else:
+        # cosγ·(inward radial of the bore at P_e1) + sinγ·z^H, then R_PH = R_y(α)
+        nx_H, ny_H, nz_H = -np.cos(elevation) * sbp, np.cos(elevation) * cbp, np.sin(elevation) + zero
+        n = np.stack([c * nx_H + s * nz_H, ny_H, -s * nx_H + c * nz_H], axis=-1)
     return 2.0 * R_minus_rc / s, sb, n
 
 
-def rim_contact_normals(alpha, g: PegHole):
+def _check_elevation(rim_elevation):
+    if rim_elevation is not None and not (np.isfinite(rim_elevation) and 0 <= rim_elevation <= np.pi / 2):
+        raise ValueError(f"rim_elevation must be None (edge–edge normals) or an angle in [0, π/2] rad, "
+                         f"got {rim_elevation!r}")
+
+
+def rim_contact_normals(alpha, g: PegHole, rim_elevation=None):
     """End-face contact P_e1 and its contact normal from the 3-D geometry of the two crossing rims, in P.
 
     The end-face rim of the peg (circle of radius r in z^P = 0) crosses the bore's rim (circle of radius R in
@@ -359,6 +376,17 @@ def rim_contact_normals(alpha, g: PegHole):
     squeeze the peg across y^P, unlike the planar model's n = z^P.  At α → acos(r/R) the rims become tangent
     (t1 ∥ t2) and n is undefined.  P_e2 and its normal are the mirror images in y^P.
 
+    Parameters
+    ----------
+    alpha : array_like, shape (...)
+        Tilt in rad, in (acos(r/R), π/2).
+    g : PegHole
+    rim_elevation : float or None
+        None: the edge–edge normal above.  An angle γ (rad): the normal n = cosγ·(inward radial of the bore) +
+        sinγ·z^H instead — still normal to the bore's rim, at elevation γ above its plane (a rounded bore edge,
+        or a contact query that reports such normals: Drake's point contact of a Cylinder on the bore's box or
+        convex segments gave γ ≈ 60–66°, 24–44° off the peg axis, at µm depths).
+
     Returns
     -------
     p_e1 : ndarray, shape (..., 3)
@@ -367,14 +395,15 @@ def rim_contact_normals(alpha, g: PegHole):
         Unit normal of the force on the peg at P_e1.
     """
     a = _check_three_point_alpha(alpha, g)
-    _, sb, n = _rim_frames(a, g)
+    _check_elevation(rim_elevation)
+    _, sb, n = _rim_frames(a, g, rim_elevation)
     r = g.peg_radius
     return np.stack([-r * sb, -r * np.sqrt(1 - sb * sb), np.zeros_like(sb)], axis=-1), n
 
 
-def _rim3d(a, g, mu, Fx, Fz):
+def _rim3d(a, g, mu, Fx, Fz, elevation=None):
     """(M_y, F_c, F_e) of the rim3d model; NaN where its normal forces are not positive."""
-    h, sb, n = _rim_frames(a, g)
+    h, sb, n = _rim_frames(a, g, elevation)
     u = np.stack(np.broadcast_arrays(Fx, np.zeros_like(Fx), Fz), axis=-1)
     u = u / np.linalg.norm(u, axis=-1, keepdims=True)
     ut = u - np.sum(u * n, axis=-1, keepdims=True) * n
@@ -389,11 +418,11 @@ def _rim3d(a, g, mu, Fx, Fz):
     return np.where(ok, My, np.nan), np.where(ok, Fc, np.nan), np.where(ok, Fe, np.nan)
 
 
-def rim3d_moment(alpha, g: PegHole, mu, F_x, F_z):
+def rim3d_moment(alpha, g: PegHole, mu, F_x, F_z, rim_elevation=None):
     """M_y of a three-point contact with the 3-D rim normals, for a press that balances (F_x, F_z).
 
-    The planar statics (2.6)–(2.8) with the end-face forces along the edge–edge normals of
-    :func:`rim_contact_normals` instead of z^P.  Friction is fully mobilised as in Fig. 2.3: μF_c along +z^P at
+    The planar statics (2.6)–(2.8) with the end-face forces along the normals of :func:`rim_contact_normals`
+    (edge–edge, or at ``rim_elevation``) instead of z^P.  Friction is fully mobilised as in Fig. 2.3: μF_c along +z^P at
     P_c (whose normal x^P is exact: the bore's rim against the peg's side), and at P_e along the projection of the
     press direction u = [F_x, 0, F_z]/|F| onto the contact's tangent plane (the peg slips along −u while it is
     pushed into the wedge; in the planar model any such u gives +x^P).  With k = n_e1 + μ f_e1 (x and z parts)::
@@ -412,6 +441,8 @@ def rim3d_moment(alpha, g: PegHole, mu, F_x, F_z):
         Friction coefficient in [0, 1).
     F_x, F_z : array_like, shape (...)
         The resultant on the peg at O_P in P (N), > 0.
+    rim_elevation : float or None
+        The end-face contact normals, as :func:`rim_contact_normals`.
 
     Returns
     -------
@@ -425,30 +456,33 @@ def rim3d_moment(alpha, g: PegHole, mu, F_x, F_z):
     """
     a = _check_three_point_alpha(alpha, g)
     m = _check_mu(mu)
+    _check_elevation(rim_elevation)
     Fx, Fz = _finite("F_x", F_x), _finite("F_z", F_z)
     if np.any(Fx <= 0) or np.any(Fz <= 0):
         raise ValueError(f"F_x and F_z must be > 0 (the peg pressed along −x^P, −z^P), got {F_x!r}, {F_z!r}")
     a, m, Fx, Fz = np.broadcast_arrays(a, m, Fx, Fz)
-    out = _rim3d(a, g, m, Fx, Fz)
+    out = _rim3d(a, g, m, Fx, Fz, rim_elevation)
     if not np.all(np.isfinite(out[0])):
         raise ValueError(f"no three-point contact with positive normal forces in the rim3d model for alpha={alpha!r}, "
                          f"mu={mu!r}, F_x={F_x!r}, F_z={F_z!r}")
     return out
 
 
-def _rim3d_root(Fx, Fz, My, g, mu):
-    """Root of rim3d M_y(α) = M_y on its main branch: a grid scan of (acos(r/R), π/2), then bisection.
+def _rim3d_root(Fx, Fz, My, g, mu, elevation=None):
+    """Root of rim3d M_y(α) = M_y on its main branch: a grid scan of (acos(r/R), 45°], then bisection.
 
     The largest-α crossing from below is taken; NaN where there is none.  Within a few degrees of acos(r/R) the
     rims approach tangency, the normals swing from −x^P towards ±y^P and M_y(α) rises, falls and rises again
     (for a 3:1 press: extrema near 3.1° and 6.5–7.5°); roots on those branches are not taken, so the rim3d model
-    is not meant for tilts below ≈ 8°.
+    is not meant for tilts below ≈ 8°.  Above, M_y(α) rises up to a maximum at 45–90° (at 45–80° with
+    ``rim_elevation`` ≈ 60–66°) and turns back; the search stops at 45°, where with a 45° chamfer the side
+    contact would leave the bore's rim for the chamfer anyway (the peg's side moves outwards by tanα per rise).
     """
     shape = np.broadcast(Fx, Fz, My, mu).shape
     Fx, Fz, My, mu = (np.broadcast_to(v, shape).reshape(-1, 1) for v in (Fx, Fz, My, mu))
-    grid = np.linspace(g.alpha_min * (1 + 1e-6), np.pi / 2 * (1 - 1e-9), _RIM3D_GRID)[None, :]
+    grid = np.linspace(g.alpha_min * (1 + 1e-6), _RIM3D_MAX_TILT, _RIM3D_GRID)[None, :]
     with np.errstate(invalid="ignore"):
-        res = _rim3d(grid, g, mu, Fx, Fz)[0] - My
+        res = _rim3d(grid, g, mu, Fx, Fz, elevation)[0] - My
         up = (res[:, :-1] < 0) & (res[:, 1:] >= 0)
     found = up.any(axis=1)
     k = up.shape[1] - 1 - np.argmax(up[:, ::-1], axis=1)  # the last (largest-α) increasing crossing
@@ -457,7 +491,7 @@ def _rim3d_root(Fx, Fz, My, g, mu):
     for _ in range(_BISECTION_STEPS):
         mid = 0.5 * (lo + hi)
         with np.errstate(invalid="ignore"):
-            above = _rim3d(mid[:, None], g, mu, Fx, Fz)[0][:, 0] - My[:, 0] >= 0
+            above = _rim3d(mid[:, None], g, mu, Fx, Fz, elevation)[0][:, 0] - My[:, 0] >= 0
         hi = np.where(above, mid, hi)
         lo = np.where(above, lo, mid)
     return np.where(found, 0.5 * (lo + hi), np.nan).reshape(shape)
@@ -490,7 +524,7 @@ def hole_offset_in_peg(alpha, g: PegHole) -> np.ndarray:
 # Friction regression
 
 
-def fit_friction(wrenches, alphas, g: PegHole, mu0: float = 0.4, method: str = "exact") -> float:
+def fit_friction(wrenches, alphas, g: PegHole, mu0: float = 0.4, method: str = "exact", rim_elevation=None) -> float:
     """Friction coefficient μ* = argmin_μ Σ (α_i − α̂_i(μ))², Eq. (2.34), by a bounded local search from ``mu0``.
 
     Parameters
@@ -507,6 +541,8 @@ def fit_friction(wrenches, alphas, g: PegHole, mu0: float = 0.4, method: str = "
     method : {"exact", "closed_form", "rim3d"}
         Estimator inside the loss.  For the exact root, wrenches whose root leaves the three-point range are
         scored at the nearer end of the range (a continuous loss); for the others a missing value scores π.
+    rim_elevation : float or None
+        For ``"rim3d"``, as :func:`rim_contact_normals`.
 
     Returns
     -------
@@ -515,6 +551,7 @@ def fit_friction(wrenches, alphas, g: PegHole, mu0: float = 0.4, method: str = "
     from scipy.optimize import least_squares
 
     _check_method(method)
+    _check_elevation(rim_elevation)
     W = _finite("wrenches", wrenches)
     a = _finite("alphas", alphas)
     if W.ndim != 2 or W.shape[1] != 3 or W.shape[0] == 0:
@@ -535,7 +572,8 @@ def fit_friction(wrenches, alphas, g: PegHole, mu0: float = 0.4, method: str = "
         if method == "exact":
             est, _ = _exact_root(Fz - m * Fx, Fx - m * Fz, My, g, m, clip=True)
         else:
-            est = np.nan_to_num(estimate_tilt_flagged(Fx, Fz, My, g, m, method)[0], nan=np.pi + a)
+            est = estimate_tilt_flagged(Fx, Fz, My, g, m, method, rim_elevation=rim_elevation)[0]
+            est = np.nan_to_num(est, nan=np.pi + a)
         return est - a
 
     x0 = min(mu0, 0.999 * upper)
@@ -572,7 +610,7 @@ def tilt_error_bound(g: PegHole) -> float:
 
 
 def errors_within_bounds(L_hat, L_PH, alpha_hat, alpha, g: PegHole):
-    """True where both estimation errors satisfy Eqs. (2.4) and (2.5), so that compensation leaves three-point contact."""
+    """True where both estimation errors satisfy Eqs. (2.4) and (2.5): compensation then leaves three-point contact."""
     L_hat, L, ah, a = (_finite(n, v) for n, v in
                        (("L_hat", L_hat), ("L_PH", L_PH), ("alpha_hat", alpha_hat), ("alpha", alpha)))
     return (np.abs(L_hat - L) < position_error_bound(a, g)) & (np.abs(ah - a) < tilt_error_bound(g))
@@ -661,7 +699,7 @@ def hole_pose_in_tcp(alpha, psi, g: PegHole):
 
 
 def misalignment_from_tcp_wrench(wrench_tcp, g: PegHole, mu, method: str = "exact",
-                                 min_lateral_force: float = 1e-6):
+                                 min_lateral_force: float = 1e-6, rim_elevation=None):
     """Tilt, azimuth and hole position in the TCP frame from a 3-D TCP wrench (flag variant, never raises on data).
 
     :func:`planar_wrench_from_tcp`, then :func:`estimate_tilt_flagged`, then :func:`hole_pose_in_tcp`.
@@ -670,7 +708,7 @@ def misalignment_from_tcp_wrench(wrench_tcp, g: PegHole, mu, method: str = "exac
     ----------
     wrench_tcp : array_like, shape (..., 6)
         [τx τy τz fx fy fz] on the peg by the environment, about O_P, in T (z_T out of the peg).
-    g, mu, method
+    g, mu, method, rim_elevation
         As :func:`estimate_tilt_flagged`.
     min_lateral_force : float
         As :func:`planar_wrench_from_tcp`.
@@ -686,7 +724,7 @@ def misalignment_from_tcp_wrench(wrench_tcp, g: PegHole, mu, method: str = "exac
     valid : ndarray of bool, shape (...)
     """
     Fx, Fz, My, psi, _, ok = planar_wrench_from_tcp(wrench_tcp, min_lateral_force)
-    alpha, valid = estimate_tilt_flagged(Fx, Fz, My, g, mu, method)
+    alpha, valid = estimate_tilt_flagged(Fx, Fz, My, g, mu, method, rim_elevation=rim_elevation)
     valid = valid & ok
     safe = np.where(valid, alpha, 0.5 * (g.alpha_min + np.pi / 2))
     _, p_TH = hole_pose_in_tcp(safe, psi, g)

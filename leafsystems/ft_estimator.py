@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from leafsystems.contact_model import METHODS, PegHole, misalignment_from_tcp_wrench
+from leafsystems.contact_model import PegHole, misalignment_from_tcp_wrench
 
 __all__ = ["FtMisalignmentEstimator", "ESTIMATE_LAYOUT"]
 
@@ -21,6 +21,8 @@ class FtMisalignmentEstimator(LeafSystem):
     the estimate is held; when a new hold starts, ``valid`` drops to 0 until the buffer is full again.  A window
     whose mean is not a three-point contact for the model (or has no lateral force to give the azimuth) keeps the
     last α̂, p_TH, ψ and sets ``valid`` = 0.  Non-finite wrench samples are skipped (not buffered).
+    ``method`` and ``rim_elevation`` select the model (``contact_model.estimate_tilt_flagged``); ``min_lateral_force``
+    (N) is the smallest lateral force that defines the azimuth.
 
     Inputs
     ------
@@ -48,17 +50,15 @@ class FtMisalignmentEstimator(LeafSystem):
     """
 
     def __init__(self, g: PegHole, mu: float, period: float = 1e-3, window: float = 0.1, method: str = "exact",
-                 min_lateral_force: float = 0.5):
+                 min_lateral_force: float = 0.5, rim_elevation=None):
         super().__init__()
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-        if not (np.isfinite(mu) and 0 <= mu < 1):
-            raise ValueError(f"mu must lie in [0, 1), got {mu!r}")
+        # validates g, mu, method and rim_elevation with the model's own messages (a zero wrench is merely invalid)
+        misalignment_from_tcp_wrench(np.zeros(6), g, mu, method, min_lateral_force, rim_elevation)
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"period must be a positive time in s, got {period!r}")
         if not (np.isfinite(window) and window >= period):
             raise ValueError(f"window must be at least one period ({period} s), got {window!r}")
-        self._g, self._mu, self._method = g, float(mu), method
+        self._g, self._mu, self._method, self._rim_elevation = g, float(mu), method, rim_elevation
         self._min_lateral_force = float(min_lateral_force)
         self._n = int(round(window / period))
         self._wrench = self.DeclareVectorInputPort("wrench_tcp", 6)
@@ -95,7 +95,7 @@ class FtMisalignmentEstimator(LeafSystem):
         estimate[6] = count
         if count == self._n:
             alpha, psi, p_TH, valid = misalignment_from_tcp_wrench(
-                buffer.mean(axis=0), self._g, self._mu, self._method, self._min_lateral_force)
+                buffer.mean(axis=0), self._g, self._mu, self._method, self._min_lateral_force, self._rim_elevation)
             if valid:
                 estimate[:6] = [alpha, *p_TH, 1.0, psi]
             else:

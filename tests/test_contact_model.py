@@ -289,6 +289,33 @@ def test_estimator_leafsystem_on_fixed_inputs():
     assert out.Eval(ctx)[ESTIMATE_LAYOUT["valid"]] == 0
     sim.AdvanceTo(0.110)
     assert out.Eval(ctx)[ESTIMATE_LAYOUT["valid"]] == 1 and abs(out.Eval(ctx)[0] - a) < 1e-9
+    with pytest.raises(ValueError, match="method"):
+        FtMisalignmentEstimator(G, mu, method="newton")
+    with pytest.raises(ValueError, match="window"):
+        FtMisalignmentEstimator(G, mu, period=1e-3, window=1e-4)
+
+
+def test_estimator_leafsystem_rim3d_in_a_diagram():
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from leafsystems.contact_model import rim3d_moment
+    from leafsystems.ft_estimator import FtMisalignmentEstimator
+
+    mu, a, psi, gamma = 0.25, np.radians(20.0), -2.0, np.radians(66.5)
+    My = float(rim3d_moment(a, G, mu, 30.0, 10.0, rim_elevation=gamma)[0])
+    builder = DiagramBuilder()
+    est = builder.AddSystem(FtMisalignmentEstimator(G, mu, window=0.01, method="rim3d", rim_elevation=gamma))
+    w = builder.AddSystem(ConstantVectorSource(_tcp_wrench(30.0, 10.0, My, psi, None)))
+    hold = builder.AddSystem(ConstantVectorSource([1.0]))
+    builder.Connect(w.get_output_port(), est.GetInputPort("wrench_tcp"))
+    builder.Connect(hold.get_output_port(), est.GetInputPort("hold"))
+    builder.ExportOutput(est.GetOutputPort("estimate"), "estimate")
+    sim = Simulator(builder.Build())
+    sim.AdvanceTo(0.02)
+    e = sim.get_system().GetOutputPort("estimate").Eval(sim.get_context())
+    assert e[4] == 1 and abs(e[0] - a) < 1e-9 and abs(e[5] - psi) < 1e-12
 
 
 def test_rim_normals_are_the_common_perpendicular_of_the_two_rims():
@@ -315,6 +342,11 @@ def test_rim_normals_are_the_common_perpendicular_of_the_two_rims():
         assert n @ np.array([math.sin(beta), math.cos(beta), 0]) > 0 and n[2] > 0
         n_H = R_HP @ n
         assert n_H @ (-p_H / R) > 0 and 0 < n_H[2] < math.sqrt(0.5)
+        # a prescribed elevation: still normal to the bore's rim, at that angle above its plane, pointing inwards
+        _, n66 = rim_contact_normals(a, G, rim_elevation=np.radians(66.5))
+        n66_H = R_HP @ n66
+        assert abs(np.linalg.norm(n66) - 1) < 1e-12 and abs(n66 @ t2) / np.linalg.norm(t2) < 1e-8
+        assert math.isclose(math.degrees(math.asin(n66_H[2])), 66.5, abs_tol=1e-9) and n66_H @ (-p_H / R) > 0
 
 
 def test_rim3d_statics_is_the_sum_of_its_contact_forces():
@@ -355,3 +387,22 @@ def test_rim3d_inverts_its_own_forward_model_and_the_planar_model_reads_low():
     assert np.all(np.degrees(planar - a) < -1.5)
     with pytest.raises(ValueError, match="rim3d"):
         rim3d_moment(np.radians(20), G, 0.4, 30.0, 10.0)  # F_z < μF_x: no positive end-face force
+    with pytest.raises(ValueError, match="rim_elevation"):
+        estimate_tilt(30.0, 10.0, 0.2, G, 0.2, method="rim3d", rim_elevation=2.0)
+
+
+def test_rim3d_with_drake_like_normals_explains_the_simulated_bias():
+    """With the normals Drake's point contact reported at the rim (elevation ≈ 66.5°, ≈ 30° off the peg axis), the
+    planar exact root reads 0.3–1.9° low for 10–30° at μ = 0.289 — the size of the bias seen in simulation."""
+    from leafsystems.contact_model import rim3d_moment
+
+    rng = np.random.default_rng(10)
+    gamma = np.radians(66.5)
+    a = rng.uniform(np.radians(10), np.radians(40), 1000)
+    mu, Fz = rng.uniform(0, 0.3, a.size), rng.uniform(9.5, 14, a.size)
+    My, _, _ = rim3d_moment(a, G, mu, 30.0, Fz, rim_elevation=gamma)
+    est = estimate_tilt(30.0, Fz, My, G, mu, method="rim3d", rim_elevation=gamma)
+    assert np.max(np.abs(est - a)) < 1e-6
+    a = np.radians([10.0, 20.0, 30.0])
+    bias = np.degrees(estimate_tilt(30.0, 10.0, rim3d_moment(a, G, 0.289, 30.0, 10.0, gamma)[0], G, 0.289) - a)
+    assert np.all(bias < -0.2) and np.all(bias > -2.0) and np.all(np.diff(bias) < 0)
