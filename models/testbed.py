@@ -10,6 +10,13 @@ Frames (monogram notation):
 The bore is not convex, so it is a ring of ``segments`` convex prisms.  Each prism's (r, z) cross-section is the convex
 pentagon (R, −depth) → (R_out, −depth) → (R_out, 0) → (R + c, 0) → (R, −c): one convex piece carries both its bore
 facet and its 45° chamfer facet, so there is no box top face (no "ledge") under the chamfer where they meet.
+
+Measured (drake 1.51.1, point contact, ``ComputePointPairPenetration``): spheres pressed into the wall just above and
+below the junction get exactly the chamfer (n_z = 0.707) and bore (n_z = 0) normals (``tests/test_station.py``).  But
+where the peg's *corner* (end-face rim) meets the convex pieces' junction *edge*, the penetration direction is
+ill-defined and FCL's GJK/EPA returned normals with n_z up to 0.91 (and 0.86 for a sphere centred level with the edge)
+— a corner-on-edge artefact of point contact, not a modelled ledge.  Tilted-peg insertion at this junction should be
+checked against it (rounded peg rims or hydroelastic contact are the candidate remedies).
 """
 from __future__ import annotations
 
