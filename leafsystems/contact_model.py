@@ -26,6 +26,12 @@ Derivation check (all printed equations of Sec. 2.2–2.3 were re-derived; none 
   contact's friction alone carries the press and the model has no three-point solution (F_e ≤ 0): for the
   dissertation's 30 N / 10 N press that is every μ ≥ 1/3.
 
+Beyond the dissertation, ``method="rim3d"`` (:func:`rim3d_moment`) keeps the exact 3-D contact points but replaces
+the end-face normals z^P by those of the two crossing rims (:func:`rim_contact_normals`): the rigid edge–edge normal
+(75–87° off the peg axis), or a normal at a given elevation in the bore rim's normal plane.  Drake's point contact
+of the peg Cylinder on the bore's boxes / convex segments reported the latter kind, at ≈ 60–66° elevation (24–44° off
+the peg axis); with such normals the planar root reads 0.3–1.9° low at μ = 0.289, 10–30°.
+
 Everything is vectorised: array arguments broadcast against each other.  Pure functions raise ``ValueError`` on bad
 input or outside three-point contact; :func:`estimate_tilt_flagged` is the variant for vectorised and run-time use that
 returns a validity mask instead of raising.
@@ -40,7 +46,8 @@ __all__ = [
     "PegHole", "three_point_geometry", "three_point_wrench", "contact_forces", "estimate_tilt",
     "estimate_tilt_flagged", "rim_contact_normals", "rim3d_moment", "hole_offset_in_peg", "fit_friction",
     "chamfer_capture", "three_point_possible", "position_error_bound", "tilt_error_bound", "errors_within_bounds",
-    "planar_wrench_from_tcp", "hole_pose_in_tcp", "misalignment_from_tcp_wrench", "closed_form_error",
+    "planar_wrench_from_tcp", "press_azimuth_error", "hole_pose_in_tcp", "misalignment_from_tcp_wrench",
+    "closed_form_error",
     "plot_closed_form_error",
 ]
 
@@ -125,7 +132,7 @@ def _check_three_point_alpha(alpha, g: PegHole) -> np.ndarray:
 
 def _geometry(a: np.ndarray, g: PegHole):
     """(s, c, R − r·c, G) with G = r·cos²α − 2R·cosα + r, in forms that keep precision when R − r ≪ R."""
-    R, r = g.hole_radius, g.peg_radius
+    r = g.peg_radius
     s, c = np.sin(a), np.cos(a)
     one_minus_c = 2.0 * np.sin(a / 2) ** 2
     R_minus_rc = g.clearance + r * one_minus_c
@@ -263,7 +270,8 @@ def estimate_tilt_flagged(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", 
         ``"rim3d"``: the root of :func:`rim3d_moment` (3-D contact normals at P_e) on its main increasing branch,
         searched up to 45° (not meant for tilts below ≈ 8°, see ``_rim3d_root``).
     rel_tol : float
-        F_z − μF_x and F_x − μF_z must exceed ``rel_tol·(|F_x| + |F_z|)`` (both normal forces positive).
+        F_z − μF_x and (planar methods) F_x − μF_z must exceed ``rel_tol·(|F_x| + |F_z|)`` (both normal forces
+        positive).
     rim_elevation : float or None
         For ``"rim3d"``: the end-face contact normals, as :func:`rim_contact_normals`.
 
@@ -275,7 +283,7 @@ def estimate_tilt_flagged(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", 
         return a number outside (acos(r/R), π/2): it is kept (so its error can be plotted) but flagged invalid.
     valid : ndarray of bool, shape (...)
         True where the wrench is that of a three-point contact for this model: finite input, F_c > 0, F_e > 0 and
-        alpha in (acos(r/R), π/2).
+        alpha in (acos(r/R), π/2) (for (2.29), whose value can lie outside).
     """
     _check_method(method)
     _check_elevation(rim_elevation)
@@ -286,7 +294,8 @@ def estimate_tilt_flagged(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", 
     Fx, Fz, My = (np.where(finite, v, 0.0) for v in (Fx, Fz, My))
     A, B = Fz - m * Fx, Fx - m * Fz
     tol = rel_tol * (np.abs(Fx) + np.abs(Fz))
-    forces_ok = finite & (A > tol) & (B > tol)
+    # F_e > 0 needs F_z − μF_x > 0 in every model; F_c > 0 is F_x − μF_z > 0 in the planar ones (rim3d: NaN if not)
+    forces_ok = finite & (A > tol) & ((B > tol) | (method == "rim3d"))
     if method == "exact":
         alpha, _ = _exact_root(A, B, My, g, m, clip=False)
     elif method == "closed_form":
@@ -332,7 +341,7 @@ def estimate_tilt(F_x, F_z, M_y, g: PegHole, mu, method: str = "exact", rim_elev
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# 3-D rim contact: the edge–edge normals at P_e1, P_e2 (beyond the dissertation)
+# 3-D rim contact: the contact normals at P_e1, P_e2 (beyond the dissertation)
 
 
 def _rim_frames(a, g: PegHole, elevation=None):
@@ -512,7 +521,7 @@ def hole_offset_in_peg(alpha, g: PegHole) -> np.ndarray:
         [R cosα − r, 0, (R cos²α − 2r cosα + R)/sinα] in m.
     """
     a = _check_three_point_alpha(alpha, g)
-    R, r = g.hole_radius, g.peg_radius
+    R = g.hole_radius
     one_minus_c = 2.0 * np.sin(a / 2) ** 2
     c = np.cos(a)
     x = g.clearance - R * one_minus_c
@@ -573,7 +582,7 @@ def fit_friction(wrenches, alphas, g: PegHole, mu0: float = 0.4, method: str = "
             est, _ = _exact_root(Fz - m * Fx, Fx - m * Fz, My, g, m, clip=True)
         else:
             est = estimate_tilt_flagged(Fx, Fz, My, g, m, method, rim_elevation=rim_elevation)[0]
-            est = np.nan_to_num(est, nan=np.pi + a)
+            est = np.where(np.isnan(est), np.pi + a, est)
         return est - a
 
     x0 = min(mu0, 0.999 * upper)
@@ -662,6 +671,21 @@ def planar_wrench_from_tcp(wrench_tcp, min_lateral_force: float = 1e-6):
     return Fx, Fz, My, psi, np.stack([Fy, Mx, Mz], axis=-1), valid
 
 
+def press_azimuth_error(wrench_tcp):
+    """Angle e = atan2(M_x, M_y) of the moment in the frame of :func:`planar_wrench_from_tcp` (rad), shape (...).
+
+    In the symmetric three-point contact the moment is along y^P, so e = 0.  The lateral force only says where the
+    arm *presses* (at equilibrium it is minus the commanded lateral force), so a press not aimed along the hole's
+    lean plane gives a wrong azimuth and a wrong tilt, and shows as e ≠ 0.  Measured here (floating peg in the
+    station's 96-segment chamfered bore, Drake point contact, μ = 0.25, α 12° and 20°): aimed press e = 0.03–0.08°;
+    a press 10° off gave e = +54…+66° and tilt estimates 16° low or none; 20° off the other way, e = −24…−44°.  The
+    sign of e is that of the aiming error, so re-aim the press at ψ − k·e (k ≈ 0.15) until e ≈ 0, or treat
+    |e| > a few degrees as "not a symmetric three-point contact".
+    """
+    _, _, My, _, off, _ = planar_wrench_from_tcp(wrench_tcp)
+    return np.arctan2(off[..., 1], My)
+
+
 def _R_TP(psi):
     """(..., 3, 3) rotation of P in T for azimuth ψ: columns x^P, y^P, z^P in T."""
     cp, sp = np.cos(psi), np.sin(psi)
@@ -699,7 +723,7 @@ def hole_pose_in_tcp(alpha, psi, g: PegHole):
 
 
 def misalignment_from_tcp_wrench(wrench_tcp, g: PegHole, mu, method: str = "exact",
-                                 min_lateral_force: float = 1e-6, rim_elevation=None):
+                                 min_lateral_force: float = 1e-6, rim_elevation=None, max_press_error=None):
     """Tilt, azimuth and hole position in the TCP frame from a 3-D TCP wrench (flag variant, never raises on data).
 
     :func:`planar_wrench_from_tcp`, then :func:`estimate_tilt_flagged`, then :func:`hole_pose_in_tcp`.
@@ -712,6 +736,8 @@ def misalignment_from_tcp_wrench(wrench_tcp, g: PegHole, mu, method: str = "exac
         As :func:`estimate_tilt_flagged`.
     min_lateral_force : float
         As :func:`planar_wrench_from_tcp`.
+    max_press_error : float or None
+        If given (rad), entries with |:func:`press_azimuth_error`| above it are invalid (not a symmetric contact).
 
     Returns
     -------
@@ -726,6 +752,8 @@ def misalignment_from_tcp_wrench(wrench_tcp, g: PegHole, mu, method: str = "exac
     Fx, Fz, My, psi, _, ok = planar_wrench_from_tcp(wrench_tcp, min_lateral_force)
     alpha, valid = estimate_tilt_flagged(Fx, Fz, My, g, mu, method, rim_elevation=rim_elevation)
     valid = valid & ok
+    if max_press_error is not None:
+        valid = valid & (np.abs(press_azimuth_error(wrench_tcp)) <= max_press_error)
     safe = np.where(valid, alpha, 0.5 * (g.alpha_min + np.pi / 2))
     _, p_TH = hole_pose_in_tcp(safe, psi, g)
     return np.where(valid, alpha, np.nan), psi, np.where(valid[..., None], p_TH, np.nan), valid

@@ -226,7 +226,7 @@ def test_azimuth_round_trip_and_hole_pose_in_3d():
         np.testing.assert_allclose([fx, fz, my], [Fx, Fz, My], rtol=1e-12)
         np.testing.assert_allclose(off, 0.0, atol=1e-12)
         alpha, psi2, p_TH, valid = misalignment_from_tcp_wrench(w, G, mu)
-        assert valid and abs(alpha - a) < 1e-9
+        assert valid and abs(alpha - a) < 1e-9 and psi2 == psi_hat
         R_TH, p = hole_pose_in_tcp(a, psi, G)
         np.testing.assert_allclose(p_TH, p, atol=1e-15)
         np.testing.assert_allclose(R_TH.T @ R_TH, np.eye(3), atol=1e-12)
@@ -243,6 +243,21 @@ def test_azimuth_round_trip_and_hole_pose_in_3d():
             assert abs(q_H[2]) < 1e-12 and abs(np.hypot(q_H[0], q_H[1]) - R) < 1e-12
     # no lateral force: no azimuth
     assert not planar_wrench_from_tcp(np.array([0, 0, 0, 0, 0, -10.0]))[-1]
+
+
+def test_press_azimuth_error_is_the_moment_angle_off_y():
+    from leafsystems.contact_model import press_azimuth_error
+
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        psi, e, My = rng.uniform(-math.pi, math.pi), rng.uniform(-1.0, 1.0), rng.uniform(0.05, 0.3)
+        w = _tcp_wrench(30.0, 10.0, My, psi, rng)
+        assert abs(press_azimuth_error(w)) < 1e-12
+        x = np.array([math.cos(psi), math.sin(psi), 0.0])
+        w[:3] = My * (w[:3] / My * math.cos(e) + x * math.sin(e))  # the moment turned by e about z^P, in T
+        assert abs(press_azimuth_error(w) - e) < 1e-12
+        _, _, _, ok = misalignment_from_tcp_wrench(w, G, 0.2, max_press_error=abs(e) * 0.99)
+        assert not ok
 
 
 def test_estimator_leafsystem_on_fixed_inputs():
@@ -267,27 +282,37 @@ def test_estimator_leafsystem_on_fixed_inputs():
     sim.AdvanceTo(0.030)
     e = out.Eval(ctx).copy()
     assert e[ESTIMATE_LAYOUT["valid"]] == 1 and e[ESTIMATE_LAYOUT["samples"]] == 20
+    assert abs(e[ESTIMATE_LAYOUT["press_error"]]) < 1e-12
     assert abs(e[ESTIMATE_LAYOUT["alpha"]] - a) < 1e-9 and abs(e[ESTIMATE_LAYOUT["psi"]] - psi) < 1e-12
     np.testing.assert_allclose(e[ESTIMATE_LAYOUT["p_TH"]], hole_pose_in_tcp(a, psi, G)[1], atol=1e-12)
     # a wrench that is not a three-point contact: the estimate is held, valid drops
+    # a press not aimed along the lean plane: the moment turned by 10 deg about the peg axis
+    misaimed = w.copy()
+    tilt10 = math.radians(10.0)
+    misaimed[:3] = w[:3] * math.cos(tilt10) + np.linalg.norm(w[:3]) * math.sin(tilt10) * np.array(
+        [math.cos(psi), math.sin(psi), 0.0])
+    wrench_port.FixValue(ctx, misaimed)
+    sim.AdvanceTo(0.055)
+    e_mis = out.Eval(ctx)
+    assert e_mis[ESTIMATE_LAYOUT["valid"]] == 0 and abs(e_mis[ESTIMATE_LAYOUT["press_error"]] - tilt10) < 1e-9
     wrench_port.FixValue(ctx, _tcp_wrench(30.0, 2.0, 0.2, psi, rng))
-    sim.AdvanceTo(0.060)  # the window holds only the new wrench since 0.050
+    sim.AdvanceTo(0.080)  # the window holds only the new wrench since 0.075
     e = out.Eval(ctx).copy()
     assert e[ESTIMATE_LAYOUT["valid"]] == 0 and np.all(np.isfinite(e[:4]))
-    sim.AdvanceTo(0.065)
+    sim.AdvanceTo(0.085)
     np.testing.assert_array_equal(out.Eval(ctx)[:4], e[:4])  # the last valid estimate (of a mixed window) is held
     # NaN samples are skipped; releasing the hold keeps the estimate; a new hold invalidates it until refilled
     wrench_port.FixValue(ctx, np.full(6, np.nan))
-    sim.AdvanceTo(0.070)
+    sim.AdvanceTo(0.090)
     np.testing.assert_array_equal(out.Eval(ctx)[:4], e[:4])
     wrench_port.FixValue(ctx, w)
     hold_port.FixValue(ctx, [0.0])
-    sim.AdvanceTo(0.080)
+    sim.AdvanceTo(0.100)
     np.testing.assert_array_equal(out.Eval(ctx)[:4], e[:4])
     hold_port.FixValue(ctx, [1.0])
-    sim.AdvanceTo(0.090)
-    assert out.Eval(ctx)[ESTIMATE_LAYOUT["valid"]] == 0
     sim.AdvanceTo(0.110)
+    assert out.Eval(ctx)[ESTIMATE_LAYOUT["valid"]] == 0
+    sim.AdvanceTo(0.130)
     assert out.Eval(ctx)[ESTIMATE_LAYOUT["valid"]] == 1 and abs(out.Eval(ctx)[0] - a) < 1e-9
     with pytest.raises(ValueError, match="method"):
         FtMisalignmentEstimator(G, mu, method="newton")
@@ -325,7 +350,7 @@ def test_rim_normals_are_the_common_perpendicular_of_the_two_rims():
     R, r = G.hole_radius, G.peg_radius
     for a in np.radians([4.0, 8.0, 15.0, 25.0, 40.0]):
         p_e1, n = rim_contact_normals(a, G)
-        h, beta = three_point_geometry(a, G)
+        _, beta = three_point_geometry(a, G)
         np.testing.assert_allclose(p_e1, [-r * math.sin(beta), -r * math.cos(beta), 0], atol=1e-15)
         R_HP = _R_HP(a)
         d_P = hole_offset_in_peg(a, G)
