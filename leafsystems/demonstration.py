@@ -310,30 +310,34 @@ def dtw(a, b, band: float | None = None) -> DtwResult:
         raise ValueError(f"band must be ≥ max(1, (n − 1)/(2 (m − 1))) = {max(1.0, slope / 2):g} samples of a "
                          f"(or None), got {band}")
     step = np.full((n, m), -1, dtype=np.int8)  # 0: from (i−1, j−1), 1: from (i−1, j), 2: from (i, j−1)
-    inf = np.inf
-    D1 = np.full(n + 1, inf)  # diagonal d−1, indexed by i + 1 (index 0 is the i = −1 sentinel)
-    D2 = np.full(n + 1, inf)  # diagonal d−2
+    # Three rotating buffers hold diagonals d−2, d−1, d, indexed by i + 1 (index 0 is the i = −1 sentinel); the
+    # virtual cell (−1, −1) has cost 0, so the first cell needs no special case.  Only the span written on a buffer's
+    # previous use is reset, so a banded sweep costs O(band) per diagonal.
+    bufs = [np.full(n + 1, np.inf) for _ in range(3)]
+    bufs[-2 % 3][0] = 0.0
+    span = {0: (0, -1), 1: (-1, -1), 2: (0, -1)}  # (lo, hi) of i last written in each buffer
     for d in range(n + m - 1):
+        D2, D1, D = bufs[(d - 2) % 3], bufs[(d - 1) % 3], bufs[d % 3]
+        plo, phi = span[d % 3]
+        D[plo + 1:phi + 2] = np.inf
         lo, hi = max(0, d - m + 1), min(n - 1, d)
         if band is not None:  # |i − (d − i) s| ≤ band  ⇔  (d s − band)/(1 + s) ≤ i ≤ (d s + band)/(1 + s)
             lo = max(lo, int(np.ceil((d * slope - band) / (1 + slope))) - 1)
             hi = min(hi, int(np.floor((d * slope + band) / (1 + slope))) + 1)
+        span[d % 3] = (lo, hi)
+        if lo > hi:
+            continue
         i = np.arange(lo, hi + 1)
         j = d - i
-        c = np.linalg.norm(a[i] - b[j], axis=1)
+        diff = a[lo:hi + 1] - b[d - hi:d - lo + 1][::-1]
+        c = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         if band is not None:
-            c[np.abs(i - j * slope) > band] = inf
-        if d == 0:
-            D = np.full(n + 1, inf)
-            D[1] = c[0]
-            step[0, 0] = 0
-        else:
-            cand = np.stack([D2[i], D1[i], D1[i + 1]])  # (i−1, j−1), (i−1, j), (i, j−1); D2/D1 are inf where j < 0
-            k = np.argmin(cand, axis=0)
-            D = np.full(n + 1, inf)
-            D[i + 1] = c + cand[k, np.arange(i.size)]
-            step[i, j] = k
-        D2, D1 = D1, D
+            c[np.abs(i - j * slope) > band] = np.inf
+        diag, up, left = D2[lo:hi + 1], D1[lo:hi + 1], D1[lo + 1:hi + 2]  # (i−1, j−1), (i−1, j), (i, j−1)
+        best_ul = np.minimum(up, left)
+        D[lo + 1:hi + 2] = c + np.minimum(diag, best_ul)
+        step[i, j] = np.where(diag <= best_ul, 0, np.where(up <= left, 1, 2))
+    D1 = bufs[(n + m - 2) % 3]
     cost = float(D1[n])
     path = [(n - 1, m - 1)]
     i, j = n - 1, m - 1
