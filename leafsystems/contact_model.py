@@ -29,8 +29,10 @@ Derivation check (all printed equations of Sec. 2.2–2.3 were re-derived; none 
 Beyond the dissertation, ``method="rim3d"`` (:func:`rim3d_moment`) keeps the exact 3-D contact points but replaces
 the end-face normals z^P by those of the two crossing rims (:func:`rim_contact_normals`): the rigid edge–edge normal
 (75–87° off the peg axis), or a normal at a given elevation in the bore rim's normal plane.  Drake's point contact
-of the peg Cylinder on the bore's boxes / convex segments reported the latter kind, at ≈ 60–66° elevation (24–44° off
-the peg axis); with such normals the planar root reads 0.3–1.9° low at μ = 0.289, 10–30°.
+of the peg Cylinder on the bore reported the latter kind: 55–64° elevation (≈ 25–35° off the peg axis) on the
+station's 96 convex segments with and without chamfer, 66.5° on a ring of boxes — outside the normal cone of a
+45°-chamfered edge, so a property of the contact query, not of rigid geometry.  With such normals the planar root
+reads 0.3–1.9° low at μ = 0.289, 10–30°.
 
 Everything is vectorised: array arguments broadcast against each other.  Pure functions raise ``ValueError`` on bad
 input or outside three-point contact; :func:`estimate_tilt_flagged` is the variant for vectorised and run-time use that
@@ -393,8 +395,8 @@ def rim_contact_normals(alpha, g: PegHole, rim_elevation=None):
     rim_elevation : float or None
         None: the edge–edge normal above.  An angle γ (rad): the normal n = cosγ·(inward radial of the bore) +
         sinγ·z^H instead — still normal to the bore's rim, at elevation γ above its plane (a rounded bore edge,
-        or a contact query that reports such normals: Drake's point contact of a Cylinder on the bore's box or
-        convex segments gave γ ≈ 60–66°, 24–44° off the peg axis, at µm depths).
+        or a contact query that reports such normals: Drake's point contact of a Cylinder on the bore gave
+        γ = 55–64° on the station's convex segments and 66.5° on boxes, ≈ 25–35° off the peg axis).
 
     Returns
     -------
@@ -484,7 +486,7 @@ def _rim3d_root(Fx, Fz, My, g, mu, elevation=None):
     rims approach tangency, the normals swing from −x^P towards ±y^P and M_y(α) rises, falls and rises again
     (for a 3:1 press: extrema near 3.1° and 6.5–7.5°); roots on those branches are not taken, so the rim3d model
     is not meant for tilts below ≈ 8°.  Above, M_y(α) rises up to a maximum at 45–90° (at 45–80° with
-    ``rim_elevation`` ≈ 60–66°) and turns back; the search stops at 45°, where with a 45° chamfer the side
+    ``rim_elevation`` ≈ 55–66°) and turns back; the search stops at 45°, where with a 45° chamfer the side
     contact would leave the bore's rim for the chamfer anyway (the peg's side moves outwards by tanα per rise).
     """
     shape = np.broadcast(Fx, Fz, My, mu).shape
