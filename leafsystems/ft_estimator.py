@@ -49,7 +49,9 @@ class FtMisalignmentEstimator(LeafSystem):
         [α̂ (rad), p_TH (3, m: the hole centre O_H in T), valid (0/1), ψ (rad: azimuth of x^P — the lateral force
         direction — in T), samples (number averaged), press_error (rad: atan2(M_x, M_y) of the last full window,
         updated even when invalid)]; see ``ESTIMATE_LAYOUT``.  α̂ and p_TH are NaN before the first
-        valid window.  The hole axis in T is ``contact_model.hole_pose_in_tcp(α̂, ψ, g)[0][:, 2]``.
+        valid window.  The hole axis in T is ``contact_model.hole_pose_in_tcp(α̂, ψ, g)[0][:, 2]``.  Both are in the
+        TCP frame *at the measurement*: compose with the station's ``fanuc.X_WTcp`` sampled in the same window to
+        get the hole in the world.
     """
 
     def __init__(self, g: PegHole, mu: float, period: float = 1e-3, window: float = 0.1, method: str = "exact",

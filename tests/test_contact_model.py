@@ -49,6 +49,33 @@ def test_geometry_puts_the_three_contacts_on_the_rim_and_matches_2_25_to_2_32():
         assert low[2] < 0 and abs(low[0]) < R
 
 
+def _penetration(a, shift_P=np.zeros(3)):
+    """Deepest penetration (m) of the peg's surface into the wall below the rim or into the 45° chamfer above it, for
+    the model's pose shifted by ``shift_P`` (in P); sampled densely around the three contacts."""
+    R, r, w = G.hole_radius, G.peg_radius, G.chamfer
+    h, beta = three_point_geometry(a, G)
+    th_e = math.atan2(-math.cos(beta), -math.sin(beta))  # P_e1 on the end-face rim
+    rim = np.concatenate([np.linspace(-np.pi, np.pi, 721), th_e + np.linspace(-0.02, 0.02, 4001),
+                          -th_e + np.linspace(-0.02, 0.02, 4001)])
+    pts = [np.stack([r * np.cos(rim), r * np.sin(rim), np.zeros_like(rim)], -1)]
+    side_th = np.concatenate([np.linspace(-np.pi, np.pi, 361), np.pi + np.linspace(-0.02, 0.02, 81)])
+    for z in np.concatenate([np.linspace(0, 0.02, 81), h + np.linspace(-2e-4, 2e-4, 401)]):
+        pts.append(np.stack([r * np.cos(side_th), r * np.sin(side_th), np.full_like(side_th, z)], -1))
+    R_HP = _R_HP(a)
+    q = (np.concatenate(pts) + shift_P) @ R_HP.T - R_HP @ hole_offset_in_peg(a, G)
+    rho = np.hypot(q[:, 0], q[:, 1])
+    depth = np.where(q[:, 2] < 0, rho - R, np.where(q[:, 2] <= w, rho - R - q[:, 2], -np.inf))
+    return depth.max()
+
+
+def test_three_point_pose_touches_but_does_not_penetrate_the_bore_or_the_chamfer():
+    for a in np.radians([3.5, 5.0, 10.0, 20.0, 30.0, 40.0]):
+        assert -1e-7 < _penetration(a) < 1e-9  # touching (a sample within 0.1 µm of the wall), not inside
+        # the check can fail: pushed 2 µm further into the wedge, or sideways, the peg is inside the wall
+        for push in ([-2e-6, 0, 0], [0, 0, -2e-6], [0, 2e-6, 0]):
+            assert _penetration(a, np.array(push)) > 5e-8
+
+
 def test_wrench_equals_the_sum_of_the_contact_forces_and_moments():
     rng = np.random.default_rng(1)
     alpha, mu, F_c, F_e = _random_contacts(rng, 40)
