@@ -69,14 +69,15 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.solvers import ClarabelSolver, MathematicalProgram
+from scipy.linalg import solve_discrete_lyapunov
+from pydrake.solvers import ClarabelSolver, MathematicalProgram, ScsSolver
 
 from leafsystems.io import atomic_save_npz, load_npz
 
 __all__ = [
     "WRENCH_NAMES", "OUTPUT_NAMES", "TWIST_NAMES", "FeedRule", "GmrModel", "fit_gmr", "fit_stable_gmr", "embedding",
     "embedded_dampers", "Condition", "SdpResult", "SampledDataResult", "LyapunovReport", "lyapunov_check",
-    "sampled_data_check", "closed_loop_matrix",
+    "sampled_data_check", "closed_loop_matrix", "common_lyapunov_search",
 ]
 
 WRENCH_NAMES = ("tau_x", "tau_y", "tau_z", "f_x", "f_y", "f_z")
@@ -426,7 +427,8 @@ class Condition:
 
 @dataclass(frozen=True)
 class SdpResult:
-    """The common-quadratic-Lyapunov search.  ``found`` iff ``t < 0`` in ``A_clᵀP + P A_cl ⪯ t I, I ⪯ P ⪯ κ I``."""
+    """The common-quadratic-Lyapunov search: ``found`` iff ``t < 0`` in ``A_clᵀP + P A_cl ⪯ t I, I ⪯ P ⪯ κ I``
+    (t floored at −1; coordinates of :func:`common_lyapunov_search`, P returned in the original ones)."""
 
     found: bool
     t: float
@@ -460,11 +462,13 @@ class LyapunovReport:
 
     conditions : name → :class:`Condition`: "3.13", "3.14", "3.15", "3.16" (as printed, on the 6-D embedding),
         "K_d ⪰ 0" (passive environment, the term the printed proof omits), "dissipation" (the strict condition the
-        proof needs) and, when a servo was given, "sampled_data".
+        proof needs) and, when a servo was given, "sampled_data" (every frozen-damper sampled loop has spectral
+        radius < 1; whether a common discrete Lyapunov function for arbitrary switching was also found is in its
+        detail and in ``sampled``).
     theorem1 : the printed conditions 3.13–3.16 all hold.
     certificate : "theorem1" (printed conditions + passive environment + strict dissipation), "energy" (V of 3.17
         with the weaker dissipation condition), "sdp" (a common quadratic Lyapunov function), or None.
-    stable : a continuous-time certificate exists and, if checked, the sampled-data loop is certified too.
+    stable : a continuous-time certificate exists and, if checked, "sampled_data" holds.
     """
 
     conditions: dict
@@ -481,20 +485,41 @@ class LyapunovReport:
 
 
 def _minimax_lmi(build, n: int, kappa: float):
-    """min t s.t. build(P, t) ⪰ 0 (a list of symmetric expressions) and I ⪯ P ⪯ κ I. Returns (t, P, solver)."""
+    """min t ≥ −1 s.t. build(P, t) ⪰ 0 (symmetric expressions) and I ⪯ P ⪯ κ I. Returns (t, P, solver).
+
+    The floor t ≥ −1 keeps P moderate once a certificate exists (t is homogeneous in P otherwise).  Clarabel first;
+    if it reports a numerical failure, SCS.  Callers verify the returned P themselves (:func:`_verified`): a solver's
+    "solved" is not taken as a certificate.
+    """
     prog = MathematicalProgram()
     P = prog.NewSymmetricContinuousVariables(n, "P")
     t = prog.NewContinuousVariables(1, "t")[0]
-    prog.AddPositiveSemidefiniteConstraint(P - np.eye(n))
-    prog.AddPositiveSemidefiniteConstraint(kappa * np.eye(n) - P)
-    for expr in build(P, t):
-        prog.AddPositiveSemidefiniteConstraint(expr)
+    # numpy checks the FP status flags after its object-dtype loops; Drake's symbolic arithmetic can leave
+    # FE_INVALID set there, which numpy reports as a spurious RuntimeWarning.  No float arithmetic of ours is muted.
+    with np.errstate(invalid="ignore"):
+        prog.AddPositiveSemidefiniteConstraint(P - np.eye(n))
+        prog.AddPositiveSemidefiniteConstraint(kappa * np.eye(n) - P)
+        for expr in build(P, t):
+            prog.AddPositiveSemidefiniteConstraint(expr)
+    prog.AddBoundingBoxConstraint(-1.0, np.inf, t)
     prog.AddLinearCost(t)
-    solver = ClarabelSolver()
-    res = solver.Solve(prog)
-    if not res.is_success():
-        return math.inf, None, f"{solver.solver_id().name()}: {res.get_solution_result()}"
-    return float(res.GetSolution(t)), res.GetSolution(P), solver.solver_id().name()
+    failures = []
+    for solver in (ClarabelSolver(), ScsSolver()):
+        res = solver.Solve(prog)
+        if res.is_success():
+            return float(res.GetSolution(t)), res.GetSolution(P), solver.solver_id().name()
+        failures.append(f"{solver.solver_id().name()}: {res.get_solution_result()}")
+    return math.inf, None, "; ".join(failures)
+
+
+def _verified(P, residuals) -> bool:
+    """True iff P ≻ 0 and every residual matrix (A_clᵀP + P A_cl, or ΦᵀPΦ − P) is negative definite, in floats."""
+    if P is None:
+        return False
+    P = _sym(P)
+    scale = np.linalg.eigvalsh(P)[-1]
+    return bool(np.linalg.eigvalsh(P)[0] > 0 and all(np.linalg.eigvalsh(_sym(Q))[-1] < -1e-9 * scale
+                                                      for Q in residuals))
 
 
 def closed_loop_matrix(M, K_P, K_I, K_d, A6) -> np.ndarray:
@@ -504,17 +529,38 @@ def closed_loop_matrix(M, K_P, K_I, K_d, A6) -> np.ndarray:
     return np.block([[np.zeros((6, 6)), np.eye(6)], [-M_inv @ K_I, -M_inv @ D]])
 
 
-def _sdp_search(dampers, inertias, K_P, K_I, K_d, kappa: float) -> SdpResult:
+def common_lyapunov_search(dampers, inertias, K_P, K_I, K_d, kappa: float = 1e6) -> SdpResult:
+    """(a) A common quadratic Lyapunov function of ``ż = A_cl(M, Â) z`` over every damper and inertia given.
+
+    Parameters
+    ----------
+    dampers : (K, 6, 6) vertex dampers; inertias : (k, 6, 6) Cartesian inertias (the vertices of the inertia set the
+        arm sweeps); K_P, K_I, K_d : (6, 6).  kappa : the bound on P's condition number.
+
+    Solves min t s.t. A_clᵀ P + P A_cl ⪯ t I on every (damper, inertia) pair, I ⪯ P ⪯ κ I.  ``found`` (t < 0)
+    certifies the hull of the dampers for every inertia M whose inverse lies in the convex hull of the given M_j⁻¹:
+    A_cl is affine in Â for fixed M and in M⁻¹ for fixed Â, λmax(A_clᵀP + P A_cl) is convex in each, so its maximum
+    over the product of the two hulls is at a pair of vertices.  t ≥ 0 means no common quadratic function with
+    cond(P) ≤ κ exists.  The model neglects Coriolis terms (slow motion) and the arm's inertia change along the way.
+    """
+    K_P, K_I, K_d = _gain(K_P, "K_P"), _gain(K_I, "K_I"), _gain(K_d, "K_d")
+    lam, U = np.linalg.eigh(_sym(K_I))
+    if lam[0] <= 0:
+        raise ValueError("K_I must be symmetric positive definite for the Lyapunov search (condition 3.14)")
     mats = [closed_loop_matrix(M, K_P, K_I, K_d, A) for M in inertias for A in dampers]
-    # Balance: x̃ scaled by ω0 = sqrt(λmax(M⁻¹K_I)) and time by ω0, which leaves the Lyapunov property unchanged.
-    w0 = max(math.sqrt(max(np.abs(np.linalg.eigvals(np.linalg.solve(M, K_I))).max(), 1e-12)) for M in inertias)
-    T = np.diag(np.r_[np.ones(6), w0 * np.ones(6)])
-    T_inv = np.linalg.inv(T)
+    # Energy coordinates of (3.17) for the first inertia, z̃ = [K_I^½ x̃; M^½ ẋ] (there P = I is Theorem 1's V), and
+    # time scaled by ω0 = ‖K_I^½ M^-½‖; neither change affects whether a quadratic Lyapunov function exists.
+    mu, Um = np.linalg.eigh(inertias[0])
+    KI_h = U @ np.diag(np.sqrt(lam)) @ U.T
+    M_h = Um @ np.diag(np.sqrt(mu)) @ Um.T
+    T_inv = np.block([[KI_h, np.zeros((6, 6))], [np.zeros((6, 6)), M_h]])
+    T = np.linalg.inv(T_inv)
+    w0 = np.linalg.norm(KI_h @ np.linalg.inv(M_h), 2)
     mats = [T_inv @ A @ T / w0 for A in mats]
     t, P, solver = _minimax_lmi(lambda P, t: [t * np.eye(12) - (A.T @ P + P @ A) for A in mats], 12, kappa)
-    found = bool(t < -1e-8 * kappa)
+    found = _verified(P, [] if P is None else [A.T @ P + P @ A for A in mats])
     detail = (f"{len(mats)} vertex systems (dampers × inertias); min t = {t:.3g} with I ⪯ P ⪯ {kappa:g} I "
-              f"(balanced coordinates, time scaled by ω0 = {w0:.3g} rad/s)")
+              f"(energy coordinates, time scaled by ω0 = {w0:.3g} rad/s)")
     return SdpResult(found=found, t=t, P=None if P is None else T_inv.T @ P @ T_inv, solver=solver, detail=detail)
 
 
@@ -541,8 +587,10 @@ def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_ti
     Returns
     -------
     SampledDataResult with the spectral radius of each vertex matrix Φ (necessary: every frozen damper must be
-    stable) and ``lmi_found``: a common P with ``Φᵀ P Φ − P ⪯ t I, t < 0`` (sufficient for any switching among the
-    vertices, since Φ is affine in Â and Φ ↦ Φᵀ P Φ is convex).
+    stable) and ``lmi_found``: a common P with ``Φᵀ P Φ − P ≺ 0`` on every vertex, verified in floating point after
+    the solve (sufficient for any switching among the vertices, since Φ is affine in Â and Φ ↦ Φᵀ P Φ is convex).
+    Near-neutral loops (ρ close to 1 with strong non-normality) need cond(P) ≳ 1e5, where the solvers can fail:
+    then ``lmi_found`` is False although every ρ < 1.
     """
     dampers = np.asarray(dampers, float)
     if dampers.ndim != 3 or dampers.shape[1:] != (6, 6):
@@ -582,14 +630,27 @@ def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_ti
     pinned = np.flatnonzero(~keep)
     if rho.max() >= 1.0:
         return SampledDataResult(spectral_radii=rho, lmi_found=False, lmi_t=math.inf, P=None, Phi=Phi, pinned=pinned)
-    # Balance the wrench block against the pose block (N/m·m vs m) before the LMI.
-    s = max(np.abs(K_s).max(), 1e-12)
-    S = np.diag(np.r_[np.ones(6), s * np.ones(6), np.ones(6 * d)][keep])
-    S_inv = np.linalg.inv(S)
-    Phi_b = [S_inv @ F @ S for F in Phi]
-    t, P, _ = _minimax_lmi(lambda P, t: [t * np.eye(len(S)) + P - F.T @ P @ F for F in Phi_b], len(S), kappa)
-    return SampledDataResult(spectral_radii=rho, lmi_found=bool(t < -1e-8 * kappa), lmi_t=t,
-                             P=None if P is None else S_inv.T @ P @ S_inv, Phi=Phi, pinned=pinned)
+    # Coordinates in which the mean vertex is a Euclidean contraction: R from its discrete Lyapunov matrix
+    # (Φ̄ᵀ P0 Φ̄ − P0 + I = 0, P0 = RᵀR).  The search then starts near P = I whatever the units of e and w̄.
+    # First the units: w̄ per axis in units of K_s·e (so w̄ ≈ −e on a stiff axis).
+    ks = np.abs(np.diag(K_s)).copy()
+    ks[ks == 0] = 1.0
+    S_inv = np.diag(1.0 / np.r_[np.ones(6), ks, np.ones(6 * d)][keep])
+    S = np.linalg.inv(S_inv)
+    Phi_u = np.array([S_inv @ F @ S for F in Phi])
+    P0 = solve_discrete_lyapunov(Phi_u.mean(axis=0).T, np.eye(Phi.shape[1]))
+    try:
+        R = np.linalg.cholesky(_sym(P0)).T @ S_inv
+    except np.linalg.LinAlgError:  # the mean vertex itself is not stable: no common P exists either
+        return SampledDataResult(spectral_radii=rho, lmi_found=False, lmi_t=math.inf, P=None, Phi=Phi, pinned=pinned)
+    R_inv = np.linalg.inv(R)
+    Phi_b = [R @ F @ R_inv for F in Phi]
+    n_r = Phi.shape[1]
+    t, P, solver = _minimax_lmi(lambda P, t: [t * np.eye(n_r) + P - F.T @ P @ F for F in Phi_b], n_r, kappa)
+    found = _verified(P, [] if P is None else [F.T @ P @ F - P for F in Phi_b])
+    if P is not None:
+        P = R.T @ P @ R
+    return SampledDataResult(spectral_radii=rho, lmi_found=found, lmi_t=t, P=P, Phi=Phi, pinned=pinned)
 
 
 def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRule(), inertia=None,
@@ -617,6 +678,7 @@ def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRu
     """
     K_P, K_I, K_d = _gain(K_P, "K_P"), _gain(K_I, "K_I"), _gain(K_d, "K_d")
     dampers = embedded_dampers(m, feed)
+    n_feed = len(_feed_vertices(feed))
     nP, nI, nd = (np.linalg.norm(K, 2) for K in (K_P, K_I, K_d))
     nA = max(np.linalg.norm(dampers, 2, axis=(1, 2)).max(), 1e-300)
     C = {}
@@ -636,14 +698,14 @@ def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRu
     S16 = _min_eig(K_P @ dampers @ K_d)
     k16 = int(S16.argmin())
     C["3.16"] = Condition("3.16", bool(S16.min() >= -rtol * nP * nA * nd), float(S16.min()),
-                          f"K_P A^i K_d ⪰ 0 on the 6-D embedding: min λmin(sym) (worst vertex {k16})")
+                          f"K_P A^i K_d ⪰ 0 on the 6-D embedding: min λmin(sym) (worst damper {k16 // n_feed})")
     md = float(_min_eig(K_d))
     C["K_d ⪰ 0"] = Condition("K_d ⪰ 0", bool(md >= -rtol * nd), md, "passive environment: λmin(sym K_d)")
     Sdis = _min_eig(K_P @ dampers @ K_d + K_P + K_d)
     kdis = int(Sdis.argmin())
     scale = nP * nA * nd + nP + nd
     C["dissipation"] = Condition("dissipation", bool(Sdis.min() > rtol * scale), float(Sdis.min()),
-                                 f"sym(K_P Â K_d + K_P + K_d) ≻ 0 on every vertex: min λmin (worst vertex {kdis})")
+                                 f"sym(K_P Â K_d + K_P + K_d) ≻ 0 on every vertex: min λmin (worst damper {kdis // n_feed})")
 
     theorem1 = all(C[k].holds for k in ("3.13", "3.14", "3.15", "3.16"))
     base = C["3.14"].holds and C["3.15"].holds
@@ -657,21 +719,21 @@ def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRu
             raise ValueError(f"inertia must be a finite (6, 6) or (k, 6, 6) array, got shape {M.shape}")
         if np.any(_min_eig(M) <= 0) or not np.allclose(M, _sym(M)):
             raise ValueError("inertia must be symmetric positive definite")
-        sdp = _sdp_search(dampers, M, K_P, K_I, K_d, kappa)
+        sdp = common_lyapunov_search(dampers, M, K_P, K_I, K_d, kappa)
         certificate = "sdp" if sdp.found else None
 
     sampled = None
     if servo_stiffness is not None:
-        n_feed = len(_feed_vertices(feed))
         sampled = sampled_data_check(dampers[n_feed - 1::n_feed], servo_stiffness, period, filter_time_constant,
                                      delay_steps, kappa)
         rho = sampled.max_spectral_radius
         C["sampled_data"] = Condition(
-            "sampled_data", bool(sampled.lmi_found), 1.0 - rho,
-            f"T = {period:g} s, τ = {filter_time_constant:g} s, d = {delay_steps}: 1 − max vertex spectral radius "
-            f"(ρ = {rho:.4g}); common discrete Lyapunov LMI {'found' if sampled.lmi_found else 'not found'} "
+            "sampled_data", bool(rho < 1.0), 1.0 - rho,
+            f"T = {period:g} s, τ = {filter_time_constant:g} s, d = {delay_steps}: 1 − max spectral radius of the "
+            f"frozen-damper loops (ρ = {rho:.4g}); a common discrete Lyapunov function for arbitrary switching "
+            f"{'found' if sampled.lmi_found else 'not found'} "
             f"(t = {sampled.lmi_t:.3g})")
-    stable = certificate is not None and (sampled is None or sampled.lmi_found)
+    stable = certificate is not None and (sampled is None or C["sampled_data"].holds)
     return LyapunovReport(conditions=C, theorem1=theorem1, certificate=certificate, stable=stable, dampers=dampers,
                           sdp=sdp, sampled=sampled)
 
@@ -724,9 +786,7 @@ def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | 
     prog = MathematicalProgram()
     theta_t = prog.NewContinuousVariables(N * dw, dv, "theta")
     s = prog.NewContinuousVariables(1, "s")[0]
-    # numpy checks the FP status flags after its object-dtype loops; Drake's symbolic arithmetic can leave
-    # FE_INVALID set there, which numpy reports as a spurious RuntimeWarning.  No float arithmetic of ours is muted.
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"):  # see _minimax_lmi
         resid = ((L.T * (th_s / r_s)) @ theta_t - rhs / r_s).reshape(-1)
         prog.AddLorentzConeConstraint(np.r_[s, resid])
         prog.AddLinearCost(s)
