@@ -272,3 +272,43 @@ def test_process_and_training_data_shapes():
         training_data([])
     with pytest.raises(ValueError, match="reference"):
         training_data(demos, reference=5)
+
+
+def phase_profile(p):
+    """A contact-wrench profile over the insertion phase p ∈ [0, 1] ([τ; f] at the TCP, in T)."""
+    contact = 1 / (1 + np.exp(-(p - 0.3) * 25))
+    return np.c_[0.05 * np.sin(2 * np.pi * p), -0.03 * contact, 0 * p, 1.5 * np.cos(3 * p), -0.8 * p,
+                 -6.0 * contact]
+
+
+def recorded_demo(rng, duration, X_MTcp):
+    """A demonstration that goes through the same phases in ``duration`` seconds, recorded at 1 kHz / 960 Hz with
+    Mini45-resolution noise (1/752 N·m, 1/16 N)."""
+    t_w = np.arange(int(duration * 1000)) / 1000.0
+    t_v = 0.0004 + np.arange(int(duration * 960)) / 960.0
+    W_T = phase_profile(t_w / duration)
+    W_S = wrench_to_tcp(W_T, X_MTcp.inverse())  # Eq. 3.1 run backwards: the reading at the sensor
+    V = np.c_[0.02 * np.sin(np.pi * t_v / duration), np.zeros((t_v.size, 4)), np.full(t_v.size, 0.02 / duration)]
+    noise = rng.normal(size=W_S.shape) * np.r_[[1 / 752] * 3, [1 / 16] * 3]
+    return Demonstration(t_w, W_S + noise, t_v, V, X_MTcp, {"duration": duration})
+
+
+def test_pipeline_aligns_demonstrations_of_different_speeds():
+    rng = np.random.default_rng(7)
+    X = RigidTransform(RotationMatrix(RollPitchYaw(0.0, 0.0, 0.4)), [0.002, -0.001, 0.11])
+    # Eq. 3.1 with the inverse pose undoes Eq. 3.1.
+    W = rng.normal(size=(10, 6))
+    np.testing.assert_allclose(wrench_to_tcp(wrench_to_tcp(W, X), X.inverse()), W, atol=1e-12)
+    ref = process(recorded_demo(rng, 1.0, X), window_s=0.011)
+    slow = process(recorded_demo(rng, 1.7, X), window_s=0.011)
+    # Processing recovered the TCP wrench profile: force noise 1/16 N averaged over 11 samples ≈ 0.019 N.
+    err_f = np.sqrt(np.mean((ref.W[:, 3:] - phase_profile(ref.t)[:, 3:]) ** 2))
+    assert 0.01 < err_f < 0.03
+    warped = warp_onto(slow, ref, band=0.5 * ref.t.size)
+    # The same instants of the slow demo without warping are far off; warped, it is near the noise level.
+    k = ref.t.size
+    err_by_index = np.sqrt(np.mean((slow.W[:k, 3:] - ref.W[:, 3:]) ** 2))
+    err_aligned = np.sqrt(np.mean((warped.W[:, 3:] - phase_profile(ref.t)[:, 3:]) ** 2))
+    assert err_aligned < 2 * err_f and 20 * err_aligned < err_by_index
+    # Warping keeps each (w, ẋ) pair of the slow demo: its velocities stay its own (0.02/1.7 m/s feed).
+    np.testing.assert_allclose(warped.V[:, 5], 0.02 / 1.7, rtol=1e-9)
