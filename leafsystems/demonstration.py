@@ -69,13 +69,18 @@ _OUTPUT_COLUMNS = [TWIST_NAMES.index(n) for n in OUTPUT_NAMES]  # [v_x, v_y, ω_
 _CSV_HEADER = "stream,t,c0,c1,c2,c3,c4,c5"
 
 
-def _check_stream(t, X, t_name: str, x_name: str) -> tuple[np.ndarray, np.ndarray]:
+def _check_stream(t, X, t_name: str, x_name: str, ncols: int | None = 6) -> tuple[np.ndarray, np.ndarray]:
+    """Validates a sampled stream: t (n,) finite, strictly increasing, n ≥ 2; X (n, ncols) finite (any width and
+    (n,) promoted to (n, 1) when ``ncols`` is None)."""
     t = np.asarray(t, dtype=float)
     X = np.asarray(X, dtype=float)
+    if ncols is None and X.ndim == 1:
+        X = X[:, None]
     if t.ndim != 1 or t.size < 2:
         raise ValueError(f"{t_name} must have shape (n,) with n ≥ 2, got {t.shape}")
-    if X.shape != (t.size, 6):
-        raise ValueError(f"{x_name} must have shape ({t.size}, 6) (one row per entry of {t_name}), got {X.shape}")
+    if X.ndim != 2 or X.shape[0] != t.size or (ncols is not None and X.shape[1] != ncols):
+        raise ValueError(f"{x_name} must have shape ({t.size}, {ncols or 'd'}) (one row per entry of {t_name}), "
+                         f"got {X.shape}")
     for name, a in ((t_name, t), (x_name, X)):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"{name} contains NaN or inf")
@@ -181,8 +186,8 @@ def synchronize(t_w, W, t_v, V, rate: float | None = None) -> tuple[np.ndarray, 
     -------
     t : (k,) the common clock;  W_k : (k, d_w);  V_k : (k, d_v).
     """
-    t_w, W = _check_series(t_w, W, "t_w", "W")
-    t_v, V = _check_series(t_v, V, "t_v", "V")
+    t_w, W = _check_stream(t_w, W, "t_w", "W", ncols=None)
+    t_v, V = _check_stream(t_v, V, "t_v", "V", ncols=None)
     if rate is None:
         rate = min(_median_rate(t_w), _median_rate(t_v))
     if not (np.isfinite(rate) and rate > 0):
@@ -192,28 +197,14 @@ def synchronize(t_w, W, t_v, V, rate: float | None = None) -> tuple[np.ndarray, 
         raise ValueError(f"the streams do not overlap in time (wrench [{t_w[0]}, {t_w[-1]}] s, "
                          f"twist [{t_v[0]}, {t_v[-1]}] s)")
     k = int(np.floor((t1 - t0) * rate * (1 + 1e-12))) + 1
-    t = t0 + np.arange(k) / rate
     if k < 2:
         raise ValueError(f"the overlap {t1 - t0} s holds fewer than 2 samples at rate {rate} Hz")
+    t = t0 + np.arange(k) / rate
 
     def interp(ts, X):
         return np.column_stack([np.interp(t, ts, X[:, c]) for c in range(X.shape[1])])
 
     return t, interp(t_w, W), interp(t_v, V)
-
-
-def _check_series(t, X, t_name, x_name):
-    t = np.asarray(t, dtype=float)
-    X = np.asarray(X, dtype=float)
-    if X.ndim == 1:
-        X = X[:, None]
-    if t.ndim != 1 or t.size < 2 or X.ndim != 2 or X.shape[0] != t.size:
-        raise ValueError(f"{t_name} must have shape (n,), n ≥ 2, and {x_name} (n, d); got {t.shape}, {X.shape}")
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(X))):
-        raise ValueError(f"{t_name} or {x_name} contains NaN or inf")
-    if not np.all(np.diff(t) > 0):
-        raise ValueError(f"{t_name} must increase strictly")
-    return t, X
 
 
 def moving_average(X, window: int | None = None, *, window_s: float | None = None,
@@ -571,7 +562,11 @@ def save_demonstration_csv(path: str | os.PathLike, demo: Demonstration) -> None
     """
     if not isinstance(demo, Demonstration):
         raise ValueError(f"demo must be a Demonstration, got {type(demo).__name__}")
-    out = [f"# X_MTcp: {_X_to_text(demo.X_MTcp)}", f"# metadata: {json.dumps(demo.metadata)}", _CSV_HEADER]
+    try:
+        meta = json.dumps(demo.metadata)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"demo.metadata must be JSON-serialisable to be saved ({e})") from e
+    out = [f"# X_MTcp: {_X_to_text(demo.X_MTcp)}", f"# metadata: {meta}", _CSV_HEADER]
     for name, t, X in (("wrench", demo.t_w, demo.W_S), ("twist", demo.t_v, demo.V)):
         out.extend(",".join([name, repr(float(ti))] + [repr(float(x)) for x in row]) for ti, row in zip(t, X))
     path = Path(path)

@@ -196,6 +196,10 @@ def test_csv_round_trip(tmp_path):
     assert [p.name for p in path.parent.iterdir()] == ["demo.csv"]  # no temp file left behind
     X2 = RigidTransform([0, 0, 0.2])
     assert np.allclose(load_demonstration_csv(path, X_MTcp=X2).X_MTcp.translation(), [0, 0, 0.2])
+    demo.metadata["bad"] = object()
+    with pytest.raises(ValueError, match="metadata must be JSON"):
+        save_demonstration_csv(path, demo)
+    assert load_demonstration_csv(path).metadata == {"operator": "test", "trial": 3}  # old file intact
 
 
 GOOD = ("# X_MTcp: 0 0 0.1 1 0 0 0\n"
