@@ -30,7 +30,7 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
 from leafsystems.analogy import transfer_poses
-from leafsystems.spr import SprResult
+from leafsystems.spr import SprParams, SprResult, register
 
 __all__ = ["HomeomorphismCheck", "PoseWarp", "JointWarp", "check_homeomorphism", "warp_pose_trajectory",
            "warp_piecewise_pose", "warp_joint_path", "TrajectoryWarper"]
@@ -363,10 +363,13 @@ class TrajectoryWarper(LeafSystem):
 
     Input ports (abstract):
         ``training_trajectory``: a ``PiecewisePose`` (poses of the TCP in the source scene's frame, m, s) or None.
-        ``registration``: an :class:`~leafsystems.spr.SprResult` (source scene → target scene, D = 3) or None.
+        ``registration``: an :class:`~leafsystems.spr.SprResult` (source scene → target scene, D = 3), or a pair
+        ``(X, Y)`` of scene point sets (N, 3), (M, 3) in m, registered here by :func:`leafsystems.spr.register`
+        with ``params``, or None.
 
     State:
         abstract: the last valid :class:`PoseWarp` (None until one was computed);
+        abstract: the last registered scene pair and its SprResult (a pair input is registered once, not per period);
         discrete ``healthy`` (1,): 1.0 if the last update produced a valid warp, else 0.0.
 
     Output ports:
@@ -379,15 +382,19 @@ class TrajectoryWarper(LeafSystem):
     lowers ``healthy``.
     """
 
-    def __init__(self, period: float = 0.1, samples_per_segment: int = 1, **check_kwargs):
+    def __init__(self, period: float = 0.1, samples_per_segment: int = 1, params: SprParams | None = None,
+                 **check_kwargs):
         super().__init__()
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"period must be a positive float, got {period!r}")
+        self._params = SprParams() if params is None else params
+        self._params.validate()
         self._samples = samples_per_segment
         self._check_kwargs = check_kwargs
         self._traj = self.DeclareAbstractInputPort("training_trajectory", AbstractValue.Make(None))
         self._reg = self.DeclareAbstractInputPort("registration", AbstractValue.Make(None))
         self._warp = self.DeclareAbstractState(AbstractValue.Make(None))
+        self._cache = self.DeclareAbstractState(AbstractValue.Make(None))  # (X, Y, SprResult) of a pair input
         self._healthy = self.DeclareDiscreteState(np.zeros(1))
         self.DeclareAbstractOutputPort("warped_trajectory", lambda: AbstractValue.Make(None), self._output,
                                        prerequisites_of_calc={self.abstract_state_ticket(self._warp)})
@@ -403,6 +410,8 @@ class TrajectoryWarper(LeafSystem):
         warp = None
         if traj is not None and reg is not None:
             try:
+                if isinstance(reg, tuple):
+                    reg = self._registration(state, reg)
                 warp = warp_piecewise_pose(reg, traj, samples_per_segment=self._samples, **self._check_kwargs)
             except ValueError:
                 warp = None
@@ -410,3 +419,17 @@ class TrajectoryWarper(LeafSystem):
         if good:
             state.get_mutable_abstract_state(self._warp).set_value(warp)
         state.get_mutable_discrete_state(self._healthy).set_value([1.0 if good else 0.0])
+
+    def _registration(self, state, pair: tuple) -> SprResult:
+        """Registers a scene pair, reusing the held result while the pair is unchanged."""
+        if len(pair) != 2:
+            raise ValueError(f"registration must be an SprResult or a pair (X, Y), got a {len(pair)}-tuple")
+        X, Y = np.asarray(pair[0], dtype=float), np.asarray(pair[1], dtype=float)
+        cache = state.get_mutable_abstract_state(self._cache)
+        last = cache.get_value()
+        if last is not None and last[0].shape == X.shape and last[1].shape == Y.shape and \
+                np.array_equal(last[0], X) and np.array_equal(last[1], Y):
+            return last[2]
+        result = register(X, Y, self._params)
+        cache.set_value((X.copy(), Y.copy(), result))
+        return result

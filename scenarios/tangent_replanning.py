@@ -18,6 +18,12 @@ rope bent 90° around a shaft; the test rope starts curved).  Per method and cas
   the grasp path *must* overstretch the rope, whatever the rope does in between;
 * ``max_length_ratio``: the longest frame of the transferred rope over its initial length (1 for T-SPR, Theorem 5).
 
+The test ropes are not rotated against training, and the target is the training's final shape in the world frame
+(the demonstrated goal, e.g. "vertical").  (7.6) copies the training's absolute tangent angles, so with the same
+segment count its final shape matches that target by construction; (7.3) carries the test rope's initial tangent
+offset through T (a rotated rope turns the whole manipulation with it), so an initially curved test rope stays
+curved by the same amount on top of the demonstrated bend.
+
 This is kinematic: the physical rope in Drake comes with the deformable-object work.  Writes ``results.json`` and
 one figure per case (``CASE.png``: training, SPR and T-SPR frames of the first test rope).
 """
@@ -116,7 +122,7 @@ def final_shape_error(final: np.ndarray, train_final: np.ndarray, test_initial: 
     return float(np.sqrt(np.mean(np.sum((_at_fractions(final, u) - target) ** 2, axis=1))))
 
 
-def evaluate(case: str, cfg: TangentReplanningConfig, train: np.ndarray, test: np.ndarray) -> dict:
+def evaluate(cfg: TangentReplanningConfig, train: np.ndarray, test: np.ndarray) -> dict:
     """All three methods on one test rope: per method the figures of the module docstring and the frames."""
     grasp = cfg.segments  # the free end
     params = SprParams()
@@ -143,19 +149,19 @@ def _plot(case, train, test, res, ctx: ScenarioContext) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.4), sharex=True, sharey=True)
-    panels = [("training", train, train[:, -1]), ("test by SPR", res["spr"]["frames"], res["spr"]["path"]),
-              ("test by T-SPR (7.3)", res["tspr"]["frames"], res["tspr"]["path"])]
-    for ax, (title, frames, path) in zip(axes, panels):
+    panels = [("training", None, train, train[:, -1]),
+              ("test by SPR", "spr", res["spr"]["frames"], res["spr"]["path"]),
+              ("test by T-SPR (7.3)", "tspr", res["tspr"]["frames"], res["tspr"]["path"])]
+    for ax, (title, m, frames, path) in zip(axes, panels):
         for t, f in enumerate(frames):
             ax.plot(f[:, 0], f[:, 1], "r-", alpha=0.25 + 0.75 * t / max(1, len(frames) - 1), lw=2)
         ax.plot(path[:, 0], path[:, 1], "g.-", lw=1.5, label="grasp path")
-        if title != "training":
+        if m is None:
+            ax.set_title(title)
+        else:
             ax.plot(test[:, 0], test[:, 1], "k:", lw=1, label="test rope, t = 1")
-            m = "spr" if "SPR" in title and "T-" not in title else "tspr"
             ax.set_title(f"{title}\nshape err {res[m]['final_shape_error_m'] * 1e3:.1f} mm, "
                          f"stretch {res[m]['max_stretch']:.3f}")
-        else:
-            ax.set_title(title)
         ax.plot(0, 0, "ko")
         ax.set_aspect("equal")
         ax.grid(alpha=0.3)
@@ -176,7 +182,7 @@ def run(cfg: TangentReplanningConfig, ctx: ScenarioContext) -> dict:
         rows = {m: {"final_shape_error_m": [], "max_stretch": [], "max_length_ratio": []} for m in METHODS}
         for trial in range(n_trials):
             test = initial_test_rope(case, cfg, None if trial == 0 else rng)
-            res = evaluate(case, cfg, train, test)
+            res = evaluate(cfg, train, test)
             if trial == 0:
                 _plot(case, train, test, res, ctx)
             for m in METHODS:

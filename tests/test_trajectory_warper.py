@@ -177,3 +177,23 @@ def test_leafsystem_holds_last_valid_warp(identity_result):
     dut.GetInputPort("registration").FixValue(ctx, AbstractValue.Make(None))
     sim.AdvanceTo(0.25)
     assert dut.GetOutputPort("healthy").Eval(ctx)[0] == 0.0
+
+
+def test_leafsystem_registers_scene_pair():
+    rng = np.random.default_rng(3)
+    R = RollPitchYaw(0.1, -0.2, 0.3).ToRotationMatrix().matrix()
+    Y = (SCENE - C) @ R.T + C
+    X = _random_poses(rng, 4)
+    traj = PiecewisePose.MakeLinear(np.arange(4.0), [RigidTransform(x) for x in X])
+    dut = TrajectoryWarper(period=0.1)
+    sim = Simulator(dut)
+    ctx = sim.get_mutable_context()
+    dut.GetInputPort("training_trajectory").FixValue(ctx, AbstractValue.Make(traj))
+    dut.GetInputPort("registration").FixValue(ctx, AbstractValue.Make((SCENE, Y)))
+    sim.AdvanceTo(0.15)
+    warp = dut.GetOutputPort("warped_trajectory").Eval(ctx)
+    assert dut.GetOutputPort("healthy").Eval(ctx)[0] == 1.0
+    np.testing.assert_allclose(warp.X[:, :3, 3], (X[:, :3, 3] - C) @ R.T + C, atol=1e-4)
+    dut.GetInputPort("registration").FixValue(ctx, AbstractValue.Make((SCENE, Y, Y)))
+    sim.AdvanceTo(0.25)
+    assert dut.GetOutputPort("healthy").Eval(ctx)[0] == 0.0
