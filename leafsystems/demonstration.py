@@ -239,7 +239,7 @@ def moving_average(X, window: int | None = None, *, window_s: float | None = Non
             raise ValueError(f"dt must be finite and > 0 when window_s is given, got {dt}")
         if not (np.isfinite(window_s) and window_s > 0):
             raise ValueError(f"window_s must be finite and > 0, got {window_s}")
-        window = 2 * int(round((window_s / dt - 1) / 2)) + 1 if window_s >= dt else 1
+        window = max(1, 2 * int(round((window_s / dt - 1) / 2)) + 1)
     if not (isinstance(window, (int, np.integer)) and window >= 1 and window % 2 == 1):
         raise ValueError(f"window must be an odd integer ≥ 1 (centred), got {window!r}")
     n, h = X.shape[0], int(window) // 2
@@ -488,7 +488,7 @@ def load_demonstration_csv(path: str | os.PathLike, X_MTcp: RigidTransform | Non
     """
     path = Path(path)
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        lines = path.read_text(encoding="utf-8-sig").splitlines()  # a BOM (spreadsheet export) is dropped
     except (OSError, UnicodeDecodeError) as e:
         raise ValueError(f"{path}: cannot be read ({e})") from e
     X_file, metadata, header_seen = None, {}, False
