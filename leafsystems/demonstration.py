@@ -366,10 +366,11 @@ def warp_onto(demo: SyncedDemonstration, reference: SyncedDemonstration, *, band
 
     The characteristic length ``L = length`` (m) puts torques and forces on one scale.  The default 0.02 m is the
     torque/force resolution ratio of an ATI Mini45 (1/752 N·m vs 1/16 N), so both carry about the same noise.
-    Measured on a synthetic pair (1.0 s and 1.7 s through the same wrench profile, Mini45-level noise, 11-sample
-    smoothing): the path deviated from the true warp by ≤ 16 samples (median 3); standardising each channel by its
-    standard deviation instead gave ≤ 45 (median 8), because a near-constant channel (τ_z) is then pure amplified
-    noise.  Wherever the features are flat the alignment is undetermined to within the noise.
+    Measured on synthetic pairs (``tests/test_demonstration.py::recorded_demo``: 1.0 s and 1.7 s through the same
+    wrench profile, Mini45-level noise, 11-sample smoothing, seeds 0–4): the path deviated from the true warp by at
+    most 20–26 samples (median 3.0–4.7) at 960 Hz; standardising each channel by its standard deviation instead
+    gave 37–59 (median 9.8–10.7), because a near-constant channel (τ_z) is then pure amplified noise.  Wherever
+    the features are flat the alignment is undetermined to within the noise.
 
     Each reference instant i then gets the mean of the ``demo`` samples the path matches to it.  The values are not
     rescaled by the local time stretch: a training pair (w, ẋ) is what the demonstrator did at that wrench; warping
