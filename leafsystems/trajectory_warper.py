@@ -359,10 +359,16 @@ def warp_joint_path(result: SprResult, plant, tcp_frame, times: np.ndarray, q_pa
 
 
 class TrajectoryWarper(LeafSystem):
-    """Warps a training pose trajectory through a registration, holding its last valid result.
+    """Warps a training pose trajectory (or joint path) through a registration, holding its last valid result.
+
+    Pose mode (default): the training trajectory is a ``PiecewisePose`` and the output a :class:`PoseWarp`.
+    Joint mode (``plant`` and ``tcp_frame`` given): the training trajectory is a ``PiecewisePolynomial`` q(t) of all
+    of ``plant``'s positions (rad, m), warped at its breaks by :func:`warp_joint_path`; the output a
+    :class:`JointWarp` (``.trajectory()`` gives the warped first-order-hold ``PiecewisePolynomial``).
 
     Input ports (abstract):
-        ``training_trajectory``: a ``PiecewisePose`` (poses of the TCP in the source scene's frame, m, s) or None.
+        ``training_trajectory``: a ``PiecewisePose`` (poses of the TCP in the source scene's frame, m, s), in joint
+        mode a ``PiecewisePolynomial`` (nq rows), or None.
         ``registration``: an :class:`~leafsystems.spr.SprResult` (source scene → target scene, D = 3), or a pair
         ``(X, Y)`` of scene point sets (N, 3), (M, 3) in m, registered here by :func:`leafsystems.spr.register`
         with ``params``, or None.
@@ -374,19 +380,22 @@ class TrajectoryWarper(LeafSystem):
 
     Output ports:
         ``warped_trajectory`` (abstract): the held :class:`PoseWarp` (``.piecewise_pose()`` gives the
-        ``PiecewisePose`` in the target scene's frame, same times) or None.
+        ``PiecewisePose`` in the target scene's frame, same times) or :class:`JointWarp`, or None.
         ``healthy`` (1,): the health flag.
 
-    Every ``period`` seconds the inputs are read and warped by :func:`warp_piecewise_pose`.  A missing input, bad
-    input (``ValueError``) or a failed Theorem 2 check (:func:`check_homeomorphism`) keeps the previous warp and
-    lowers ``healthy``.
+    Every ``period`` seconds the inputs are read and warped.  A missing input, bad input (``ValueError``), a failed
+    Theorem 2 check (:func:`check_homeomorphism`) or, in joint mode, any failed IK waypoint keeps the previous warp
+    and lowers ``healthy``.
     """
 
     def __init__(self, period: float = 0.1, samples_per_segment: int = 1, params: SprParams | None = None,
-                 **check_kwargs):
+                 plant=None, tcp_frame=None, **check_kwargs):
         super().__init__()
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"period must be a positive float, got {period!r}")
+        if (plant is None) != (tcp_frame is None):
+            raise ValueError("plant and tcp_frame must be given together (joint mode) or not at all (pose mode)")
+        self._plant, self._tcp = plant, tcp_frame
         self._params = SprParams() if params is None else params
         self._params.validate()
         self._samples = samples_per_segment
@@ -412,13 +421,23 @@ class TrajectoryWarper(LeafSystem):
             try:
                 if isinstance(reg, tuple):
                     reg = self._registration(state, reg)
-                warp = warp_piecewise_pose(reg, traj, samples_per_segment=self._samples, **self._check_kwargs)
+                warp = self._warp_of(reg, traj)
             except ValueError:
                 warp = None
         good = warp is not None and warp.ok
         if good:
             state.get_mutable_abstract_state(self._warp).set_value(warp)
         state.get_mutable_discrete_state(self._healthy).set_value([1.0 if good else 0.0])
+
+    def _warp_of(self, reg: SprResult, traj):
+        if self._plant is None:
+            return warp_piecewise_pose(reg, traj, samples_per_segment=self._samples, **self._check_kwargs)
+        if not isinstance(traj, PiecewisePolynomial):
+            raise ValueError(f"training_trajectory must be a PiecewisePolynomial in joint mode, got "
+                             f"{type(traj).__name__}")
+        times = np.asarray(traj.get_segment_times(), dtype=float)
+        q = np.array([traj.value(t).ravel() for t in times])
+        return warp_joint_path(reg, self._plant, self._tcp, times, q, **self._check_kwargs)
 
     def _registration(self, state, pair: tuple) -> SprResult:
         """Registers a scene pair, reusing the held result while the pair is unchanged."""

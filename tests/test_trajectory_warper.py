@@ -7,7 +7,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
-from pydrake.trajectories import PiecewisePose
+from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
 import models
 from leafsystems.spr import register
@@ -197,3 +197,32 @@ def test_leafsystem_registers_scene_pair():
     dut.GetInputPort("registration").FixValue(ctx, AbstractValue.Make((SCENE, Y, Y)))
     sim.AdvanceTo(0.25)
     assert dut.GetOutputPort("healthy").Eval(ctx)[0] == 0.0
+
+
+def test_leafsystem_joint_mode(fanuc, identity_result):
+    plant, tcp = fanuc
+    q_path = Q_HOME + np.linspace(0, 1, 4)[:, None] * np.array([0.4, 0.2, 0.1, 0.0, 0.2, 0.3])
+    times = np.array([0.0, 0.5, 1.0, 2.0])
+    ctx = plant.CreateDefaultContext()
+    plant.SetPositions(ctx, q_path[0])
+    c = tcp.CalcPoseInWorld(ctx).translation()
+    shift = replace(identity_result, W=np.zeros((1, 3)), X_norm=np.zeros((1, 3)), x_mean=c, x_scale=1.0,
+                    y_mean=c + [0.0, 0.03, -0.02], y_scale=1.0)  # T(z) = z + (0, 3, -2) cm
+    dut = TrajectoryWarper(period=0.1, plant=plant, tcp_frame=tcp)
+    sim = Simulator(dut)
+    sctx = sim.get_mutable_context()
+    dut.GetInputPort("training_trajectory").FixValue(sctx, AbstractValue.Make(
+        PiecewisePolynomial.FirstOrderHold(times, q_path.T)))
+    dut.GetInputPort("registration").FixValue(sctx, AbstractValue.Make(shift))
+    sim.AdvanceTo(0.05)
+    warp = dut.GetOutputPort("warped_trajectory").Eval(sctx)
+    assert dut.GetOutputPort("healthy").Eval(sctx)[0] == 1.0 and warp.ok
+    np.testing.assert_array_equal(warp.times, times)
+    for k in range(4):
+        np.testing.assert_allclose(warp.trajectory().value(times[k]).ravel(), warp.q[k], atol=1e-12)
+        plant.SetPositions(ctx, q_path[k])
+        p_train = tcp.CalcPoseInWorld(ctx).translation()
+        plant.SetPositions(ctx, warp.q[k])
+        np.testing.assert_allclose(tcp.CalcPoseInWorld(ctx).translation(), p_train + [0.0, 0.03, -0.02], atol=2e-4)
+    with pytest.raises(ValueError, match="together"):
+        TrajectoryWarper(plant=plant)
