@@ -128,7 +128,7 @@ def test_feed_rule_is_a_sector_damper_plus_constant_preload():
 def test_stable_fit_is_certified_and_equals_least_squares_when_unconstrained():
     rng = np.random.default_rng(6)
     W, V = synthetic_demo(rng, 1400)
-    Wtr, Vtr, Wte, Vte = W[:1000], V[:1000], W[1000:], V[1000:]
+    Wtr, Vtr, Wte = W[:1000], V[:1000], W[1000:]
     m0 = fit_gmr(Wtr, Vtr, n_components=4)
     sse = {}
     for cond in ("3.16", "dissipation"):

@@ -5,9 +5,12 @@ configuration-dependent inertia and its Coriolis terms, damped environment actin
 the SDP search; the sampled-data loop against closed-form characteristic polynomials.
 """
 import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from leafsystems.gmr import (FeedRule, GmrModel, closed_loop_matrix, common_lyapunov_search, embedded_dampers,
                              embedding, lyapunov_check, sampled_data_check)
+from leafsystems.gmr_controller import GmrAdmittanceController
 
 ACT = [0, 1, 3, 4]  # the twist axes [ω_x, ω_y, v_x, v_y] the 4-output block commands
 M0 = np.diag([0.02, 0.02, 0.02, 2.0, 2.0, 2.0])
@@ -277,3 +280,51 @@ def test_sampled_data_lmi_certificate_and_report():
     rep = lyapunov_check(m, K_P, K_I, K_D, servo_stiffness=stiff)
     assert not rep.conditions["sampled_data"].holds and not rep.stable
     assert rep.sampled.max_spectral_radius > 1 and rep.conditions["sampled_data"].margin < 0
+
+
+class _StiffServo(LeafSystem):
+    """The sampled-data model in Drake: e ← e + T·twist each period; output the spring's wrench w = −K_s e."""
+
+    def __init__(self, K_s, period):
+        super().__init__()
+        self._K_s = np.diag(K_s)
+        self._T = period
+        self._twist = self.DeclareVectorInputPort("twist", 6)
+        self._e = self.DeclareDiscreteState(6)
+        self.DeclareVectorOutputPort("wrench", 6, self._calc, prerequisites_of_calc={self.xd_ticket()})
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+
+    def _calc(self, context, out):
+        out.SetFromVector(-self._K_s @ context.get_discrete_state(self._e).get_value())
+
+    def _update(self, context, state):
+        e = context.get_discrete_state(self._e).get_value()
+        state.set_value(self._e, e + self._T * self._twist.Eval(context))
+
+
+def test_controller_in_a_sampled_loop_decays_or_grows_at_the_predicted_rate():
+    """The Drake diagram (controller and servo updating at the same instants) is the d = 1 model of the check."""
+    T, K, tau = 1e-3, 1e4, 5e-3
+    K_s = np.r_[1.0, 1.0, 1.0, K, K, K]
+    for g in (0.6, 1.3):
+        A = np.zeros((1, 4, 6))
+        A[0, 0, 3] = g / (K * T)  # v_x ← f_x
+        m = GmrModel.from_dampers([1.0], np.zeros((1, 6)), np.eye(6)[None] * W_SCALE**2, A)
+        b = DiagramBuilder()
+        ctrl = b.AddSystem(GmrAdmittanceController(m, K_P, K_I, K_D, period=T, filter_time_constant=tau, feed=None,
+                                                   servo_stiffness=K_s, allow_unverified=True))
+        servo = b.AddSystem(_StiffServo(K_s, T))
+        b.Connect(servo.GetOutputPort("wrench"), ctrl.GetInputPort("wrench_tcp"))
+        b.Connect(ctrl.GetOutputPort("twist_command"), servo.GetInputPort("twist"))
+        sim = Simulator(b.Build())
+        sctx = servo.GetMyContextFromRoot(sim.get_context())
+        sctx.SetDiscreteState(np.r_[0, 0, 0, 1e-4, 0, 0])
+        e = []
+        for k in range(1, 401):
+            sim.AdvanceTo(k * T + 0.5 * T)
+            e.append(sctx.get_discrete_state().get_value()[3])
+        e = np.abs(e)
+        rho_sim = (e[380:].max() / e[180:200].max()) ** (1 / 200)
+        rho = ctrl.report.sampled.max_spectral_radius
+        np.testing.assert_allclose(rho_sim, rho, rtol=2e-3)
+        assert ctrl.report.conditions["sampled_data"].holds == (g < 1.0)
