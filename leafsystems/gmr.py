@@ -26,7 +26,7 @@ Embedding the 4-output block in the 6-D system of Theorem 1 (Sec. 3.4)
 Here the resistance ``F_z`` is the push of the hole back on the peg, ``F_z = −f_z``, so
 ``φ(f_z) = max{0, v_f (1 + f_z / F_stop)}`` with v_f = 0.01 m/s, F_stop = 20 N (:class:`FeedRule`).  Write
 ``φ(f) = v_f + σ(f) f`` with ``σ(f) = v_f/F_stop`` for ``f ≥ −F_stop`` and ``σ(f) = −v_f/f ∈ (0, v_f/F_stop)`` below:
-the feed is a damper whose admittance ``σ e_vz e_fzᵀ`` lies in the segment between ``0`` and ``(v_f/F_stop) e_vz e_fzᵀ``,
+the feed is a damper whose admittance ``σ e_vz e_fzᵀ`` lies on the segment from ``0`` to ``(v_f/F_stop) e_vz e_fzᵀ``,
 plus the *constant* preload ``v_f e_vz``.  So the 6-D admittance lies in the convex hull of the 2N vertex dampers
 ``Â^{i,k} = E A^i + a_k e_vz e_fzᵀ``, a_k ∈ {0, v_f/F_stop} (:func:`embedded_dampers`), and everything below is checked
 on those vertices.  A constant preload p only moves the equilibrium: with ``x̃ = x − K_I⁻¹ K_P p`` the control law of
@@ -53,14 +53,17 @@ With ``V = ½ x̃ᵀ K_I x̃ + ½ ẋᵀ M_x ẋ`` (3.17; "x is the velocity" in
 
 Beyond the dissertation (:func:`lyapunov_check`)
 ------------------------------------------------
-- (a) If the energy certificate fails, an SDP (Drake ``MathematicalProgram``, PSD constraints, Clarabel) searches a
-  common quadratic Lyapunov function ``zᵀ P z`` of the closed loop ``ż = A_cl(M, Â) z``, z = [x̃; ẋ], over the convex
-  hull of the dampers and over given inertia matrices (Coriolis neglected: the local, slow-motion model of insertion).
+- (a) If neither the printed nor the corrected (dissipation) certificate holds, an SDP (Drake ``MathematicalProgram``,
+  PSD constraints, Clarabel, SCS as fallback) searches a common quadratic Lyapunov function ``zᵀ P z`` of the closed
+  loop ``ż = A_cl(M, Â) z``, z = [x̃; ẋ], over the convex hull of the dampers and over given inertia matrices
+  (Coriolis neglected: the local, slow-motion model of insertion); every P is verified in floating point.
 - (b) :func:`fit_stable_gmr`: the stable-by-construction fit — zero preloads (3.15) and an LMI on each A^i (3.16 or
   dissipation) while minimising the training prediction error; the gates h(w) are unchanged.
 - (c) The sampled-data loop: the controller at period T against a stiff velocity servo whose spring (stiffness K_s)
-  carries the contact wrench, with the first-order wrench low-pass of the controller: vertex spectral radii and a
-  common discrete Lyapunov LMI (:func:`sampled_data_check`).
+  carries the contact wrench, with the first-order wrench low-pass of the controller and d periods of delay
+  (:func:`sampled_data_check`): the condition is that every frozen-damper loop has spectral radius < 1; a common
+  discrete Lyapunov function (arbitrary switching among the dampers) is searched and reported as well.  Theorem 1's
+  K_P, K_I and M play no part there: a stiff servo tracks the command whatever they are.
 """
 from __future__ import annotations
 
@@ -704,8 +707,9 @@ def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRu
     Sdis = _min_eig(K_P @ dampers @ K_d + K_P + K_d)
     kdis = int(Sdis.argmin())
     scale = nP * nA * nd + nP + nd
-    C["dissipation"] = Condition("dissipation", bool(Sdis.min() > rtol * scale), float(Sdis.min()),
-                                 f"sym(K_P Â K_d + K_P + K_d) ≻ 0 on every vertex: min λmin (worst damper {kdis // n_feed})")
+    C["dissipation"] = Condition(
+        "dissipation", bool(Sdis.min() > rtol * scale), float(Sdis.min()),
+        f"sym(K_P Â K_d + K_P + K_d) ≻ 0 on every vertex: min λmin (worst damper {kdis // n_feed})")
 
     theorem1 = all(C[k].holds for k in ("3.13", "3.14", "3.15", "3.16"))
     base = C["3.14"].holds and C["3.15"].holds
@@ -764,7 +768,11 @@ def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | 
     if condition not in ("3.16", "dissipation"):
         raise ValueError(f"condition must be '3.16' or 'dissipation', got {condition!r}")
     K_P, K_d = _gain(K_P, "K_P"), _gain(K_d, "K_d")
+    if not ridge >= 0:
+        raise ValueError(f"ridge must be ≥ 0, got {ridge}")
     m0 = fit_gmr(W, V, n_components, random_state, reg_covar=reg_covar)
+    if m0.input_dim != 6 or (m0.output_dim == 6 and feed is not None):
+        raise ValueError("fit_stable_gmr needs W (n, 6) and V (n, 4) (or V (n, 6) in twist order with feed=None)")
     W, V = _check_data(W, V)
     N, dw, dv = m0.n_components, m0.input_dim, m0.output_dim
     E = embedding(dv)
@@ -773,8 +781,11 @@ def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | 
     G = F.T @ F
     lam = ridge * np.trace(G) / N
     theta0 = m0.admittances.transpose(0, 2, 1).reshape(N * dw, dv)
-    Gr = G + lam * np.eye(N * dw)
-    L = np.linalg.cholesky(Gr)
+    try:
+        L = np.linalg.cholesky(G + lam * np.eye(N * dw))
+    except np.linalg.LinAlgError:
+        raise ValueError("the gated design matrix is singular (a constant wrench channel or too few samples): "
+                         "use ridge > 0") from None
     rhs = np.linalg.solve(L, F.T @ V + lam * theta0)  # ‖Lᵀθ − rhs‖² = objective + const
     # Scaled for the solver: θ = θ_s θ̃, residual / ‖rhs‖, every LMI / c (a positive factor leaves it unchanged).
     th_s = max(np.abs(theta0).max(), 1e-300)

@@ -254,7 +254,8 @@ def test_sampled_data_spectral_radius_matches_the_characteristic_polynomial():
         alpha = T / (tau + T)
         for g in (0.1, 0.4, 0.9, 1.5, 1.99, 2.2, 3.0):
             # d = 0: (z − 1)(z − (1 − α)) = −α g z;  d = 1: (z − 1)(z − (1 − α)) = −α g
-            for d, poly in ((0, [1, -(2 - alpha - alpha * g), 1 - alpha]), (1, [1, -(2 - alpha), 1 - alpha + alpha * g])):
+            polys = {0: [1, -(2 - alpha - alpha * g), 1 - alpha], 1: [1, -(2 - alpha), 1 - alpha + alpha * g]}
+            for d, poly in polys.items():
                 r = _scalar(g, tau, d)
                 rho = max(np.abs(np.roots(poly)).max(), 1 - alpha)  # the other five filter states decay at 1 − α
                 np.testing.assert_allclose(r.max_spectral_radius, rho, rtol=1e-9)
