@@ -32,7 +32,13 @@ the end-face normals z^P by those of the two crossing rims (:func:`rim_contact_n
 of the peg Cylinder on the bore reported the latter kind: 55–64° elevation (≈ 25–35° off the peg axis) on the
 station's 96 convex segments with and without chamfer, 66.5° on a ring of boxes — outside the normal cone of a
 45°-chamfered edge, so a property of the contact query, not of rigid geometry.  With such normals the planar root
-reads 0.3–1.9° low at μ = 0.289, 10–30°.
+would read 0.3–1.9° low at μ = 0.289, 10–30° — but that is not what limits it in simulation.  A floating peg pressed
+30 N / 10 N into the station's hole block (Drake point contact, 0.1 ms, tilt held by a 20 N·m/rad PD): under a
+static press friction was only 50–80 % mobilised (|f_t|/|f_n| = 0.13–0.20 at μ = 0.25) and the planar root read
+1–5° low; with the tilt command swept up at 2–5°/s during the measurement every contact slipped at |f_t| = μ|f_n|
+and, over 8 tilts 8–30° at random azimuths, the planar root with the true μ erred 0.57–1.05° (mean |·|; +0.2…+0.8°
+at μ = 0.25, chamfered), 0.15–0.69° with μ fitted on the four calibration tilts, while rim3d read 2.7–3.6° high with
+the true μ (0.2–0.7° once fitted).  So the planar model stays the default and the press protocol matters more.
 
 Everything is vectorised: array arguments broadcast against each other.  Pure functions raise ``ValueError`` on bad
 input or outside three-point contact; :func:`estimate_tilt_flagged` is the variant for vectorised and run-time use that

@@ -26,6 +26,11 @@ class FtMisalignmentEstimator(LeafSystem):
     ``max_press_error`` (rad) off y^P (``contact_model.press_azimuth_error``: the press is not aimed along the hole's
     lean plane) is invalid too, and that angle is output so a sequencer can re-aim the press.
 
+    The model assumes fully mobilised friction: in simulation a static press left it 50–80 % mobilised (tilt read
+    1–5° low), while sweeping the tilt command up slowly (2–5°/s) during the window made every contact slip and
+    brought the error to 0.6–1.0° with the true μ, 0.15–0.7° with a calibrated μ (``contact_model`` docstring);
+    keep the window short (10–20 ms) during such a sweep.
+
     Inputs
     ------
     wrench_tcp : (6,)
