@@ -28,8 +28,8 @@ class FtMisalignmentEstimator(LeafSystem):
 
     The model assumes fully mobilised friction: in simulation a static press left it 50–80 % mobilised (tilt read
     1–5° low), while sweeping the tilt command up slowly (2–5°/s) during the window made every contact slip and
-    brought the mean |error| to 0.57–1.05° with the true μ, 0.15–0.69° with a calibrated μ (``contact_model`` docstring);
-    keep the window short (10–20 ms) during such a sweep.
+    brought the mean |error| to 0.57–1.05° with the true μ, 0.15–0.69° with a calibrated μ (see the
+    ``contact_model`` docstring); keep the window short (10–20 ms) during such a sweep.
 
     Inputs
     ------
