@@ -458,3 +458,103 @@ def test_rim3d_with_drake_like_normals_explains_the_simulated_bias():
     a = np.radians([10.0, 20.0, 30.0])
     bias = np.degrees(estimate_tilt(30.0, 10.0, rim3d_moment(a, G, 0.289, 30.0, 10.0, gamma)[0], G, 0.289) - a)
     assert np.all(bias < -0.2) and np.all(bias > -2.0) and np.all(np.diff(bias) < 0)
+
+
+def _simulated_press(alpha_deg, mu, tilt_rate_deg_s):
+    """A floating peg pressed 30 N along −x^P and 10 N along −z^P into the station's hole block (Drake point
+    contact, 0.1 ms steps), its tilt held by a 20 N·m/rad PD whose command rises at ``tilt_rate_deg_s`` after
+    0.2 s.  Returns the TCP wrench averaged over the last 10 ms of 0.4 s, the final true tilt and the largest and
+    smallest |f_t|/|f_n| over the contacts."""
+    from pydrake.geometry import Cylinder
+    from pydrake.math import RigidTransform, RotationMatrix
+    from pydrake.multibody.plant import AddMultibodyPlant, ExternallyAppliedSpatialForce, MultibodyPlantConfig
+    from pydrake.multibody.math import SpatialForce
+    from pydrake.multibody.tree import SpatialInertia
+    from pydrake.common.eigen_geometry import Quaternion
+    from pydrake.common.value import AbstractValue
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder, LeafSystem
+
+    from models.testbed import HoleSpec, add_hole_block, contact_properties
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=1e-4, contact_model="point",
+                                                      discrete_contact_approximation="sap",
+                                                      sap_near_rigid_threshold=0.1), builder)
+    spec = HoleSpec()
+    instance = plant.AddModelInstance("testbed")
+    add_hole_block(plant, instance, RigidTransform(), spec=spec, mu=mu)
+    r, length = G.peg_radius, 0.06
+    peg = plant.AddRigidBody("peg", instance, SpatialInertia.SolidCylinderWithDensity(2700, r, length, [0, 0, 1]).Shift(
+        [0, 0, -length / 2]))  # body frame = P: origin at the end-face centre, z into the peg
+    plant.RegisterCollisionGeometry(peg, RigidTransform([0, 0, length / 2]), Cylinder(r, length), "peg",
+                                    contact_properties(mu))
+    plant.mutable_gravity_field().set_gravity_vector([0, 0, 0])
+    plant.Finalize()
+    a0 = math.radians(alpha_deg)
+    damping = 0.3 * min(peg.default_rotational_inertia().CalcPrincipalMomentsOfInertia()) / 1e-4
+
+    class Press(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self._x = self.DeclareVectorInputPort("x", plant.num_multibody_states())
+            self.DeclareAbstractOutputPort("f", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
+                                           self._calc)
+
+        def _calc(self, context, out):
+            x = self._x.Eval(context)
+            R_WP = RotationMatrix(Quaternion(x[:4] / np.linalg.norm(x[:4])))
+            a = a0 + math.radians(tilt_rate_deg_s) * max(0.0, context.get_time() - 0.2)
+            Re = (RotationMatrix.MakeYRotation(-a) @ R_WP.inverse()).matrix()
+            tau = 20.0 * np.array([Re[2, 1] - Re[1, 2], Re[0, 2] - Re[2, 0], Re[1, 0] - Re[0, 1]]) / 2
+            force = ExternallyAppliedSpatialForce()
+            force.body_index = peg.index()
+            force.F_Bq_W = SpatialForce(tau - damping * x[7:10],
+                                        R_WP.matrix() @ np.array([-30.0, 0.0, -10.0]) - 2.0 * x[10:13])
+            out.set_value([force])
+
+    press = builder.AddSystem(Press())
+    builder.Connect(plant.get_state_output_port(), press.get_input_port())
+    builder.Connect(press.get_output_port(), plant.get_applied_spatial_force_input_port())
+    sim = Simulator(builder.Build())
+    pc = plant.GetMyContextFromRoot(sim.get_mutable_context())
+    R_HP = RotationMatrix.MakeYRotation(-a0)
+    p_WH = np.array([0.0, 0.0, spec.base_height - spec.chamfer])  # O_H: the bore's rim circle
+    start = p_WH - R_HP.matrix() @ hole_offset_in_peg(a0, G) + [1e-3, 0.0, 3e-4]  # slid in from 1 mm away
+    plant.SetFreeBodyPose(pc, peg, RigidTransform(R_HP, start))
+    wrenches, ratios = [], []
+    for k in range(400):
+        sim.AdvanceTo((k + 1) * 1e-3)
+        if k < 390:
+            continue
+        X_WP = plant.EvalBodyPoseInWorld(pc, peg)
+        f, m = np.zeros(3), np.zeros(3)
+        results = plant.get_contact_results_output_port().Eval(pc)
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            f_W = info.contact_force() * (1.0 if info.bodyB_index() == peg.index() else -1.0)  # on the peg
+            n = info.point_pair().nhat_BA_W
+            ratios.append(np.linalg.norm(f_W - (f_W @ n) * n) / abs(f_W @ n))
+            f, m = f + f_W, m + np.cross(info.contact_point() - X_WP.translation(), f_W)
+        R_PW = X_WP.rotation().inverse().matrix()
+        flip = np.diag([1.0, -1.0, -1.0])  # P → TCP frame (z out of the peg)
+        wrenches.append(np.concatenate([flip @ R_PW @ m, flip @ R_PW @ f]))
+    z_P = plant.EvalBodyPoseInWorld(pc, peg).rotation().matrix()[:, 2]
+    return np.mean(wrenches, axis=0), math.acos(z_P[2]), max(ratios), min(ratios)
+
+
+@pytest.mark.slow
+def test_planar_estimate_in_simulation_needs_slipping_contacts():
+    """Second computation: Drake's contact solution.  With the tilt swept up (2°/s) every contact slips at
+    |f_t| = μ|f_n| and the planar exact root with the true μ lands within 1.2° (measured +0.83°, +0.68°); under a
+    static press friction is only partly mobilised (|f_t|/|f_n| down to 0.08–0.16) and the estimate is low
+    (measured −5.0°, −1.2°)."""
+    mu = 0.25
+    for alpha_deg in (12.0, 20.0):
+        w, a_true, ratio_max, ratio_min = _simulated_press(alpha_deg, mu, tilt_rate_deg_s=2.0)
+        assert ratio_min > 0.97 * mu and ratio_max < 1.001 * mu
+        alpha, _, _, ok = misalignment_from_tcp_wrench(w, G, mu, max_press_error=np.radians(2.0))
+        assert ok and abs(alpha - a_true) < np.radians(1.2)
+        w, a_true, _, ratio_min = _simulated_press(alpha_deg, mu, tilt_rate_deg_s=0.0)
+        alpha, _, _, ok = misalignment_from_tcp_wrench(w, G, mu)
+        assert ratio_min < 0.9 * mu and ok and alpha < a_true - np.radians(0.5)
