@@ -57,7 +57,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import scipy.linalg
+from scipy.linalg.lapack import dgesv as _dgesv
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 from threadpoolctl import ThreadpoolController
@@ -78,9 +78,15 @@ __all__ = [
 ]
 
 _EXP_CLAMP = -700.0  # exp(-700) ~ 1e-304 is still a normal double
+_EXP_CLAMP_SINGLE = -87.0  # exp(-87) ~ 1.6e-38 is still a normal float32
+_SINGLE_MIN = 250_000  # dense E-steps with N M at least this run in float32
 _TRUNC_CUT = 20.0  # truncated E-step drops kernel values below exp(-20) ~ 2e-9
+_TRUNC_K = 24  # ... and keeps at most this many nearest centroids per target point
 _SIGMA2_MIN = 1e-10  # floor on σ² in normalised units (exact matches drive σ² to 0)
 _RANK_RTOL = 1e-9  # numerical rank of the MLLE difference matrices D_n
+_DENSE_G_MAX = 4000  # kernel_eigs forms G explicitly up to this N
+_DENSE_PHI_MAX = 400  # Φ as a dense matrix up to this N
+_SMALL_SV = 0.5  # a singular value of D_n below 0.5 × the largest counts as "small" (L of Eq. 4.16)
 _EIG_RTOL = 1e-9  # low-rank G keeps eigenvalues >= _EIG_RTOL * λ_max
 # SPR's matrices are small (N ≤ a few thousand, D ≤ 3): multi-threaded OpenBLAS only spins on them, and on a loaded
 # 2-core machine it made registrations 5-20× slower.  Every public entry point runs with one BLAS thread (7 µs).
@@ -103,6 +109,9 @@ class SprParams:
         fade as σ² shrinks; τ = 10 (the dissertation's) barely acts, τ ≈ 1e2-1e3 is where it pays.
     k : int
         Number K of nearest neighbours for the MLLE weights, Eq. (4.12).
+    rho : float
+        A singular value of the MLLE difference matrix D_n below ``rho`` × its largest counts as small; L of (4.16)
+        is their number (see :func:`mlle_weights`).
     w : float
         Weight μ of the uniform outlier component, Eq. (4.3), in [0, 1).  With ``estimate_w`` the initial value.
     max_iter : int
@@ -114,7 +123,7 @@ class SprParams:
     sigma2_init : float or None
         Initial σ² in the target's units (e.g. the previous frame's ``SprResult.sigma2``); None: from the data.
     estimate_w : bool
-        Estimate μ by EM each iteration (beyond the dissertation).
+        Estimate μ by EM each iteration, never below ``w`` (beyond the dissertation).
     robust_normalize : bool
         Re-normalise the target with the inlier posteriors of a first pass (beyond the dissertation).
     solver : str
@@ -131,6 +140,7 @@ class SprParams:
     lam: float = 3.0
     tau: float = 300.0
     k: int = 5
+    rho: float = _SMALL_SV
     w: float = 0.1
     max_iter: int = 150
     tol: float = 1e-6
@@ -153,6 +163,8 @@ class SprParams:
             raise ValueError(f"SprParams.w (outlier weight μ) must be in [0, 1), got {self.w!r}")
         if not (isinstance(self.k, (int, np.integer)) and self.k >= 1):
             raise ValueError(f"SprParams.k must be an integer >= 1, got {self.k!r}")
+        if not (isinstance(self.rho, (int, float)) and 0.0 < self.rho <= 1.0):
+            raise ValueError(f"SprParams.rho must be in (0, 1], got {self.rho!r}")
         if not (isinstance(self.max_iter, (int, np.integer)) and self.max_iter >= 1):
             raise ValueError(f"SprParams.max_iter must be an integer >= 1, got {self.max_iter!r}")
         if self.sigma2_init is not None and not (math.isfinite(self.sigma2_init) and self.sigma2_init > 0):
@@ -199,6 +211,15 @@ class SprResult:
     x_scale: float = field(repr=False)
     y_mean: np.ndarray = field(repr=False)
     y_scale: float = field(repr=False)
+    y_rot: np.ndarray = field(repr=False)  # (D, D): normalised target ŷ = (y - y_mean) @ y_rot / y_scale
+
+    def to_target_frame(self, Zn: np.ndarray) -> np.ndarray:
+        """Maps points from the normalised target frame to Y's frame: y = y_scale ŷ y_rotᵀ + y_mean."""
+        return (Zn * self.y_scale) @ self.y_rot.T + self.y_mean
+
+    def to_normalized_target(self, Z: np.ndarray) -> np.ndarray:
+        """Maps points of Y's frame to the normalised target frame (the inverse of :meth:`to_target_frame`)."""
+        return (Z - self.y_mean) @ self.y_rot / self.y_scale
 
     def _kernel_at(self, Z: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
         Z = _as_points(Z, name, dim=self.X_norm.shape[1], min_points=0)
@@ -217,13 +238,13 @@ class SprResult:
         (K, D) ndarray, in Y's frame.
         """
         Zn, Gz = self._kernel_at(Z, "Z")
-        return (Zn + Gz @ self.W) * self.y_scale + self.y_mean
+        return self.to_target_frame(Zn + Gz @ self.W)
 
     def jacobian(self, Z: np.ndarray) -> np.ndarray:
         """∂T/∂z at arbitrary points (for pose transfer, Eqs. 5.4, 6.5, 7.2).
 
-        With T(z) = s_y (z̃ + Σ_n w_n g(z̃ - x_n)) + m_y, z̃ = (z - m_x)/s_x:
-        ∂T/∂z = (s_y/s_x) [I - 1/β² Σ_n g(z̃ - x_n) w_n (z̃ - x_n)ᵀ].
+        With T(z) = s_y R_y (z̃ + Σ_n w_n g(z̃ - x_n)) + m_y, z̃ = (z - m_x)/s_x (R_y = I unless
+        ``robust_normalize``):  ∂T/∂z = (s_y/s_x) R_y [I - 1/β² Σ_n g(z̃ - x_n) w_n (z̃ - x_n)ᵀ].
 
         Parameters
         ----------
@@ -238,7 +259,7 @@ class SprResult:
         GW = Gz @ self.W  # (K, D)
         outer = GW[:, :, None] * Zn[:, None, :] - np.einsum("kn,na,nb->kab", Gz, self.W, self.X_norm)
         J = np.eye(D)[None] - outer / self.beta**2
-        return J * (self.y_scale / self.x_scale)
+        return (self.y_rot @ J) * (self.y_scale / self.x_scale)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -315,15 +336,19 @@ def _knn(X: np.ndarray, k: int) -> np.ndarray:
     return np.take_along_axis(idx, order, axis=1)[:, :k]
 
 
-def mlle_weights(X: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def mlle_weights(X: np.ndarray, k: int, rho: float = _SMALL_SV) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The L suboptimal MLLE weight vectors of every point, Eqs. (4.12)-(4.17).
 
     For each x_n with neighbour indices I_n (K nearest) and D_n = [x_i - x_n]_{i∈I_n} (D, K):
 
     * S* (4.15): with y_0 the projection of 1_K on null(D_n), S* = y_0 / (1ᵀ y_0) if y_0 ≠ 0, else
       (D_nᵀD_n)⁺ 1 / (1ᵀ (D_nᵀD_n)⁺ 1) (the branch for singular D_nᵀD_n; duplicates and collinear points).
-    * L = K - rank(D_n) (at least 1): the number of (numerically) zero singular values of D_n, so for points of a
-      curve or plane L grows by itself; V (K, L) the right singular vectors of the L smallest singular values.
+    * L = the number of *small* singular values of D_n (its K singular values, zeros included): those below
+      ``rho`` × the largest, i.e. L = K - d_n with d_n the local intrinsic dimension (at least 1).  Points of a
+      curve get L = K - 1 (the "curve choice"), of a surface L = K - 2, whatever D is.  V (K, L): the right
+      singular vectors of the L smallest singular values.  With ``rho`` → 0, L = K - rank(D_n) and every S^(l)
+      reconstructs x_n exactly; with the default ρ = 0.5 the extra, suboptimal vectors make E_Local resist local
+      stretching along a curve, which is what pays under occlusion (``scenarios/registration_benchmark``).
     * α = |Vᵀ 1_K| / √L, h = (α 1_L - Vᵀ 1_K) / |α 1_L - Vᵀ 1_K| (0 if that vector is 0), H = I - 2 h hᵀ (4.17).
     * S^(l) = (1 - α) S* + V H[:, l], l = 1..L (4.16).  Each S^(l) sums to one (H maps Vᵀ1 to α 1_L).
 
@@ -331,6 +356,7 @@ def mlle_weights(X: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndar
     ----------
     X : (N, D) array.
     k : int, number of neighbours K (N ≥ K + 1).
+    rho : float in (0, 1], threshold of a small singular value relative to the largest.
 
     Returns
     -------
@@ -344,12 +370,16 @@ def mlle_weights(X: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndar
         raise ValueError(f"k must be an integer >= 1, got {k!r}")
     if N < k + 1:
         raise ValueError(f"X must have at least k + 1 = {k + 1} points for k = {k} neighbours, got N = {N}")
+    if not 0.0 < rho <= 1.0:
+        raise ValueError(f"rho must be in (0, 1], got {rho!r}")
     idx = _knn(X, k)
     Dn = np.transpose(X[idx] - X[:, None, :], (0, 2, 1))  # (N, D, K)
     _, s, Vh = np.linalg.svd(Dn, full_matrices=True)  # s (N, min(D, K)), Vh (N, K, K)
     smax = s[:, :1]
-    rank = np.sum(s > _RANK_RTOL * np.maximum(smax, 1e-300), axis=1) * (smax[:, 0] > 0)
-    L = np.maximum(k - rank, 1)
+    nonzero = smax[:, 0] > 0
+    rank = np.sum(s > _RANK_RTOL * np.maximum(smax, 1e-300), axis=1) * nonzero  # exact rank: null(D_n) for S*
+    large = np.sum(s >= rho * np.maximum(smax, 1e-300), axis=1) * nonzero  # local intrinsic dimension d_n
+    L = np.maximum(k - np.maximum(large, 0), 1)
     S = np.zeros((N, int(L.max()), k))
     ones = np.ones(k)
     for Lg in np.unique(L):
@@ -379,13 +409,14 @@ def mlle_weights(X: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndar
     return idx, S, L
 
 
-def local_structure_matrix(X: np.ndarray, k: int) -> sp.csr_array:
+def local_structure_matrix(X: np.ndarray, k: int, rho: float = _SMALL_SV, dense: bool = False):
     """Φ = Σ_l S^(l)ᵀ S^(l), Eq. (4.33), as a sparse (N, N) matrix.
 
     S^(l) (N, N) has row n equal to -1 at column n and S_n^(l) at the neighbours I_n (Eq. 4.18's convention), so
-    E_Local(V) = Σ_nl |Σ_i S_ni^(l) v_i|² = Tr(Vᵀ Φ V).
+    E_Local(V) = Σ_nl |Σ_i S_ni^(l) v_i|² = Tr(Vᵀ Φ V).  Returns a ``scipy.sparse.csr_array``, or with ``dense``
+    an ndarray (faster for small N).
     """
-    idx, S, L = mlle_weights(X, k)
+    idx, S, L = mlle_weights(X, k, rho)
     N = len(idx)
     rows, cols, vals = [], [], []
     r0 = 0
@@ -396,7 +427,12 @@ def local_structure_matrix(X: np.ndarray, k: int) -> sp.csr_array:
         cols += [pts, idx[pts].ravel()]
         vals += [-np.ones(len(pts)), S[pts, l, :].ravel()]
         r0 += len(pts)
-    B = sp.csr_array((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r0, N))
+    rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+    if dense:
+        B = np.zeros((r0, N))
+        np.add.at(B, (rows, cols), vals)
+        return B.T @ B
+    B = sp.csr_array((vals, (rows, cols)), shape=(r0, N))
     return (B.T @ B).tocsr()
 
 
@@ -415,8 +451,9 @@ def _kernel_matmul(X: np.ndarray, V: np.ndarray, beta: float, chunk: int = 1 << 
 
 
 def kernel_eigs(X: np.ndarray, beta: float, rtol: float = _EIG_RTOL, seed: int = 0, max_rank: int | None = None):
-    """Top eigenpairs of G by a randomised range finder with power iterations (Halko et al.), Sec. 4.4.
+    """Top eigenpairs of G by a randomised range finder with one power iteration (Halko et al. 2011), Sec. 4.4.
 
+    G is formed once when it fits in ``_DENSE_G_MAX``² entries, else applied block by block without storing it.
     The rank k is grown (doubling) until the smallest kept eigenvalue is below ``rtol`` × the largest; eigenvalues
     below that are dropped.
 
@@ -427,15 +464,19 @@ def kernel_eigs(X: np.ndarray, beta: float, rtol: float = _EIG_RTOL, seed: int =
     """
     N = len(X)
     max_rank = max_rank if max_rank is not None else max(N // 4, 1)
+    if N <= _DENSE_G_MAX:
+        G = gaussian_kernel(X, X, beta)
+        apply = G.__matmul__
+    else:
+        def apply(V):
+            return _kernel_matmul(X, V, beta)
     rng = np.random.default_rng(seed)
     k = min(max(int(round(N ** (1.0 / 3.0))) * 4, 32), max_rank)
     while True:
         p = min(k + 10, N)
-        Qm = np.linalg.qr(_kernel_matmul(X, rng.standard_normal((N, p)), beta))[0]
-        for _ in range(2):
-            Qm = np.linalg.qr(_kernel_matmul(X, Qm, beta))[0]
-        GQ = _kernel_matmul(X, Qm, beta)
-        lam, Vb = np.linalg.eigh(Qm.T @ GQ)
+        Qm = np.linalg.qr(apply(rng.standard_normal((N, p))))[0]
+        Qm = np.linalg.qr(apply(Qm))[0]
+        lam, Vb = np.linalg.eigh(Qm.T @ apply(Qm))
         lam, Vb = lam[::-1], Vb[:, ::-1]
         keep = lam >= rtol * lam[0]
         if not keep[-1] or p >= N:
@@ -452,43 +493,84 @@ def kernel_eigs(X: np.ndarray, beta: float, rtol: float = _EIG_RTOL, seed: int =
 
 @dataclass
 class _Estep:
-    P: object  # (N, M) ndarray or csr_array
-    P1: np.ndarray  # (N,)
-    Pt1: np.ndarray  # (M,)
-    PY: np.ndarray  # (N, D)
+    """Sufficient statistics of one E-step (Eq. 4.8); the (N, M) posterior itself is built only on demand."""
+
+    P1: np.ndarray  # (N,) = P 1
+    Pt1: np.ndarray  # (M,) = Pᵀ 1
+    PY: np.ndarray  # (N, D) = P Y
     Np: float
+    kernel: object  # dense (N, M) unnormalised e_nm, or the (M, N) sparse normalised posterior transposed
+    inv_den: np.ndarray | None  # (M,) 1 / (Σ_n e_nm + c) for the dense kernel
+
+    def matrix(self):
+        """P (N, M): an ndarray for the dense E-step, a ``scipy.sparse.csr_array`` for the truncated one."""
+        if self.inv_den is not None:
+            return self.kernel.astype(np.float64) * self.inv_den
+        return sp.csr_array(self.kernel.T)
 
 
-def _estep_dense(Xw, Y, yy, sigma2, c) -> _Estep:
-    """Eq. (4.8): P_nm = e_nm / (Σ_n e_nm + c), e_nm = exp(-|y_m - x̄_n|²/(2σ²))."""
-    A = Xw @ (Y.T * (1.0 / sigma2))
-    A -= (0.5 / sigma2) * np.einsum("ij,ij->i", Xw, Xw)[:, None]
-    A -= (0.5 / sigma2) * yy[None, :]
-    np.minimum(A, 0.0, out=A)
-    np.maximum(A, _EXP_CLAMP, out=A)
+def _estep_dense(Xw, Y, yy, sigma2, c, single: bool = False) -> _Estep:
+    """Eq. (4.8): P_nm = e_nm / (Σ_n e_nm + c), e_nm = exp(-|y_m - x̄_n|²/(2σ²)).
+
+    The exponent -(|x̄|² - 2 x̄ᵀy + |y|²)/(2σ²) comes from one (N, D+2) @ (D+2, M) product, and P Y, P 1 from one
+    product of the unnormalised kernel with [Y, 1] scaled by 1/den, so P itself is never formed in the EM loop.
+    With ``single`` the (N, M) work runs in float32 (about 2× faster; used for N M ≥ ``_SINGLE_MIN``): on the
+    normalised data the exponent then carries an absolute error of about 3e-7 / σ², i.e. relative errors of the
+    posteriors of 3e-4 at σ² = 1e-3 (the accelerated-path test bounds the effect on T(X)).
+    """
+    N, D = Xw.shape
+    M = len(Y)
+    dt = np.float32 if single else np.float64
+    clamp = _EXP_CLAMP_SINGLE if single else _EXP_CLAMP
+    xx = np.einsum("ij,ij->i", Xw, Xw)
+    a = np.empty((N, D + 2), dtype=dt)
+    a[:, :D] = Xw
+    a[:, D] = xx
+    a[:, D + 1] = 1.0
+    b = np.empty((D + 2, M), dtype=dt)
+    b[:D] = Y.T * (1.0 / sigma2)
+    b[D] = -0.5 / sigma2
+    b[D + 1] = yy * (-0.5 / sigma2)
+    A = a @ b
+    if (math.sqrt(xx.max()) + math.sqrt(yy.max())) ** 2 * (0.5 / sigma2) > -clamp:
+        np.maximum(A, clamp, out=A)  # only when some exponent can reach the subnormal range
     np.exp(A, out=A)
-    den = A.sum(axis=0)
+    den = A.sum(axis=0, dtype=np.float64)
     den += c
-    A *= 1.0 / den
-    P1 = A.sum(axis=1)
-    Pt1 = A.sum(axis=0)
-    return _Estep(A, P1, Pt1, A @ Y, float(P1.sum()))
+    inv = 1.0 / den
+    Yaug = np.empty((M, D + 1), dtype=dt)
+    Yaug[:, :D] = Y * inv[:, None]
+    Yaug[:, D] = inv
+    S = (A @ Yaug).astype(np.float64)
+    P1 = S[:, D]
+    return _Estep(P1, 1.0 - c * inv, S[:, :D], float(P1.sum()), A, inv)
 
 
-def _estep_truncated(Xw, Y, tree_y, sigma2, c) -> _Estep:
-    """Eq. (4.8) with the kernel sums truncated at |y_m - x̄_n|² > 2σ² · _TRUNC_CUT (KD-trees)."""
-    N, M = len(Xw), len(Y)
+def _estep_truncated(Xw, Y, sigma2, c, kk: int = _TRUNC_K) -> _Estep | None:
+    """Eq. (4.8) with each kernel sum truncated to the ``kk`` nearest centroids within |y - x̄|² ≤ 2σ² · 20.
+
+    One KD-tree on X̄ per iteration.  Returns None (use the dense E-step) when more than 1 % of the target points
+    have all ``kk`` neighbours inside the cut radius, i.e. when the truncation could drop significant terms.
+    """
+    N, D = Xw.shape
+    M = len(Y)
     r = math.sqrt(2.0 * sigma2 * _TRUNC_CUT)
-    D = cKDTree(Xw).sparse_distance_matrix(tree_y, r, output_type="coo_matrix")
-    e = np.exp(np.maximum(D.data**2 * (-0.5 / sigma2), _EXP_CLAMP))
-    P = sp.csr_array((e, (D.row, D.col)), shape=(N, M))
-    den = np.asarray(P.sum(axis=0)).ravel() + c
+    kk = min(kk, N)
+    d, idx = cKDTree(Xw).query(Y, k=kk, distance_upper_bound=r)
+    d, idx = d.reshape(M, kk), idx.reshape(M, kk)
+    if np.count_nonzero(np.isfinite(d[:, -1])) > 0.01 * M:
+        return None
+    missing = idx >= N
+    e = np.exp(np.maximum(d**2 * (-0.5 / sigma2), _EXP_CLAMP))
+    e[missing] = 0.0
+    idx[missing] = 0
+    den = e.sum(axis=1) + c
     den[den <= 0] = 1.0  # no centroid in reach and μ = 0: the point carries no weight
-    P = P @ sp.diags_array(1.0 / den)
-    P = sp.csr_array(P)
-    P1 = np.asarray(P.sum(axis=1)).ravel()
-    Pt1 = np.asarray(P.sum(axis=0)).ravel()
-    return _Estep(P, P1, Pt1, P @ Y, float(P1.sum()))
+    Pmk = e / den[:, None]
+    PT = sp.csr_array((Pmk.ravel(), idx.ravel(), np.arange(0, M * kk + 1, kk)), shape=(M, N))
+    P1 = np.bincount(idx.ravel(), weights=Pmk.ravel(), minlength=N)
+    PY = np.asarray(PT.T @ Y)
+    return _Estep(P1, Pmk.sum(axis=1), PY, float(P1.sum()), PT, None)
 
 
 def _outlier_constant(sigma2: float, w: float, N: int, u: float, D: int) -> float:
@@ -515,7 +597,10 @@ def mstep_dense(G: np.ndarray, C: np.ndarray, P1: np.ndarray, R: np.ndarray, sig
     """
     A = P1[:, None] * G
     A += sigma2 * C
-    return scipy.linalg.solve(A, R, check_finite=False, overwrite_a=True)
+    lu, piv, W, info = _dgesv(A, R, overwrite_a=True)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"M-step matrix (4.34) is singular (LAPACK dgesv info = {info})")
+    return W
 
 
 def mstep_lowrank(U, lamG, PhiU, P1, R, lam: float, tau: float, sigma2: float) -> np.ndarray:
@@ -558,7 +643,7 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
         use_lowrank = eig is not None
     if not use_lowrank:
         G = gaussian_kernel(Xn, Xn, beta)
-    Phi = local_structure_matrix(Xn, params.k) if tau > 0 else None
+    Phi = local_structure_matrix(Xn, params.k, params.rho, dense=N <= _DENSE_PHI_MAX) if tau > 0 else None
     C = PhiU = None
     if not use_lowrank:
         C = lam * np.eye(N) if Phi is None else tau * (Phi @ G) + lam * np.eye(N)  # (4.34): d(P1) G + σ² C
@@ -568,11 +653,14 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
     if params.estimate_w:
         ext = Yn.max(axis=0) - Yn.min(axis=0)
         u = 1.0 / float(np.prod(np.maximum(ext, 1e-3 * ext.max())))
-        w = min(max(w, _W_MIN), _W_MAX)
+        w_floor = max(w, _W_MIN)  # params.w is the floor: the EM alone drives μ to 0 on clean data
+        w = min(w_floor, _W_MAX)
     else:
         u = 1.0 / M
-    tree_y = None
     trunc_ok = params.estep == "truncated" or (params.estep == "auto" and N * M >= 250_000)
+    single = N * M >= _SINGLE_MIN
+    # try the truncated E-step once the cut radius is below two target spacings (few centroids in reach)
+    trunc_sigma2 = (2.0 * _median_spacing(Yn)) ** 2 / (2.0 * _TRUNC_CUT) if trunc_ok else 0.0
     Xw = Xn.copy()
     GW = np.zeros_like(Xn)
     W = np.zeros_like(Xn)
@@ -583,12 +671,13 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
     it = 0
     for it in range(1, int(params.max_iter) + 1):
         c = _outlier_constant(sigma2, w, N, u, D)
-        if trunc_ok and (params.estep == "truncated" or 2.0 * sigma2 * _TRUNC_CUT < 0.25):
-            if tree_y is None:
-                tree_y = cKDTree(Yn)
-            E = _estep_truncated(Xw, Yn, tree_y, sigma2, c)
-        else:
-            E = _estep_dense(Xw, Yn, yy, sigma2, c)
+        E = None
+        if trunc_ok and (params.estep == "truncated" or sigma2 < trunc_sigma2):
+            E = _estep_truncated(Xw, Yn, sigma2, c)
+            if E is None:
+                trunc_sigma2 = sigma2 / 2.0  # too many neighbours in reach: retry once σ² has halved
+        if E is None:
+            E = _estep_dense(Xw, Yn, yy, sigma2, c, single)
         if E.Np <= 1e-9 * M:
             # Every target point is explained as an outlier: σ² (e.g. a warm start) is far below the residuals.
             # Restart σ² from the data instead of stalling; a second collapse means the sets do not overlap.
@@ -608,15 +697,14 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
             GW = U @ (lamG[:, None] * (U.T @ W))
         Xw = Xn + GW
         # σ² (4.35) with T(X) = X + GW.
-        yPy = float(E.Pt1 @ yy)
-        resid = yPy - 2.0 * float(np.sum(Xw * E.PY)) + float(E.P1 @ np.einsum("ij,ij->i", Xw, Xw))
+        resid = float(E.Pt1 @ yy - 2.0 * np.vdot(Xw, E.PY) + E.P1 @ np.einsum("ij,ij->i", Xw, Xw))
         sigma2_new = max(resid / (E.Np * D), _SIGMA2_MIN)
         if params.estimate_w:
-            w = min(max(1.0 - E.Np / M, _W_MIN), _W_MAX)  # M-step of the mixing weight of (4.2)-(4.3)
+            w = min(max(1.0 - E.Np / M, w_floor), _W_MAX)  # M-step of the mixing weight of (4.2)-(4.3)
         # Objective (4.29), displacement form; the data term equals -N_P D/2 at the σ² just computed.
-        reg = lam * float(np.sum(W * GW))
+        reg = lam * float(np.vdot(W, GW))
         if Phi is not None:
-            reg += tau * float(np.sum(GW * (Phi @ GW)))
+            reg += tau * float(np.vdot(GW, Phi @ GW))
         Q = -0.5 * resid / sigma2_new - 0.5 * E.Np * D * math.log(sigma2_new) - 0.5 * reg
         sigma2 = sigma2_new
         if Q_prev is not None and abs(Q - Q_prev) <= params.tol * max(abs(Q_prev), 1.0):
@@ -629,6 +717,40 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
     if use_lowrank:
         W = U @ (U.T @ W)  # Nyström-consistent weights: the exact kernel then reproduces X̄ at X
     return W, Xw, E, sigma2, Q, it, converged, w
+
+
+def _robust_target_frame(Xn, Yn, E: _Estep, y_mean, y_scale, y_rot):
+    """The target's normalisation re-estimated from the correspondences of a first registration.
+
+    Each target point y_m gets the posterior-mean source point x̂_m = Σ_n P_nm x_n / Σ_n P_nm and the inlier
+    weight r_m = Σ_n P_nm.  The weighted similarity (s, R, t) with x̂_m ≈ s R y_m + t (Umeyama 1991) then puts the
+    target into the source's normalised frame: outliers (r ≈ 0) no longer shift or shrink it, and an occluded
+    target is no longer blown up to unit variance.  Returns the new (y_mean, y_scale, y_rot).
+    """
+    r = np.asarray(E.Pt1).ravel()
+    keep = r > 1e-6 * max(r.max(), 1e-300)
+    if keep.sum() < Yn.shape[1] + 1:
+        return y_mean, y_scale, y_rot
+    P = E.matrix()
+    Pk = P[:, keep] if isinstance(P, np.ndarray) else P.tocsc()[:, np.flatnonzero(keep)]
+    xhat = np.asarray(Pk.T @ Xn) / r[keep, None]
+    a, b, rk = Yn[keep], xhat, r[keep] / r[keep].sum()
+    ma, mb = rk @ a, rk @ b
+    S = (b - mb).T @ ((a - ma) * rk[:, None])  # Σ_m r_m (x̂_m - m_b)(y_m - m_a)ᵀ
+    U, sv, Vt = np.linalg.svd(S)
+    d = np.ones(len(sv))
+    d[-1] = np.sign(np.linalg.det(U @ Vt)) or 1.0
+    R = U @ np.diag(d) @ Vt
+    var_a = rk @ np.sum((a - ma) ** 2, axis=1)
+    s = float(sv @ d) / var_a
+    if not s > 0:
+        return y_mean, y_scale, y_rot
+    t = mb - s * R @ ma
+    # ŷ' = s R ŷ + t with ŷ = (y - m) y_rot / sc   =>   ŷ' = (y - m') y_rot Rᵀ / sc',  sc' = sc / s
+    new_scale = y_scale / s
+    new_rot = y_rot @ R.T
+    new_mean = y_mean - new_scale * (t @ new_rot.T)
+    return new_mean, new_scale, new_rot
 
 
 def register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> SprResult:
@@ -664,22 +786,21 @@ def _register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> 
         x_mean, x_scale = np.zeros(X.shape[1]), 1.0
         y_mean, y_scale = np.zeros(X.shape[1]), 1.0
     Xn = (X - x_mean) / x_scale
+    y_rot = np.eye(X.shape[1])
     passes = 2 if (params.robust_normalize and params.normalize) else 1
     for p in range(passes):
-        Yn = (Y - y_mean) / y_scale
+        Yn = (Y - y_mean) @ y_rot / y_scale
         if params.sigma2_init is not None:
             sigma2 = params.sigma2_init / y_scale**2
         else:
             sigma2 = initial_sigma2(Xn, Yn)
         W, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2)
         if p + 1 < passes:
-            r = np.asarray(E.Pt1).ravel()  # inlier posterior of each target point
-            if r.sum() > 1e-9 * len(Y) and len(Y) > 1:
-                y_mean, y_scale = _normalization(Y, "Y", weights=r)
+            y_mean, y_scale, y_rot = _robust_target_frame(Xn, Yn, E, y_mean, y_scale, y_rot)
     return SprResult(
-        X_warped=Xw * y_scale + y_mean, P=E.P, sigma2=float(sigma2 * y_scale**2), Q=float(Q), iterations=it,
-        converged=converged, w=float(w), beta=float(params.beta), W=W, X_norm=Xn, x_mean=x_mean,
-        x_scale=float(x_scale), y_mean=y_mean, y_scale=float(y_scale),
+        X_warped=(Xw * y_scale) @ y_rot.T + y_mean, P=E.matrix(), sigma2=float(sigma2 * y_scale**2), Q=float(Q),
+        iterations=it, converged=converged, w=float(w), beta=float(params.beta), W=W, X_norm=Xn, x_mean=x_mean,
+        x_scale=float(x_scale), y_mean=y_mean, y_scale=float(y_scale), y_rot=y_rot,
     )
 
 
@@ -748,8 +869,8 @@ def similarity_from_result(result: SprResult, X_t: np.ndarray) -> float:
     float in [0, 1].
     """
     X_t = _as_points(X_t, "X_t", dim=result.X_warped.shape[1], min_points=2)
-    Yn = (X_t - result.y_mean) / result.y_scale
-    Xw = (result.X_warped - result.y_mean) / result.y_scale
+    Yn = result.to_normalized_target(X_t)
+    Xw = result.to_normalized_target(result.X_warped)
     sig = 0.5 * max(_median_spacing(Yn), _median_spacing(Xw))
     w = max(float(result.w), 1e-3)
     q_tt = _log_likelihood_ref(Yn, Yn, sig**2, w)

@@ -140,25 +140,35 @@ def test_jacobian_matches_finite_differences_and_transform_matches_warped():
 
 def test_mlle_weights_sum_to_one_and_reconstruct_a_plane():
     rng = np.random.default_rng(6)
-    # points of a random plane in 3-D: every weight vector reconstructs x_n exactly
+    # points of a random plane in 3-D: with L = K - rank(D_n) (rho -> 0) every weight vector reconstructs x_n exactly
     B = np.linalg.qr(rng.normal(size=(3, 3)))[0][:, :2]
     X = rng.normal(size=(60, 2)) @ B.T + rng.normal(size=3)
-    idx, S, L = spr.mlle_weights(X, 6)
-    assert idx.shape == (60, 6) and np.all(L >= 6 - 2)
+    idx, S, L = spr.mlle_weights(X, 6, rho=1e-9)
+    assert idx.shape == (60, 6) and np.all(L == 6 - 2)
     for n in range(60):
         for l in range(L[n]):
             assert abs(S[n, l].sum() - 1) < 1e-10
             np.testing.assert_allclose(S[n, l] @ X[idx[n]], X[n], atol=1e-10)
+    # default rho: the L small singular values include the nonzero small ones; weights still sum to one, and the
+    # null-space part still reconstructs exactly (the suboptimal vectors do not)
+    idx, S, L = spr.mlle_weights(X, 6)
+    assert np.all((L >= 4) & (L <= 5))
+    for n in range(60):
+        np.testing.assert_allclose(S[n, : L[n]].sum(-1), 1.0, atol=1e-10)
         assert np.all(S[n, L[n]:] == 0)
-    # general 2-D points: L = K - D, sums to one, exact reconstruction (K > D)
+    # points of a smooth curve: the "curve choice" L = K - 1 comes out by itself
+    t = np.linspace(0, 3, 80)
+    C = np.c_[np.cos(t), np.sin(t), 0.2 * t]
+    assert np.all(spr.mlle_weights(C, 5)[2] == 4)
+    # general 2-D points, exact rank: L = K - D, exact reconstruction (K > D)
     X = rng.normal(size=(50, 2))
-    idx, S, L = spr.mlle_weights(X, 5)
+    idx, S, L = spr.mlle_weights(X, 5, rho=1e-9)
     assert np.all(L == 3)
     np.testing.assert_allclose(S.sum(-1), 1.0, atol=1e-10)
     np.testing.assert_allclose(np.einsum("nlk,nkd->nld", S, X[idx]), np.repeat(X[:, None], 3, 1), atol=1e-10)
-    # Φ annihilates constant and affine displacement fields: S^(l) 1 = 0 and S^(l) X = 0
-    Phi = spr.local_structure_matrix(X, 5)
-    assert np.abs(Phi @ np.ones(50)).max() < 1e-10
+    # Φ annihilates constant displacement fields (S^(l) 1 = 0); with exact-rank weights also affine ones (S^(l) X = 0)
+    assert np.abs(spr.local_structure_matrix(X, 5) @ np.ones(50)).max() < 1e-10
+    Phi = spr.local_structure_matrix(X, 5, rho=1e-9)
     assert np.abs(Phi @ (X @ rng.normal(size=(2, 2)))).max() < 1e-9
 
 
@@ -177,22 +187,37 @@ def test_mlle_handles_duplicates_and_collinear_points():
     assert np.all(np.isfinite(res.X_warped))
 
 
+def _estep_reference(X, Y, sigma2, w):
+    d2 = ((Y[None] - X[:, None]) ** 2).sum(-1)
+    e = np.exp(-d2 / (2 * sigma2))
+    return e / (e.sum(0) + (2 * np.pi * sigma2) ** (X.shape[1] / 2) * w * len(X) / ((1 - w) * len(Y)))
+
+
 def test_estep_matches_eq_4_8_and_truncated_path():
     rng = np.random.default_rng(9)
     X = _blob(rng, 50, 3)
     Y = _warp(X, rng)[:40]
-    sigma2, w = 0.02, 0.2
+    w = 0.2
+    for sigma2 in (2.0, 0.02, 1e-4):  # the clamp of exponents is skipped at σ² = 2 and needed at 1e-4
+        c = spr._outlier_constant(sigma2, w, 50, 1 / 40, 3)
+        E = spr._estep_dense(X, Y, (Y * Y).sum(1), sigma2, c)
+        P_ref = _estep_reference(X, Y, sigma2, w)
+        np.testing.assert_allclose(E.matrix(), P_ref, atol=1e-14)
+        np.testing.assert_allclose(E.P1, P_ref.sum(1), atol=1e-12)
+        np.testing.assert_allclose(E.Pt1, P_ref.sum(0), atol=1e-12)
+        np.testing.assert_allclose(E.PY, P_ref @ Y, atol=1e-12)
+    # truncated: refuses when the kk nearest centroids may not hold the mass, else agrees with (4.8)
+    sigma2 = 0.02
     c = spr._outlier_constant(sigma2, w, 50, 1 / 40, 3)
-    E = spr._estep_dense(X, Y, (Y * Y).sum(1), sigma2, c)
-    d2 = ((Y[None] - X[:, None]) ** 2).sum(-1)
-    e = np.exp(-d2 / (2 * sigma2))
-    P_ref = e / (e.sum(0) + (2 * np.pi * sigma2) ** 1.5 * w * 50 / ((1 - w) * 40))
-    np.testing.assert_allclose(E.P, P_ref, atol=1e-14)
-    Et = spr._estep_truncated(X, Y, spr.cKDTree(Y), sigma2, c)
-    assert sp.issparse(Et.P)
+    assert spr._estep_truncated(X, Y, sigma2, c, kk=2) is None
+    Et = spr._estep_truncated(X, Y, sigma2, c)
+    assert Et is not None and sp.issparse(Et.matrix())
+    P_ref = _estep_reference(X, Y, sigma2, w)
     # stated tolerance: dropped kernel values are < exp(-20) ~ 2e-9, so P entries move by < 2e-9 / denominator
-    np.testing.assert_allclose(Et.P.toarray(), P_ref, atol=1e-7)
-    np.testing.assert_allclose(Et.PY, E.PY, atol=1e-7)
+    np.testing.assert_allclose(Et.matrix().toarray(), P_ref, atol=1e-7)
+    np.testing.assert_allclose(Et.PY, P_ref @ Y, atol=1e-7)
+    np.testing.assert_allclose(Et.P1, P_ref.sum(1), atol=1e-7)
+    np.testing.assert_allclose(Et.Pt1, P_ref.sum(0), atol=1e-7)
 
 
 def test_lowrank_and_truncated_paths_agree_with_dense():
@@ -209,6 +234,7 @@ def test_lowrank_and_truncated_paths_agree_with_dense():
         assert abs(res.iterations - ref.iterations) <= 3
         assert np.abs(res.X_warped - ref.X_warped).max() < 1e-4 * scale, kw
         assert np.abs(res.transform(X) - res.X_warped).max() < 1e-4 * scale, kw
+        assert sp.issparse(res.P) == ("estep" in kw)  # the truncated E-step ran (at least) last
 
 
 def test_kernel_eigs_reproduce_G():
@@ -257,7 +283,7 @@ def test_estimated_outlier_weight_tracks_the_true_fraction():
     rng = np.random.default_rng(14)
     X = _blob(rng, 80, 2)
     truth = _warp(X, rng, 0.1)
-    Y = np.vstack([truth, rng.uniform(-3, 3, (160, 2)) + [1.0, 0.5]])
+    Y = np.vstack([truth + rng.normal(scale=0.02, size=truth.shape), rng.uniform(-3, 3, (160, 2)) + [1.0, 0.5]])
     res = register(X, Y, SprParams(estimate_w=True, robust_normalize=True))
     assert 0.5 < res.w < 0.8  # true outlier fraction 2/3
     fixed = register(X, Y, SprParams())

@@ -1,0 +1,186 @@
+"""Registration speed: SPR (leafsystems.spr) against pycpd in the same run, one BLAS thread.
+
+Regimes (the issue's targets in brackets)::
+
+    tracking  N = 50 nodes on a 1 m 3-D curve, M = 200 cloud points, <= 30 iterations with the convergence test
+              [median <= 2 ms and <= 0.5x pycpd; <= 120 us per iteration with 30 iterations forced]
+    grasp     N = M = 900 3-D surface points, lambda = 50 (Sec. 5.4), <= 30 iterations
+              [median <= 150 ms and <= 0.1x pycpd, error no worse than CPD's]
+    scaling   N = M in {50, 200, 1000, 5000}: time per iteration and peak memory of SPR's automatic paths
+
+Run:  python -m benchmarks.registration_speed [--repeats R] [--only tracking,grasp,scaling] [--out FILE.json]
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy: single BLAS thread for both libraries
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+import tracemalloc  # noqa: E402
+
+import numpy as np  # noqa: E402
+from pycpd import DeformableRegistration  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
+
+from leafsystems import shapes  # noqa: E402
+from leafsystems.spr import SprParams, register  # noqa: E402
+
+TRACKING = SprParams(max_iter=30, tol=1e-4)
+GRASP = SprParams(lam=50.0, max_iter=30, tol=1e-4)
+
+
+def tracking_problem(rng: np.random.Generator):
+    """Previous estimate X (50 nodes of a 1 m curve) and a new cloud Y (200 noisy points of the moved curve)."""
+    curve = shapes.curve3d(rng, 50, 1.0)
+    moved = shapes.deform(curve, rng, 0.15, width=0.3) + rng.normal(scale=0.01, size=3)
+    s = np.linspace(0, 49, 200)
+    Y = np.stack([np.interp(s, np.arange(50), moved[:, d]) for d in range(3)], axis=1)
+    return curve, Y + rng.normal(scale=0.003, size=Y.shape), moved
+
+
+def grasp_problem(rng: np.random.Generator, n: int = 900):
+    """A 3-D object surface (a bumpy ellipsoid, n points) and a deformed, resampled, noisy copy of n points."""
+    def surface(m, seed):
+        r = np.random.default_rng(seed)
+        u = r.normal(size=(m, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        bump = 1 + 0.15 * np.sin(3 * u[:, 0]) * np.cos(2 * u[:, 1])
+        return u * bump[:, None] * [0.08, 0.05, 0.03]
+
+    X = surface(n, rng.integers(1 << 30))
+    base = surface(n, rng.integers(1 << 30))
+    Y = shapes.deform(base / 0.06, rng, 1.0) * 0.06 + rng.normal(scale=5e-4, size=base.shape)
+    return X, Y
+
+
+def cpd(X, Y, lam, max_iter, tol, normalize=True):
+    """pycpd with the same normalisation SPR applies; returns (T(X), iterations)."""
+    def norm(A):
+        m = A.mean(0)
+        s = np.sqrt(((A - m) ** 2).sum(1).mean())
+        return (A - m) / s, m, s
+
+    Xn, _, _ = norm(X) if normalize else (X, 0, 1)
+    Yn, my, sy = norm(Y) if normalize else (Y, 0, 1)
+    reg = DeformableRegistration(X=Yn, Y=Xn, alpha=lam, beta=2.0, w=0.1, max_iterations=max_iter, tolerance=tol)
+    TX, _ = reg.register()
+    return TX * sy + my, reg.iteration
+
+
+def _timed(fn, repeats):
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return np.array(times), out
+
+
+def bench_tracking(repeats: int) -> dict:
+    rng = np.random.default_rng(0)
+    problems = [tracking_problem(rng) for _ in range(repeats)]
+    register(*problems[0][:2], TRACKING)  # warm-up (imports, caches)
+    t_spr, it_spr, t_cpd, it_cpd, t_forced, e_spr, e_cpd = [], [], [], [], [], [], []
+    forced = SprParams(max_iter=30, tol=1e-300)
+    for X, Y, truth in problems:
+        t0 = time.perf_counter()
+        res = register(X, Y, TRACKING)
+        t_spr.append(time.perf_counter() - t0)
+        it_spr.append(res.iterations)
+        e_spr.append(np.linalg.norm(res.X_warped - truth, axis=1).mean())
+        t0 = time.perf_counter()
+        res_f = register(X, Y, forced)
+        t_forced.append((time.perf_counter() - t0) / res_f.iterations)
+        t0 = time.perf_counter()
+        TX, it = cpd(X, Y, 3.0, 30, 1e-3)
+        t_cpd.append(time.perf_counter() - t0)
+        it_cpd.append(it)
+        e_cpd.append(np.linalg.norm(TX - truth, axis=1).mean())
+    med_spr, med_cpd = float(np.median(t_spr)), float(np.median(t_cpd))
+    return {
+        "spr_median_ms": 1e3 * med_spr, "pycpd_median_ms": 1e3 * med_cpd, "ratio": med_spr / med_cpd,
+        "spr_iterations_median": float(np.median(it_spr)), "pycpd_iterations_median": float(np.median(it_cpd)),
+        "spr_forced30_us_per_iteration_median": 1e6 * float(np.median(t_forced)),
+        "spr_error_mm": 1e3 * float(np.mean(e_spr)), "pycpd_error_mm": 1e3 * float(np.mean(e_cpd)),
+        "target_median_met": med_spr <= 2e-3 and med_spr <= 0.5 * med_cpd,
+        "target_per_iteration_met": float(np.median(t_forced)) <= 120e-6,
+    }
+
+
+def bench_grasp(repeats: int) -> dict:
+    rng = np.random.default_rng(1)
+    problems = [grasp_problem(rng) for _ in range(repeats)]
+    t_spr, t_cpd, e_spr, e_cpd, it_spr = [], [], [], [], []
+    for X, Y in problems:
+        t0 = time.perf_counter()
+        res = register(X, Y, GRASP)
+        t_spr.append(time.perf_counter() - t0)
+        it_spr.append(res.iterations)
+        t0 = time.perf_counter()
+        TX, _ = cpd(X, Y, 50.0, 30, 1e-3)
+        t_cpd.append(time.perf_counter() - t0)
+        # error: mean distance of T(X) to the nearest target point (no ground-truth correspondence exists)
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(Y)
+        e_spr.append(tree.query(res.X_warped)[0].mean())
+        e_cpd.append(tree.query(TX)[0].mean())
+    med_spr, med_cpd = float(np.median(t_spr)), float(np.median(t_cpd))
+    return {
+        "spr_median_ms": 1e3 * med_spr, "pycpd_median_ms": 1e3 * med_cpd, "ratio": med_spr / med_cpd,
+        "spr_iterations_median": float(np.median(it_spr)),
+        "spr_error_mm": 1e3 * float(np.mean(e_spr)), "pycpd_error_mm": 1e3 * float(np.mean(e_cpd)),
+        "target_met": bool(med_spr <= 0.150 and med_spr <= 0.1 * med_cpd and np.mean(e_spr) <= np.mean(e_cpd)),
+    }
+
+
+def bench_scaling(sizes=(50, 200, 1000, 5000), iters: int = 10) -> list:
+    rows = []
+    rng = np.random.default_rng(2)
+    for n in sizes:
+        X, Y = grasp_problem(rng, n)
+        params = SprParams(max_iter=iters, tol=1e-300)
+        tracemalloc.start()
+        t0 = time.perf_counter()
+        res = register(X, Y, params)
+        dt = time.perf_counter() - t0
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        rows.append({"N": n, "M": n, "iterations": res.iterations, "ms_total": 1e3 * dt,
+                     "ms_per_iteration": 1e3 * dt / res.iterations, "peak_MB": peak / 2**20,
+                     "P_sparse": not isinstance(res.P, np.ndarray)})
+    return rows
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(prog="python -m benchmarks.registration_speed", description=__doc__.split("\n")[0])
+    p.add_argument("--repeats", type=int, default=30)
+    p.add_argument("--only", default="tracking,grasp,scaling")
+    p.add_argument("--out", default=None)
+    args = p.parse_args(argv)
+    out = {}
+    with threadpool_limits(1):
+        which = args.only.split(",")
+        if "tracking" in which:
+            out["tracking"] = bench_tracking(args.repeats)
+            print("tracking:", json.dumps(out["tracking"], indent=1), flush=True)
+        if "grasp" in which:
+            out["grasp"] = bench_grasp(max(3, args.repeats // 5))
+            print("grasp:", json.dumps(out["grasp"], indent=1), flush=True)
+        if "scaling" in which:
+            out["scaling"] = bench_scaling()
+            print(f"{'N=M':>6} {'ms/iter':>9} {'peak MB':>8} {'sparse P':>8}")
+            for r in out["scaling"]:
+                print(f"{r['N']:>6} {r['ms_per_iteration']:>9.2f} {r['peak_MB']:>8.1f} {str(r['P_sparse']):>8}")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(out, f, indent=2)
+    return out
+
+
+if __name__ == "__main__":
+    main()

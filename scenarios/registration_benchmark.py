@@ -1,0 +1,218 @@
+"""Chapter 4's registration benchmark (Sec. 4.5, Figs. 4.9-4.14): SPR against CPD under deformation, occlusion and
+outliers, on CHUI-style 2-D shapes the project generates itself (:mod:`leafsystems.shapes`).
+
+Protocol (one trial = one random target; every method registers the same source X onto the same target Y):
+
+* source X: the fish contour (98 points) or the character-like figure (105 points), unit total variance;
+* ground truth X* = ``shapes.deform(X, level)``; deformation family: Y = X*, level 1-5;
+* occlusion family: Y = X* (level ``base_deformation``) without the given fraction of its points (one contiguous part);
+* outlier family: Y = X* (level ``base_deformation``) plus ratio × N uniform points in its bounding box (+20 %);
+* error: mean |T(x_n) - x*_n| divided by the total-variance scale of X* ("unit-variance units"), averaged over trials.
+
+Methods: ``spr`` (``SprParams()``), ``spr_dissertation`` (μ = 0.1, λ = 3, β = 2, K = 5, τ = 10), ``spr_tau0`` (the defaults
+without the local term), ``spr_robust`` (the defaults with the EM outlier weight and the correspondence-based target
+normalisation), and ``cpd`` (pycpd 2.0.0, β = 2, λ = 3, μ = 0.1, each set normalised to zero mean and unit variance
+as in Sec. 4.5, then mapped back).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from leafsystems import shapes
+from leafsystems.spr import SprParams, register
+from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
+
+DESCRIPTION = "Registration benchmark of Ch. 4: SPR vs CPD (pycpd) under deformation, occlusion and outliers"
+
+FAMILIES = ("deformation", "occlusion", "outliers")
+METHODS = {
+    "spr": SprParams(),
+    "spr_dissertation": SprParams(w=0.1, lam=3.0, beta=2.0, k=5, tau=10.0),
+    "spr_tau0": SprParams(tau=0.0),
+    "spr_robust": SprParams(estimate_w=True, robust_normalize=True),
+    "cpd": None,
+}
+
+
+@dataclass
+class RegistrationBenchmarkConfig:
+    """Shapes, levels and trial counts (``--trials`` overrides ``trials``; ``--quick`` uses ``quick_trials``)."""
+
+    shapes: list[str] = field(default_factory=lambda: ["fish", "character"])
+    deformation_levels: list[float] = field(default_factory=lambda: [1.0, 2.0, 3.0, 4.0, 5.0])
+    occlusion_levels: list[float] = field(default_factory=lambda: [0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    outlier_levels: list[float] = field(default_factory=lambda: [0.0, 0.5, 1.0, 1.5, 2.0])
+    base_deformation: float = 2.0
+    trials: int = 100  # CHUI's count per level
+    quick_trials: int = 4
+    cpd_max_iter: int = 150
+    cpd_tol: float = 1e-5
+
+
+def _normalized(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    mean = A.mean(axis=0)
+    scale = math.sqrt(np.mean(np.sum((A - mean) ** 2, axis=1)))
+    return (A - mean) / scale, mean, scale
+
+
+def cpd_register(X: np.ndarray, Y: np.ndarray, beta: float = 2.0, lam: float = 3.0, w: float = 0.1,
+                 max_iter: int = 150, tol: float = 1e-5, normalize: bool = True) -> np.ndarray:
+    """T(X) by pycpd's non-rigid CPD (the peer library), with the Sec. 4.5 normalisation of each set.
+
+    pycpd names the target X and the moved set Y; its ``alpha`` is λ.  Returns (N, D) in Y's frame.
+    """
+    from pycpd import DeformableRegistration
+
+    if normalize:
+        Xn, _, _ = _normalized(X)
+        Yn, my, sy = _normalized(Y)
+    else:
+        Xn, Yn, my, sy = X, Y, 0.0, 1.0
+    reg = DeformableRegistration(X=Yn, Y=Xn, alpha=lam, beta=beta, w=w, max_iterations=max_iter, tolerance=tol)
+    TX, _ = reg.register()
+    return TX * sy + my
+
+
+def make_trial(shape: str, family: str, level: float, base_deformation: float, seed) -> tuple:
+    """(X, Y, X*) of one trial; ``seed`` seeds ``np.random.default_rng``."""
+    rng = np.random.default_rng(seed)
+    X = shapes.fish() if shape == "fish" else shapes.character()
+    truth = shapes.deform(X, rng, level if family == "deformation" else base_deformation)
+    if family == "occlusion":
+        Y = truth[shapes.occlude(truth, rng, level)]
+    elif family == "outliers":
+        Y = shapes.add_outliers(truth, rng, level)
+    else:
+        Y = truth
+    return X, Y, truth
+
+
+def _error(TX: np.ndarray, truth: np.ndarray) -> float:
+    _, _, scale = _normalized(truth)
+    return float(np.mean(np.linalg.norm(TX - truth, axis=1)) / scale)
+
+
+def _run_trial(job: tuple) -> dict:
+    shape, family, level, base_deformation, seed, cpd_max_iter, cpd_tol = job
+    X, Y, truth = make_trial(shape, family, level, base_deformation, seed)
+    out = {}
+    for name, params in METHODS.items():
+        TX = cpd_register(X, Y, max_iter=cpd_max_iter, tol=cpd_tol) if params is None else register(X, Y, params).X_warped
+        out[name] = _error(TX, truth)
+    return out
+
+
+def _levels(config: RegistrationBenchmarkConfig, family: str) -> list[float]:
+    return {"deformation": config.deformation_levels, "occlusion": config.occlusion_levels,
+            "outliers": config.outlier_levels}[family]
+
+
+def _targets(table: dict) -> dict:
+    """The issue's accuracy targets, checked on each shape (one SprParams for every family)."""
+    checks = {}
+    for shape, fam in table.items():
+        def ratio(family, level, method="spr"):
+            row = fam[family].get(f"{level:g}")
+            return None if row is None else row[method] / row["cpd"]
+
+        r30, r50 = ratio("occlusion", 0.3), ratio("occlusion", 0.5)
+        out_ratios = [v["spr"] / v["cpd"] for k, v in fam["outliers"].items() if float(k) > 0]
+        def_ratios = [v["spr"] / v["cpd"] for v in fam["deformation"].values()]
+        r_rob = ratio("outliers", 2.0, "spr_robust")
+        checks[shape] = {
+            "occlusion_30_ratio": r30, "occlusion_30_met": r30 is not None and r30 <= 0.75,
+            "occlusion_50_ratio": r50, "occlusion_50_met": r50 is not None and r50 <= 0.6,
+            "outliers_max_ratio": max(out_ratios) if out_ratios else None,
+            "outliers_met": bool(out_ratios) and max(out_ratios) <= 1.0,
+            "deformation_max_ratio": max(def_ratios) if def_ratios else None,
+            "deformation_met": bool(def_ratios) and max(def_ratios) <= 1.1,
+            "robust_outliers_2N_ratio": r_rob, "robust_outliers_2N_stretch_met": r_rob is not None and r_rob <= 0.7,
+        }
+    return checks
+
+
+def _plot_errors(table: dict, config, ctx: ScenarioContext) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(table), 3, figsize=(15, 4 * len(table)), squeeze=False)
+    for r, (shape, fam) in enumerate(table.items()):
+        for c, family in enumerate(FAMILIES):
+            ax = axes[r, c]
+            levels = _levels(config, family)
+            for name in METHODS:
+                ax.plot(levels, [fam[family][f"{lv:g}"][name] for lv in levels], "o-", label=name)
+            ax.set_title(f"{shape}: {family}  (Fig. {4.12 + 0.01 * c:.2f})")
+            ax.set_xlabel({"deformation": "deformation level", "occlusion": "occluded fraction",
+                           "outliers": "outliers / N"}[family])
+            ax.set_ylabel("mean error (unit-variance units)")
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend()
+    save_figure(fig, ctx, "errors.png")
+
+
+def _plot_gallery(config, ctx: ScenarioContext) -> None:
+    """Figs. 4.9-4.11: target (red), source (grey) and SPR's T(X) (blue) for each level, seed ``ctx.seed``."""
+    import matplotlib.pyplot as plt
+
+    for family in FAMILIES:
+        levels = _levels(config, family)
+        fig, axes = plt.subplots(len(config.shapes), len(levels), figsize=(3 * len(levels), 3 * len(config.shapes)),
+                                 squeeze=False)
+        for r, shape in enumerate(config.shapes):
+            for c, lv in enumerate(levels):
+                X, Y, truth = make_trial(shape, family, lv, config.base_deformation, [ctx.seed, 99, r, c])
+                TX = register(X, Y, METHODS["spr"]).X_warped
+                ax = axes[r, c]
+                ax.plot(X[:, 0], X[:, 1], ".", color="0.75", ms=3)
+                ax.plot(Y[:, 0], Y[:, 1], "r.", ms=4)
+                ax.plot(TX[:, 0], TX[:, 1], "bo", ms=2.5, mfc="none")
+                ax.set_title(f"{family} {lv:g}: err {_error(TX, truth):.3f}", fontsize=9)
+                ax.set_aspect("equal")
+                ax.set_xticks([])
+                ax.set_yticks([])
+        save_figure(fig, ctx, f"gallery_{family}.png")
+
+
+def run(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> dict:
+    for s in config.shapes:
+        if s not in ("fish", "character"):
+            raise ValueError(f"shapes: unknown shape {s!r} (use 'fish' or 'character')")
+    n_trials = ctx.trials_or(config.trials, config.quick_trials)
+    jobs, keys = [], []
+    for si, shape in enumerate(config.shapes):
+        for fi, family in enumerate(FAMILIES):
+            for li, lv in enumerate(_levels(config, family)):
+                for t in range(n_trials):
+                    jobs.append((shape, family, float(lv), config.base_deformation, [ctx.seed, si, fi, li, t],
+                                 config.cpd_max_iter, config.cpd_tol))
+                    keys.append((shape, family, f"{lv:g}"))
+    results = map_trials(_run_trial, jobs, jobs=ctx.jobs, desc="registrations")
+    table: dict = {s: {f: {} for f in FAMILIES} for s in config.shapes}
+    sem: dict = {s: {f: {} for f in FAMILIES} for s in config.shapes}
+    for key in dict.fromkeys(keys):
+        errs = [res for k, res in zip(keys, results) if k == key]
+        shape, family, lv = key
+        table[shape][family][lv] = {m: float(np.mean([e[m] for e in errs])) for m in METHODS}
+        sem[shape][family][lv] = {m: float(np.std([e[m] for e in errs]) / math.sqrt(len(errs))) for m in METHODS}
+    _plot_errors(table, config, ctx)
+    _plot_gallery(config, ctx)
+    checks = _targets(table)
+    summary = {"trials_per_level": n_trials}
+    for shape in config.shapes:
+        for family in FAMILIES:
+            for lv, row in table[shape][family].items():
+                summary[f"{shape}/{family}/{lv}"] = {m: round(v, 4) for m, v in row.items()}
+        summary[f"{shape}/targets"] = {k: (round(v, 3) if isinstance(v, float) else v)
+                                       for k, v in checks[shape].items()}
+    return {"summary": summary, "errors": table, "standard_errors": sem, "targets": checks}
+
+
+def main(argv=None):
+    return scenario_main("registration_benchmark", RegistrationBenchmarkConfig, run, DESCRIPTION, argv)
+
+
+if __name__ == "__main__":
+    main()
