@@ -444,7 +444,8 @@ class SdpResult:
 class SampledDataResult:
     """The sampled-data loop: vertex matrices Φ (K, n, n), their spectral radii, and the common discrete LMI.
 
-    ``pinned`` lists the state coordinates removed as constant (axes no damper commands); Φ and P are on the rest.
+    State z = [e_k, w̄_k, e_{k−1}, …, (s_k)] (see :func:`sampled_data_check`).  ``pinned`` lists the coordinates of z
+    removed as constant (axes no damper commands); Φ and P are on the rest.
     """
 
     spectral_radii: np.ndarray
@@ -568,24 +569,29 @@ def common_lyapunov_search(dampers, inertias, K_P, K_I, K_d, kappa: float = 1e6)
 
 
 def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_time_constant: float = 5e-3,
-                       delay_steps: int = 1, kappa: float = 1e6) -> SampledDataResult:
+                       delay_steps: int = 1, kappa: float = 1e6,
+                       sensor_filter_time_constant: float = 0.0) -> SampledDataResult:
     """The sampled-data loop: the controller at period T against a stiff velocity servo and a rigid contact.
 
     Model (per vertex damper Â, (6, 6) twist [ω; v] ← wrench [τ; f]): the servo tracks the commanded twist exactly
-    over each period, the environment is rigid, so the contact wrench is carried by the servo spring,
-    ``w_k = −K_s e_{k−d}`` with e the commanded-minus-allowed pose (rotation vector, translation) and d transport
-    delay steps; the controller low-passes it, ``w̄_{k+1} = w̄_k + α (w_k − w̄_k)`` with ``α = T/(τ + T)``, and holds
+    over each period, the environment is rigid, so the contact wrench is carried by the servo spring, ``−K_s e`` with
+    e the commanded-minus-allowed pose (rotation vector, translation).  The controller reads ``w_k = −K_s e_{k−d}``
+    (d periods of delay), low-passes it, ``w̄_{k+1} = w̄_k + α (w_k − w̄_k)`` with ``α = T/(τ + T)``, and holds
     ``ẋ_c = Â w̄_{k+1}`` until the next sample: ``e_{k+1} = e_k + T ẋ_c``.  Preloads only shift the fixed point.
+    With ``sensor_filter_time_constant`` τ_s > 0 the last of the d delays is a sampled sensor that low-passes too:
+    ``w_k = s_k``, ``s_{k+1} = s_k + β (−K_s e_{k−d+1} − s_k)``, β = T/(τ_s + T) (d ≥ 1) — the station's
+    :class:`leafsystems.ft_sensor.FtSensor` in front of the controller.
 
     Parameters
     ----------
     dampers : (K, 6, 6) vertex dampers (:func:`embedded_dampers`).
     servo_stiffness : (6, 6) or (6,) K_s in [rot; trans] order (N·m/rad, N/m).
-    period : T (s); filter_time_constant : τ (s), 0 for no filter.
-    delay_steps : d ≥ 0.  The default 1 is the structure of the station: a sampled F/T sensor updated at the same
-        instants as the controller hands it the reading latched one period earlier.  For a scalar damper a with
-        K_s, T = 1 ms, τ = 5 ms this model puts the stability limit at a·K_s·T ≈ 1.0 (d = 1) and 0.53 (d = 2), against
-        the ≲ 0.4 measured in simulation (drake_notes.md) — the real loop has more lag (the servo itself).
+    period : T (s); filter_time_constant : τ (s) of the controller's filter, 0 for none.
+    delay_steps : d ≥ 0.  d = 1 is a servo and a controller updating at the same instants, each reading the other's
+        state (the Drake diagram of ``tests/test_stability.py``); a sampled F/T sensor between them makes d = 2.
+        For a scalar damper a with K_s, T = 1 ms, τ = 5 ms this model puts the stability limit at a·K_s·T ≈ 1.0
+        (d = 1) and 0.53 (d = 2), against the ≲ 0.4 measured in simulation (drake_notes.md): the real servo lags too.
+    sensor_filter_time_constant : τ_s (s), 0 for a pure delay.
 
     Returns
     -------
@@ -593,7 +599,10 @@ def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_ti
     stable) and ``lmi_found``: a common P with ``Φᵀ P Φ − P ≺ 0`` on every vertex, verified in floating point after
     the solve (sufficient for any switching among the vertices, since Φ is affine in Â and Φ ↦ Φᵀ P Φ is convex).
     Near-neutral loops (ρ close to 1 with strong non-normality) need cond(P) ≳ 1e5, where the solvers can fail:
-    then ``lmi_found`` is False although every ρ < 1.
+    then ``lmi_found`` is False although every ρ < 1.  State coordinates that no damper ever changes (zero rows, e.g.
+    ω_z) are constant inputs to the rest and are removed first (``pinned``).  :func:`lyapunov_check` passes the feed
+    at its slope only: the saturated branch of the feed commands exactly v_z = 0, which closes no loop on z (the z
+    deflection stays where it is) — the continuous-time sector vertex a = 0 has no sampled-data counterpart.
     """
     dampers = np.asarray(dampers, float)
     if dampers.ndim != 3 or dampers.shape[1:] != (6, 6):
@@ -603,25 +612,42 @@ def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_ti
         raise ValueError(f"period must be > 0, got {period}")
     if not filter_time_constant >= 0:
         raise ValueError(f"filter_time_constant must be ≥ 0, got {filter_time_constant}")
+    if not sensor_filter_time_constant >= 0:
+        raise ValueError(f"sensor_filter_time_constant must be ≥ 0, got {sensor_filter_time_constant}")
     if not (isinstance(delay_steps, (int, np.integer)) and delay_steps >= 0):
         raise ValueError(f"delay_steps must be an integer ≥ 0, got {delay_steps!r}")
+    sensor = sensor_filter_time_constant > 0
+    if sensor and delay_steps < 1:
+        raise ValueError("a sampled sensor filter is one of the delay steps: delay_steps must be ≥ 1")
     T, d = period, int(delay_steps)
     alpha = T / (filter_time_constant + T)
-    n = 12 + 6 * d  # z = [e_k, w̄_k, e_{k−1}, …, e_{k−d}]
-    I6, Z6 = np.eye(6), np.zeros((6, 6))
+    beta = T / (sensor_filter_time_constant + T)
+    d_e = d - int(sensor)  # pure delays of e
+    # z = [e_k, w̄_k, e_{k−1}, …, e_{k−d_e}, (s_k)], blocks of 6
+    n_blocks = 2 + d_e + int(sensor)
+    n = 6 * n_blocks
+    I6 = np.eye(6)
+
+    def sel(b):  # (6, n) picking block b
+        out = np.zeros((6, n))
+        out[:, 6 * b:6 * b + 6] = I6
+        return out
+
+    def e_lag(j):  # block holding e_{k−j}
+        return 0 if j == 0 else 1 + j
+
+    s_blk = 2 + d_e
+    w_k = sel(s_blk) if sensor else -K_s @ sel(e_lag(d))
     Phi = []
     for A in dampers:
         F = np.zeros((n, n))
-        # w_k = −K_s e_{k−d}: the block of z that holds e_{k−d}
-        sel = np.zeros((6, n))
-        sel[:, (0 if d == 0 else 6 + 6 * d):(6 if d == 0 else 12 + 6 * d)] = I6
-        w_k = -K_s @ sel
-        wbar_next = (1 - alpha) * np.hstack([Z6, I6, np.zeros((6, 6 * d))]) + alpha * w_k
-        e_next = np.hstack([I6, Z6, np.zeros((6, 6 * d))]) + T * A @ wbar_next
-        F[0:6] = e_next
+        wbar_next = (1 - alpha) * sel(1) + alpha * w_k
+        F[0:6] = sel(0) + T * A @ wbar_next
         F[6:12] = wbar_next
-        for j in range(d):  # shift register: e_{k−j} ← e_{k−j} from the previous step
-            F[12 + 6 * j:18 + 6 * j, (0 if j == 0 else 12 + 6 * (j - 1)):(6 if j == 0 else 18 + 6 * (j - 1))] = I6
+        for j in range(1, d_e + 1):  # shift register
+            F[6 * e_lag(j):6 * e_lag(j) + 6] = sel(e_lag(j - 1))
+        if sensor:
+            F[6 * s_blk:6 * s_blk + 6] = (1 - beta) * sel(s_blk) - beta * K_s @ sel(e_lag(d_e))
         Phi.append(F)
     Phi = np.array(Phi)
     # Axes the controller never commands (a zero row in every damper, e.g. ω_z) keep e constant: such a coordinate is
@@ -638,7 +664,7 @@ def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_ti
     # First the units: w̄ per axis in units of K_s·e (so w̄ ≈ −e on a stiff axis).
     ks = np.abs(np.diag(K_s)).copy()
     ks[ks == 0] = 1.0
-    S_inv = np.diag(1.0 / np.r_[np.ones(6), ks, np.ones(6 * d)][keep])
+    S_inv = np.diag(1.0 / np.r_[np.ones(6), ks, np.ones(6 * d_e), ks if sensor else np.zeros(0)][keep])
     S = np.linalg.inv(S_inv)
     Phi_u = np.array([S_inv @ F @ S for F in Phi])
     P0 = solve_discrete_lyapunov(Phi_u.mean(axis=0).T, np.eye(Phi.shape[1]))
@@ -658,8 +684,8 @@ def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_ti
 
 def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRule(), inertia=None,
                    servo_stiffness=None, period: float = 1e-3, filter_time_constant: float = 5e-3,
-                   delay_steps: int = 1, rtol: float = 1e-8, preload_tol: float = 1e-9,
-                   kappa: float = 1e6) -> LyapunovReport:
+                   delay_steps: int = 1, sensor_filter_time_constant: float = 0.0, rtol: float = 1e-8,
+                   preload_tol: float = 1e-9, kappa: float = 1e6) -> LyapunovReport:
     """Theorem 1 (3.13–3.16) on the 6-D embedding, the corrected conditions, and the certificates beyond it.
 
     Parameters
@@ -671,7 +697,8 @@ def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRu
     inertia : (6, 6) Cartesian inertia or (k, 6, 6) inertias spanning the workspace, for the SDP search (a); without
         it the SDP is not run.
     servo_stiffness : (6, 6) or (6,) K_s for the sampled-data check (c) with ``period``, ``filter_time_constant``,
-        ``delay_steps`` (see :func:`sampled_data_check`); without it the check is not run.
+        ``delay_steps``, ``sensor_filter_time_constant`` (see :func:`sampled_data_check`); without it the check is
+        not run.
     rtol : a semidefinite condition holds if its margin ≥ −rtol · (scale of the matrices); a definite one needs
         margin > rtol · scale.  preload_tol : 3.15 holds if every ‖b^i‖ ≤ preload_tol (m/s, rad/s).
 
@@ -729,11 +756,12 @@ def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRu
     sampled = None
     if servo_stiffness is not None:
         sampled = sampled_data_check(dampers[n_feed - 1::n_feed], servo_stiffness, period, filter_time_constant,
-                                     delay_steps, kappa)
+                                     delay_steps, kappa, sensor_filter_time_constant)
         rho = sampled.max_spectral_radius
         C["sampled_data"] = Condition(
             "sampled_data", bool(rho < 1.0), 1.0 - rho,
-            f"T = {period:g} s, τ = {filter_time_constant:g} s, d = {delay_steps}: 1 − max spectral radius of the "
+            f"T = {period:g} s, τ = {filter_time_constant:g} s, d = {delay_steps}, τ_s = "
+            f"{sensor_filter_time_constant:g} s: 1 − max spectral radius of the "
             f"frozen-damper loops (ρ = {rho:.4g}); a common discrete Lyapunov function for arbitrary switching "
             f"{'found' if sampled.lmi_found else 'not found'} "
             f"(t = {sampled.lmi_t:.3g})")

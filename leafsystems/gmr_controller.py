@@ -38,14 +38,17 @@ class GmrAdmittanceController(LeafSystem):
     K_P, K_I, K_d : gains and environment damping for :func:`leafsystems.gmr.lyapunov_check`.
     period : T (s), 1 kHz by default.  filter_time_constant : τ (s).  feed : the Sec. 3.4 axial feed (None: v_z = 0
         unless the model commands it).
-    inertia, servo_stiffness, delay_steps : passed on to the check (SDP search; sampled-data check of this loop).
+    inertia, servo_stiffness, delay_steps, sensor_filter_time_constant : passed on to the check (SDP search;
+        sampled-data check of this loop).  Behind the station's ``ft.wrench_tcp`` (a sampled, already low-passed
+        reading) the loop is ``delay_steps=2, sensor_filter_time_constant=`` the sensor's τ; then this controller's
+        own ``filter_time_constant`` can be 0.
     allow_unverified : build even if the check fails.  Otherwise a model that is not certified raises ``ValueError``
         naming every failing condition with its margin.
     """
 
     def __init__(self, model: GmrModel, K_P, K_I, K_d, *, period: float = 1e-3, filter_time_constant: float = 5e-3,
                  feed: FeedRule | None = FeedRule(), inertia=None, servo_stiffness=None, delay_steps: int = 1,
-                 allow_unverified: bool = False):
+                 sensor_filter_time_constant: float = 0.0, allow_unverified: bool = False):
         super().__init__()
         if not isinstance(model, GmrModel):
             raise ValueError(f"model must be a GmrModel, got {type(model).__name__}")
@@ -55,7 +58,8 @@ class GmrAdmittanceController(LeafSystem):
             raise ValueError(f"filter_time_constant must be ≥ 0, got {filter_time_constant}")
         self._report = lyapunov_check(model, K_P, K_I, K_d, feed=feed, inertia=inertia,
                                       servo_stiffness=servo_stiffness, period=period,
-                                      filter_time_constant=filter_time_constant, delay_steps=delay_steps)
+                                      filter_time_constant=filter_time_constant, delay_steps=delay_steps,
+                                      sensor_filter_time_constant=sensor_filter_time_constant)
         if not self._report.stable and not allow_unverified:
             raise ValueError("GmrAdmittanceController: the model is not certified stable for these gains; failing: "
                              + "; ".join(self._report.failing()) + " (pass allow_unverified=True to run it anyway)")

@@ -329,3 +329,54 @@ def test_controller_in_a_sampled_loop_decays_or_grows_at_the_predicted_rate():
         rho = ctrl.report.sampled.max_spectral_radius
         np.testing.assert_allclose(rho_sim, rho, rtol=2e-3)
         assert ctrl.report.conditions["sampled_data"].holds == (g < 1.0)
+
+
+class _LowPass(LeafSystem):
+    """A sampled sensor stage: s ← s + β (u − s) each period, output s (like leafsystems.ft_sensor.FtSensor)."""
+
+    def __init__(self, period, time_constant):
+        super().__init__()
+        self._beta = period / (time_constant + period)
+        self._u = self.DeclareVectorInputPort("u", 6)
+        self._s = self.DeclareDiscreteState(6)
+        self.DeclareStateOutputPort("y", self._s)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+
+    def _update(self, context, state):
+        s = context.get_discrete_state(self._s).get_value()
+        state.set_value(self._s, s + self._beta * (self._u.Eval(context) - s))
+
+
+def test_sampled_loop_with_a_filtering_sensor_stage():
+    T, K, tau, tau_s = 1e-3, 1e4, 2e-3, 5e-3
+    K_s = np.r_[1.0, 1.0, 1.0, K, K, K]
+    A6 = np.zeros((1, 6, 6))
+    A6[0, 3, 3] = 0.3 / (K * T)
+    # a vanishing sensor time constant is the pure delay
+    r0 = sampled_data_check(A6, K_s, T, tau, 2)
+    r1 = sampled_data_check(A6, K_s, T, tau, 2, sensor_filter_time_constant=1e-12)
+    np.testing.assert_allclose(r1.max_spectral_radius, r0.max_spectral_radius, rtol=1e-8)
+    for g in (0.3, 0.7):
+        A = np.zeros((1, 4, 6))
+        A[0, 0, 3] = g / (K * T)
+        m = GmrModel.from_dampers([1.0], np.zeros((1, 6)), np.eye(6)[None] * W_SCALE**2, A)
+        b = DiagramBuilder()
+        ctrl = b.AddSystem(GmrAdmittanceController(m, K_P, K_I, K_D, period=T, filter_time_constant=tau, feed=None,
+                                                   servo_stiffness=K_s, delay_steps=2,
+                                                   sensor_filter_time_constant=tau_s, allow_unverified=True))
+        servo = b.AddSystem(_StiffServo(K_s, T))
+        sensor = b.AddSystem(_LowPass(T, tau_s))
+        b.Connect(servo.GetOutputPort("wrench"), sensor.GetInputPort("u"))
+        b.Connect(sensor.GetOutputPort("y"), ctrl.GetInputPort("wrench_tcp"))
+        b.Connect(ctrl.GetOutputPort("twist_command"), servo.GetInputPort("twist"))
+        sim = Simulator(b.Build())
+        sctx = servo.GetMyContextFromRoot(sim.get_context())
+        sctx.SetDiscreteState(np.r_[0, 0, 0, 1e-4, 0, 0])
+        e = []
+        for k in range(1, 401):
+            sim.AdvanceTo(k * T + 0.5 * T)
+            e.append(sctx.get_discrete_state().get_value()[3])
+        e = np.abs(e)
+        rho_sim = (e[380:].max() / e[180:200].max()) ** (1 / 200)
+        np.testing.assert_allclose(rho_sim, ctrl.report.sampled.max_spectral_radius, rtol=2e-3)
+        assert ctrl.report.conditions["sampled_data"].holds == (ctrl.report.sampled.max_spectral_radius < 1)
