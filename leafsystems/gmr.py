@@ -589,8 +589,10 @@ def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_ti
     period : T (s); filter_time_constant : τ (s) of the controller's filter, 0 for none.
     delay_steps : d ≥ 0.  d = 1 is a servo and a controller updating at the same instants, each reading the other's
         state (the Drake diagram of ``tests/test_stability.py``); a sampled F/T sensor between them makes d = 2.
-        For a scalar damper a with K_s, T = 1 ms, τ = 5 ms this model puts the stability limit at a·K_s·T ≈ 1.0
-        (d = 1) and 0.53 (d = 2), against the ≲ 0.4 measured in simulation (drake_notes.md): the real servo lags too.
+        Stability limits of a·K_s·T for a scalar damper a, T = 1 ms: 1.0 (d = 1, any τ); 0.52 (d = 2, sensor
+        τ_s = 5 ms, controller τ = 0); 0.24 (the same with τ = 5 ms: two filters in series); 0.36 (d = 3,
+        τ_s = 5 ms, τ = 0) — the last is close to the ≲ 0.4 measured on the station (drake_notes.md), consistent
+        with the implicit-PD servo adding about one period of lag.
     sensor_filter_time_constant : τ_s (s), 0 for a pure delay.
 
     Returns

@@ -219,3 +219,15 @@ def test_embedding_places_outputs():
     assert D.shape == (4, 6, 6)
     np.testing.assert_array_equal(D[1] - D[0], np.where(np.arange(36).reshape(6, 6) == 35, FeedRule().admittance, 0))
     assert np.all(D[:, 2] == 0)  # ω_z row
+
+
+def test_six_output_model_embeds_as_identity():
+    A = np.eye(6)[None] * 1e-3  # yields along every axis
+    m6 = GmrModel.from_dampers([1.0], np.zeros((1, 6)), np.eye(6)[None], A)
+    rep = lyapunov_check(m6, K_P, K_I, K_D, feed=None)
+    np.testing.assert_array_equal(rep.dampers, A)
+    assert rep.stable and rep.certificate == "theorem1"
+    with pytest.raises(ValueError, match="feed=None"):
+        lyapunov_check(m6, K_P, K_I, K_D)
+    with pytest.raises(ValueError, match="4 .* or 6 outputs"):
+        embedding(3)

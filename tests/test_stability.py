@@ -110,12 +110,12 @@ class Arm:
     C from the Christoffel symbols of M: ``C ẋ = Ṁ ẋ − ½ [ẋᵀ ∂_i M ẋ]_i``, so Ṁ − 2C is skew (3.20).
     """
 
-    def __init__(self, rng):
+    def __init__(self, rng, coupling=0.1):
         R = rng.normal(size=(6, 6, 6))
         R = R + R.transpose(0, 2, 1)
         R /= np.linalg.norm(R, 2, axis=(1, 2))[:, None, None]
         s = np.sqrt(np.diag(M0))
-        self.B = 0.1 * R * np.outer(s, s)  # Σ_k |B_k| ≤ 0.6 λ-scale: M(x) stays positive definite
+        self.B = coupling * R * np.outer(s, s)  # Σ_k |B_k| ≤ 6·coupling·M0 scale: M(x) stays positive definite
         self.g = rng.normal(size=6)
 
     def M(self, x):
@@ -130,8 +130,11 @@ class Arm:
         return self.g + 0.5 * np.sin(x)
 
 
-def simulate(m, arm, K_P, K_I, K_d, x0, v0, feed, t_end=1.5, dt=2e-3):
-    """RK4 of Theorem 1's closed loop for a batch of initial states; returns V (3.17) at every step, (steps, n)."""
+def simulate(m, arm, K_P, K_I, K_d, x0, v0, feed, t_end=1.5, dt=2e-3, P=None):
+    """RK4 of Theorem 1's closed loop for a batch of initial states; returns V at every step, (steps, n).
+
+    V is (3.17), or ``zᵀ P z`` with z = [x̃; ẋ] when P (12, 12) is given.
+    """
     E = embedding(4)
     p = np.zeros(6) if feed is None else feed.speed * np.eye(6)[5]
     x_star = np.linalg.solve(K_I, K_P @ p)  # the feed preload moves the equilibrium (module docs of gmr)
@@ -146,6 +149,9 @@ def simulate(m, arm, K_P, K_I, K_d, x0, v0, feed, t_end=1.5, dt=2e-3):
 
     def V(x, v):
         xt = x - x_star
+        if P is not None:
+            z = np.hstack([xt, v])
+            return np.einsum("ni,ij,nj->n", z, P, z)
         return 0.5 * np.einsum("ni,ij,nj->n", xt, K_I, xt) + 0.5 * np.einsum("ni,nij,nj->n", v, arm.M(x), v)
 
     x, v = x0 + x_star, v0
@@ -240,6 +246,14 @@ def test_sdp_certifies_what_theorem1_cannot():
         for A in rep.dampers:
             Acl = closed_loop_matrix(M, K_P, K_I, K_D, A)
             assert np.linalg.eigvalsh(Acl.T @ rep.sdp.P + rep.sdp.P @ Acl)[-1] < 0
+    # Along trajectories of the nonlinear loop (state-dependent gates, feed) with the inertia M0 of the certificate,
+    # zᵀPz never increases, while Theorem 1's energy V does.
+    x0, v0 = initial_states(rng, 20)
+    arm = Arm(rng, coupling=0.0)
+    VP = simulate(m, arm, K_P, K_I, K_D, x0, v0, FeedRule(), t_end=1.0, P=rep.sdp.P)
+    assert np.all(np.diff(VP, axis=0) <= 1e-9 * VP[0]) and np.all(VP[-1] < VP[0])
+    V = simulate(m, arm, K_P, K_I, K_D, x0, v0, FeedRule(), t_end=1.0)
+    assert np.diff(V, axis=0).max() > 0
 
 
 def _scalar(g, tau, d, T=1e-3, K=1e4):
