@@ -35,6 +35,8 @@ test: install
 bench: install
 	$(PY) -m benchmarks.station_rtf
 	$(PY) -m benchmarks.registration_speed
+	$(PY) -m benchmarks.gmr_speed
+	$(PY) -m benchmarks.gmr_stable_fit
 
 # Regenerates docs/station.svg from Drake's GetGraphvizString() (needs Debian's graphviz for `dot`).
 diagram: install
