@@ -29,7 +29,7 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 from leafsystems import shapes  # noqa: E402
 from leafsystems.spr import SprParams, register  # noqa: E402
 
-TRACKING = SprParams(max_iter=30, tol=1e-4)
+TRACKING = SprParams(max_iter=30, tol=1e-3)
 GRASP = SprParams(lam=50.0, max_iter=30, tol=1e-4)
 
 

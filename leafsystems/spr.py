@@ -83,7 +83,7 @@ _SINGLE_MIN = 250_000  # dense E-steps with N M at least this run in float32
 _TRUNC_CUT = 20.0  # truncated E-step drops kernel values below exp(-20) ~ 2e-9
 _TRUNC_K = 24  # ... and keeps at most this many nearest centroids per target point
 _SIGMA2_MIN = 1e-10  # floor on σ² in normalised units (exact matches drive σ² to 0)
-_RANK_RTOL = 1e-9  # numerical rank of the MLLE difference matrices D_n
+_RANK_RTOL = 1e-6  # numerical rank of D_n (singular values from the Gram matrix: ~1e-8 relative noise)
 _DENSE_G_MAX = 4000  # kernel_eigs forms G explicitly up to this N
 _DENSE_PHI_MAX = 400  # Φ as a dense matrix up to this N
 _SMALL_SV = 0.5  # a singular value of D_n below 0.5 × the largest counts as "small" (L of Eq. 4.16)
@@ -131,14 +131,17 @@ class SprParams:
     estep : str
         ``"auto"``, ``"dense"`` or ``"truncated"`` E-step.
 
-    Defaults: β = 2, λ = 3, K = 5, μ = 0.1 are the dissertation's (Sec. 4.5); τ = 300 replaces its τ = 10 — the
-    single value that met every accuracy target of ``scenarios/registration_benchmark`` (occlusion gains grow with
-    τ up to ~1e3 while deformation errors start to rise above a few hundred).
+    Defaults: β = 2, λ = 3, K = 5, μ = 0.1 are the dissertation's (Sec. 4.5).  τ = 100 (with ρ = 0.5, which makes
+    L = K - 1 on curves) replaces its τ = 10, which only ties CPD: in ``scenarios/registration_benchmark`` (paired
+    trials, 24-30 per level) occlusion errors fall with τ (30 % occlusion of the fish: 0.89× CPD at τ = 100, 0.79×
+    at 150, 0.73× at K = 8 and τ = 100), but the strongest deformations rise above CPD's + 10 % from τ ≈ 150 on
+    (character, level 4: 1.09× at τ = 100, 1.12× at 150, 1.25× at K = 8 and τ = 100).  τ = 100 is the largest value
+    that kept every deformation level within + 10 % of CPD, the hard constraint of the single setting.
     """
 
     beta: float = 2.0
     lam: float = 3.0
-    tau: float = 300.0
+    tau: float = 100.0
     k: int = 5
     rho: float = _SMALL_SV
     w: float = 0.1
@@ -328,10 +331,20 @@ def initial_sigma2(X: np.ndarray, Y: np.ndarray) -> float:
 
 
 def _knn(X: np.ndarray, k: int) -> np.ndarray:
-    """Indices (N, k) of the k nearest other points (robust to duplicates, where self may not come first)."""
+    """Indices (N, k) of the k nearest other points, nearest first (duplicates of x_n count as neighbours).
+
+    Brute force up to N = 200 (faster there), a KD-tree beyond, where self may not come first among duplicates.
+    """
+    N = len(X)
+    if N <= 200:
+        d2 = _sqdist(X, X)
+        d2.flat[:: N + 1] = np.inf
+        idx = np.argpartition(d2, k - 1, axis=1)[:, :k]  # self (at +inf) is never among the first k ≤ N - 1
+        order = np.argsort(np.take_along_axis(d2, idx, axis=1), axis=1, kind="stable")
+        return np.take_along_axis(idx, order, axis=1)
     _, idx = cKDTree(X).query(X, k=k + 1)
-    idx = np.asarray(idx).reshape(len(X), k + 1)
-    is_self = idx == np.arange(len(X))[:, None]
+    idx = np.asarray(idx).reshape(N, k + 1)
+    is_self = idx == np.arange(N)[:, None]
     order = np.argsort(is_self, axis=1, kind="stable")  # non-self first, in distance order
     return np.take_along_axis(idx, order, axis=1)[:, :k]
 
@@ -346,7 +359,7 @@ def mlle_weights(X: np.ndarray, k: int, rho: float = _SMALL_SV) -> tuple[np.ndar
     * L = the number of *small* singular values of D_n (its K singular values, zeros included): those below
       ``rho`` × the largest, i.e. L = K - d_n with d_n the local intrinsic dimension (at least 1).  Points of a
       curve get L = K - 1 (the "curve choice"), of a surface L = K - 2, whatever D is.  V (K, L): the right
-      singular vectors of the L smallest singular values.  With ``rho`` → 0, L = K - rank(D_n) and every S^(l)
+      singular vectors of the L smallest singular values.  With ``rho`` ≤ 1e-6, L = K - rank(D_n) and every S^(l)
       reconstructs x_n exactly; with the default ρ = 0.5 the extra, suboptimal vectors make E_Local resist local
       stretching along a curve, which is what pays under occlusion (``scenarios/registration_benchmark``).
     * α = |Vᵀ 1_K| / √L, h = (α 1_L - Vᵀ 1_K) / |α 1_L - Vᵀ 1_K| (0 if that vector is 0), H = I - 2 h hᵀ (4.17).
@@ -373,39 +386,39 @@ def mlle_weights(X: np.ndarray, k: int, rho: float = _SMALL_SV) -> tuple[np.ndar
     if not 0.0 < rho <= 1.0:
         raise ValueError(f"rho must be in (0, 1], got {rho!r}")
     idx = _knn(X, k)
-    Dn = np.transpose(X[idx] - X[:, None, :], (0, 2, 1))  # (N, D, K)
-    _, s, Vh = np.linalg.svd(Dn, full_matrices=True)  # s (N, min(D, K)), Vh (N, K, K)
-    smax = s[:, :1]
+    Dn = X[idx] - X[:, None, :]  # (N, K, D) = D_nᵀ
+    # Right singular vectors and singular values of D_n from the K×K Gram D_nᵀ D_n (ascending: smallest first).
+    ev, V = np.linalg.eigh(Dn @ np.transpose(Dn, (0, 2, 1)))
+    sv = np.sqrt(np.maximum(ev, 0.0))  # (N, K) ascending
+    smax = sv[:, -1:]
     nonzero = smax[:, 0] > 0
-    rank = np.sum(s > _RANK_RTOL * np.maximum(smax, 1e-300), axis=1) * nonzero  # exact rank: null(D_n) for S*
-    large = np.sum(s >= rho * np.maximum(smax, 1e-300), axis=1) * nonzero  # local intrinsic dimension d_n
-    L = np.maximum(k - np.maximum(large, 0), 1)
-    S = np.zeros((N, int(L.max()), k))
-    ones = np.ones(k)
-    for Lg in np.unique(L):
-        rows = np.flatnonzero(L == Lg)
-        V = np.transpose(Vh[rows, k - Lg :, :], (0, 2, 1))  # (n, K, L): the L smallest singular directions
-        Vt1 = V.sum(axis=1)  # (n, L) = Vᵀ 1_K
-        # S* (4.15): projection of 1 on the null space (rank < K), else the pseudo-inverse branch.
-        r = rank[rows]
-        null_mask = (np.arange(k)[None, :] >= r[:, None]).astype(float)  # (n, K) columns of V_full in null(D_n)
-        Vfull = np.transpose(Vh[rows], (0, 2, 1))  # (n, K, K)
-        y0 = np.einsum("nij,nj->ni", Vfull, null_mask * Vfull.sum(axis=1))  # V0 V0ᵀ 1
-        y0sum = y0.sum(axis=1)
-        Sstar = np.empty((len(rows), k))
-        ok = y0sum > 1e-10 * k
-        Sstar[ok] = y0[ok] / y0sum[ok, None]
-        if np.any(~ok):
-            Gn = np.einsum("ndi,ndj->nij", Dn[rows[~ok]], Dn[rows[~ok]])
-            z = np.einsum("nij,j->ni", np.linalg.pinv(Gn, hermitian=True), ones)
-            Sstar[~ok] = z / z.sum(axis=1, keepdims=True)
-        alpha = np.linalg.norm(Vt1, axis=1) / math.sqrt(Lg)  # (n,)
-        hv = alpha[:, None] - Vt1  # α 1_L - Vᵀ 1_K
-        hn = np.linalg.norm(hv, axis=1)
-        h = np.where(hn[:, None] > 1e-12, hv / np.maximum(hn, 1e-300)[:, None], 0.0)
-        H = np.eye(Lg)[None] - 2.0 * h[:, :, None] * h[:, None, :]  # (n, L, L)
-        VH = np.einsum("nkl,nlm->nmk", V, H)  # (n, L, K): row l = V H[:, l]
-        S[rows, :Lg, :] = (1.0 - alpha)[:, None, None] * Sstar[:, None, :] + VH
+    rank = np.sum(sv > _RANK_RTOL * np.maximum(smax, 1e-300), axis=1) * nonzero  # exact rank: null(D_n) for S*
+    large = np.sum(sv >= max(rho, _RANK_RTOL) * np.maximum(smax, 1e-300), axis=1) * nonzero  # local dimension d_n
+    L = np.maximum(k - large, 1)
+    Lmax = int(L.max())
+    cols = np.arange(k)
+    # S* (4.15): y_0 = V_0 V_0ᵀ 1 (V_0: the K - rank null-space columns), else the pseudo-inverse branch.
+    null = (cols[None, :] < (k - rank)[:, None]).astype(float)  # (N, K)
+    Vt1_full = V.sum(axis=1)  # (N, K): column sums = Vᵀ 1
+    y0 = np.einsum("nij,nj->ni", V, null * Vt1_full)
+    y0sum = y0.sum(axis=1)
+    ok = y0sum > 1e-10 * k
+    Sstar = y0 / np.where(ok, y0sum, 1.0)[:, None]
+    if not np.all(ok):
+        bad = np.flatnonzero(~ok)
+        Gb = Dn[bad] @ np.transpose(Dn[bad], (0, 2, 1))
+        z = np.linalg.pinv(Gb, hermitian=True).sum(axis=2)  # (D_nᵀ D_n)⁺ 1
+        Sstar[bad] = z / z.sum(axis=1, keepdims=True)
+    # (4.16)-(4.17) for all points at once, padded to Lmax columns with a mask.
+    m = (cols[None, :Lmax] < L[:, None]).astype(float)  # (N, Lmax)
+    Vs = V[:, :, :Lmax] * m[:, None, :]  # (N, K, Lmax): the L smallest singular directions, rest zero
+    Vt1 = Vt1_full[:, :Lmax] * m  # Vᵀ 1_K
+    alpha = np.linalg.norm(Vt1, axis=1) / np.sqrt(L)
+    hv = alpha[:, None] * m - Vt1  # α 1_L - Vᵀ 1_K
+    hn = np.linalg.norm(hv, axis=1)
+    h = hv / np.where(hn > 1e-12, hn, np.inf)[:, None]  # h = 0 when α 1_L = Vᵀ 1_K
+    VH = np.transpose(Vs, (0, 2, 1)) - 2.0 * h[:, :, None] * (Vs @ h[:, :, None]).transpose(0, 2, 1)  # (VH)ᵀ
+    S = ((1.0 - alpha)[:, None, None] * Sstar[:, None, :] + VH) * m[:, :, None]
     return idx, S, L
 
 
@@ -417,22 +430,18 @@ def local_structure_matrix(X: np.ndarray, k: int, rho: float = _SMALL_SV, dense:
     an ndarray (faster for small N).
     """
     idx, S, L = mlle_weights(X, k, rho)
-    N = len(idx)
-    rows, cols, vals = [], [], []
-    r0 = 0
-    for l in range(S.shape[1]):
-        pts = np.flatnonzero(L > l)
-        ri = r0 + np.arange(len(pts))
-        rows += [ri, np.repeat(ri, k)]
-        cols += [pts, idx[pts].ravel()]
-        vals += [-np.ones(len(pts)), S[pts, l, :].ravel()]
-        r0 += len(pts)
-    rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+    N, Lmax, _ = S.shape
+    # B (N Lmax, N) stacks the rows of every S^(l); padded rows (l ≥ L_n) are zero.
+    row = np.arange(N * Lmax).reshape(N, Lmax)
+    m = np.arange(Lmax)[None, :] < L[:, None]
+    rows = np.concatenate([row[m], np.repeat(row[m], k)])
+    cols = np.concatenate([np.repeat(np.arange(N), Lmax).reshape(N, Lmax)[m], np.repeat(idx[:, None, :], Lmax, 1)[m].ravel()])
+    vals = np.concatenate([-np.ones(int(m.sum())), S[m].ravel()])
     if dense:
-        B = np.zeros((r0, N))
-        np.add.at(B, (rows, cols), vals)
+        B = np.zeros((N * Lmax, N))
+        B[rows, cols] = vals  # no (row, col) pair repeats: I_n excludes n and has no duplicates
         return B.T @ B
-    B = sp.csr_array((vals, (rows, cols)), shape=(r0, N))
+    B = sp.csr_array((vals, (rows, cols)), shape=(N * Lmax, N))
     return (B.T @ B).tocsr()
 
 
