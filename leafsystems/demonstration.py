@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -58,6 +57,7 @@ from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RigidTransform, RotationMatrix
 
 from leafsystems.ft_sensor import wrench_sensor_to_tcp
+from leafsystems.io import atomic_write_text
 from leafsystems.gmr import OUTPUT_NAMES, TWIST_NAMES
 
 __all__ = [
@@ -557,7 +557,7 @@ def _is_float(s: str) -> bool:
 
 
 def save_demonstration_csv(path: str | os.PathLike, demo: Demonstration) -> None:
-    """Writes ``demo`` in the CSV format of the module docstring, atomically (temp file + ``os.replace``).
+    """Writes ``demo`` in the CSV format of the module docstring, atomically (``leafsystems.io.atomic_write_text``).
 
     Numbers are written with ``repr`` (shortest round-trip form), so loading gives back the same floats.
     """
@@ -570,16 +570,4 @@ def save_demonstration_csv(path: str | os.PathLike, demo: Demonstration) -> None
     out = [f"# X_MTcp: {_X_to_text(demo.X_MTcp)}", f"# metadata: {meta}", _CSV_HEADER]
     for name, t, X in (("wrench", demo.t_w, demo.W_S), ("twist", demo.t_v, demo.V)):
         out.extend(",".join([name, repr(float(ti))] + [repr(float(x)) for x in row]) for ti, row in zip(t, X))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write("\n".join(out) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_text(path, "\n".join(out) + "\n")

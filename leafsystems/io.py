@@ -14,7 +14,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["atomic_save_npz", "atomic_write_json", "load_npz", "read_json", "check_format"]
+__all__ = ["atomic_save_npz", "atomic_write_json", "atomic_write_text", "load_npz", "read_json", "check_format"]
 
 _FORMAT_KEY = "__format__"
 
@@ -35,6 +35,11 @@ def _atomic_write(path: Path, write) -> None:
         raise
 
 
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Writes ``text`` (UTF-8) to ``path`` atomically."""
+    _atomic_write(Path(path), lambda f: f.write(text.encode("utf-8")))
+
+
 def atomic_save_npz(path: str | os.PathLike, fmt: str, **arrays: np.ndarray) -> None:
     """Saves ``arrays`` to ``path`` (an ``.npz``) atomically, tagged with the format name ``fmt``."""
     if _FORMAT_KEY in arrays:
@@ -51,7 +56,7 @@ def atomic_write_json(path: str | os.PathLike, obj: Any, fmt: str | None = None)
             raise ValueError("obj must be a mapping when fmt is given")
         obj = {**obj, _FORMAT_KEY: fmt}
     text = json.dumps(obj, indent=2, sort_keys=False, default=_json_default)
-    _atomic_write(Path(path), lambda f: f.write(text.encode()))
+    atomic_write_text(path, text)
 
 
 def _json_default(o):
