@@ -1,0 +1,307 @@
+"""A procedural rope (dissertation Sec. 6.4): a chain of capsules joined by two revolute joints per link.
+
+Link n is a capsule whose axis is the link body's x axis, centred on the body origin; its cylinder is ``link_length``
+long, so consecutive links meet at the cylinder ends (the hemispherical caps overlap; that pair is filtered from
+contact).  Between link n and link n+1 sit two ``RevoluteJoint``s through a 1e-5 kg intermediate body: one about
+the link's z axis (bending in the rope plane when the rope lies flat) and one about the intermediate's y axis.  Each
+joint carries an actuator whose *implicit* PD (``PdControllerGains(p = bending_stiffness, d = bending_damping)``)
+acts toward zero: the rope's bending stiffness, integrated implicitly by the discrete (SAP) plant, so it stays
+stable at dt = 1 ms.  ``drake_notes.md``: ``BallRpyJoint`` hits its singularity at pitch ±90° (a 50-link chain went
+NaN), two revolute joints per link were stable.  The rope has no roll (torsion) freedom between links.
+
+The first link is either free (a floating body) or held at its start point by an *end driver*: three prismatic
+joints (world x, y, z) to a small handle, stiffly PD-servoed to the handle's desired position, then two unactuated
+revolute joints (z, y) to link 0.  The driver lives in its own model instance, so its desired state
+(``plant.get_desired_state_input_port(handles.driver_instance)``, [p_d (3), v_d (3)] in m, m/s, world frame) is
+independent of the rope's (all zeros: the straight rope).
+
+Ground truth for tracking is :meth:`RopeHandles.link_centres` (the coloured markers of Fig. 6.11).
+
+Tension: the reaction force of the joint that carries link n+1 (:meth:`RopeHandles.measure`), projected onto link
+n+1's axis.  Revolute joints are exact (minimal coordinates), so the *gap* between link ends is zero up to round-off
+by construction; it is reported anyway, so that a rope made of constraints can be measured the same way.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.geometry import Capsule, CollisionFilterDeclaration, GeometrySet, ProximityProperties, Sphere
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
+from pydrake.multibody.tree import (
+    FixedOffsetFrame,
+    PdControllerGains,
+    PrismaticJoint,
+    RevoluteJoint,
+    SpatialInertia,
+    UnitInertia,
+)
+
+__all__ = ["RopeSpec", "RopeHandles", "RopeMeasurement", "add_rope", "add_table", "SHORT_ROPE", "straight_rope_pose"]
+
+
+@dataclass(frozen=True)
+class RopeSpec:
+    """Geometry and material of a rope (SI units).
+
+    Attributes
+    ----------
+    n_links : int
+        Number of capsule links N (≥ 2).
+    link_length : float
+        Cylinder length of a link = joint spacing, m.  The rope's length is ``n_links * link_length``.
+    radius : float
+        Capsule radius, m.
+    density : float
+        kg/m³ (1.5 g/cm³, Sec. 6.4).
+    bending_stiffness : float
+        Implicit-PD proportional gain of every bending joint, N·m/rad (0.5, Sec. 6.4).
+    bending_damping : float
+        Implicit-PD derivative gain, N·m·s/rad.
+    mu : float
+        Coulomb friction of the rope (with itself and the table).
+    contact_stiffness : float
+        Point-contact stiffness, N/m.
+    tension_limit : float
+        A link tension above this (N) counts as a break (Sec. 7.4's overstretch).
+    driven_end : bool
+        Hold link 0's start at a PD-driven handle (three prismatic joints); otherwise link 0 floats.
+    driver_stiffness, driver_damping : float
+        The handle's per-axis implicit PD gains, N/m and N·s/m.
+    color : tuple
+        RGBA of the visual geometry.
+    """
+
+    n_links: int = 50
+    link_length: float = 0.020
+    radius: float = 0.005
+    density: float = 1500.0
+    bending_stiffness: float = 0.5
+    bending_damping: float = 0.002
+    mu: float = 0.5
+    contact_stiffness: float = 2e4
+    tension_limit: float = 20.0
+    driven_end: bool = False
+    driver_stiffness: float = 2000.0
+    driver_damping: float = 60.0
+    color: tuple = (0.9, 0.35, 0.1, 1.0)
+
+    def validate(self) -> None:
+        """Raises ``ValueError`` naming the first invalid field."""
+        if not (isinstance(self.n_links, (int, np.integer)) and self.n_links >= 2):
+            raise ValueError(f"RopeSpec.n_links must be an integer >= 2, got {self.n_links!r}")
+        for name in ("link_length", "radius", "density", "bending_stiffness", "contact_stiffness", "tension_limit",
+                     "driver_stiffness"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"RopeSpec.{name} must be a finite number > 0, got {v!r}")
+        for name in ("bending_damping", "mu", "driver_damping"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"RopeSpec.{name} must be a finite number >= 0, got {v!r}")
+
+    @property
+    def length(self) -> float:
+        """Rope length, m."""
+        return self.n_links * self.link_length
+
+
+SHORT_ROPE = RopeSpec(n_links=20, link_length=0.020)  # the 40 cm rope of twenty 2 cm links (Sec. 7.4)
+
+_INTERMEDIATE_MASS = 1e-5  # kg
+_HANDLE_MASS = 1e-3  # kg
+
+
+@dataclass
+class RopeMeasurement:
+    """Tension and link gaps of a rope at one instant.
+
+    Attributes
+    ----------
+    tension : (N - 1,) ndarray
+        Axial force (N) in joint n → n+1, positive when the rope is pulled apart.
+    gap : (N - 1,) ndarray
+        Distance (m) between link n's end and link n+1's start.
+    broken : bool
+        ``max(tension) > tension_limit``.
+    """
+
+    tension: np.ndarray
+    gap: np.ndarray
+    broken: bool
+
+
+@dataclass
+class RopeHandles:
+    """What :func:`add_rope` added: bodies, joints and the measuring functions."""
+
+    spec: RopeSpec
+    instance: object  # ModelInstanceIndex of the rope
+    links: list  # N RigidBody, link n's frame: origin at the centre, x along the rope
+    intermediates: list  # N - 1 (N + 0 with a driver: one more between the handle and link 0)
+    bend_joints: list = field(default_factory=list)  # 2 (N - 1) RevoluteJoint, (z, y) per link pair
+    carrier_joints: list = field(default_factory=list)  # N - 1: the joint whose child is link n+1
+    driver_instance: object = None
+    driver_joints: list = field(default_factory=list)  # [x, y, z] PrismaticJoint, or empty
+    handle: object = None
+
+    def link_centres(self, plant: MultibodyPlant, plant_context) -> np.ndarray:
+        """Link-centre positions p_WLn, (N, 3) in m, world frame: the tracking ground truth."""
+        return np.array([plant.EvalBodyPoseInWorld(plant_context, b).translation() for b in self.links])
+
+    def link_ends(self, plant: MultibodyPlant, plant_context) -> tuple[np.ndarray, np.ndarray]:
+        """(start, end) points of every link in the world frame, each (N, 3)."""
+        h = 0.5 * self.spec.link_length
+        X = [plant.EvalBodyPoseInWorld(plant_context, b) for b in self.links]
+        return (np.array([x.multiply([-h, 0.0, 0.0]) for x in X]), np.array([x.multiply([h, 0.0, 0.0]) for x in X]))
+
+    def measure(self, plant: MultibodyPlant, plant_context) -> RopeMeasurement:
+        """Tension in each joint (from ``plant.get_reaction_forces_output_port()``), link gaps and the break flag.
+
+        The reaction port gives, per joint, the spatial force on the joint's child body at the child frame Jc,
+        expressed in Jc.  Here Jc of a carrier joint sits at link n+1's start with x along the link, so the force
+        the chain exerts on link n+1 there is f_x; the rope pulls it backwards (−x) when in tension: T = −f_x.
+        """
+        F = plant.get_reaction_forces_output_port().Eval(plant_context)
+        tension = np.array([-F[j.index()].translational()[0] for j in self.carrier_joints])
+        start, end = self.link_ends(plant, plant_context)
+        gap = np.linalg.norm(start[1:] - end[:-1], axis=1)
+        return RopeMeasurement(tension=tension, gap=gap, broken=bool(np.max(tension) > self.spec.tension_limit))
+
+
+def _rope_props(spec: RopeSpec) -> ProximityProperties:
+    props = ProximityProperties()
+    props.AddProperty("material", "coulomb_friction", CoulombFriction(spec.mu, spec.mu))
+    props.AddProperty("material", "point_contact_stiffness", spec.contact_stiffness)
+    props.AddProperty("material", "hunt_crossley_dissipation", 20.0)
+    return props
+
+
+def add_table(plant: MultibodyPlant, height: float = 0.0, size=(1.6, 1.2), mu: float = 0.5,
+              color=(0.2, 0.5, 0.25, 1.0)):
+    """A table slab welded to the world, top face at z = ``height``; returns the body."""
+    from pydrake.geometry import Box
+
+    body = plant.AddRigidBody("table", plant.AddModelInstance("table"),
+                              SpatialInertia(1.0, np.zeros(3), UnitInertia(1, 1, 1)))
+    X_BG = RigidTransform([0.0, 0.0, -0.025])
+    box = Box(size[0], size[1], 0.05)
+    props = ProximityProperties()
+    props.AddProperty("material", "coulomb_friction", CoulombFriction(mu, mu))
+    props.AddProperty("material", "point_contact_stiffness", 2e4)
+    props.AddProperty("material", "hunt_crossley_dissipation", 20.0)
+    plant.RegisterCollisionGeometry(body, X_BG, box, "table_collision", props)
+    plant.RegisterVisualGeometry(body, X_BG, box, "table_visual", np.asarray(color))
+    plant.WeldFrames(plant.world_frame(), body.body_frame(), RigidTransform([0.0, 0.0, height]))
+    return body
+
+
+def _revolute(plant, name, parent_frame, child_body, X_CJc, axis):
+    child_frame = child_body.body_frame() if X_CJc is None else plant.AddFrame(
+        FixedOffsetFrame(name + "_jc", child_body.body_frame(), X_CJc))
+    return plant.AddJoint(RevoluteJoint(name, parent_frame, child_frame, axis, 0.0))
+
+
+def add_rope(plant: MultibodyPlant, spec: RopeSpec = RopeSpec(), name: str = "rope", scene_graph=None) -> RopeHandles:
+    """Adds a rope (and, with ``spec.driven_end``, its end driver) to ``plant`` before ``Finalize()``.
+
+    Parameters
+    ----------
+    plant : MultibodyPlant (discrete, SAP family; not finalised).
+    spec : RopeSpec.
+    name : model instance name (the driver is ``name + "_driver"``).
+    scene_graph : SceneGraph the plant is registered with; needed to filter contact between adjacent links.
+        Without it only bodies joined directly by a joint are filtered, i.e. no link pair (they meet through an
+        intermediate body), and adjacent capsules would collide at their overlapping caps.
+
+    Returns
+    -------
+    RopeHandles.  Place the rope with :func:`straight_rope_pose` (or ``plant.SetFreeBodyPose`` on ``links[0]``);
+    all bending joints at 0 make it straight along link 0's x axis.
+    """
+    spec.validate()
+    if plant.is_finalized():
+        raise ValueError("plant must not be finalised: add_rope adds bodies and joints")
+    instance = plant.AddModelInstance(name)
+    L, r = spec.link_length, spec.radius
+    M_link = SpatialInertia.SolidCapsuleWithDensity(spec.density, r, L, [1.0, 0.0, 0.0])
+    M_mid = SpatialInertia.SolidSphereWithMass(_INTERMEDIATE_MASS, 0.001)
+    X_LG = RigidTransform(RotationMatrix.MakeYRotation(np.pi / 2))  # Drake capsules lie along z; the link's x
+    props = _rope_props(spec)
+    links, mids, bend, carrier = [], [], [], []
+    for n in range(spec.n_links):
+        b = plant.AddRigidBody(f"{name}_link{n}", instance, M_link)
+        plant.RegisterCollisionGeometry(b, X_LG, Capsule(r, L), f"{name}_link{n}_collision", props)
+        plant.RegisterVisualGeometry(b, X_LG, Capsule(r, L), f"{name}_link{n}_visual", np.asarray(spec.color))
+        links.append(b)
+    X_start = RigidTransform([-L / 2, 0.0, 0.0])
+    X_end = RigidTransform([L / 2, 0.0, 0.0])
+    for n in range(spec.n_links - 1):
+        mid = plant.AddRigidBody(f"{name}_mid{n}", instance, M_mid)
+        mids.append(mid)
+        p_end = plant.AddFrame(FixedOffsetFrame(f"{name}_link{n}_end", links[n].body_frame(), X_end))
+        jz = _revolute(plant, f"{name}_bend{n}_z", p_end, mid, None, [0.0, 0.0, 1.0])
+        jy = _revolute(plant, f"{name}_bend{n}_y", mid.body_frame(), links[n + 1], X_start, [0.0, 1.0, 0.0])
+        bend += [jz, jy]
+        carrier.append(jy)
+    for j in bend:
+        act = plant.AddJointActuator(j.name() + "_act", j)
+        act.set_controller_gains(PdControllerGains(p=spec.bending_stiffness, d=spec.bending_damping))
+    handles = RopeHandles(spec=spec, instance=instance, links=links, intermediates=mids, bend_joints=bend,
+                          carrier_joints=carrier)
+    if spec.driven_end:
+        _add_driver(plant, spec, name, handles, X_start, M_mid)
+    if scene_graph is not None:
+        fm = scene_graph.collision_filter_manager()
+        for n in range(spec.n_links - 1):
+            pair = plant.CollectRegisteredGeometries([links[n], links[n + 1]])
+            fm.Apply(CollisionFilterDeclaration().ExcludeWithin(pair))
+    return handles
+
+
+def _add_driver(plant, spec: RopeSpec, name: str, handles: RopeHandles, X_start, M_mid) -> None:
+    drv = plant.AddModelInstance(name + "_driver")
+    M_h = SpatialInertia.SolidSphereWithMass(_HANDLE_MASS, 0.004)
+    frames = [plant.world_frame()]
+    joints = []
+    for k, axis in enumerate(np.eye(3)):
+        b = plant.AddRigidBody(f"{name}_handle" if k == 2 else f"{name}_slider{k}", drv,
+                               M_h if k == 2 else SpatialInertia.SolidSphereWithMass(_HANDLE_MASS, 0.004))
+        j = plant.AddJoint(PrismaticJoint(f"{name}_drive_{'xyz'[k]}", frames[-1], b.body_frame(), axis))
+        joints.append(j)
+        frames.append(b.body_frame())
+        act = plant.AddJointActuator(j.name() + "_act", j)
+        act.set_controller_gains(PdControllerGains(p=spec.driver_stiffness, d=spec.driver_damping))
+    handle = plant.GetBodyByName(f"{name}_handle", drv)
+    plant.RegisterVisualGeometry(handle, RigidTransform(), Sphere(0.006), f"{name}_handle_visual",
+                                 np.array([0.2, 0.2, 0.9, 1.0]))
+    mid = plant.AddRigidBody(f"{name}_mid_handle", drv, M_mid)
+    _revolute(plant, f"{name}_hold_z", handle.body_frame(), mid, None, [0.0, 0.0, 1.0])
+    _revolute(plant, f"{name}_hold_y", mid.body_frame(), handles.links[0], X_start, [0.0, 1.0, 0.0])
+    handles.intermediates.append(mid)
+    handles.driver_instance = drv
+    handles.driver_joints = joints
+    handles.handle = handle
+
+
+def straight_rope_pose(plant: MultibodyPlant, plant_context, handles: RopeHandles, p_W0, heading: float = 0.0) -> None:
+    """Puts the rope straight, starting at ``p_W0`` (3,) and pointing along the world-plane angle ``heading`` (rad).
+
+    Sets every bending joint to 0 and link 0's pose (free rope) or the driver's joints (driven rope, hold joints
+    set to ``heading`` about z).
+    """
+    p = np.array(p_W0, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"p_W0 must be a finite (3,) point, got {p_W0!r}")
+    for j in handles.bend_joints:
+        j.set_angle(plant_context, 0.0)
+    L = handles.spec.link_length
+    R = RotationMatrix.MakeZRotation(heading)
+    if handles.driver_instance is None:
+        plant.SetFreeBodyPose(plant_context, handles.links[0], RigidTransform(R, p + R.multiply([L / 2, 0.0, 0.0])))
+    else:
+        for j, v in zip(handles.driver_joints, p):
+            j.set_translation(plant_context, v)
+        plant.GetJointByName(handles.links[0].name().replace("_link0", "") + "_hold_z",
+                             handles.driver_instance).set_angle(plant_context, heading)
