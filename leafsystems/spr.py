@@ -27,8 +27,10 @@ Corrections to the printed equations (each checked by a test or the benchmark):
    The matrix of (4.34) is kept; only its right-hand side changes (P Y → P Y - d(P1) X).  σ² then follows (4.35)
    with T(X) = X + GW in place of GW:  σ² = Σ_nm P_nm |y_m - T(x_n)|² / (N_P D).
 2. **Local term on the displacement.** E_Local = Σ_nl |Σ_i S_ni^(l) v(x_i)|² with v = GW.  On T(X) itself (as in
-   4.18/4.32) and with the curve choice of L, it rewards shrinking and collapses the shape at large τ.  Since every
-   row of S^(l) sums to one and reconstructs x_n, rigid and affine displacements cost (almost) nothing.
+   4.18/4.32) and with the curve choice of L, it rewards shrinking and collapses the shape at large τ.  Every S^(l)
+   sums to one, so translations cost nothing; the exact (null-space) weights also reconstruct x_n, so affine
+   displacements cost nothing along them, while the suboptimal ones (L > K - rank, :func:`mlle_weights`) resist
+   local stretching.
 3. **Woodbury.** With G ≈ U Λ Uᵀ (top eigenpairs) and A = d(P1) + τσ²Φ, c = λσ²::
 
        (A U Λ Uᵀ + c I)⁻¹ = 1/c [I - A U (c Λ⁻¹ + Uᵀ A U)⁻¹ Uᵀ]
@@ -38,23 +40,26 @@ Corrections to the printed equations (each checked by a test or the benchmark):
 
 Acceleration (Sec. 4.4, chosen automatically by size; each path is tested against the dense one):
 
-* ``solver="lowrank"``: randomised top eigenpairs of G (no N×N matrix is stored), kept down to a relative eigenvalue
-  of ``1e-9``; the M-step then costs O(N k²) with the corrected Woodbury identity.  After convergence W is projected
-  onto span(U) so that ``transform`` (which evaluates the exact kernel) equals ``X_warped`` at the source points
-  (the Nyström extension of the low-rank field).
-* ``estep="truncated"``: once σ is small, kernel sums are truncated at |y - x̄|² > 2 σ² · 20 (relative weight
-  < 2e-9) and evaluated on KD-trees; P is then a sparse matrix.
-* Exponents are clamped at -700 before ``np.exp`` (numpy's exp is 10-20× slower for subnormal results).
+* ``solver="lowrank"`` (N > 600): randomised top eigenpairs of G (G formed once up to N = 4000, applied block-wise
+  beyond), kept down to a relative eigenvalue of 1e-9; the M-step then costs O(N k²) with the corrected Woodbury
+  identity.  After convergence W is projected onto span(U) so that ``transform`` (which evaluates the exact kernel)
+  reproduces ``X_warped`` at the source points (the Nyström extension of the low-rank field).
+* ``estep="truncated"`` (N M ≥ 250 000, once the cut radius is below two target spacings): each kernel sum keeps
+  the 24 nearest centroids within |y - x̄|² ≤ 2σ² · 20 (dropped weights < 2e-9), found on a KD-tree of X̄; it
+  falls back to the dense E-step when the 24 nearest do not cover the cut radius.  P is then sparse.
+* Dense E-steps with N M ≥ 250 000 run in float32 (see :func:`_estep_dense` for the error).
+* Exponents are clamped at -700 (float32: -87) before ``np.exp`` (numpy's exp is 10-20× slower for subnormals).
 
 Beyond the dissertation: ``estimate_w=True`` estimates the outlier weight μ by EM (μ ← 1 - N_P/M, the M-step of the
-mixing weight of (4.2)-(4.3), with a proper uniform density 1/V of the target's bounding box in place of (4.4)'s
-1/M); ``robust_normalize=True`` re-normalises the target with the inlier posteriors
-r_m = Σ_n P_nm of a first registration and registers again, so uniform outliers no longer shift and shrink the target.
+mixing weight of (4.2)-(4.3), never below ``w``, with a proper uniform density 1/V of the target's bounding box in
+place of (4.4)'s 1/M); ``robust_normalize=True`` re-estimates the target's normalisation from the correspondences
+of a first registration (a weighted similarity fit, :func:`_robust_target_frame`) and registers again, so uniform
+outliers no longer shift and shrink the target.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
@@ -287,16 +292,10 @@ def _as_points(A, name: str, dim: int | None = None, min_points: int = 1) -> np.
     return A
 
 
-def _normalization(A: np.ndarray, name: str, weights: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-    """Mean and scale s with Σ w |a - m|² / Σ w = s² (zero mean, unit total variance, Sec. 4.5)."""
-    if weights is None:
-        mean = A.mean(axis=0)
-        var = np.mean(np.sum((A - mean) ** 2, axis=1))
-    else:
-        wsum = weights.sum()
-        mean = weights @ A / wsum
-        var = weights @ np.sum((A - mean) ** 2, axis=1) / wsum
-    scale = math.sqrt(var)
+def _normalization(A: np.ndarray, name: str) -> tuple[np.ndarray, float]:
+    """Mean m and scale s with mean |a - m|² = s² (zero mean, unit total variance, Sec. 4.5)."""
+    mean = A.mean(axis=0)
+    scale = math.sqrt(np.mean(np.sum((A - mean) ** 2, axis=1)))
     if not scale > 1e-12 * (1.0 + float(np.abs(A).max())):
         raise ValueError(f"{name}: all points are identical (zero spread); registration is undefined")
     return mean, scale

@@ -60,7 +60,6 @@ def test_pose_transfer_matches_the_rigid_closed_form():
 
 
 def test_transfer_maps_points_and_trajectories():
-    rng = np.random.default_rng(2)
     X = _contour(80, 3)
     Y = 1.2 * X + [0.5, 0.1] + 0.05 * np.sin(3 * X[:, ::-1])
     mem = AnalogyMemory()
