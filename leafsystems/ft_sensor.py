@@ -87,7 +87,7 @@ class FtSensor(LeafSystem):
         self._plant_context = plant.CreateDefaultContext()
         self._weld_index = int(weld_joint.index())
         self._frame_M = weld_joint.frame_on_child()
-        self._X_MTcp = self._frame_M.CalcPose(self._plant_context, tcp_frame)  # fixed: both on the tool body
+        self._X_MTcp = tcp_frame.CalcPose(self._plant_context, self._frame_M)  # X_MTcp, fixed: both on the tool body
         self._tool_bodies = [b.index() for b in (tool_bodies or [weld_joint.child_body()])]
         self._config = config
         self._a = lowpass_gain(config.period, config.filter_time_constant)
