@@ -6,7 +6,8 @@ Regimes (the issue's targets in brackets)::
               [median <= 2 ms and <= 0.5x pycpd; <= 120 us per iteration with 30 iterations forced]
     grasp     N = M = 900 3-D surface points, lambda = 50 (Sec. 5.4), <= 30 iterations
               [median <= 150 ms and <= 0.1x pycpd, error no worse than CPD's]
-    scaling   N = M in {50, 200, 1000, 5000}: time per iteration and peak memory of SPR's automatic paths
+    scaling   N = M in {50, 200, 1000, 5000}: a full registration (time, peak memory), and one E-step (dense vs
+              truncated) and one M-step (dense vs low-rank) at its final sigma^2
 
 Run:  python -m benchmarks.registration_speed [--repeats R] [--only tracking,grasp,scaling] [--out FILE.json]
 """
@@ -138,26 +139,55 @@ def bench_grasp(repeats: int) -> dict:
     }
 
 
-def bench_scaling(sizes=(50, 200, 1000, 5000), iters: int = 10) -> list:
+def bench_scaling(sizes=(50, 200, 1000, 5000)) -> list:
+    """Per size N = M: a full registration (<= 60 iterations: total time, peak memory, which paths ran), and the
+    cost of one E-step (dense vs KD-tree truncated) and one M-step (dense LU vs low-rank Woodbury) at its final σ²."""
+    from leafsystems import spr
+
     rows = []
     rng = np.random.default_rng(2)
     for n in sizes:
         X, Y = grasp_problem(rng, n)
-        params = SprParams(max_iter=iters, tol=1e-300)
+        params = SprParams(max_iter=60, tol=1e-5)
         tracemalloc.start()
         t0 = time.perf_counter()
         res = register(X, Y, params)
         dt = time.perf_counter() - t0
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
-        rows.append({"N": n, "M": n, "iterations": res.iterations, "ms_total": 1e3 * dt,
-                     "ms_per_iteration": 1e3 * dt / res.iterations, "peak_MB": peak / 2**20,
-                     "P_sparse": not isinstance(res.P, np.ndarray)})
+        Xn, Yn = res.X_norm, res.to_normalized_target(Y)
+        Xw = res.to_normalized_target(res.X_warped)
+        s2 = res.sigma2 / res.y_scale**2
+        c = spr._outlier_constant(s2, 0.1, n, 1.0 / n, 3)
+        yy = np.einsum("ij,ij->i", Yn, Yn)
+        t_dense = _timed(lambda: spr._estep_dense(Xw, Yn, yy, s2, c, n * n >= spr._SINGLE_MIN), 3)[0].min()
+        t_tr, E = _timed(lambda: spr._estep_truncated(Xw, Yn, s2, c), 3)
+        row = {"N": n, "M": n, "iterations": res.iterations, "register_ms": 1e3 * dt,
+               "register_ms_per_iteration": 1e3 * dt / res.iterations, "peak_MB": peak / 2**20,
+               "final_P_sparse": not isinstance(res.P, np.ndarray),
+               "estep_dense_ms": 1e3 * t_dense, "estep_truncated_ms": 1e3 * t_tr.min() if E is not None else None}
+        Ed = spr._estep_dense(Xw, Yn, yy, s2, c)
+        R = Ed.PY - Ed.P1[:, None] * Xn
+        Phi = spr.local_structure_matrix(Xn, 5)
+        t0 = time.perf_counter()
+        eig = spr.kernel_eigs(Xn, 2.0)
+        row["lowrank_setup_ms"] = 1e3 * (time.perf_counter() - t0)
+        if eig is not None:
+            U, lam = eig
+            PhiU = Phi @ U
+            row["rank"] = int(len(lam))
+            row["mstep_lowrank_ms"] = 1e3 * _timed(
+                lambda: spr.mstep_lowrank(U, lam, PhiU, Ed.P1, R, 3.0, 100.0, s2), 3)[0].min()
+        if n <= 2000:
+            G = spr.gaussian_kernel(Xn, Xn, 2.0)
+            C = 100.0 * (Phi @ G) + 3.0 * np.eye(n)
+            row["mstep_dense_ms"] = 1e3 * _timed(lambda: spr.mstep_dense(G, C, Ed.P1, R, s2), 3)[0].min()
+        rows.append(row)
     return rows
 
 
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.registration_speed", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m benchmarks.registration_speed", description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=30)
     p.add_argument("--only", default="tracking,grasp,scaling")
     p.add_argument("--out", default=None)
@@ -173,9 +203,12 @@ def main(argv=None) -> dict:
             print("grasp:", json.dumps(out["grasp"], indent=1), flush=True)
         if "scaling" in which:
             out["scaling"] = bench_scaling()
-            print(f"{'N=M':>6} {'ms/iter':>9} {'peak MB':>8} {'sparse P':>8}")
+            cols = ["N", "iterations", "register_ms", "register_ms_per_iteration", "peak_MB", "final_P_sparse",
+                    "estep_dense_ms", "estep_truncated_ms", "rank", "lowrank_setup_ms", "mstep_lowrank_ms",
+                    "mstep_dense_ms"]
+            print(" | ".join(cols))
             for r in out["scaling"]:
-                print(f"{r['N']:>6} {r['ms_per_iteration']:>9.2f} {r['peak_MB']:>8.1f} {str(r['P_sparse']):>8}")
+                print(" | ".join(f"{r.get(k):.2f}" if isinstance(r.get(k), float) else str(r.get(k)) for k in cols))
     if args.out:
         with open(args.out, "w") as f:
             json.dump(out, f, indent=2)

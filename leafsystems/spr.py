@@ -44,9 +44,9 @@ Acceleration (Sec. 4.4, chosen automatically by size; each path is tested agains
   beyond), kept down to a relative eigenvalue of 1e-9; the M-step then costs O(N k²) with the corrected Woodbury
   identity.  After convergence W is projected onto span(U) so that ``transform`` (which evaluates the exact kernel)
   reproduces ``X_warped`` at the source points (the Nyström extension of the low-rank field).
-* ``estep="truncated"`` (N M ≥ 250 000, once the cut radius is below two target spacings): each kernel sum keeps
-  the 24 nearest centroids within |y - x̄|² ≤ 2σ² · 20 (dropped weights < 2e-9), found on a KD-tree of X̄; it
-  falls back to the dense E-step when the 24 nearest do not cover the cut radius.  P is then sparse.
+* ``estep="truncated"`` (N M ≥ 4e6, once the cut radius is below eight target spacings): each kernel sum keeps
+  the nearest centroids within |y - x̄|² ≤ 2σ² · 20 (dropped weights < 2e-9), found on a KD-tree of X̄ (24 per
+  target point, doubled up to N/8 as needed); otherwise the dense E-step runs.  P is then sparse.
 * Dense E-steps with N M ≥ 250 000 run in float32 (see :func:`_estep_dense` for the error).
 * Exponents are clamped at -700 (float32: -87) before ``np.exp`` (numpy's exp is 10-20× slower for subnormals).
 
@@ -86,7 +86,9 @@ _EXP_CLAMP = -700.0  # exp(-700) ~ 1e-304 is still a normal double
 _EXP_CLAMP_SINGLE = -87.0  # exp(-87) ~ 1.6e-38 is still a normal float32
 _SINGLE_MIN = 250_000  # dense E-steps with N M at least this run in float32
 _TRUNC_CUT = 20.0  # truncated E-step drops kernel values below exp(-20) ~ 2e-9
-_TRUNC_K = 24  # ... and keeps at most this many nearest centroids per target point
+_TRUNC_K = 24  # ... and keeps at first this many nearest centroids per target point
+_TRUNC_MIN = 4_000_000  # the truncated E-step is tried for N M at least this (measured: slower than the dense
+#                         float32 E-step at N = M = 1000, 2.6x faster at N = M = 5000)
 _SIGMA2_MIN = 1e-10  # floor on σ² in normalised units (exact matches drive σ² to 0)
 _RANK_RTOL = 1e-6  # numerical rank of D_n (singular values from the Gram matrix: ~1e-8 relative noise)
 _DENSE_G_MAX = 4000  # kernel_eigs forms G explicitly up to this N
@@ -555,19 +557,25 @@ def _estep_dense(Xw, Y, yy, sigma2, c, single: bool = False) -> _Estep:
 
 
 def _estep_truncated(Xw, Y, sigma2, c, kk: int = _TRUNC_K) -> _Estep | None:
-    """Eq. (4.8) with each kernel sum truncated to the ``kk`` nearest centroids within |y - x̄|² ≤ 2σ² · 20.
+    """Eq. (4.8) with each kernel sum truncated to the nearest centroids within |y - x̄|² ≤ 2σ² · 20.
 
-    One KD-tree on X̄ per iteration.  Returns None (use the dense E-step) when more than 1 % of the target points
-    have all ``kk`` neighbours inside the cut radius, i.e. when the truncation could drop significant terms.
+    One KD-tree on X̄; each target point keeps its ``kk`` nearest centroids inside the cut radius, ``kk`` doubling
+    (up to N/8) while more than 1 % of the target points have all ``kk`` inside it, i.e. while the truncation
+    could drop significant terms.  Returns None (use the dense E-step) if even N/8 neighbours do not suffice.
     """
     N, D = Xw.shape
     M = len(Y)
     r = math.sqrt(2.0 * sigma2 * _TRUNC_CUT)
+    tree = cKDTree(Xw)
     kk = min(kk, N)
-    d, idx = cKDTree(Xw).query(Y, k=kk, distance_upper_bound=r)
-    d, idx = d.reshape(M, kk), idx.reshape(M, kk)
-    if np.count_nonzero(np.isfinite(d[:, -1])) > 0.01 * M:
-        return None
+    while True:
+        d, idx = tree.query(Y, k=kk, distance_upper_bound=r)
+        d, idx = d.reshape(M, kk), idx.reshape(M, kk)
+        if np.count_nonzero(np.isfinite(d[:, -1])) <= 0.01 * M:
+            break
+        if 2 * kk > max(N // 8, _TRUNC_K):
+            return None
+        kk *= 2
     missing = idx >= N
     e = np.exp(np.maximum(d**2 * (-0.5 / sigma2), _EXP_CLAMP))
     e[missing] = 0.0
@@ -665,10 +673,10 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
         w = min(w_floor, _W_MAX)
     else:
         u = 1.0 / M
-    trunc_ok = params.estep == "truncated" or (params.estep == "auto" and N * M >= 250_000)
+    trunc_ok = params.estep == "truncated" or (params.estep == "auto" and N * M >= _TRUNC_MIN)
     single = N * M >= _SINGLE_MIN
-    # try the truncated E-step once the cut radius is below two target spacings (few centroids in reach)
-    trunc_sigma2 = (2.0 * _median_spacing(Yn)) ** 2 / (2.0 * _TRUNC_CUT) if trunc_ok else 0.0
+    # try the truncated E-step once the cut radius is below eight target spacings
+    trunc_sigma2 = (8.0 * _median_spacing(Yn)) ** 2 / (2.0 * _TRUNC_CUT) if trunc_ok else 0.0
     Xw = Xn.copy()
     GW = np.zeros_like(Xn)
     W = np.zeros_like(Xn)

@@ -209,7 +209,8 @@ def test_estep_matches_eq_4_8_and_truncated_path():
     # truncated: refuses when the kk nearest centroids may not hold the mass, else agrees with (4.8)
     sigma2 = 0.02
     c = spr._outlier_constant(sigma2, w, 50, 1 / 40, 3)
-    assert spr._estep_truncated(X, Y, sigma2, c, kk=2) is None
+    assert spr._estep_truncated(X, Y, 2.0, c) is None  # every centroid in reach: refuses
+    np.testing.assert_allclose(spr._estep_truncated(X, Y, sigma2, c, kk=2).P1, spr._estep_truncated(X, Y, sigma2, c).P1)
     Et = spr._estep_truncated(X, Y, sigma2, c)
     assert Et is not None and sp.issparse(Et.matrix())
     P_ref = _estep_reference(X, Y, sigma2, w)
