@@ -129,10 +129,12 @@ def _abstract_pose():
 def run(config: StationDemoConfig, ctx: ScenarioContext) -> dict:
     meshcat = ctx.recording_meshcat()
     station_cfg = config.station
-    builder = DiagramBuilder()
-    station = builder.AddNamedSystem("station", make_station(station_cfg, meshcat))
     h = station_cfg.hole
     p_WHole = np.array(h.xyz) + [0, 0, h.base_height]
+    if meshcat is not None:
+        meshcat.SetCameraPose(p_WHole + [0.45, -0.55, 0.35], p_WHole + [0, 0, 0.1])
+    builder = DiagramBuilder()
+    station = builder.AddNamedSystem("station", make_station(station_cfg, meshcat))
     # The TCP's home pose, from the station's own kinematics.
     plant = station.GetSubsystemByName("plant")
     plant_ctx = plant.CreateDefaultContext()
