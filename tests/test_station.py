@@ -50,13 +50,21 @@ def test_ft_reading_equals_contact_force_in_static_press():
     plant = station.GetSubsystemByName("plant")
     tool = plant.GetBodyByName("tool")
     f_contact = np.zeros(3)
+    tau_contact = np.zeros(3)  # about the TCP
     for i in range(contacts.num_point_pair_contacts()):
         info = contacts.point_pair_contact_info(i)
         # contact_force() is the force on body B; the peg gets the opposite if it is body A.
-        f_contact += info.contact_force() * (1 if info.bodyB_index() == tool.index() else -1)
+        f_i = info.contact_force() * (1 if info.bodyB_index() == tool.index() else -1)
+        f_contact += f_i
+        tau_contact += np.cross(info.contact_point() - X_WT.translation(), f_i)
     assert contacts.num_point_pair_contacts() > 0
     np.testing.assert_allclose(f_W, f_contact, atol=0.02 * np.linalg.norm(f_contact))
     assert f_W[2] == pytest.approx(10.0, rel=0.02)
+    # The torque at the TCP (Eq. 3.1 shift from the sensor) is the contact forces' moment about the TCP.
+    np.testing.assert_allclose(X_WT.rotation() @ w_tcp[:3], tau_contact, atol=0.02 * np.linalg.norm(f_contact) * 0.01)
+    # The sensor-to-TCP transform: the TCP is holder + peg length along the sensor's z.
+    X_MTcp = station.GetOutputPort("ft.X_MTcp").Eval(ctx)
+    np.testing.assert_allclose(X_MTcp.translation(), [0, 0, 0.080], atol=1e-12)
 
 
 def test_ft_reads_zero_in_free_space_after_gravity_compensation_and_weight_without():
