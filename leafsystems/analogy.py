@@ -58,6 +58,8 @@ class Action:
             R = a[:, :D, :D]
             if np.abs(R @ np.transpose(R, (0, 2, 1)) - np.eye(D)).max(initial=0.0) > 1e-6:
                 raise ValueError(f"action.poses[{name!r}]: rotation blocks are not orthonormal")
+            if np.abs(a[:, D] - np.eye(D + 1)[D]).max(initial=0.0) > 0.0:
+                raise ValueError(f"action.poses[{name!r}]: the last row of a homogeneous transform must be [0 ... 0 1]")
             poses[_check_name(name)] = a
         return Action(pts, poses)
 

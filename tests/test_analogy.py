@@ -166,6 +166,10 @@ def test_bad_input_raises_value_error():
         mem.add(_contour(20, 2), Action(poses={"p": np.zeros((2, 4, 4))}))
     with pytest.raises(ValueError, match="not orthonormal"):
         mem.add(_contour(20, 2), Action(poses={"p": np.stack([2 * np.eye(3)])}))
+    bad_row = np.stack([np.eye(3)])
+    bad_row[0, 2, 0] = 1.0
+    with pytest.raises(ValueError, match="last row"):
+        mem.add(_contour(20, 2), Action(poses={"p": bad_row}))
     with pytest.raises(ValueError, match="JSON"):
         mem.add(_contour(20, 2), Action(), {"x": object()})
     with pytest.raises(ValueError, match="threshold"):
