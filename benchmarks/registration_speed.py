@@ -31,6 +31,7 @@ from leafsystems import shapes  # noqa: E402
 from leafsystems.spr import SprParams, register  # noqa: E402
 
 TRACKING = SprParams(max_iter=30, tol=1e-3)
+TRACKING_LOOSE = SprParams(max_iter=30, tol=3e-3)  # reported beside: fewer iterations, error still below pycpd's
 GRASP = SprParams(lam=50.0, max_iter=30, tol=1e-4)
 
 
@@ -86,6 +87,7 @@ def bench_tracking(repeats: int) -> dict:
     problems = [tracking_problem(rng) for _ in range(repeats)]
     register(*problems[0][:2], TRACKING)  # warm-up (imports, caches)
     t_spr, it_spr, t_cpd, it_cpd, t_forced, e_spr, e_cpd = [], [], [], [], [], [], []
+    t_loose, it_loose, e_loose = [], [], []
     forced = SprParams(max_iter=30, tol=1e-300)
     for X, Y, truth in problems:
         t0 = time.perf_counter()
@@ -93,6 +95,11 @@ def bench_tracking(repeats: int) -> dict:
         t_spr.append(time.perf_counter() - t0)
         it_spr.append(res.iterations)
         e_spr.append(np.linalg.norm(res.X_warped - truth, axis=1).mean())
+        t0 = time.perf_counter()
+        res_l = register(X, Y, TRACKING_LOOSE)
+        t_loose.append(time.perf_counter() - t0)
+        it_loose.append(res_l.iterations)
+        e_loose.append(np.linalg.norm(res_l.X_warped - truth, axis=1).mean())
         t0 = time.perf_counter()
         res_f = register(X, Y, forced)
         t_forced.append((time.perf_counter() - t0) / res_f.iterations)
@@ -107,8 +114,12 @@ def bench_tracking(repeats: int) -> dict:
         "spr_iterations_median": float(np.median(it_spr)), "pycpd_iterations_median": float(np.median(it_cpd)),
         "spr_forced30_us_per_iteration_median": 1e6 * float(np.median(t_forced)),
         "spr_error_mm": 1e3 * float(np.mean(e_spr)), "pycpd_error_mm": 1e3 * float(np.mean(e_cpd)),
-        "target_median_met": med_spr <= 2e-3 and med_spr <= 0.5 * med_cpd,
-        "target_per_iteration_met": float(np.median(t_forced)) <= 120e-6,
+        "spr_tol3e-3_median_ms": 1e3 * float(np.median(t_loose)),
+        "spr_tol3e-3_ratio": float(np.median(t_loose)) / med_cpd,
+        "spr_tol3e-3_iterations_median": float(np.median(it_loose)),
+        "spr_tol3e-3_error_mm": 1e3 * float(np.mean(e_loose)),
+        "target_median_met": bool(med_spr <= 2e-3 and med_spr <= 0.5 * med_cpd),
+        "target_per_iteration_met": bool(float(np.median(t_forced)) <= 120e-6),
     }
 
 
