@@ -132,7 +132,8 @@ class SprParams:
     estimate_w : bool
         Estimate μ by EM each iteration, never below ``w`` (beyond the dissertation).
     robust_normalize : bool
-        Re-normalise the target with the inlier posteriors of a first pass (beyond the dissertation).
+        Re-estimate the target's normalisation from the correspondences of a first pass and register again
+        (beyond the dissertation; only with ``normalize``).
     solver : str
         ``"auto"``, ``"dense"`` or ``"lowrank"`` M-step.
     estep : str

@@ -181,6 +181,15 @@ def test_mlle_handles_duplicates_and_collinear_points():
         assert np.all(np.isfinite(S))
         for n in range(len(X)):
             np.testing.assert_allclose(S[n, : L[n]].sum(-1), 1.0, atol=1e-9)
+    # K ≤ D: null(D_n) is empty, y_0 = 0 and (4.15)'s pseudo-inverse branch gives the weights
+    for k in (2, 3):
+        X3 = rng.normal(size=(20, 3))
+        idx, S, L = spr.mlle_weights(X3, k, rho=1e-6)
+        assert np.all(L == 1) and np.all(np.isfinite(S))
+        np.testing.assert_allclose(S[:, 0].sum(-1), 1.0, atol=1e-10)
+        idx, S, L = spr.mlle_weights(X3, k)
+        for n in range(20):
+            np.testing.assert_allclose(S[n, : L[n]].sum(-1), 1.0, atol=1e-10)
     res = register(line, 1.5 * line + 1.0)
     assert np.all(np.isfinite(res.X_warped))
     res = register(dup, dup[::-1] * 0.9)
