@@ -1,0 +1,201 @@
+"""SprObserver (Sec. 6.3, Algorithm 1): tracking a synthetic moving rope, holding on empty clouds, the refinement."""
+import numpy as np
+import pytest
+from pydrake.perception import BaseField, Fields, PointCloud
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.common.value import AbstractValue
+
+from leafsystems.spr_observer import (
+    ObserverParams, ObserverState, SprObserver, VirtualRopeParams, end_anchored_resample, observer_step,
+    project_onto_chain, refine,
+)
+
+N, L, R = 50, 0.02, 0.005
+
+
+def _snake(t, speed=0.05):
+    """A rope sliding along its own sinusoidal path at ``speed`` (m/s): the along-rope motion that plain
+    registration cannot see.  Returns (nodes (N, 3), fine path (K, 3), its arc length (K,), tail arc a0)."""
+    x = np.linspace(0.0, 3.0, 6001)
+    P = np.stack([x, 0.12 * np.sin(2 * np.pi * x / 0.7), np.full_like(x, R)], axis=1)
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
+    a0 = speed * t
+    a = a0 + (np.arange(N) + 0.5) * L
+    return np.stack([np.interp(a, arc, P[:, d]) for d in range(3)], axis=1), P, arc, a0
+
+
+def _cloud(t, rng, M=200, noise=0.0):
+    """M points on the upper half of the rope's tube surface (what a camera above sees), plus Gaussian noise."""
+    X, P, arc, a0 = _snake(t)
+    a = rng.uniform(a0, a0 + N * L, M)
+    C = np.stack([np.interp(a, arc, P[:, d]) for d in range(3)], axis=1)
+    T = np.stack([np.interp(a + 1e-3, arc, P[:, d]) for d in range(3)], axis=1) - C
+    T /= np.linalg.norm(T, axis=1, keepdims=True)
+    nrm = np.cross([0.0, 0.0, 1.0], T)
+    phi = rng.uniform(0.0, np.pi, M)
+    Y = C + R * (np.cos(phi)[:, None] * nrm + np.sin(phi)[:, None] * np.array([0.0, 0.0, 1.0]))
+    return Y + noise * rng.normal(size=Y.shape), X
+
+
+def _track(params, frames=40, noise=0.0):
+    rng = np.random.default_rng(0)
+    X0 = _snake(0.0)[0]
+    st = ObserverState(X0.copy(), np.zeros_like(X0), 1e-4)
+    err = []
+    for k in range(1, frames + 1):
+        Y, Xt = _cloud(0.1 * k, rng, noise=noise)
+        st, info = observer_step(st, Y, params)
+        assert info.healthy
+        err.append(np.linalg.norm(st.X - Xt, axis=1).mean())
+    return np.array(err), st
+
+
+def test_tracks_a_sliding_rope_where_plain_registration_drifts():
+    err, st = _track(ObserverParams(rope=VirtualRopeParams(table_height=0.0)), noise=0.002)
+    assert err.mean() < 0.015
+    seg = np.linalg.norm(np.diff(st.X, axis=0), axis=1)
+    np.testing.assert_allclose(seg, L, rtol=0.02)
+    # the plain frame-to-frame observer (Algorithm 1 without the end prior) falls behind the slide
+    err_plain, _ = _track(ObserverParams(end_prior=False, rope=VirtualRopeParams(table_height=0.0)), noise=0.002)
+    assert err_plain.mean() > 3.0 * err.mean()
+    # the CPD-registered observer with the same warm start, end prior and refinement tracks as well
+    err_cpd, _ = _track(ObserverParams(method="cpd", rope=VirtualRopeParams(table_height=0.0)), frames=15, noise=0.002)
+    assert err_cpd.mean() < 0.015
+
+
+def test_refinement_keeps_link_lengths_and_the_table():
+    rng = np.random.default_rng(1)
+    X = np.c_[np.arange(N) * L, np.zeros(N), np.full(N, R)]
+    target = X * np.array([1.3, 1.0, 1.0]) + rng.normal(scale=0.01, size=X.shape)  # stretched and noisy
+    target[:, 2] -= 0.02  # pulled into the table
+    rope = VirtualRopeParams(table_height=0.0)
+    Xr, V = refine(target, X, np.zeros_like(X), 0.5, rope)
+    seg = np.linalg.norm(np.diff(Xr, axis=0), axis=1)
+    np.testing.assert_allclose(seg, L, rtol=0.01)
+    assert Xr[:, 2].min() >= R - 1e-12
+    # bends stay within max_bend: |x_{n+1} - x_{n-1}| >= 2 L cos(θ/2) (a little slack for the finite iterations)
+    assert np.linalg.norm(Xr[2:] - Xr[:-2], axis=1).min() >= 0.98 * 2 * L * np.cos(0.5 * rope.max_bend)
+    # and it moved toward the target: the target's centroid is 0.147 m further along x
+    assert Xr[:, 0].mean() - X[:, 0].mean() > 0.1
+
+
+def test_refinement_converges_to_a_reachable_target():
+    # a target that is itself a valid rope (unit spacing, gentle bend): the overdamped PD settles onto it
+    s = np.arange(N) * L
+    th = 0.8 * s
+    target = np.c_[np.cumsum(L * np.cos(th)), np.cumsum(L * np.sin(th)), np.full(N, 0.1)]
+    target[:, :2] -= target[0, :2]
+    X0 = target + np.array([0.02, -0.01, 0.0])
+    Xr, V = refine(target, X0, np.zeros_like(X0), 2.0, VirtualRopeParams())
+    assert np.linalg.norm(Xr - target, axis=1).max() < 1e-3
+    assert np.abs(V).max() < 1e-2
+
+
+def test_project_onto_chain_matches_dense_sampling():
+    rng = np.random.default_rng(2)
+    X = np.cumsum(rng.normal(scale=0.02, size=(12, 3)), axis=0)
+    Y = X.mean(axis=0) + rng.normal(scale=0.05, size=(40, 3))
+    ext = 0.03
+    s, d = project_onto_chain(X, Y, ext)
+    # second computation: the extended polyline sampled every 10 µm
+    T0 = (X[0] - X[1]) / np.linalg.norm(X[0] - X[1])
+    T1 = (X[-1] - X[-2]) / np.linalg.norm(X[-1] - X[-2])
+    A = np.vstack([X[0] + ext * T0, X, X[-1] + ext * T1])
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(A, axis=0), axis=1))] - ext
+    q = np.arange(arc[0], arc[-1], 1e-5)
+    F = np.stack([np.interp(q, arc, A[:, k]) for k in range(3)], axis=1)
+    dd = np.linalg.norm(Y[:, None, :] - F[None], axis=2)
+    np.testing.assert_allclose(d, dd.min(axis=1), atol=1e-5)
+    q_best = q[dd.argmin(axis=1)]
+    # compare arc coordinates where the closest point is unique (no other point 5 mm away along the arc as close)
+    far = np.abs(q[None, :] - q_best[:, None]) > 0.005
+    unique = np.where(far, dd, np.inf).min(axis=1) > dd.min(axis=1) + 1e-4
+    assert unique.sum() > 30
+    np.testing.assert_allclose(s[unique], q_best[unique], atol=2e-5)
+
+
+def test_end_anchored_resample_recovers_a_slide():
+    rng = np.random.default_rng(3)
+    Xt = _snake(1.0)[0]
+    Y, _ = _cloud(1.0, rng, M=400)
+    for t_lag, ends in ((0.8, 2), (0.2, 1)):  # the same curve 10 mm (40 mm) behind along the rope
+        X_lag = _snake(t_lag)[0]
+        Xr, seen = end_anchored_resample(X_lag, Y, L, 2 * R + 0.005)
+        assert seen == ends  # 40 mm behind: the tail of the cloud lies more than L ahead of the nodes' tail
+        assert np.linalg.norm(Xr - Xt, axis=1).mean() < 0.006 < np.linalg.norm(X_lag - Xt, axis=1).mean()
+
+
+def test_bad_input_raises():
+    st = ObserverState(np.zeros((N, 3)), np.zeros((N, 3)), 1e-4)
+    with pytest.raises(ValueError, match="Y"):
+        observer_step(st, np.full((30, 3), np.nan), ObserverParams())
+    with pytest.raises(ValueError, match="Y"):
+        observer_step(st, np.zeros((30, 2)), ObserverParams())
+    with pytest.raises(ValueError, match="method"):
+        ObserverParams(method="icp").validate()
+    with pytest.raises(ValueError, match="kp"):
+        VirtualRopeParams(kp=0.0).validate()
+
+
+def test_tiny_cloud_holds_the_estimate():
+    X0 = _snake(0.0)[0]
+    st = ObserverState(X0.copy(), np.ones_like(X0), 1e-4)
+    new, info = observer_step(st, X0[:3], ObserverParams())
+    assert not info.healthy and "min_points" in info.reason
+    np.testing.assert_array_equal(new.X, X0)
+    np.testing.assert_array_equal(new.V, 0.0)
+
+
+def _point_cloud(Y):
+    pc = PointCloud(len(Y), Fields(BaseField.kXYZs))
+    pc.mutable_xyzs()[:] = np.asarray(Y, np.float32).T
+    return pc
+
+
+class _Clouds(LeafSystem):
+    """Emits the synthetic cloud of the frame at the current time (frames at k · 0.1 s), or an empty cloud."""
+
+    def __init__(self, empty=False):
+        super().__init__()
+        self._empty = empty
+        self.DeclareAbstractOutputPort("cloud", lambda: AbstractValue.Make(PointCloud()), self._calc)
+
+    def _calc(self, context, out):
+        if self._empty:
+            out.set_value(PointCloud(0))
+            return
+        k = int(round(context.get_time() / 0.1))
+        Y, _ = _cloud(0.1 * k, np.random.default_rng(k))
+        out.set_value(_point_cloud(np.vstack([Y, [[np.inf, np.inf, np.inf]]])))  # invalid pixels are dropped
+
+
+def _run_system(empty, T=1.0):
+    X0 = _snake(0.0)[0]
+    b = DiagramBuilder()
+    obs = b.AddSystem(SprObserver(X0))
+    src = b.AddSystem(_Clouds(empty))
+    b.Connect(src.get_output_port(), obs.GetInputPort("point_cloud"))
+    d = b.Build()
+    sim = Simulator(d)
+    sim.AdvanceTo(T)
+    ctx = obs.GetMyContextFromRoot(sim.get_context())
+    return X0, obs.GetOutputPort("node_positions").Eval(ctx).reshape(-1, 3), obs.GetOutputPort("healthy").Eval(ctx)
+
+
+def test_leafsystem_matches_the_functions():
+    X0, X_sys, healthy = _run_system(empty=False, T=1.05)  # events at 0.1 ... 1.0 s
+    st = ObserverState(X0.copy(), np.zeros_like(X0), 1e-4)
+    for k in range(1, 11):
+        Y, Xt = _cloud(0.1 * k, np.random.default_rng(k))
+        Y32 = Y.astype(np.float32).astype(float)  # the PointCloud stores float32
+        st, _ = observer_step(st, Y32, ObserverParams())
+    np.testing.assert_allclose(X_sys, st.X, atol=1e-9)
+    assert healthy[0] == 1.0
+    assert np.linalg.norm(X_sys - Xt, axis=1).mean() < 0.015
+
+
+def test_leafsystem_holds_on_an_empty_cloud():
+    X0, X_sys, healthy = _run_system(empty=True, T=0.35)
+    np.testing.assert_array_equal(X_sys, X0)
+    assert healthy[0] == 0.0
