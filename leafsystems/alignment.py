@@ -1,0 +1,461 @@
+"""Auto-alignment from three-point contact (Ch. 2, Fig. 2.5): press, estimate, compensate, insert.
+
+The math of the press and of the compensation motion is plain numpy on poses (R (3, 3), p (3,) in the world W, or
+Drake ``RigidTransform``); :class:`AlignmentSequencer` is the state machine that drives the station's Cartesian /
+force interface (``fanuc.twist_command``, ``fanuc.wrench_command``, ``fanuc.compliance``; the force mode
+V = V_cmd + c ⊙ (W_cmd + W_env) of :mod:`leafsystems.cartesian_control`) through
+
+    lead_in → press → estimate → backoff → reorient → feed → insert → done | failed
+
+Frames (as :mod:`leafsystems.contact_model`): T is the TCP frame (origin O_P at the peg's end-face centre, z_T out
+of the peg, into the hole); the peg frame P has z^P = −z_T and x^P the direction of the lateral force the hole puts on
+the peg, at azimuth ψ in T (x^P = [cosψ, sinψ, 0]_T, y^P = [sinψ, −cosψ, 0]_T).  The hole frame H has its origin O_H
+on the bore's rim circle (``chamfer`` below the top face) and z^H along the bore axis, out of the hole.
+
+- *lead_in*: a scripted lead-through (the demonstrator, who knows where the hole is) has placed the peg above the
+  wedge; the sequencer pushes it in with its press (F_x along −x^P, F_z along −z^P) aimed at the lead-through's
+  azimuth, the tilt held compliantly (stiffness K about the TCP, realised through the rotational compliance).
+- *press*: the skill takes over with its own press aimed at the azimuth of the *measured* lateral force and re-aims it,
+  ψ ← ψ − k·e, from the estimator's press error e = atan2(M_x, M_y) until |e| is small (``contact_model``'s
+  ``press_azimuth_error``: a press off the hole's lean plane gives wrong tilts).
+- *estimate*: the tilt command is swept up (away from the hole axis) at a few °/s so that every contact slips at
+  |f_t| = μ|f_n| (the model's fully mobilised friction); the first valid estimate of the short-window
+  :class:`leafsystems.ft_estimator.FtMisalignmentEstimator` after ``sweep_time`` is latched with the TCP pose of the same
+  instant and turned into the hole in W (:func:`hole_in_world`).
+- *backoff*: straight back along the peg axis by ``backoff_distance`` (Fig. 2.5 a→b).
+- *reorient*: re-orient (the smallest rotation taking z_T to −ẑ^H) and re-position on the estimated hole axis,
+  ``preapproach_height`` above the top face, in free space (Fig. 2.5 b→c; :func:`aligned_tcp_pose`).
+- *feed*: straight down the axis at ``feed_speed`` until the F/T reads contact (Fig. 2.5 c→d).
+- *insert*: hybrid force/velocity control: force mode with zero commanded wrench laterally and in tilt (the peg yields
+  to the bore), velocity ``insert_speed`` along the axis with an axial force cap (V_z = v − c_z·F_resist), until the
+  estimated depth reaches ``insertion_depth`` + ``depth_margin``.
+- *failed*: a filtered F/T force above ``force_limit`` during the compensation or the insertion, a phase timeout, no
+  valid estimate, or a non-finite input (the commands then drop to zero: the arm holds still).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import LeafSystem
+
+from leafsystems.contact_model import PegHole, hole_pose_in_tcp
+from leafsystems.ft_estimator import ESTIMATE_LAYOUT
+
+__all__ = [
+    "AlignmentConfig", "AlignmentSequencer", "PHASES", "press_wrench_command", "tilt_sweep_rate", "tilt_hold_twist",
+    "pose_servo_twist", "rotation_vector", "hole_in_world", "aligned_tcp_pose", "backoff_pose", "insertion_depth",
+    "reaim_azimuth", "lateral_force_azimuth", "SEQUENCER_RESULT_LAYOUT",
+]
+
+PHASES = ("lead_in", "press", "estimate", "backoff", "reorient", "feed", "insert", "done", "failed")
+LEAD_IN, PRESS, ESTIMATE, BACKOFF, REORIENT, FEED, INSERT, DONE, FAILED = range(len(PHASES))
+#: Why the sequencer failed (entry ``reason`` of the result output).
+FAILURES = ("none", "force_limit", "timeout", "no_estimate", "bad_input")
+#: Index of each entry of the sequencer's ``result`` output.
+SEQUENCER_RESULT_LAYOUT = {"p_WH": slice(0, 3), "z_WH": slice(3, 6), "alpha": 6, "psi": 7, "reason": 8,
+                           "peak_force": 9, "press_error": 10, "t_latch": 11, "R_WT": slice(12, 21),
+                           "p_WT": slice(21, 24)}
+_RESULT_SIZE = 24
+
+
+@dataclass
+class AlignmentConfig:
+    """Parameters of the alignment skill (SI units; angles in degrees where the name says so)."""
+
+    press_lateral_force: float = 30.0  # N along −x^P (Fig. 2.7)
+    press_axial_force: float = 10.0  # N along −z^P
+    force_compliance: float = 2e-4  # m/s per N, translational axes in contact (c·k·T ≲ 0.4 with k ≈ 5e5 N/m)
+    tilt_compliance: float = 0.1  # rad/s per N·m, rotational axes during the press
+    tilt_stiffness: float = 20.0  # N·m/rad, compliant tilt hold about the TCP (drake_notes: ≈ 20 slips)
+    lead_in_timeout: float = 1.0  # s: the lead-in ends once the lateral F/T force reaches 90 % of the press
+    press_settle_time: float = 0.1  # s of static press before the sweep
+    sweep_rate_deg: float = 4.0  # °/s, tilt command swept up during the estimate
+    slip_angle_deg: float = 0.2  # ° the TCP must have turned since the sweep began: the contacts slip
+    reaim_gain: float = 0.5  # k in ψ ← ψ − k·e (e ≈ 1.3·aim error while the contacts slip)
+    reaim_period: float = 0.06  # s between re-aims and from a re-aim to the latch (> the estimator window)
+    reaim_tolerance_deg: float = 1.0  # |e| below which the press counts as aimed
+    estimate_timeout: float = 1.5  # s
+    backoff_distance: float = 0.025  # m along the peg axis
+    preapproach_height: float = 0.004  # m above the estimated top face, on the estimated axis
+    servo_gain: float = 30.0  # 1/s, pose servo of the free-space motions
+    servo_max_speed: float = 0.1  # m/s
+    servo_max_angular_speed: float = 0.8  # rad/s
+    servo_position_tolerance: float = 5e-6  # m
+    servo_angle_tolerance: float = 2e-5  # rad
+    servo_timeout: float = 3.0  # s per free-space motion
+    feed_speed: float = 0.02  # m/s along the axis
+    contact_force: float = 1.5  # N (filtered |f|) that ends the feed
+    insert_speed: float = 0.02  # m/s along the axis
+    insert_force_cap: float = 30.0  # N: the axial velocity drops to zero at this resisting force
+    insert_tilt_compliance: float = 0.4  # rad/s per N·m during the insertion (0 jammed at 6 mm, 0.05 at 1 mm)
+    insertion_depth: float = 0.020  # m below the top face
+    depth_margin: float = 0.0005  # m inserted beyond insertion_depth by the estimated depth
+    insert_timeout: float = 4.0  # s
+    force_limit: float = 45.0  # N, filtered F/T |f| that aborts the compensation or the insertion
+
+
+def _check_rotation(name: str, R) -> np.ndarray:
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
+        raise ValueError(f"{name} must be a finite 3×3 rotation matrix, got {R!r}")
+    return R
+
+
+def _check_vector(name: str, v, n: int = 3) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    if v.shape != (n,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be a finite vector of shape ({n},), got {v!r}")
+    return v
+
+
+def _check_scalar(name: str, x, positive: bool = False) -> float:
+    if not np.isfinite(x) or (positive and x <= 0):
+        raise ValueError(f"{name} must be a finite{' positive' if positive else ''} number, got {x!r}")
+    return float(x)
+
+
+def press_wrench_command(psi: float, lateral: float, axial: float) -> np.ndarray:
+    """Wrench the tool exerts on the hole for the press (Fig. 2.7), in T, [τ; f] (6,).
+
+    The peg is pushed along −x^P with ``lateral`` N and along −z^P (= +z_T) with ``axial`` N, so at equilibrium the
+    F/T reads f = lateral·x^P − axial·z_T, i.e. the model's F_x = lateral, F_z = axial.
+    """
+    psi = _check_scalar("psi", psi)
+    f = np.array([-lateral * np.cos(psi), -lateral * np.sin(psi), axial], dtype=float)
+    if not np.all(np.isfinite(f)):
+        raise ValueError(f"lateral and axial must be finite forces, got {lateral!r}, {axial!r}")
+    return np.concatenate([np.zeros(3), f])
+
+
+def lateral_force_azimuth(wrench_tcp) -> float:
+    """ψ = atan2(f_y, f_x) of a TCP wrench [τ; f] (6,): the azimuth of x^P (``contact_model.planar_wrench_from_tcp``)."""
+    w = _check_vector("wrench_tcp", wrench_tcp, 6)
+    return float(np.arctan2(w[4], w[3]))
+
+
+def tilt_sweep_rate(psi: float, rate: float) -> np.ndarray:
+    """Angular velocity ω_T (3,) in T that tilts the peg *away* from the hole axis at ``rate`` rad/s.
+
+    The hole axis leans towards +x^P (z^H = [sinα, 0, cosα] in P, R_PH = R_y(α)); turning the peg by R_y(−δ) in P
+    gives z^P·z^H = cos(α + δ), so ω_P = −δ̇ y^P and ω_T = −δ̇ [sinψ, −cosψ, 0].
+    """
+    psi = _check_scalar("psi", psi)
+    return -_check_scalar("rate", rate) * np.array([np.sin(psi), -np.cos(psi), 0.0])
+
+
+def rotation_vector(R) -> np.ndarray:
+    """Axis·angle (3,) of a rotation matrix (angle in [0, π]), via Drake's ``ToAngleAxis``."""
+    aa = RotationMatrix(_check_rotation("R", R)).ToAngleAxis()
+    return aa.angle() * aa.axis()
+
+
+def tilt_hold_twist(R_WT, R_WT_goal, stiffness: float, compliance: float) -> np.ndarray:
+    """Rotational twist command (3,) in T realising a compliant hold of ``R_WT_goal`` with ``stiffness`` N·m/rad.
+
+    With the rotational axes in force mode (compliance c, W_cmd = 0), ω = ω_cmd + c·τ_env; ω_cmd = c·K·θ (θ the
+    rotation vector from the current to the goal orientation, in T) makes the equilibrium τ_env = −K·θ: a torsional
+    spring K about the TCP, through which the contact moments act freely.
+    """
+    R = _check_rotation("R_WT", R_WT)
+    theta_T = rotation_vector(R.T @ _check_rotation("R_WT_goal", R_WT_goal))
+    return _check_scalar("compliance", compliance) * _check_scalar("stiffness", stiffness) * theta_T
+
+
+def pose_servo_twist(X_WT: RigidTransform, X_WG: RigidTransform, gain: float, max_speed: float,
+                     max_angular_speed: float) -> np.ndarray:
+    """Twist [ω; v] (6,) in T moving the TCP toward the goal pose G: gain·(error), each part speed-limited.
+
+    The position error is p_WG − p_WT, the orientation error the rotation vector of R_TG; both are expressed in T.
+    """
+    R_WT = X_WT.rotation().matrix()
+    v_T = gain * (R_WT.T @ (X_WG.translation() - X_WT.translation()))
+    w_T = gain * rotation_vector(R_WT.T @ X_WG.rotation().matrix())
+    for part, vmax in ((v_T, max_speed), (w_T, max_angular_speed)):
+        n = np.linalg.norm(part)
+        if n > vmax:
+            part *= vmax / n
+    return np.concatenate([w_T, v_T])
+
+
+def hole_in_world(X_WT: RigidTransform, alpha: float, psi: float, g: PegHole):
+    """Hole centre O_H and axis z^H in W from the estimate (α̂, ψ̂) and the TCP pose of the same instant.
+
+    p_WH = X_WT · p_TH and z^H_W = R_WT · R_TH[:, 2] with (R_TH, p_TH) of ``contact_model.hole_pose_in_tcp``
+    (Eqs. 2.13, 2.30–2.32 turned to 3-D by the azimuth).
+
+    Returns
+    -------
+    p_WH : ndarray, shape (3,)
+    z_WH : ndarray, shape (3,)
+        Unit vector pointing out of the hole.
+    """
+    R_TH, p_TH = hole_pose_in_tcp(alpha, psi, g)
+    R_WT = X_WT.rotation().matrix()
+    return X_WT.translation() + R_WT @ p_TH, R_WT @ R_TH[:, 2]
+
+
+def aligned_tcp_pose(R_WT, p_WH, z_WH, height: float) -> RigidTransform:
+    """The compensated TCP pose of Fig. 2.5: peg axis on the hole axis, end face ``height`` above O_H.
+
+    The orientation is the smallest rotation that takes z_T (the peg's pointing direction) onto −z^H applied to the
+    current R_WT (so the spin about the peg axis is kept); the position is p_WH + height·z^H.
+
+    Parameters
+    ----------
+    R_WT : array_like, shape (3, 3)
+        Current TCP orientation.
+    p_WH, z_WH : array_like, shape (3,)
+        Hole centre and axis (out of the hole) in W; z_WH is normalised here.
+    height : float
+        m along z^H above O_H.
+    """
+    R = _check_rotation("R_WT", R_WT)
+    p = _check_vector("p_WH", p_WH)
+    z = _check_vector("z_WH", z_WH)
+    nz = np.linalg.norm(z)
+    if nz < 1e-9:
+        raise ValueError(f"z_WH must be a non-zero direction, got {z_WH!r}")
+    z = z / nz
+    a, b = R[:, 2], -z
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(np.clip(a @ b, -1.0, 1.0))
+    if s < 1e-12 and c < 0:
+        raise ValueError("the TCP points straight out of the hole (z_T = z^H): no unique smallest rotation")
+    R_align = _exp_so3(axis / s * np.arctan2(s, c)) if s >= 1e-12 else np.eye(3)
+    return RigidTransform(RotationMatrix(R_align @ R), p + _check_scalar("height", height) * z)
+
+
+def backoff_pose(X_WT: RigidTransform, distance: float) -> RigidTransform:
+    """The TCP pose ``distance`` m back along the peg axis (−z_T), orientation kept: X_WT · [0, 0, −d]."""
+    return X_WT @ RigidTransform([0.0, 0.0, -_check_scalar("distance", distance)])
+
+
+def insertion_depth(p_WT, p_Wtop, z_WH) -> float:
+    """Depth of the end face below the hole's top-face centre along the axis: (p_top − p_WT)·ẑ^H, m."""
+    z = _check_vector("z_WH", z_WH)
+    return float((_check_vector("p_Wtop", p_Wtop) - _check_vector("p_WT", p_WT)) @ (z / np.linalg.norm(z)))
+
+
+def reaim_azimuth(psi: float, press_error: float, gain: float) -> float:
+    """ψ − k·e wrapped to (−π, π]: the press re-aimed against the press error e (``press_azimuth_error``)."""
+    out = _check_scalar("psi", psi) - _check_scalar("gain", gain) * _check_scalar("press_error", press_error)
+    return float(np.arctan2(np.sin(out), np.cos(out)))
+
+
+def _abstract_pose():
+    return AbstractValue.Make(RigidTransform())
+
+
+class AlignmentSequencer(LeafSystem):
+    """State machine of the alignment skill (module docstring) as a periodic discrete system.
+
+    Inputs
+    ------
+    X_WTcp : abstract RigidTransform
+        Measured TCP pose (station ``fanuc.X_WTcp``).
+    wrench_tcp : (6,)
+        F/T reading [τ; f] of the environment on the tool at the TCP, in T (station ``ft.wrench_tcp``), N·m, N.
+    estimate : (8,)
+        :class:`leafsystems.ft_estimator.FtMisalignmentEstimator`'s output (``ESTIMATE_LAYOUT``).
+
+    State (discrete)
+    ----------------
+    mode : (5,)
+        [phase index, phase start time (s), press azimuth ψ_cmd in T (rad), time of the last re-aim (s), failure code].
+    hold : (9,)
+        Goal orientation R_WT (row-major) of the compliant tilt hold during lead_in / press / estimate.
+    goal : (12,)
+        Goal pose of the free-space motion: R_WT row-major (9), p_WT (3, m).
+    hole : (24,)
+        The ``result`` output (below).
+    command : (19,)
+        twist [ω; v] (6, rad/s, m/s, in T), wrench the tool exerts (6, N·m, N, in T), compliance (6), estimator hold (1).
+
+    Outputs
+    -------
+    twist_command, wrench_command, compliance : (6,)
+        To the station's ``fanuc.*`` inputs.
+    hold : (1,)
+        1 while the estimator should average (press and estimate phases), else 0.
+    phase : (1,)
+        Index into ``PHASES``.
+    result : (24,)
+        ``SEQUENCER_RESULT_LAYOUT``: p_WH (3, m), z_WH (3), α̂, ψ̂ (rad; NaN until latched), failure code (index into
+        ``FAILURES``), peak filtered |f| since the press (N), last press error (rad), latch time (s), and the TCP pose
+        at the latch: R_WT (9, row-major), p_WT (3, m).
+
+    With ``calibration=True`` the sequencer stops (``done``) at the end of the sweep without needing a valid
+    estimate, latching only the time and the TCP pose: the calibration of Fig. 2.7 records the wrench itself.
+    """
+
+    def __init__(self, g: PegHole, config: AlignmentConfig, lead_in_psi: float, period: float = 1e-3,
+                 calibration: bool = False):
+        super().__init__()
+        if not isinstance(g, PegHole):
+            raise ValueError(f"g must be a PegHole, got {type(g).__name__}")
+        self._g, self._cfg, self._calibration = g, config, bool(calibration)
+        self._period = _check_scalar("period", period, positive=True)
+        self._lead_in_psi = _check_scalar("lead_in_psi", lead_in_psi)
+        self._pose = self.DeclareAbstractInputPort("X_WTcp", _abstract_pose())
+        self._wrench = self.DeclareVectorInputPort("wrench_tcp", 6)
+        self._estimate = self.DeclareVectorInputPort("estimate", 8)
+        self._mode = self.DeclareDiscreteState(np.array([LEAD_IN, 0.0, lead_in_psi, 0.0, 0.0]))
+        self._hold_R = self.DeclareDiscreteState(np.eye(3).ravel())
+        self._goal = self.DeclareDiscreteState(np.concatenate([np.eye(3).ravel(), np.zeros(3)]))
+        hole = np.full(_RESULT_SIZE, np.nan)
+        hole[8:10] = 0.0
+        self._hole = self.DeclareDiscreteState(hole)
+        self._command = self.DeclareDiscreteState(19)
+        cmd = self._command
+
+        def port(name, sl):
+            self.DeclareVectorOutputPort(name, sl.stop - sl.start,
+                                         lambda c, o: o.SetFromVector(c.get_discrete_state(cmd).get_value()[sl]),
+                                         prerequisites_of_calc={self.xd_ticket()})
+
+        port("twist_command", slice(0, 6))
+        port("wrench_command", slice(6, 12))
+        port("compliance", slice(12, 18))
+        port("hold", slice(18, 19))
+        self.DeclareVectorOutputPort("phase", 1, lambda c, o: o.SetFromVector(
+            c.get_discrete_state(self._mode).get_value()[:1]), prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("result", _RESULT_SIZE, self._calc_result, prerequisites_of_calc={self.xd_ticket()})
+        self._initialised = self.DeclareDiscreteState(1)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
+
+    def _calc_result(self, context, output):
+        hole = context.get_discrete_state(self._hole).get_value().copy()
+        output.SetFromVector(hole)
+
+    # -- the state machine --------------------------------------------------------------------------------------
+
+    def _update(self, context, discrete_state):
+        cfg, g = self._cfg, self._g
+        t = context.get_time()
+        phase, t0, psi_cmd, t_reaim, _ = context.get_discrete_state(self._mode).get_value()
+        phase = int(phase)
+        R_hold = context.get_discrete_state(self._hold_R).get_value().reshape(3, 3)
+        goal = context.get_discrete_state(self._goal).get_value()
+        X_WG = RigidTransform(RotationMatrix(goal[:9].reshape(3, 3)), goal[9:])
+        hole = context.get_discrete_state(self._hole).get_value().copy()
+        X_WT = self._pose.Eval(context)
+        w = np.asarray(self._wrench.Eval(context), dtype=float)
+        est = np.asarray(self._estimate.Eval(context), dtype=float)
+        if context.get_discrete_state(self._initialised).get_value()[0] == 0:
+            R_hold = X_WT.rotation().matrix()
+            discrete_state.set_value(self._initialised, [1.0])
+        command = np.zeros(19)
+        new_phase, reason = phase, 0
+        pose_ok = np.all(np.isfinite(X_WT.GetAsMatrix4()))
+        if phase in (DONE, FAILED):
+            discrete_state.set_value(self._command, command)
+            return
+        if not (pose_ok and np.all(np.isfinite(w))):
+            new_phase, reason = FAILED, FAILURES.index("bad_input")
+        f_norm = float(np.linalg.norm(w[3:]))
+        if phase != LEAD_IN and new_phase != FAILED:
+            hole[9] = max(hole[9], f_norm)
+        if np.isfinite(est[ESTIMATE_LAYOUT["press_error"]]):
+            hole[10] = est[ESTIMATE_LAYOUT["press_error"]]
+        elapsed = t - t0
+        R_WT = X_WT.rotation().matrix() if pose_ok else np.eye(3)
+        c_f, c_r = cfg.force_compliance, cfg.tilt_compliance
+
+        def press(psi):
+            command[6:12] = press_wrench_command(psi, cfg.press_lateral_force, cfg.press_axial_force)
+            command[12:18] = [c_r, c_r, c_r, c_f, c_f, c_f]
+            command[0:3] = tilt_hold_twist(R_WT, R_hold, cfg.tilt_stiffness, c_r)
+
+        if new_phase == FAILED:
+            pass
+        elif phase == LEAD_IN:
+            press(self._lead_in_psi)
+            if np.linalg.norm(w[3:5]) >= 0.9 * cfg.press_lateral_force:
+                new_phase, psi_cmd = PRESS, lateral_force_azimuth(w)
+            elif elapsed > cfg.lead_in_timeout:
+                new_phase, reason = FAILED, FAILURES.index("timeout")
+        elif phase == PRESS:
+            press(psi_cmd)
+            command[18] = 1.0
+            if elapsed >= cfg.press_settle_time:
+                new_phase, t_reaim = ESTIMATE, t
+                X_WG = X_WT  # the orientation at the start of the sweep, to detect slip
+        elif phase == ESTIMATE:
+            R_hold = R_hold @ _exp_so3(tilt_sweep_rate(psi_cmd, np.radians(cfg.sweep_rate_deg)) * self._period)
+            press(psi_cmd)
+            command[18] = 1.0
+            e = est[ESTIMATE_LAYOUT["press_error"]]
+            turned = np.linalg.norm(rotation_vector(X_WG.rotation().matrix().T @ R_WT))
+            slipping = turned >= np.radians(cfg.slip_angle_deg) and np.isfinite(e)
+            settled = t - t_reaim >= cfg.reaim_period
+            aimed = slipping and abs(e) <= np.radians(cfg.reaim_tolerance_deg)
+            if slipping and settled and not aimed:
+                psi_cmd, t_reaim = reaim_azimuth(psi_cmd, e, cfg.reaim_gain), t
+            elif aimed and settled and self._calibration:
+                hole[11], hole[12:21], hole[21:24] = t, R_WT.ravel(), X_WT.translation()
+                new_phase = DONE
+            elif aimed and settled and est[ESTIMATE_LAYOUT["valid"]] > 0.5:
+                alpha, psi = est[ESTIMATE_LAYOUT["alpha"]], est[ESTIMATE_LAYOUT["psi"]]
+                p_WH, z_WH = hole_in_world(X_WT, alpha, psi, g)
+                hole[0:3], hole[3:6], hole[6], hole[7] = p_WH, z_WH, alpha, psi
+                hole[11], hole[12:21], hole[21:24] = t, R_WT.ravel(), X_WT.translation()
+                X_WG = backoff_pose(X_WT, cfg.backoff_distance)
+                new_phase = BACKOFF
+            if new_phase == ESTIMATE and elapsed > cfg.estimate_timeout:
+                new_phase, reason = FAILED, FAILURES.index("no_estimate")
+        elif phase in (BACKOFF, REORIENT):
+            command[0:6] = pose_servo_twist(X_WT, X_WG, cfg.servo_gain, cfg.servo_max_speed,
+                                            cfg.servo_max_angular_speed)
+            e_p = np.linalg.norm(X_WG.translation() - X_WT.translation())
+            e_r = np.linalg.norm(rotation_vector(R_WT.T @ X_WG.rotation().matrix()))
+            if e_p < cfg.servo_position_tolerance and e_r < cfg.servo_angle_tolerance:
+                if phase == BACKOFF:
+                    X_WG = aligned_tcp_pose(R_WT, hole[0:3], hole[3:6], g.chamfer + cfg.preapproach_height)
+                    new_phase = REORIENT
+                else:
+                    new_phase = FEED
+            elif elapsed > cfg.servo_timeout:
+                new_phase, reason = FAILED, FAILURES.index("timeout")
+        elif phase == FEED:
+            command[5] = cfg.feed_speed
+            depth = insertion_depth(X_WT.translation(), hole[0:3] + g.chamfer * hole[3:6], hole[3:6])
+            if f_norm > cfg.contact_force or depth > 0.0:
+                new_phase = INSERT
+            elif elapsed > cfg.servo_timeout:
+                new_phase, reason = FAILED, FAILURES.index("timeout")
+        elif phase == INSERT:
+            c_z = cfg.insert_speed / cfg.insert_force_cap
+            c_i = cfg.insert_tilt_compliance
+            command[5] = cfg.insert_speed
+            command[12:18] = [c_i, c_i, c_i, c_f, c_f, c_z]
+            depth = insertion_depth(X_WT.translation(), hole[0:3] + g.chamfer * hole[3:6], hole[3:6])
+            if depth >= cfg.insertion_depth + cfg.depth_margin:
+                new_phase = DONE
+                command[:] = 0.0
+            elif elapsed > cfg.insert_timeout:
+                new_phase, reason = FAILED, FAILURES.index("timeout")
+        if phase >= BACKOFF and new_phase != FAILED and f_norm > cfg.force_limit:
+            new_phase, reason = FAILED, FAILURES.index("force_limit")
+        if new_phase == FAILED:
+            command[:] = 0.0
+            hole[8] = reason
+        if new_phase != phase:
+            t0 = t
+        discrete_state.set_value(self._mode, [new_phase, t0, psi_cmd, t_reaim, reason])
+        discrete_state.set_value(self._hold_R, R_hold.ravel())
+        discrete_state.set_value(self._goal, np.concatenate([X_WG.rotation().matrix().ravel(), X_WG.translation()]))
+        discrete_state.set_value(self._hole, hole)
+        discrete_state.set_value(self._command, command)
+
+
+def _exp_so3(theta) -> np.ndarray:
+    """exp([θ]×) (3, 3), Rodrigues' formula."""
+    angle = float(np.linalg.norm(theta))
+    if angle < 1e-15:
+        return np.eye(3)
+    k = np.asarray(theta) / angle
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K

@@ -1,0 +1,461 @@
+"""Auto-alignment from three-point contact (Ch. 2): calibration of μ (Fig. 2.7), then alignment trials on random holes
+(Fig. 2.8, 2.9) in the FANUC station.
+
+Each trial builds the station with the hole block welded at a random tilt (``HoleConfig.rpy_deg``) and azimuth; a
+scripted lead-through (the only part that knows the hole) places the arm by inverse kinematics just above the wedge of
+the three-point contact — offset toward the far rim by a random distance within the chamfer and ``start_lift`` up the
+hole axis, its press aimed with a random error — and :class:`leafsystems.alignment.AlignmentSequencer` runs the skill:
+lead-in (push into the wedge, compliant tilt hold), press (re-aimed from the measured moment), estimate (tilt swept
+up, :class:`leafsystems.ft_estimator.FtMisalignmentEstimator` on a short window), back-off, re-orientation and
+re-positioning, feed, hybrid force/velocity insertion.  Success = the sequencer done, the end face ≥ 20 mm below the true top
+face along the true axis, and the *filtered* F/T force |f| (``ft.wrench_tcp``, 5 ms low-pass) never above
+``alignment.force_limit`` during the compensation and the insertion (the press itself commands 31.6 N).
+
+Writes ``results.json`` (``summary``: ``success_rate``, ``mean_abs_tilt_error_deg``, ``mean_abs_position_error_mm``,
+``mu_fitted``, ``mu_true``, ``trials``, ``clearance_mm``, ``time_step_s`` and more), ``tilt.png`` (Fig. 2.8),
+``position.png`` (Fig. 2.9), ``closed_form_error.png`` and ``estimators.png`` (planar with the true μ, planar with the
+calibrated μ, rim3d, on the same trials).
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from diagrams.station import StationConfig
+from leafsystems.alignment import FAILURES, PHASES, SEQUENCER_RESULT_LAYOUT, AlignmentConfig
+from leafsystems.contact_model import PegHole
+from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
+
+DESCRIPTION = ("Ch. 2 auto-alignment: μ calibration at four tilts, then random tilted holes: estimate from three-point "
+               "contact, compensate, insert 20 mm (Fig. 2.7-2.9).")
+
+CALIBRATION_TILTS_DEG = (10.36, 15.75, 20.38, 26.47)  # Fig. 2.7
+
+
+@dataclass
+class PegAlignmentConfig:
+    station: StationConfig = field(default_factory=lambda: StationConfig(mu=0.25))
+    alignment: AlignmentConfig = field(default_factory=AlignmentConfig)
+    mu0: float = 0.4  # start of the friction fit (the nominal μ)
+    tilt_range_deg: list[float] = field(default_factory=lambda: [5.0, 30.0])
+    hole_offset_mm: float = 5.0  # the hole's top-face centre: uniform in ±this box around the default (x, y)
+    start_offset_mm: list[float] = field(default_factory=lambda: [0.2, 1.0])  # lead-through start, toward the far rim
+    start_lift_mm: float = 0.3  # lead-through start above the wedge along the hole axis
+    aim_error_deg: float = 5.0  # lead-through press azimuth error: uniform in ±this
+    estimator_window: float = 0.015  # s (10–20 ms during the sweep)
+    max_press_error_deg: float = 5.0
+    sim_timeout: float = 12.0  # s simulated per trial
+    penetration_period: float = 1e-3  # s between penetration-depth checks
+
+
+@dataclass
+class TrialSpec:
+    index: int
+    seed: int
+    config: PegAlignmentConfig
+    mu_estimator: float
+    tilt_deg: float | None = None  # fixed tilt (calibration) or None (random)
+    azimuth_deg: float | None = None
+    calibration: bool = False
+    keep_trace: bool = False  # return the time series (F/T, phase, estimate) too
+
+
+def _geometry(station: StationConfig) -> PegHole:
+    from models.testbed import PegSpec
+
+    r = PegSpec().diameter / 2
+    return PegHole(hole_radius=r + station.hole.clearance_mm * 5e-4, peg_radius=r, chamfer=station.hole.chamfer_mm * 1e-3)
+
+
+def _hole_rotation(tilt: float, azimuth: float):
+    from pydrake.math import RotationMatrix
+
+    return RotationMatrix.MakeZRotation(azimuth) @ RotationMatrix.MakeYRotation(tilt)
+
+
+def _solve_ik(plant, X_WT_goal, q_guess) -> np.ndarray:
+    """Arm joint positions (6,) putting the TCP at ``X_WT_goal`` (Drake ``InverseKinematics``)."""
+    from pydrake.math import RotationMatrix
+    from pydrake.multibody.inverse_kinematics import InverseKinematics
+    from pydrake.solvers import Solve
+
+    arm = plant.GetModelInstanceByName("fanuc")
+    tcp = plant.GetFrameByName("tcp", plant.GetModelInstanceByName("fanuc_tool"))
+    ik = InverseKinematics(plant, with_joint_limits=True)
+    p = X_WT_goal.translation()
+    ik.AddPositionConstraint(tcp, np.zeros(3), plant.world_frame(), p - 1e-9, p + 1e-9)
+    ik.AddOrientationConstraint(plant.world_frame(), X_WT_goal.rotation(), tcp, RotationMatrix(), 1e-9)
+    q0 = np.zeros(plant.num_positions())
+    plant.SetPositionsInArray(arm, q_guess, q0)
+    result = Solve(ik.prog(), q0)
+    if not result.is_success():
+        raise RuntimeError(f"lead-through IK failed for the TCP pose {X_WT_goal}")
+    return plant.GetPositionsFromArray(arm, result.GetSolution(ik.q()))
+
+
+def _penetration_monitor(plant):
+    """A periodic system tracking the deepest point-contact penetration (m) seen so far (output ``max_depth``)."""
+    from pydrake.systems.framework import LeafSystem
+
+    class PenetrationMonitor(LeafSystem):
+        """Input: contact_results (abstract ContactResults).  State/output: max_depth (1,) m."""
+
+        def __init__(self, period):
+            super().__init__()
+            self._cr = self.DeclareAbstractInputPort("contact_results",
+                                                     plant.get_contact_results_output_port().Allocate())
+            self._max = self.DeclareDiscreteState(1)
+            self.DeclareStateOutputPort("max_depth", self._max)
+            self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+
+        def _update(self, context, discrete_state):
+            cr = self._cr.Eval(context)
+            depth = context.get_discrete_state(self._max).get_value()[0]
+            for i in range(cr.num_point_pair_contacts()):
+                depth = max(depth, cr.point_pair_contact_info(i).point_pair().depth)
+            discrete_state.set_value(self._max, [depth])
+
+    return PenetrationMonitor
+
+
+def lead_through_start(R_WT, p_Wtop, R_WHole, g: PegHole, offset: float, lift: float):
+    """The lead-through's start pose and true contact geometry for a peg at orientation R_WT over a tilted hole.
+
+    The relative tilt is α = ∠(z^P, z^H) (z^P = −z_T); x^P is the direction toward which z^H leans, and the model's
+    hole frame is R_WH = R_WP·R_y(α) (Eq. 2.13) with O_H ``chamfer`` below the top face.  The three-point pose puts
+    O_P at O_H − R_WP·d_P(α) (Eqs. 2.30–2.32); the start is ``offset`` along x^H and ``lift`` along z^H from it.
+
+    Returns
+    -------
+    p_WT_start : (3,)
+    alpha : float
+        True relative tilt, rad.
+    psi_T : float
+        Azimuth of x^P in T (the aim of a correct press), rad.
+    """
+    from leafsystems.contact_model import hole_offset_in_peg
+
+    R_WT = np.asarray(R_WT, float)
+    z_P = -R_WT[:, 2]
+    z_H = np.asarray(R_WHole, float)[:, 2]
+    alpha = float(np.arccos(np.clip(z_P @ z_H, -1.0, 1.0)))
+    x_P = z_H - (z_H @ z_P) * z_P
+    x_P /= np.linalg.norm(x_P)
+    R_WP = np.column_stack([x_P, np.cross(z_P, x_P), z_P])
+    c, s = np.cos(alpha), np.sin(alpha)
+    R_WH = R_WP @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    O_H = np.asarray(p_Wtop, float) - g.chamfer * z_H
+    p_start = O_H - R_WP @ hole_offset_in_peg(alpha, g) + R_WH @ [offset, 0.0, lift]
+    x_P_T = R_WT.T @ x_P
+    return p_start, alpha, float(np.arctan2(x_P_T[1], x_P_T[0]))
+
+
+def run_trial(spec: TrialSpec) -> dict:
+    """One lead-through + alignment skill run; returns plain numbers and arrays (see the module docstring)."""
+    import copy
+
+    from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import LogVectorOutput
+
+    from diagrams.station import make_station
+    from leafsystems.alignment import AlignmentSequencer, insertion_depth
+    from leafsystems.ft_estimator import FtMisalignmentEstimator
+
+    cfg = spec.config
+    rng = np.random.default_rng(spec.seed)
+    tilt = np.radians(spec.tilt_deg if spec.tilt_deg is not None else rng.uniform(*cfg.tilt_range_deg))
+    azimuth = np.radians(spec.azimuth_deg if spec.azimuth_deg is not None else rng.uniform(-180.0, 180.0))
+    hole_offset = rng.uniform(-1, 1, 2) * cfg.hole_offset_mm * 1e-3 * (not spec.calibration)
+    start_offset = rng.uniform(*cfg.start_offset_mm) * 1e-3
+    aim_error = rng.uniform(-1, 1) * np.radians(cfg.aim_error_deg) * (not spec.calibration)
+
+    station_cfg = copy.deepcopy(cfg.station)
+    h = station_cfg.hole
+    g = _geometry(station_cfg)
+    R_hole = _hole_rotation(tilt, azimuth)
+    p_top = np.array(h.xyz, float) + [0.0, 0.0, h.base_height] + np.append(hole_offset, 0.0)
+    z_H = R_hole.matrix()[:, 2]
+    h.xyz = list(p_top - h.base_height * z_H)
+    h.rpy_deg = list(np.degrees(RollPitchYaw(R_hole).vector()))
+
+    builder = DiagramBuilder()
+    station = builder.AddNamedSystem("station", make_station(station_cfg))
+    plant = station.GetSubsystemByName("plant")
+    tcp = plant.GetFrameByName("tcp", plant.GetModelInstanceByName("fanuc_tool"))
+    X_WT_home = tcp.CalcPoseInWorld(plant.CreateDefaultContext())
+    R_WT0 = X_WT_home.rotation().matrix()
+    p_start, alpha_start, psi_true = lead_through_start(R_WT0, p_top, R_hole.matrix(), g, start_offset,
+                                                        cfg.start_lift_mm * 1e-3)
+    period = station_cfg.controller_period
+    estimator = builder.AddNamedSystem("estimator", FtMisalignmentEstimator(
+        g, spec.mu_estimator, period=period, window=cfg.estimator_window,
+        max_press_error=np.radians(cfg.max_press_error_deg)))
+    seq = builder.AddNamedSystem("sequencer", AlignmentSequencer(
+        g, cfg.alignment, psi_true + aim_error, period=period, calibration=spec.calibration))
+    monitor = builder.AddNamedSystem("penetration", _penetration_monitor(plant)(cfg.penetration_period))
+    builder.Connect(station.GetOutputPort("ft.wrench_tcp"), estimator.GetInputPort("wrench_tcp"))
+    builder.Connect(seq.GetOutputPort("hold"), estimator.GetInputPort("hold"))
+    builder.Connect(station.GetOutputPort("fanuc.X_WTcp"), seq.GetInputPort("X_WTcp"))
+    builder.Connect(station.GetOutputPort("ft.wrench_tcp"), seq.GetInputPort("wrench_tcp"))
+    builder.Connect(estimator.GetOutputPort("estimate"), seq.GetInputPort("estimate"))
+    builder.Connect(station.GetOutputPort("plant.contact_results"), monitor.GetInputPort("contact_results"))
+    for port in ("twist_command", "wrench_command", "compliance"):
+        builder.Connect(seq.GetOutputPort(port), station.GetInputPort(f"fanuc.{port}"))
+    ft_log = LogVectorOutput(station.GetOutputPort("ft.wrench_tcp"), builder, period)
+    phase_log = LogVectorOutput(seq.GetOutputPort("phase"), builder, period)
+    est_log = LogVectorOutput(estimator.GetOutputPort("estimate"), builder, period)
+    q_log = LogVectorOutput(station.GetOutputPort("fanuc.position_measured"), builder, period)
+    diagram = builder.Build()
+
+    simulator = Simulator(diagram)
+    root = simulator.get_mutable_context()
+    plant_ctx = plant.GetMyMutableContextFromRoot(root)
+    arm = plant.GetModelInstanceByName("fanuc")
+    q_start = _solve_ik(plant, RigidTransform(RotationMatrix(R_WT0), p_start), np.radians(station_cfg.q_home_deg))
+    plant.SetPositions(plant_ctx, arm, q_start)
+    controller = station.GetSubsystemByName("fanuc.controller")
+    controller.set_commanded_positions(controller.GetMyMutableContextFromRoot(root), q_start)
+    depth0 = _initial_penetration(station, root)
+
+    t_wall = time.perf_counter()
+    simulator.Initialize()
+    t = 0.0
+    seq_ctx = seq.GetMyContextFromRoot(root)
+    while t < cfg.sim_timeout:
+        t = min(t + 0.05, cfg.sim_timeout)
+        simulator.AdvanceTo(t)
+        if seq.GetOutputPort("phase").Eval(seq_ctx)[0] in (PHASES.index("done"), PHASES.index("failed")):
+            break
+    wall = time.perf_counter() - t_wall
+
+    L = SEQUENCER_RESULT_LAYOUT
+    result = seq.GetOutputPort("result").Eval(seq_ctx).copy()
+    log = ft_log.FindLog(root)
+    times, wrenches = log.sample_times(), log.data().T
+    phases = phase_log.FindLog(root).data()[0]
+    t_latch = result[L["t_latch"]]
+    in_window = (times > t_latch - cfg.estimator_window + 1e-9) & (times <= t_latch + 1e-9)
+    window_wrench = wrenches[in_window].mean(axis=0) if in_window.any() else np.full(6, np.nan)
+    R_WT_latch = result[L["R_WT"]].reshape(3, 3)
+    alpha_true = float(np.arccos(np.clip(-R_WT_latch[:, 2] @ z_H, -1.0, 1.0)))
+    X_WT_end = station.GetOutputPort("fanuc.X_WTcp").Eval(station.GetMyContextFromRoot(root))
+    depth_end = insertion_depth(X_WT_end.translation(), p_top, z_H)
+    force = np.linalg.norm(wrenches[:, 3:], axis=1)
+    skill = (phases >= PHASES.index("press")) & (phases < PHASES.index("done"))
+    after_press = (phases >= PHASES.index("backoff")) & (phases < PHASES.index("done"))
+    peak_force = float(force[skill].max()) if skill.any() else 0.0
+    peak_after = float(force[after_press].max()) if after_press.any() else 0.0
+    final_phase = PHASES[int(seq.GetOutputPort("phase").Eval(seq_ctx)[0])]
+    max_depth = float(monitor.GetOutputPort("max_depth").Eval(monitor.GetMyContextFromRoot(root))[0])
+    success = (final_phase == "done" and depth_end >= cfg.alignment.insertion_depth
+               and peak_after <= cfg.alignment.force_limit)
+    out = {
+        "index": spec.index, "seed": spec.seed, "calibration": spec.calibration,
+        "tilt_hole_deg": float(np.degrees(tilt)), "azimuth_deg": float(np.degrees(azimuth)),
+        "start_offset_mm": start_offset * 1e3, "aim_error_deg": float(np.degrees(aim_error)),
+        "alpha_start_deg": float(np.degrees(alpha_start)), "alpha_true_deg": float(np.degrees(alpha_true)),
+        "alpha_hat_deg": float(np.degrees(result[L["alpha"]])), "psi_hat": float(result[L["psi"]]),
+        "p_WH_hat": result[L["p_WH"]].tolist(), "z_WH_hat": result[L["z_WH"]].tolist(),
+        "p_WH_true": (p_top - g.chamfer * z_H).tolist(), "z_WH_true": z_H.tolist(),
+        "R_WT_latch": R_WT_latch.ravel().tolist(), "p_WT_latch": result[L["p_WT"]].tolist(),
+        "window_wrench": window_wrench.tolist(), "press_error_deg": float(np.degrees(result[L["press_error"]])),
+        "final_phase": final_phase, "failure": FAILURES[int(result[L["reason"]])],
+        "depth_end_mm": depth_end * 1e3, "peak_force_N": peak_force, "peak_force_after_press_N": peak_after, "max_penetration_mm": max_depth * 1e3,
+        "initial_penetration_mm": depth0 * 1e3, "success": bool(success),
+        "sim_time_s": float(root.get_time()), "wall_s": wall,
+    }
+    if spec.keep_trace:
+        out["trace"] = {"t": times, "wrench": wrenches, "phase": phases, "estimate": est_log.FindLog(root).data().T,
+                        "q": q_log.FindLog(root).data().T}
+    return out
+
+
+def _initial_penetration(station, root) -> float:
+    """Deepest penetration (m) of the placed start pose (0 if the lead-through placed the peg clear of the hole)."""
+    query = station.GetOutputPort("query_object").Eval(station.GetMyContextFromRoot(root))
+    pairs = query.ComputePointPairPenetration()
+    return max((p.depth for p in pairs), default=0.0)
+
+
+def _planar(window_wrenches):
+    from leafsystems.contact_model import planar_wrench_from_tcp
+
+    Fx, Fz, My, *_ = planar_wrench_from_tcp(np.asarray(window_wrenches, float))
+    return np.stack([Fx, Fz, My], axis=-1)
+
+
+def _offline_errors(trials, g: PegHole, mu: float, method: str):
+    """Tilt error (deg) and |O_H error| (mm) of one estimator on the trials' recorded windows and TCP poses."""
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    from leafsystems.alignment import hole_in_world
+    from leafsystems.contact_model import misalignment_from_tcp_wrench
+
+    tilt_err, pos_err = [], []
+    for tr in trials:
+        alpha, psi, _, valid = misalignment_from_tcp_wrench(np.asarray(tr["window_wrench"]), g, mu, method)
+        if not valid:
+            tilt_err.append(np.nan)
+            pos_err.append(np.nan)
+            continue
+        X_WT = RigidTransform(RotationMatrix(np.asarray(tr["R_WT_latch"]).reshape(3, 3)), tr["p_WT_latch"])
+        p_WH, _ = hole_in_world(X_WT, float(alpha), float(psi), g)
+        tilt_err.append(np.degrees(alpha) - tr["alpha_true_deg"])
+        pos_err.append(1e3 * np.linalg.norm(p_WH - np.asarray(tr["p_WH_true"])))
+    return np.array(tilt_err), np.array(pos_err)
+
+
+def _lateral_error_mm(tr) -> float:
+    """Error of the estimated O_H across the true hole axis (the dissertation's L_PH error, Fig. 2.9), mm."""
+    d = np.asarray(tr["p_WH_hat"]) - np.asarray(tr["p_WH_true"])
+    z = np.asarray(tr["z_WH_true"])
+    return float(1e3 * np.linalg.norm(d - (d @ z) * z))
+
+
+def run(config: PegAlignmentConfig, ctx: ScenarioContext) -> dict:
+    g = _geometry(config.station)
+    mu_true = float(config.station.mu)
+    # 1. Calibration (Fig. 2.7): the known hole at the four tilts, the wrench of the slipping press recorded.
+    tilts = CALIBRATION_TILTS_DEG if not ctx.quick else CALIBRATION_TILTS_DEG[::3]  # --quick: 10.36° and 26.47°
+    cal_specs = [TrialSpec(k, 10_000 + ctx.seed * 100 + k, config, config.mu0, tilt_deg=a, azimuth_deg=0.0,
+                           calibration=True) for k, a in enumerate(tilts)]
+    cal = map_trials(run_trial, cal_specs, jobs=ctx.jobs, desc="calibration")
+    cal_ok = [c for c in cal if c["final_phase"] == "done" and np.all(np.isfinite(c["window_wrench"]))]
+    if len(cal_ok) < min(2, len(tilts)):
+        raise RuntimeError(f"calibration: only {len(cal_ok)} of {len(tilts)} presses reached a slipping, aimed press: {cal}")
+    W_cal = _planar([c["window_wrench"] for c in cal_ok])
+    a_cal = np.radians([c["alpha_true_deg"] for c in cal_ok])
+    from leafsystems.contact_model import fit_friction
+
+    mu_fit = fit_friction(W_cal, a_cal, g, mu0=config.mu0)
+    mu_fit_rim3d = fit_friction(W_cal, a_cal, g, mu0=config.mu0, method="rim3d")
+
+    # 2. Trials on random holes, the skill's estimator with the calibrated μ.
+    n = ctx.trials_or(25, 2)
+    specs = [TrialSpec(k, ctx.seed * 1_000_003 + k, config, mu_fit) for k in range(n)]
+    trials = map_trials(run_trial, specs, jobs=ctx.jobs, desc="trials")
+
+    success = np.array([t["success"] for t in trials])
+    estimated = np.array([np.isfinite(t["alpha_hat_deg"]) for t in trials])
+    tilt_err = np.array([t["alpha_hat_deg"] - t["alpha_true_deg"] for t in trials])
+    pos_err = np.array([1e3 * np.linalg.norm(np.subtract(t["p_WH_hat"], t["p_WH_true"])) for t in trials])
+    lat_err = np.array([_lateral_error_mm(t) for t in trials])
+    compare = {}
+    for name, mu, method in (("planar_true_mu", mu_true, "exact"), ("planar_calibrated", mu_fit, "exact"),
+                             ("closed_form_calibrated", mu_fit, "closed_form"), ("rim3d_true_mu", mu_true, "rim3d"),
+                             ("rim3d_calibrated", mu_fit_rim3d, "rim3d")):
+        te, pe = _offline_errors(trials, g, mu, method)
+        compare[name] = {"mu": mu, "valid": int(np.isfinite(te).sum()), "mean_abs_tilt_error_deg": _nanmean(np.abs(te)),
+                         "mean_tilt_error_deg": _nanmean(te), "mean_abs_position_error_mm": _nanmean(pe),
+                         "tilt_error_deg": te.tolist()}
+    penetration = max(t["max_penetration_mm"] for t in cal + trials)
+    summary = {
+        "success_rate": float(success.mean()),
+        "mean_abs_tilt_error_deg": _nanmean(np.abs(tilt_err[estimated])),
+        "mean_abs_position_error_mm": _nanmean(pos_err[estimated]),
+        "mean_abs_lateral_position_error_mm": _nanmean(lat_err[estimated]),
+        "mu_fitted": mu_fit,
+        "mu_true": mu_true,
+        "mu_fitted_rim3d": mu_fit_rim3d,
+        "trials": n,
+        "successes": int(success.sum()),
+        "estimates": int(estimated.sum()),
+        "clearance_mm": config.station.hole.clearance_mm,
+        "chamfer_mm": config.station.hole.chamfer_mm,
+        "time_step_s": config.station.time_step,
+        "force_limit_N": config.alignment.force_limit,
+        "max_filtered_force_after_press_N": max(t["peak_force_after_press_N"] for t in trials),
+        "max_penetration_mm": penetration,
+        "mean_abs_tilt_error_true_mu_deg": compare["planar_true_mu"]["mean_abs_tilt_error_deg"],
+        "mean_abs_tilt_error_rim3d_deg": compare["rim3d_calibrated"]["mean_abs_tilt_error_deg"],
+        "failures": {f: int(sum(t["failure"] == f for t in trials)) for f in FAILURES if f != "none"},
+        "mean_trial_sim_time_s": float(np.mean([t["sim_time_s"] for t in trials])),
+    }
+    _plot_tilt(trials, g, ctx)
+    _plot_position(trials, lat_err, pos_err, g, ctx)
+    _plot_estimators(trials, compare, ctx)
+    from leafsystems.contact_model import plot_closed_form_error
+
+    save_figure(plot_closed_form_error(g, [0.0, mu_fit, mu_true, 0.3]), ctx, "closed_form_error.png")
+    return {"summary": summary, "calibration": {"trials": cal, "wrenches": W_cal.tolist(),
+                                                "alphas_deg": np.degrees(a_cal).tolist()},
+            "estimators": compare, "trials": trials}
+
+
+def _nanmean(x) -> float:
+    x = np.asarray(x, float)
+    return float(np.nanmean(x)) if np.isfinite(x).any() else float("nan")
+
+
+def _plot_tilt(trials, g: PegHole, ctx) -> None:
+    """Fig. 2.8: estimated vs actual tilt with the ±acos(r/R) band."""
+    import matplotlib.pyplot as plt
+
+    a = np.array([t["alpha_true_deg"] for t in trials])
+    ah = np.array([t["alpha_hat_deg"] for t in trials])
+    ok = np.array([t["success"] for t in trials])
+    band = np.degrees(g.alpha_min)
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    lim = np.array([0.0, 35.0])
+    ax.fill_between(lim, lim - band, lim + band, color="0.9", label=f"±acos(r/R) = ±{band:.2f}° (Eq. 2.5)")
+    ax.plot(lim, lim, "k-", lw=0.8)
+    ax.plot(a[ok], ah[ok], "o", label="inserted")
+    ax.plot(a[~ok], ah[~ok], "rx", label="failed")
+    ax.set_xlabel("actual tilt α (deg)")
+    ax.set_ylabel("estimated tilt α̂ (deg)")
+    ax.set_title(f"Tilt estimates over {len(trials)} trials (planar model, calibrated μ)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    save_figure(fig, ctx, "tilt.png")
+
+
+def _plot_position(trials, lat_err, pos_err, g: PegHole, ctx) -> None:
+    """Fig. 2.9: position error of O_H per trial with the ±w band (Eq. 2.4)."""
+    import matplotlib.pyplot as plt
+
+    k = np.arange(1, len(trials) + 1)
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    w = 1e3 * g.chamfer
+    ax.axhspan(0, w, color="0.92", label=f"w = {w:g} mm (Eq. 2.4)")
+    ax.plot(k, lat_err, "o", label="across the hole axis (L_PH)")
+    ax.plot(k, pos_err, "s", mfc="none", label="3-D |O_H error|")
+    ax.set_yscale("log")
+    ax.set_xlabel("trial")
+    ax.set_ylabel("position error (mm)")
+    ax.set_title("Hole-centre estimate error per trial")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    save_figure(fig, ctx, "position.png")
+
+
+def _plot_estimators(trials, compare, ctx) -> None:
+    """Tilt error of each estimator on the same trials' recorded wrenches."""
+    import matplotlib.pyplot as plt
+
+    a = np.array([t["alpha_true_deg"] for t in trials])
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for name, marker in (("planar_true_mu", "o"), ("planar_calibrated", "s"), ("rim3d_true_mu", "^"),
+                         ("rim3d_calibrated", "v")):
+        c = compare[name]
+        ax.plot(a, c["tilt_error_deg"], marker, mfc="none",
+                label=f"{name} (μ = {c['mu']:.3f}): mean |err| {c['mean_abs_tilt_error_deg']:.2f}°")
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set_xlabel("actual tilt α (deg)")
+    ax.set_ylabel("α̂ − α (deg)")
+    ax.set_title("Planar vs calibrated vs rim3d on the same trials")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    save_figure(fig, ctx, "estimators.png")
+
+
+def main(argv=None):
+    return scenario_main("peg_alignment", PegAlignmentConfig, run, DESCRIPTION, argv)
+
+
+if __name__ == "__main__":
+    main()

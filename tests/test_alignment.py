@@ -1,0 +1,168 @@
+"""The alignment skill: the compensation-motion math against independent geometry, and a --quick scenario run."""
+import numpy as np
+import pytest
+from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from scipy.optimize import brentq
+
+from leafsystems.alignment import (aligned_tcp_pose, backoff_pose, hole_in_world, insertion_depth, pose_servo_twist,
+                                   press_wrench_command, reaim_azimuth, rotation_vector, tilt_hold_twist,
+                                   tilt_sweep_rate)
+from leafsystems.contact_model import PegHole, planar_wrench_from_tcp, three_point_geometry
+
+G = PegHole(0.0127, 0.012685, 0.001)
+
+
+def _random_pose(rng) -> RigidTransform:
+    return RigidTransform(RollPitchYaw(rng.uniform(-np.pi, np.pi, 3)), rng.uniform(-0.5, 0.5, 3))
+
+
+def _exp(theta):
+    angle = np.linalg.norm(theta)
+    return RotationMatrix.Identity() if angle == 0 else RotationMatrix(AngleAxis(angle, theta / angle))
+
+
+def test_press_wrench_reads_as_the_model_press():
+    """At equilibrium the F/T reads −W_cmd; the contact model's decomposition must see F_x = 30, F_z = 10 at ψ."""
+    rng = np.random.default_rng(0)
+    for psi in rng.uniform(-np.pi, np.pi, 20):
+        Fx, Fz, My, psi_hat, off, valid = planar_wrench_from_tcp(-press_wrench_command(psi, 30.0, 10.0))
+        assert valid and Fx == pytest.approx(30.0) and Fz == pytest.approx(10.0) and My == pytest.approx(0.0)
+        assert np.angle(np.exp(1j * (psi_hat - psi))) == pytest.approx(0.0, abs=1e-12)
+        np.testing.assert_allclose(off, 0.0, atol=1e-12)
+
+
+def test_tilt_sweep_increases_the_relative_tilt_at_the_rate():
+    """Turning T by ω_T·dt about the TCP raises ∠(z^P, z^H) by rate·dt (finite difference), for any ψ."""
+    rng = np.random.default_rng(1)
+    from leafsystems.contact_model import hole_pose_in_tcp
+
+    for _ in range(20):
+        alpha, psi, rate, dt = rng.uniform(0.1, 0.5), rng.uniform(-np.pi, np.pi), rng.uniform(0.02, 0.1), 1e-4
+        R_TH, _ = hole_pose_in_tcp(alpha, psi, G)
+        z_H_T = R_TH[:, 2]
+        assert np.degrees(np.arccos(-z_H_T[2])) == pytest.approx(np.degrees(alpha))  # z^P = −z_T
+        R_TT2 = _exp(tilt_sweep_rate(psi, rate) * dt).matrix()
+        new_alpha = np.arccos(np.clip(-(R_TT2[:, 2] @ z_H_T), -1, 1))
+        assert (new_alpha - alpha) / dt == pytest.approx(rate, rel=1e-3)
+
+
+def test_hole_in_world_is_the_three_point_contact():
+    """The estimated hole is touched at three points: the end-face rim crosses the bore's rim circle (radius R, in
+    the plane ⟂ z^H through O_H) at two points, and the side point P_c = O_P + h z^P − r x^P lies on the bore
+    cylinder (distance R from the axis) at the rim's height — checked by root finding on the geometry, not by Eqs. 2.30–2.32."""
+    rng = np.random.default_rng(2)
+    for _ in range(15):
+        X_WT = _random_pose(rng)
+        alpha, psi = rng.uniform(np.radians(4), np.radians(35)), rng.uniform(-np.pi, np.pi)
+        p_WH, z_WH = hole_in_world(X_WT, alpha, psi, G)
+        R_WT, O_P = X_WT.rotation().matrix(), X_WT.translation()
+        z_P = -R_WT[:, 2]
+        x_P = R_WT @ [np.cos(psi), np.sin(psi), 0.0]
+        assert np.degrees(np.arccos(z_P @ z_WH)) == pytest.approx(np.degrees(alpha))
+        u, v = R_WT[:, 0], R_WT[:, 1]
+
+        def rim(phi):
+            return O_P + G.peg_radius * (np.cos(phi) * u + np.sin(phi) * v)
+
+        f = lambda phi: z_WH @ (rim(phi) - p_WH)  # noqa: E731
+        phis = np.linspace(0, 2 * np.pi, 721)
+        roots = [brentq(f, a, b) for a, b in zip(phis[:-1], phis[1:]) if f(a) * f(b) < 0]
+        assert len(roots) == 2
+        for phi in roots:
+            assert np.linalg.norm(rim(phi) - p_WH) == pytest.approx(G.hole_radius, abs=1e-9)
+        h, _ = three_point_geometry(alpha, G)
+        P_c = O_P + h * z_P - G.peg_radius * x_P
+        d = P_c - p_WH
+        assert np.linalg.norm(d - (d @ z_WH) * z_WH) == pytest.approx(G.hole_radius, abs=1e-9)
+        assert d @ z_WH == pytest.approx(0.0, abs=1e-9)  # on the rim circle too (the bore's top edge)
+
+
+def test_aligned_pose_points_the_peg_down_the_axis_by_the_smallest_rotation():
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        X_WT = _random_pose(rng)
+        z = rng.normal(size=3)
+        z /= np.linalg.norm(z)
+        p = rng.uniform(-0.5, 0.5, 3)
+        height = rng.uniform(0.0, 0.01)
+        X_WG = aligned_tcp_pose(X_WT.rotation().matrix(), p, 3.0 * z, height)
+        R_WG = X_WG.rotation().matrix()
+        np.testing.assert_allclose(R_WG[:, 2], -z, atol=1e-12)
+        np.testing.assert_allclose(X_WG.translation(), p + height * z, atol=1e-12)
+        turn = np.linalg.norm(rotation_vector(R_WG @ X_WT.rotation().matrix().T))
+        assert turn == pytest.approx(np.arccos(np.clip(X_WT.rotation().matrix()[:, 2] @ -z, -1, 1)), abs=1e-9)
+    with pytest.raises(ValueError, match="z_WH"):
+        aligned_tcp_pose(np.eye(3), np.zeros(3), [0.0, np.nan, 1.0], 0.0)
+    with pytest.raises(ValueError, match="R_WT"):
+        aligned_tcp_pose(np.ones((3, 3)), np.zeros(3), [0.0, 0.0, 1.0], 0.0)
+
+
+def test_backoff_and_depth_along_the_axis():
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        z = rng.normal(size=3)
+        z /= np.linalg.norm(z)
+        top = rng.uniform(-0.5, 0.5, 3)
+        X = aligned_tcp_pose(np.asarray(RotationMatrix(RollPitchYaw(rng.uniform(-3, 3, 3))).matrix()), top, z,
+                             -0.004)
+        assert insertion_depth(X.translation(), top, z) == pytest.approx(0.004)
+        d = rng.uniform(0.0, 0.03)
+        X_back = backoff_pose(X, d)
+        assert insertion_depth(X_back.translation(), top, z) == pytest.approx(0.004 - d)
+        np.testing.assert_allclose(X_back.rotation().matrix(), X.rotation().matrix())
+
+
+def test_pose_servo_and_tilt_hold_converge_when_integrated():
+    """Integrating the servo twist (in T) with a first-order update reaches the goal; the hold's ω points to it."""
+    rng = np.random.default_rng(5)
+    X, G_pose = _random_pose(rng), _random_pose(rng)
+    G_pose = RigidTransform(G_pose.rotation(), X.translation() + rng.uniform(-0.02, 0.02, 3))
+    dt = 1e-3
+    for _ in range(5000):  # ≤ π at 0.8 rad/s, then exponential at 30/s
+        V = pose_servo_twist(X, G_pose, 30.0, 0.1, 0.8)
+        assert np.linalg.norm(V[3:]) <= 0.1 + 1e-12 and np.linalg.norm(V[:3]) <= 0.8 + 1e-12
+        X = X @ RigidTransform(_exp(V[:3] * dt), V[3:] * dt)
+    np.testing.assert_allclose(X.translation(), G_pose.translation(), atol=1e-6)
+    assert np.linalg.norm(rotation_vector(X.rotation().matrix().T @ G_pose.rotation().matrix())) < 1e-6
+    R, R_goal = np.eye(3), _exp(np.array([0.0, 0.01, 0.0])).matrix()
+    np.testing.assert_allclose(tilt_hold_twist(R, R_goal, 20.0, 0.1), [0.0, 0.02, 0.0], atol=1e-12)
+
+
+def test_reaim_wraps_and_rejects_bad_input():
+    assert reaim_azimuth(np.pi - 0.01, -0.1, 0.5) == pytest.approx(-np.pi + 0.04)
+    assert reaim_azimuth(0.2, 0.1, 0.5) == pytest.approx(0.15)
+    with pytest.raises(ValueError, match="press_error"):
+        reaim_azimuth(0.0, np.nan, 0.5)
+    with pytest.raises(ValueError, match="psi"):
+        press_wrench_command(np.inf, 30.0, 10.0)
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    from scenarios import peg_alignment
+
+    out = tmp_path_factory.mktemp("peg_alignment")
+    return peg_alignment.main(["--quick", "--jobs", "2", "--no-replay", "--out", str(out)]), out
+
+
+def test_quick_scenario_inserts_with_a_finite_estimate(quick_run):
+    results, out = quick_run
+    s = results["summary"]
+    for key in ("success_rate", "mean_abs_tilt_error_deg", "mean_abs_position_error_mm", "mu_fitted", "mu_true",
+                "trials", "clearance_mm", "time_step_s"):
+        assert key in s
+    assert s["trials"] == 2 and s["clearance_mm"] == 0.030 and s["time_step_s"] == 1e-4
+    assert any(t["success"] and np.isfinite(t["alpha_hat_deg"]) for t in results["trials"])
+    assert np.isfinite(s["mean_abs_tilt_error_deg"]) and np.isfinite(s["mu_fitted"])
+    for png in ("tilt.png", "position.png", "closed_form_error.png", "estimators.png"):
+        assert (out / png).stat().st_size > 10_000
+
+
+def test_peg_never_passes_through_the_wall(quick_run):
+    """Deepest point-contact penetration over every step (1 ms samples) of all runs: a few µm at 1e7 N/m, far
+    below the 15 µm radial clearance; a peg through a wall would show millimetres."""
+    results, _ = quick_run
+    runs = results["trials"] + results["calibration"]["trials"]
+    assert all(r["initial_penetration_mm"] == 0.0 for r in runs)
+    assert 0.0 < results["summary"]["max_penetration_mm"] < 0.015
