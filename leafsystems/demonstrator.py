@@ -1,0 +1,248 @@
+"""A simulated hand-held demonstration device and the scripted expert that moves it (dissertation Sec. 3.2, Fig. 3.9).
+
+The device
+----------
+The peg and its F/T sensor are the station's peg tool on the FANUC arm (``diagrams.station``): the arm's Cartesian
+controller is the "hand" — it tracks the twist the expert commands, so the expert's compliance is the admittance law
+below, closed through the station's filtered F/T reading (``ft.wrench_tcp``) exactly as a person's arm closes it through
+touch.  What the device *records* is what a real hand-held device records: the F/T sensor's wrench at the sensor
+frame (``ft.wrench_sensor``, 1 kHz) and the peg's twist from motion capture (:class:`MotionCapture`, 960 Hz, with
+marker noise), assembled into :class:`leafsystems.demonstration.Demonstration` objects.
+
+The expert (:class:`ScriptedDemonstrator`, math in :func:`demonstrator_twist`)
+------------------------------------------------------------------------------
+A person sees the parts: the expert knows the peg's pose in the hole frame (privileged; the learned controller never
+gets it — it is trained on the recorded wrench/twist pairs only).  Measured in this simulator (``drake_notes.md``):
+at the chamfer a rotation *with* the measured moment turns a tilted peg the wrong way half of the time (a single
+contact cannot tell which way), while at the bore mouth (two-point contact) it straightens it.  So the expert is
+phase-aware:
+
+- chamfer phase (the peg's lowest rim point above the chamfer/bore junction): comply laterally,
+  ``v_xy = a_f f_xy`` (slides along the chamfer towards the axis), and *hold* the orientation, ``ω_xy = 0``;
+- bore phase (the lowest rim point below the junction): comply laterally and rotationally,
+  ``v_xy = a_f f_xy``, ``ω_xy = a_m τ_xy − k_θ θ_xy`` — rotate with the bore-mouth moment and, as a person who sees
+  the tilt does, towards upright (θ: the peg's tilt, rotation vector of the upright-to-current rotation, in T);
+- axially in both phases the feed of Sec. 3.4 at the operator's own pace, ``v_z = max{0, s (1 − F_z/20)}``, ω_z = 0.
+
+Person-like variability (:func:`sample_operator`): each demonstration draws its own feed speed s, gains a_f, a_m, k_θ
+(log-uniform around the nominal) and a hand tremor — first-order low-passed white noise on the commanded twist.
+
+Conventions: those of :mod:`leafsystems.gmr` — wrench ``[τ; f]`` of the environment on the peg about the TCP in the
+tool frame T (+z_T along the peg axis into the hole), twist ``[ω; v]`` of the TCP in T.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.framework import LeafSystem
+
+__all__ = [
+    "CHAMFER", "BORE", "OperatorStyle", "sample_operator", "tilt_vector", "insertion_phase", "demonstrator_twist",
+    "ScriptedDemonstrator", "MotionCapture", "solve_tcp_ik",
+]
+
+CHAMFER, BORE = 0, 1
+
+
+@dataclass
+class OperatorStyle:
+    """One demonstrator's way of inserting (SI units; the gains act on the wrench ``[τ; f]`` in T).
+
+    Attributes
+    ----------
+    speed : feed speed s (m/s) of ``v_z = max{0, s (1 − F_z/stop_force)}``.  stop_force : F_stop (N).
+    lateral_compliance : a_f (m/s per N).  rotational_compliance : a_m (rad/s per N·m), bore phase only.
+    align_gain : k_θ (1/s), the visual straightening in the bore phase.
+    tremor_angular, tremor_linear : standard deviation of the hand tremor on ω_xy (rad/s) and v_xy (m/s).
+    tremor_time_constant : its low-pass time constant (s).
+    """
+
+    speed: float = 0.009
+    stop_force: float = 20.0
+    lateral_compliance: float = 4e-4
+    rotational_compliance: float = 0.15
+    align_gain: float = 8.0
+    tremor_angular: float = 2e-3
+    tremor_linear: float = 5e-5
+    tremor_time_constant: float = 0.03
+
+    def __post_init__(self):
+        for name in ("speed", "stop_force", "lateral_compliance", "rotational_compliance", "align_gain",
+                     "tremor_angular", "tremor_linear", "tremor_time_constant"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"OperatorStyle.{name} must be finite and ≥ 0, got {v}")
+        if self.stop_force <= 0:
+            raise ValueError(f"OperatorStyle.stop_force must be > 0, got {self.stop_force}")
+
+
+def sample_operator(rng: np.random.Generator, nominal: OperatorStyle = OperatorStyle(),
+                    spread: float = 0.3) -> OperatorStyle:
+    """A person-like variation of ``nominal``: speed and every gain scaled by exp(U[−spread, spread]).
+
+    The speed is capped at 0.01 m/s (the feed law's cap of Sec. 3.4); the tremor level is scaled alike.
+    """
+    if not (np.isfinite(spread) and spread >= 0):
+        raise ValueError(f"spread must be finite and ≥ 0, got {spread}")
+    f = np.exp(rng.uniform(-spread, spread, 5))
+    return replace(nominal, speed=min(0.01, nominal.speed * f[0]),
+                   lateral_compliance=nominal.lateral_compliance * f[1],
+                   rotational_compliance=nominal.rotational_compliance * f[2], align_gain=nominal.align_gain * f[3],
+                   tremor_angular=nominal.tremor_angular * f[4], tremor_linear=nominal.tremor_linear * f[4])
+
+
+def tilt_vector(R_HT: RotationMatrix, R_HT_upright: RotationMatrix) -> np.ndarray:
+    """The peg's tilt θ (3,): rotation vector of ``R_HT R_HT_uprightᵀ`` (upright → current), expressed in T (rad)."""
+    aa = (R_HT @ R_HT_upright.inverse()).ToAngleAxis()
+    return R_HT.inverse() @ (aa.angle() * aa.axis())
+
+
+def insertion_phase(X_HT: RigidTransform, peg_radius: float, bore_radius: float, chamfer: float) -> int:
+    """:data:`BORE` once the peg's lowest end-face rim point is inside the bore below the chamfer, else :data:`CHAMFER`.
+
+    X_HT : pose of the TCP (end-face centre, z_T along the peg axis into the hole) in the hole frame H (z up, origin
+    on the top face's bore axis).  The lowest rim point is ``p_HT + r R_HT u`` with u the unit vector in the end face
+    along the projection of −z_H; it is "in the bore" when it is deeper than ``chamfer`` and within ``bore_radius`` of
+    the axis (to 0.1 mm: it touches the wall there).
+    """
+    R = X_HT.rotation().matrix()
+    down_T = R.T @ np.array([0.0, 0.0, -1.0])
+    u = np.array([down_T[0], down_T[1], 0.0])
+    n = np.linalg.norm(u)
+    p = X_HT.translation() + (peg_radius * R @ (u / n) if n > 1e-12 else 0.0)
+    inside = np.hypot(p[0], p[1]) <= bore_radius + 1e-4
+    return BORE if (p[2] <= -chamfer and inside) else CHAMFER
+
+
+def demonstrator_twist(style: OperatorStyle, phase: int, w_T: np.ndarray, theta_T: np.ndarray,
+                       tremor: np.ndarray) -> np.ndarray:
+    """The expert's twist command ``[ω; v]`` (6,) in T for the wrench ``w_T`` (6,) (module docstring).
+
+    theta_T (3,): tilt in T (rad), used in the bore phase only.  tremor (6,): added to the ω_xy, v_xy components.
+    """
+    w_T = np.asarray(w_T, float)
+    V = np.zeros(6)
+    V[3:5] = style.lateral_compliance * w_T[3:5]
+    if phase == BORE:
+        V[0:2] = style.rotational_compliance * w_T[0:2] - style.align_gain * np.asarray(theta_T, float)[:2]
+    V[5] = max(0.0, style.speed * (1.0 + w_T[5] / style.stop_force))
+    V[[0, 1, 3, 4]] += np.asarray(tremor, float)[[0, 1, 3, 4]]
+    return V
+
+
+class ScriptedDemonstrator(LeafSystem):
+    """The compliant, phase-aware expert moving the demonstration device (module docstring).
+
+    Input ports:
+        wrench_tcp (6,): [τ; f] of the environment on the peg about the TCP in T (N·m, N) — the station's
+            ``ft.wrench_tcp``.
+        X_WTcp (abstract RigidTransform): the TCP pose in the world (what the person sees; privileged).
+    Discrete state (updated every ``period`` s): twist command (6,) [ω; v] in T; tremor (6,); phase (1,).
+    Output ports:
+        twist_command (6,): the command [ω; v] (rad/s, m/s) in T, for the station's ``fanuc.twist_command``.
+        phase (1,): :data:`CHAMFER` (0) or :data:`BORE` (1).
+
+    A non-finite wrench holds the last command (the hand stops changing what it does).
+    """
+
+    def __init__(self, style: OperatorStyle, X_WH: RigidTransform, R_WT_upright: RotationMatrix, *,
+                 peg_radius: float, bore_radius: float, chamfer: float, period: float = 1e-3,
+                 seed: int = 0):
+        super().__init__()
+        if not period > 0:
+            raise ValueError(f"period must be > 0, got {period}")
+        self._style, self._period = style, period
+        self._X_HW = X_WH.inverse()
+        self._R_HT_up = X_WH.rotation().inverse() @ R_WT_upright
+        self._r, self._R, self._c = float(peg_radius), float(bore_radius), float(chamfer)
+        self._rng = np.random.default_rng(seed)
+        self._decay = np.exp(-period / style.tremor_time_constant) if style.tremor_time_constant > 0 else 0.0
+        std = np.array([style.tremor_angular] * 3 + [style.tremor_linear] * 3)
+        self._kick = std * np.sqrt(1.0 - self._decay ** 2)
+        self._wrench = self.DeclareVectorInputPort("wrench_tcp", 6)
+        self._pose = self.DeclareAbstractInputPort("X_WTcp", AbstractValue.Make(RigidTransform()))
+        self._cmd = self.DeclareDiscreteState(6)
+        self._tremor = self.DeclareDiscreteState(6)
+        self._phase = self.DeclareDiscreteState(1)
+        self.DeclareStateOutputPort("twist_command", self._cmd)
+        self.DeclareStateOutputPort("phase", self._phase)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+
+    def _update(self, context, discrete_state):
+        w = self._wrench.Eval(context)
+        if not np.all(np.isfinite(w)):
+            return
+        X_HT = self._X_HW @ self._pose.Eval(context)
+        theta = tilt_vector(X_HT.rotation(), self._R_HT_up)
+        phase = insertion_phase(X_HT, self._r, self._R, self._c)
+        tremor = self._decay * context.get_discrete_state(self._tremor).get_value() \
+            + self._kick * self._rng.standard_normal(6)
+        discrete_state.set_value(self._tremor, tremor)
+        discrete_state.set_value(self._phase, [phase])
+        discrete_state.set_value(self._cmd, demonstrator_twist(self._style, phase, w, theta, tremor))
+
+
+class MotionCapture(LeafSystem):
+    """Motion capture of the peg: the TCP twist in T and the TCP pose in the hole frame, sampled at ``rate``.
+
+    Input ports:
+        state (n_x,): the plant's state.
+    Discrete state (updated every 1/rate s): twist (6,) [ω; v] of the TCP in T (rad/s, m/s), with white noise of
+        std ``noise_std`` = (rad/s, m/s); pose (5,) [p_HTcp (3) in H (m); tilt θ_x, θ_y in T (rad)] (noise-free,
+        for scoring).
+    Output ports:
+        twist (6,), pose (5,).
+    """
+
+    def __init__(self, plant, tcp_frame, X_WH: RigidTransform, R_WT_upright: RotationMatrix, *, rate: float = 960.0,
+                 noise_std: tuple[float, float] = (0.0, 0.0), seed: int = 0):
+        super().__init__()
+        if not rate > 0:
+            raise ValueError(f"rate must be > 0, got {rate}")
+        self._plant, self._ctx, self._tcp = plant, plant.CreateDefaultContext(), tcp_frame
+        self._X_HW = X_WH.inverse()
+        self._R_HT_up = X_WH.rotation().inverse() @ R_WT_upright
+        self._std = np.array([noise_std[0]] * 3 + [noise_std[1]] * 3, float)
+        self._rng = np.random.default_rng(seed)
+        self._state = self.DeclareVectorInputPort("state", plant.num_multibody_states())
+        self._twist = self.DeclareDiscreteState(6)
+        self._pose_H = self.DeclareDiscreteState(5)
+        self.DeclareStateOutputPort("twist", self._twist)
+        self.DeclareStateOutputPort("pose", self._pose_H)
+        self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate, 0.0, self._update)
+
+    def _update(self, context, discrete_state):
+        self._plant.SetPositionsAndVelocities(self._ctx, self._state.Eval(context))
+        X_WT = self._tcp.CalcPoseInWorld(self._ctx)
+        V_W = self._tcp.CalcSpatialVelocityInWorld(self._ctx)
+        R_TW = X_WT.rotation().inverse()
+        V_T = np.concatenate([R_TW @ V_W.rotational(), R_TW @ V_W.translational()])
+        discrete_state.set_value(self._twist, V_T + self._std * self._rng.standard_normal(6))
+        X_HT = self._X_HW @ X_WT
+        theta = tilt_vector(X_HT.rotation(), self._R_HT_up)
+        discrete_state.set_value(self._pose_H, np.concatenate([X_HT.translation(), theta[:2]]))
+
+
+def solve_tcp_ik(plant, plant_context, arm_instance, tcp_frame, X_WT_goal: RigidTransform, q_seed,
+                 tol: float = 1e-10, max_iterations: int = 50) -> np.ndarray:
+    """Joint positions (6,) of ``arm_instance`` putting ``tcp_frame`` at ``X_WT_goal``: Newton on the spatial Jacobian.
+
+    Raises ValueError if the pose error (rad + m) does not fall below ``tol`` (an unreachable pose).
+    """
+    q = np.array(q_seed, float)
+    v_index = np.asarray(plant.GetVelocitiesFromArray(arm_instance, np.arange(plant.num_velocities())), int)
+    for _ in range(max_iterations):
+        plant.SetPositions(plant_context, arm_instance, q)
+        X = tcp_frame.CalcPoseInWorld(plant_context)
+        aa = (X_WT_goal.rotation() @ X.rotation().inverse()).ToAngleAxis()
+        err = np.concatenate([aa.angle() * aa.axis(), X_WT_goal.translation() - X.translation()])
+        if np.linalg.norm(err) < tol:
+            return q
+        J = plant.CalcJacobianSpatialVelocity(plant_context, JacobianWrtVariable.kV, tcp_frame, np.zeros(3),
+                                              plant.world_frame(), plant.world_frame())[:, v_index]
+        q = q + np.linalg.solve(J, err)
+    raise ValueError(f"X_WT_goal is not reachable: pose error {np.linalg.norm(err):.3g} after {max_iterations} steps")

@@ -1,0 +1,425 @@
+"""Learned compliant insertion (dissertation Sec. 3.4, Table 3.1, Figs. 3.10, 3.11, 3.13, 3.14) on the station.
+
+1. Demonstrations: the scripted, phase-aware expert of :mod:`leafsystems.demonstrator` inserts the peg from random
+   misalignments on the station arm (the demonstration device); each recording is the F/T sensor's wrench (1 kHz, at
+   the sensor) and motion-capture twist (960 Hz).  Cached in ``OUT/demos/demo_XX.csv`` (re-used when present).
+2. Learning: Sec. 3.2 processing (:func:`leafsystems.demonstration.process`), a stable-by-construction GMR
+   (:func:`leafsystems.gmr.fit_stable_gmr`, condition "dissipation"), checked by
+   :func:`leafsystems.gmr.lyapunov_check` including the sampled-data loop; held-out prediction error on
+   demonstrations left out of the fit.
+3. Evaluation: four groups of starts, 20 mm insertion with :class:`leafsystems.gmr_controller.GmrAdmittanceController`
+   (GMR laterally and in tilt, the feed rule v_z = max{0, 0.01(1 − F_z/20)} axially, ω_z = 0), and on the same
+   starts a hand-tuned constant (diagonal) admittance with the same feed.
+
+Starts: the lowest point of the peg's end face ``gap_mm`` above the top face; the TCP offset laterally by a radial
+offset of uniformly random direction and magnitude uniform in the group's ``offset_mm`` range, all within the 1 mm
+chamfer's capture range (1.015 mm; no search phase: a start outside it lands on the flat top face, where a wrench
+carries no direction); tilt about the TCP, per axis uniform in ±``tilt_deg`` (x_H and y_H independently).
+Success: the TCP 20 mm below the top face within ``timeout_s``.  Cycle time: from the start (peg in free space) to
+20 mm.  Forces and torques: the station's filtered F/T reading (5 ms low-pass, ``ft.wrench_tcp``, at the TCP), mean
+of ‖f‖ and ‖τ‖ from first contact (‖f‖ > 0.2 N) to the end of the trial; raw point-contact peaks are 2–5× higher.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+import models
+from diagrams.station import StationConfig, make_station, pose_from
+from leafsystems.demonstration import (Demonstration, load_demonstration_csv, process, save_demonstration_csv,
+                                       training_data)
+from leafsystems.demonstrator import MotionCapture, OperatorStyle, ScriptedDemonstrator, sample_operator, solve_tcp_ik
+from leafsystems.ft_sensor import FtSensorConfig
+from leafsystems.gmr import FeedRule, GmrModel, fit_stable_gmr
+from leafsystems.gmr_controller import GmrAdmittanceController
+from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
+
+DESCRIPTION = ("Learned compliant insertion (Table 3.1): 50 scripted demonstrations, a certified GMR admittance, "
+               "four misalignment groups vs a constant-admittance baseline (Figs. 3.11, 3.13, 3.14).")
+
+GROUPS = {"a": ((0.0, 0.5), 1.0), "b": ((0.5, 1.0), 1.0), "c": ((0.0, 0.5), 3.0), "d": ((0.5, 1.0), 3.0)}
+
+
+def _station_default() -> StationConfig:
+    # Mini45-like resolution noise on the reading (std ≈ 1/16 N, 1/752 N·m).
+    return StationConfig(ft=FtSensorConfig(noise_force_std=0.0625, noise_torque_std=1.0 / 752.0))
+
+
+@dataclass
+class GmrInsertionConfig:
+    station: StationConfig = field(default_factory=_station_default)
+    demonstrations: int = 50
+    demo_offset_mm: list[float] = field(default_factory=lambda: [0.0, 1.0])  # radial offset range of the demos
+    demo_tilt_deg: float = 3.0  # per-axis tilt range of the demos
+    operator: OperatorStyle = field(default_factory=OperatorStyle)
+    operator_spread: float = 0.3  # log-uniform spread of the operator's speed and gains
+    mocap_noise: list[float] = field(default_factory=lambda: [2e-3, 2e-5])  # rad/s, m/s (white, 960 Hz)
+    heldout: int = 10  # demonstrations left out of the fit
+    smoothing_window_s: float = 0.01  # moving average of Sec. 3.2
+    n_components: int = 15
+    # Free-space samples (wrench = sensor noise + the tool's inertia) carry no admittance but give the gates of tiny
+    # wrench variance and spuriously large A^i there; the fit uses the samples with ‖f‖ above this (N).
+    min_training_force: float = 0.5
+    # Abstract gains of Theorem 1 (diagonal, twist order [ω; v]) the certificate is for, and the servo stiffness of
+    # the sampled-data check (N·m/rad, N/m): an estimate, not a measurement — the arm's Cartesian servo (≈ 8e5 N/m)
+    # in series with the 1e7 N/m point contact; in rotation the end face on the rim, k r²/2 ≈ 800 N·m/rad.
+    K_P: list[float] = field(default_factory=lambda: [1.0] * 6)
+    K_I: list[float] = field(default_factory=lambda: [1.0] * 6)
+    K_d: list[float] = field(default_factory=lambda: [1.0] * 6)
+    servo_stiffness: list[float] = field(default_factory=lambda: [8e2, 8e2, 8e2, 7e5, 7e5, 7e5])
+    baseline_compliance: list[float] = field(default_factory=lambda: [0.15, 0.15, 0.0, 4e-4, 4e-4, 0.0])
+    gap_mm: float = 0.3
+    depth_mm: float = 20.0
+    timeout_s: float = 4.0
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# The rig: station + a policy driving fanuc.twist_command, with loggers
+# ------------------------------------------------------------------------------------------------------------------
+@dataclass
+class Start:
+    """A trial's initial misalignment: TCP offset (m, in H) and tilt (rad, about x_H and y_H through the TCP)."""
+
+    offset: np.ndarray
+    tilt: np.ndarray
+
+
+def sample_start(rng: np.random.Generator, offset_mm, tilt_deg: float) -> Start:
+    """Radial offset: uniform direction, magnitude uniform in ``offset_mm`` (lo, hi); tilt per axis in ±tilt_deg."""
+    phi = rng.uniform(0, 2 * np.pi)
+    r = rng.uniform(*offset_mm) * 1e-3
+    return Start(np.array([r * np.cos(phi), r * np.sin(phi)]), np.radians(rng.uniform(-tilt_deg, tilt_deg, 2)))
+
+
+class InsertionRig:
+    """The station with one policy on ``fanuc.twist_command`` and the recorders of a trial.
+
+    ``policy`` is ``("demonstrator", OperatorStyle, seed)``, ``("gmr", GmrAdmittanceController)``.
+    """
+
+    def __init__(self, station_cfg: StationConfig, policy, mocap_noise=(0.0, 0.0), seed: int = 0):
+        self.cfg = station_cfg
+        builder = DiagramBuilder()
+        station = builder.AddNamedSystem("station", make_station(station_cfg))
+        plant = station.GetSubsystemByName("plant")
+        self.plant, self.station = plant, station
+        self.arm = plant.GetModelInstanceByName("fanuc")
+        self.tcp = plant.GetFrameByName("tcp", plant.GetModelInstanceByName("fanuc_tool"))
+        self._plant_ctx = plant.CreateDefaultContext()
+        self.q_home = plant.GetPositions(self._plant_ctx, self.arm)
+        self.R_WT_up = self.tcp.CalcPoseInWorld(self._plant_ctx).rotation()
+        h = station_cfg.hole
+        self.X_WH = pose_from(h.xyz, h.rpy_deg) @ RigidTransform([0, 0, h.base_height])
+        self.peg_radius = models.PegSpec().diameter / 2
+        self.chamfer = h.chamfer_mm * 1e-3
+        self.bore_radius = self.peg_radius + h.clearance_mm * 1e-3 / 2
+        period = station_cfg.controller_period
+        if policy[0] == "demonstrator":
+            ctrl = builder.AddNamedSystem("policy", ScriptedDemonstrator(
+                policy[1], self.X_WH, self.R_WT_up, peg_radius=self.peg_radius, bore_radius=self.bore_radius, chamfer=self.chamfer,
+                period=period, seed=policy[2]))
+            builder.Connect(station.GetOutputPort("fanuc.X_WTcp"), ctrl.GetInputPort("X_WTcp"))
+        elif policy[0] == "gmr":
+            ctrl = builder.AddNamedSystem("policy", policy[1])
+        else:
+            raise ValueError(f"policy must be ('demonstrator', style, seed) or ('gmr', controller), got {policy!r}")
+        builder.Connect(station.GetOutputPort("ft.wrench_tcp"), ctrl.GetInputPort("wrench_tcp"))
+        builder.Connect(ctrl.GetOutputPort("twist_command"), station.GetInputPort("fanuc.twist_command"))
+        mocap = builder.AddNamedSystem("mocap", MotionCapture(plant, self.tcp, self.X_WH, self.R_WT_up,
+                                                              noise_std=tuple(mocap_noise), seed=seed))
+        builder.Connect(station.GetOutputPort("plant.state"), mocap.GetInputPort("state"))
+        self._logs = {
+            "wrench_tcp": LogVectorOutput(station.GetOutputPort("ft.wrench_tcp"), builder, period),
+            "wrench_sensor": LogVectorOutput(station.GetOutputPort("ft.wrench_sensor"), builder, period),
+            "twist": LogVectorOutput(mocap.GetOutputPort("twist"), builder, 1.0 / 960.0),
+            "pose": LogVectorOutput(mocap.GetOutputPort("pose"), builder, 1.0 / 960.0),
+        }
+        self.X_MTcp = station.GetSubsystemByName("ft").X_MTcp
+        self.diagram = builder.Build()
+
+    def start_pose(self, start: Start, gap: float) -> RigidTransform:
+        """X_WTcp of a start: the lowest rim point ``gap`` above the top face."""
+        tilt = np.r_[start.tilt, 0.0]
+        R_HT = RollPitchYaw(tilt).ToRotationMatrix() @ (self.X_WH.rotation().inverse() @ self.R_WT_up)
+        z = gap + self.peg_radius * np.sin(np.linalg.norm(start.tilt))
+        return self.X_WH @ RigidTransform(R_HT, np.r_[start.offset, z])
+
+    def run(self, start: Start, gap: float, depth: float, timeout: float) -> dict:
+        """One trial from ``start``; stops at ``depth`` (m) or ``timeout`` (s).  Returns the logs (numpy arrays)."""
+        q0 = solve_tcp_ik(self.plant, self._plant_ctx, self.arm, self.tcp, self.start_pose(start, gap), self.q_home)
+        simulator = Simulator(self.diagram)
+        root = simulator.get_mutable_context()
+        self.plant.SetPositions(self.plant.GetMyMutableContextFromRoot(root), self.arm, q0)
+        controller = self.station.GetSubsystemByName("fanuc.controller")
+        controller.set_commanded_positions(controller.GetMyMutableContextFromRoot(root), q0)
+        simulator.Initialize()
+        mocap = self.diagram.GetSubsystemByName("mocap")
+        mocap_ctx = mocap.GetMyContextFromRoot(root)
+        t, success = 0.0, False
+        while t < timeout - 1e-9:
+            t = min(t + 0.05, timeout)
+            simulator.AdvanceTo(t)
+            if -mocap.GetOutputPort("pose").Eval(mocap_ctx)[2] >= depth:
+                success = True
+                break
+        out = {"success": success, "t_end": float(root.get_time())}
+        for k, logger in self._logs.items():
+            log = logger.FindLog(root)
+            out[f"t_{k}"], out[k] = log.sample_times().copy(), log.data().T.copy()
+        pose = out["pose"]
+        reached = np.flatnonzero(-pose[:, 2] >= depth)
+        out["cycle_time"] = float(out["t_pose"][reached[0]]) if reached.size else float("nan")
+        out["success"] = bool(reached.size)
+        return out
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# Trials (module-level so that map_trials can send them to worker processes)
+# ------------------------------------------------------------------------------------------------------------------
+_RIGS: dict = {}
+
+
+def _controller(config: GmrInsertionConfig, model: GmrModel, allow_unverified: bool = False
+                ) -> GmrAdmittanceController:
+    """The learned (or constant) admittance behind the station's filtered ``ft.wrench_tcp`` (d = 2, τ_s = 5 ms)."""
+    return GmrAdmittanceController(
+        model, np.array(config.K_P), np.array(config.K_I), np.array(config.K_d),
+        period=config.station.controller_period, filter_time_constant=0.0, feed=FeedRule(),
+        servo_stiffness=np.array(config.servo_stiffness), delay_steps=2,
+        sensor_filter_time_constant=config.station.ft.filter_time_constant, allow_unverified=allow_unverified)
+
+
+def constant_admittance(compliance) -> GmrModel:
+    """The baseline as a one-component GMR: ``[v_x, v_y, ω_x, ω_y] = diag(c_vx, c_vy, c_ωx, c_ωy) [f_x, f_y, τ_x, τ_y]``.
+
+    ``compliance`` (6,) in twist order [ω; v] (rad/s per N·m, m/s per N); its ω_z and v_z entries are unused (ω_z = 0,
+    v_z is the feed rule).
+    """
+    c = np.asarray(compliance, float)
+    if c.shape != (6,) or not np.all(np.isfinite(c)) or np.any(c < 0):
+        raise ValueError(f"compliance must be 6 finite numbers ≥ 0, got {compliance}")
+    A = np.zeros((1, 4, 6))
+    A[0, 0, 3], A[0, 1, 4], A[0, 2, 0], A[0, 3, 1] = c[3], c[4], c[0], c[1]
+    return GmrModel.from_dampers(np.ones(1), np.zeros((1, 6)), np.eye(6)[None], A)
+
+
+def _rig(config: GmrInsertionConfig, key, make_policy):
+    if key not in _RIGS:
+        _RIGS[key] = InsertionRig(config.station, make_policy())
+    return _RIGS[key]
+
+
+def demonstration_trial(item) -> Demonstration:
+    """One demonstration: ``item = (config, k, start, style)``; recorded until 5 mm depth (contact is over by then)."""
+    config, k, start, style = item
+    rig = InsertionRig(config.station, ("demonstrator", style, 1000 + k), config.mocap_noise, seed=2000 + k)
+    r = rig.run(start, config.gap_mm * 1e-3, 5e-3, config.timeout_s)
+    meta = {"index": k, "offset_m": start.offset.tolist(), "tilt_rad": start.tilt.tolist(), "success": r["success"],
+            "speed": style.speed, "lateral_compliance": style.lateral_compliance,
+            "rotational_compliance": style.rotational_compliance, "align_gain": style.align_gain}
+    return Demonstration(r["t_wrench_sensor"], r["wrench_sensor"], r["t_twist"], r["twist"], rig.X_MTcp, meta)
+
+
+def evaluation_trial(item) -> dict:
+    """One 20 mm insertion: ``item = (config, policy, model_path, start)``; returns the trial's figures and traces."""
+    config, policy, model_path, start = item
+    rig = _rig(config, (policy, str(model_path)),
+               lambda: ("gmr", _controller(config, GmrModel.load(model_path), allow_unverified=True)))
+    r = rig.run(start, config.gap_mm * 1e-3, config.depth_mm * 1e-3, config.timeout_s)
+    w = r["wrench_tcp"]
+    f, tau = np.linalg.norm(w[:, 3:], axis=1), np.linalg.norm(w[:, :3], axis=1)
+    touch = np.flatnonzero(f > 0.2)
+    window = slice(touch[0], None) if touch.size else slice(0, 0)
+    return {"success": r["success"], "cycle_time_s": r["cycle_time"],
+            "mean_contact_force_N": float(f[window].mean()) if touch.size else 0.0,
+            "mean_contact_torque_Nm": float(tau[window].mean()) if touch.size else 0.0,
+            "peak_contact_force_N": float(f.max()), "peak_contact_torque_Nm": float(tau.max()),
+            "final_depth_mm": float(-r["pose"][-1, 2] * 1e3),
+            "t": r["t_wrench_tcp"], "wrench": w, "t_pose": r["t_pose"], "pose": r["pose"]}
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# The scenario
+# ------------------------------------------------------------------------------------------------------------------
+def _demo_key(config: GmrInsertionConfig, n: int, seed: int) -> dict:
+    import dataclasses
+
+    return {"n": n, "seed": seed, "station": dataclasses.asdict(config.station),
+            "operator": dataclasses.asdict(config.operator), "spread": config.operator_spread,
+            "offset_mm": list(config.demo_offset_mm), "tilt_deg": config.demo_tilt_deg,
+            "mocap_noise": list(config.mocap_noise), "gap_mm": config.gap_mm, "timeout_s": config.timeout_s}
+
+
+def demonstrations(config: GmrInsertionConfig, ctx: ScenarioContext, n: int) -> list[Demonstration]:
+    """The ``n`` demonstrations (Fig. 3.10), from ``OUT/demos`` if they were recorded with the same settings."""
+    from leafsystems.io import atomic_write_json, read_json
+
+    folder = ctx.out_dir / "demos"
+    key = _demo_key(config, n, ctx.seed)
+    paths = [folder / f"demo_{k:02d}.csv" for k in range(n)]
+    try:
+        if read_json(folder / "key.json") == key and all(p.exists() for p in paths):
+            return [load_demonstration_csv(p) for p in paths]
+    except (OSError, ValueError):
+        pass
+    rng = np.random.default_rng([ctx.seed, 1])
+    items = [(config, k, sample_start(rng, config.demo_offset_mm, config.demo_tilt_deg),
+              sample_operator(rng, config.operator, config.operator_spread)) for k in range(n)]
+    demos = map_trials(demonstration_trial, items, ctx.jobs, desc="demonstrations")
+    folder.mkdir(parents=True, exist_ok=True)
+    for p, d in zip(paths, demos):
+        save_demonstration_csv(p, d)
+    atomic_write_json(folder / "key.json", key)
+    return demos
+
+
+def _heldout_error(model: GmrModel, synced) -> tuple[float, float]:
+    """Mean ‖(v̂_x, v̂_y) − (v_x, v_y)‖ (mm/s) and mean ‖(ω̂_x, ω̂_y) − (ω_x, ω_y)‖ (deg/s) over all samples."""
+    W = np.vstack([d.W for d in synced])
+    V = np.vstack([d.V[:, [3, 4, 0, 1]] for d in synced])
+    E = model.predict(W) - V
+    return float(np.linalg.norm(E[:, :2], axis=1).mean() * 1e3), float(np.degrees(np.linalg.norm(E[:, 2:], axis=1)
+                                                                                 .mean()))
+
+
+def _group_summary(rows: list[dict]) -> dict:
+    ok = [r for r in rows if r["success"]]
+    mean = (lambda k, rs: float(np.mean([r[k] for r in rs])) if rs else float("nan"))
+    return {"success_rate": len(ok) / len(rows), "mean_cycle_time_s": mean("cycle_time_s", ok),
+            "mean_contact_force_N": mean("mean_contact_force_N", rows),
+            "mean_contact_torque_Nm": mean("mean_contact_torque_Nm", rows), "trials": len(rows),
+            "peak_contact_force_N": float(max(r["peak_contact_force_N"] for r in rows)),
+            "peak_contact_torque_Nm": float(max(r["peak_contact_torque_Nm"] for r in rows))}
+
+
+def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
+    n_demos = config.demonstrations if not ctx.quick else min(config.demonstrations, 6)
+    if ctx.quick:  # a smoke run: short insertions, short timeout
+        from dataclasses import replace
+
+        config = replace(config, depth_mm=min(config.depth_mm, 5.0), timeout_s=min(config.timeout_s, 1.5))
+    n_held = min(config.heldout, n_demos // 3) if not ctx.quick else 1
+    demos = demonstrations(config, ctx, n_demos)
+    synced = [process(d, window_s=config.smoothing_window_s) for d in demos]
+    train, held = synced[:n_demos - n_held], synced[n_demos - n_held:]
+    W, V = training_data(train)
+    touch = np.linalg.norm(W[:, 3:], axis=1) > config.min_training_force  # contact samples only (see config)
+    W, V = W[touch], V[touch]
+    K_P, K_d = np.array(config.K_P), np.array(config.K_d)
+    model = fit_stable_gmr(W, V, K_P, K_d, condition="dissipation", n_components=config.n_components,
+                           random_state=ctx.seed)
+    model_path, base_path = ctx.out_dir / "gmr_model.npz", ctx.out_dir / "baseline_model.npz"
+    model.save(model_path)
+    constant_admittance(config.baseline_compliance).save(base_path)
+    # The check is reported; the trials run even an uncertified model (allow_unverified) so that its behaviour is
+    # measured rather than assumed.
+    learned_check = _controller(config, model, allow_unverified=True).report
+    base_check = _controller(config, GmrModel.load(base_path), allow_unverified=True).report
+    err_v, err_w = _heldout_error(model, held)
+
+    n = ctx.trials_or(25, 2)
+    rng = np.random.default_rng([ctx.seed, 2])
+    starts = {g: [sample_start(rng, off, tilt) for _ in range(n)] for g, (off, tilt) in GROUPS.items()}
+    rows = {}
+    for policy, path in (("learned", model_path), ("baseline", base_path)):
+        items = [(config, policy, path, s) for g in GROUPS for s in starts[g]]
+        res = map_trials(evaluation_trial, items, ctx.jobs, desc=policy)
+        rows[policy] = {g: res[i * n:(i + 1) * n] for i, g in enumerate(GROUPS)}
+    summary = {
+        "certified_stable": bool(learned_check.stable),
+        "certificate": learned_check.certificate,
+        "failing_conditions": learned_check.failing(),
+        "sampled_data_spectral_radius": float(learned_check.sampled.max_spectral_radius),
+        "heldout_error_mm_s": err_v,
+        "heldout_error_deg_s": err_w,
+        "demonstrations": n_demos, "demonstrations_inserted": int(sum(d.metadata["success"] for d in demos)),
+        "heldout_demonstrations": n_held, "trials_per_group": n, "depth_mm": config.depth_mm,
+        "groups": {g: _group_summary(rows["learned"][g]) for g in GROUPS},
+        "baseline": {"certified_stable": bool(base_check.stable),
+                     "groups": {g: _group_summary(rows["baseline"][g]) for g in GROUPS}},
+    }
+    _plots(ctx, demos, model, held, rows)
+    trials = {p: {g: [{k: v for k, v in r.items() if not isinstance(v, np.ndarray)} for r in rows[p][g]]
+                  for g in GROUPS} for p in rows}
+    starts_out = {g: [{"offset_mm": (s.offset * 1e3).tolist(), "tilt_deg": np.degrees(s.tilt).tolist()}
+                      for s in starts[g]] for g in GROUPS}
+    return {"summary": summary, "trials": trials, "starts": starts_out,
+            "conditions": {k: {"holds": c.holds, "margin": c.margin} for k, c in learned_check.conditions.items()}}
+
+
+def _plots(ctx: ScenarioContext, demos, model: GmrModel, held, rows) -> None:
+    import matplotlib.pyplot as plt
+
+    # Fig. 3.10: the demonstrations' initial misalignments.
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(9, 4))
+    off = np.array([d.metadata["offset_m"] for d in demos]) * 1e3
+    tilt = np.degrees(np.array([d.metadata["tilt_rad"] for d in demos]))
+    ok = np.array([d.metadata["success"] for d in demos])
+    ax0.scatter(off[ok, 0], off[ok, 1], c="tab:blue", s=14, label="inserted")
+    ax0.scatter(off[~ok, 0], off[~ok, 1], c="tab:red", s=14, label="not inserted")
+    ax0.add_patch(plt.Circle((0, 0), 1.015, fill=False, ls="--", color="0.5"))
+    ax0.set(xlabel="offset x_H [mm]", ylabel="offset y_H [mm]", aspect="equal", title="initial position offsets")
+    ax0.legend(fontsize=8)
+    ax1.scatter(tilt[:, 0], tilt[:, 1], c=np.where(ok, "tab:blue", "tab:red"), s=14)
+    ax1.set(xlabel="tilt about x_H [deg]", ylabel="tilt about y_H [deg]", aspect="equal", title="initial tilts")
+    fig.suptitle(f"Fig. 3.10: {len(demos)} demonstrations from random misalignments")
+    save_figure(fig, ctx, "fig3_10_demonstrations.png")
+
+    # Fig. 3.11: GMR output vs the demonstrated corrective velocity on a held-out demonstration.
+    d = held[0]
+    pred = model.predict(d.W)
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 7))
+    for ax, k, name, col, scale, unit in zip(axes, range(4), ("v_x", "v_y", "ω_x", "ω_y"), (3, 4, 0, 1),
+                                             (1e3, 1e3, np.degrees(1), np.degrees(1)),
+                                             ("mm/s", "mm/s", "deg/s", "deg/s")):
+        ax.plot(d.t, d.V[:, col] * scale, "r--", lw=1, label="demonstrated")
+        ax.plot(d.t, pred[:, k] * scale, "b-", lw=1, label="GMR")
+        ax.set_ylabel(f"{name} [{unit}]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle("Fig. 3.11: GMR prediction on a held-out demonstration")
+    save_figure(fig, ctx, "fig3_11_gmr_heldout.png")
+
+    # Figs. 3.13 / 3.14: force and torque of one learned trial in the hardest group with a success.
+    for g in ("d", "c", "b", "a"):
+        done = [r for r in rows["learned"][g] if r["success"]]
+        if done:
+            r = done[0]
+            break
+    else:
+        r = rows["learned"]["d"][0]
+    for name, sl, unit, fname in (("force", slice(3, 6), "N", "fig3_13_force.png"),
+                                  ("torque", slice(0, 3), "N·m", "fig3_14_torque.png")):
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        for k, axis in enumerate("xyz"):
+            ax.plot(r["t"], r["wrench"][:, sl][:, k], lw=1, label=f"{name} {axis}")
+        ax.set(xlabel="time [s]", ylabel=f"{name} on the peg at the TCP [{unit}]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title(f"Fig. 3.{13 if name == 'force' else 14}: learned insertion (group {g}), filtered F/T reading")
+        save_figure(fig, ctx, fname)
+
+    # Success per group, learned vs baseline.
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    x = np.arange(len(GROUPS))
+    for k, p in enumerate(("learned", "baseline")):
+        ax.bar(x + 0.35 * k, [100 * _group_summary(rows[p][g])["success_rate"] for g in GROUPS], 0.35, label=p)
+    ax.set_xticks(x + 0.175, [f"({g})" for g in GROUPS])
+    ax.set(ylabel="success [%]", title="Table 3.1: success per group")
+    ax.legend(fontsize=8)
+    save_figure(fig, ctx, "table3_1_success.png")
+
+
+def main(argv=None):
+    return scenario_main("gmr_insertion", GmrInsertionConfig, run, DESCRIPTION, argv)
+
+
+if __name__ == "__main__":
+    main()
