@@ -14,14 +14,18 @@ on the bore's rim circle (``chamfer`` below the top face) and z^H along the bore
 
 - *lead_in*: a scripted lead-through (the demonstrator, who knows where the hole is) has placed the peg above the
   wedge; the sequencer pushes it in with its press (F_x along −x^P, F_z along −z^P) aimed at the lead-through's
-  azimuth, the tilt held compliantly (stiffness K about the TCP, realised through the rotational compliance).
-- *press*: the skill takes over with its own press aimed at the azimuth of the *measured* lateral force and re-aims it,
-  ψ ← ψ − k·e, from the estimator's press error e = atan2(M_x, M_y) until |e| is small (``contact_model``'s
-  ``press_azimuth_error``: a press off the hole's lean plane gives wrong tilts).
-- *estimate*: the tilt command is swept up (away from the hole axis) at a few °/s so that every contact slips at
-  |f_t| = μ|f_n| (the model's fully mobilised friction); the first valid estimate of the short-window
-  :class:`leafsystems.ft_estimator.FtMisalignmentEstimator` after ``sweep_time`` is latched with the TCP pose of the same
-  instant and turned into the hole in W (:func:`hole_in_world`).
+  azimuth, the tilt held compliantly (stiffness K about the TCP, realised through the rotational compliance), until
+  the lateral F/T force reaches 90 % of the press.
+- *press*: the skill takes over with its own press, aimed at the azimuth of the *measured* lateral force, held
+  statically for ``press_settle_time``.
+- *estimate*: the tilt command is swept up (away from the hole axis) at a few °/s.  Once the TCP has turned by
+  ``slip_angle_deg`` the contacts slip at |f_t| = μ|f_n| (the model's fully mobilised friction; under a static press
+  they do not).  While slipping, the press is re-aimed, ψ ← ψ − k·e, from the estimator's press error
+  e = atan2(M_x, M_y) (``contact_model.press_azimuth_error``: a press off the hole's lean plane gives wrong tilts;
+  measured here, e has the sign of the aiming error in T's ψ and ≈ 1.3× its size while slipping); once |e| is small
+  and ``reaim_period`` has passed since the last re-aim, the estimate of the short-window
+  :class:`leafsystems.ft_estimator.FtMisalignmentEstimator` is latched with the TCP pose of the same instant and
+  turned into the hole in W (:func:`hole_in_world`).
 - *backoff*: straight back along the peg axis by ``backoff_distance`` (Fig. 2.5 a→b).
 - *reorient*: re-orient (the smallest rotation taking z_T to −ẑ^H) and re-position on the estimated hole axis,
   ``preapproach_height`` above the top face, in free space (Fig. 2.5 b→c; :func:`aligned_tcp_pose`).
@@ -47,7 +51,7 @@ from leafsystems.ft_estimator import ESTIMATE_LAYOUT
 __all__ = [
     "AlignmentConfig", "AlignmentSequencer", "PHASES", "press_wrench_command", "tilt_sweep_rate", "tilt_hold_twist",
     "pose_servo_twist", "rotation_vector", "hole_in_world", "aligned_tcp_pose", "backoff_pose", "insertion_depth",
-    "reaim_azimuth", "lateral_force_azimuth", "SEQUENCER_RESULT_LAYOUT",
+    "reaim_azimuth", "lateral_force_azimuth", "SEQUENCER_RESULT_LAYOUT", "FAILURES",
 ]
 
 PHASES = ("lead_in", "press", "estimate", "backoff", "reorient", "feed", "insert", "done", "failed")
@@ -131,7 +135,7 @@ def press_wrench_command(psi: float, lateral: float, axial: float) -> np.ndarray
 
 
 def lateral_force_azimuth(wrench_tcp) -> float:
-    """ψ = atan2(f_y, f_x) of a TCP wrench [τ; f] (6,): the azimuth of x^P (``contact_model.planar_wrench_from_tcp``)."""
+    """ψ = atan2(f_y, f_x) of a TCP wrench [τ; f] (6,): the azimuth of x^P (as ``planar_wrench_from_tcp``)."""
     w = _check_vector("wrench_tcp", wrench_tcp, 6)
     return float(np.arctan2(w[4], w[3]))
 
@@ -272,7 +276,8 @@ class AlignmentSequencer(LeafSystem):
     hole : (24,)
         The ``result`` output (below).
     command : (19,)
-        twist [ω; v] (6, rad/s, m/s, in T), wrench the tool exerts (6, N·m, N, in T), compliance (6), estimator hold (1).
+        twist [ω; v] (6, rad/s, m/s, in T), wrench the tool exerts (6, N·m, N, in T), compliance (6), estimator
+        hold (1).
 
     Outputs
     -------
@@ -322,7 +327,8 @@ class AlignmentSequencer(LeafSystem):
         port("hold", slice(18, 19))
         self.DeclareVectorOutputPort("phase", 1, lambda c, o: o.SetFromVector(
             c.get_discrete_state(self._mode).get_value()[:1]), prerequisites_of_calc={self.xd_ticket()})
-        self.DeclareVectorOutputPort("result", _RESULT_SIZE, self._calc_result, prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("result", _RESULT_SIZE, self._calc_result,
+                                     prerequisites_of_calc={self.xd_ticket()})
         self._initialised = self.DeclareDiscreteState(1)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
 

@@ -7,8 +7,8 @@ the three-point contact — offset toward the far rim by a random distance withi
 hole axis, its press aimed with a random error — and :class:`leafsystems.alignment.AlignmentSequencer` runs the skill:
 lead-in (push into the wedge, compliant tilt hold), press (re-aimed from the measured moment), estimate (tilt swept
 up, :class:`leafsystems.ft_estimator.FtMisalignmentEstimator` on a short window), back-off, re-orientation and
-re-positioning, feed, hybrid force/velocity insertion.  Success = the sequencer done, the end face ≥ 20 mm below the true top
-face along the true axis, and the *filtered* F/T force |f| (``ft.wrench_tcp``, 5 ms low-pass) never above
+re-positioning, feed, hybrid force/velocity insertion.  Success = the sequencer done, the end face ≥ 20 mm below the
+true top face along the true axis, and the *filtered* F/T force |f| (``ft.wrench_tcp``, 5 ms low-pass) never above
 ``alignment.force_limit`` during the compensation and the insertion (the press itself commands 31.6 N).
 
 Writes ``results.json`` (``summary``: ``success_rate``, ``mean_abs_tilt_error_deg``, ``mean_abs_position_error_mm``,
@@ -67,7 +67,8 @@ def _geometry(station: StationConfig) -> PegHole:
     from models.testbed import PegSpec
 
     r = PegSpec().diameter / 2
-    return PegHole(hole_radius=r + station.hole.clearance_mm * 5e-4, peg_radius=r, chamfer=station.hole.chamfer_mm * 1e-3)
+    return PegHole(hole_radius=r + station.hole.clearance_mm * 5e-4, peg_radius=r,
+                   chamfer=station.hole.chamfer_mm * 1e-3)
 
 
 def _hole_rotation(tilt: float, azimuth: float):
@@ -265,7 +266,8 @@ def run_trial(spec: TrialSpec) -> dict:
         "R_WT_latch": R_WT_latch.ravel().tolist(), "p_WT_latch": result[L["p_WT"]].tolist(),
         "window_wrench": window_wrench.tolist(), "press_error_deg": float(np.degrees(result[L["press_error"]])),
         "final_phase": final_phase, "failure": FAILURES[int(result[L["reason"]])],
-        "depth_end_mm": depth_end * 1e3, "peak_force_N": peak_force, "peak_force_after_press_N": peak_after, "max_penetration_mm": max_depth * 1e3,
+        "depth_end_mm": depth_end * 1e3, "peak_force_N": peak_force,
+        "peak_force_after_press_N": peak_after, "max_penetration_mm": max_depth * 1e3,
         "initial_penetration_mm": depth0 * 1e3, "success": bool(success),
         "sim_time_s": float(root.get_time()), "wall_s": wall,
     }
@@ -327,7 +329,8 @@ def run(config: PegAlignmentConfig, ctx: ScenarioContext) -> dict:
     cal = map_trials(run_trial, cal_specs, jobs=ctx.jobs, desc="calibration")
     cal_ok = [c for c in cal if c["final_phase"] == "done" and np.all(np.isfinite(c["window_wrench"]))]
     if len(cal_ok) < min(2, len(tilts)):
-        raise RuntimeError(f"calibration: only {len(cal_ok)} of {len(tilts)} presses reached a slipping, aimed press: {cal}")
+        raise RuntimeError(f"calibration: only {len(cal_ok)} of {len(tilts)} presses reached a slipping, aimed "
+                           f"press: {cal}")
     W_cal = _planar([c["window_wrench"] for c in cal_ok])
     a_cal = np.radians([c["alpha_true_deg"] for c in cal_ok])
     from leafsystems.contact_model import fit_friction

@@ -5,9 +5,9 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from scipy.optimize import brentq
 
-from leafsystems.alignment import (aligned_tcp_pose, backoff_pose, hole_in_world, insertion_depth, pose_servo_twist,
-                                   press_wrench_command, reaim_azimuth, rotation_vector, tilt_hold_twist,
-                                   tilt_sweep_rate)
+from leafsystems.alignment import (FAILURES, aligned_tcp_pose, backoff_pose, hole_in_world, insertion_depth,
+                                   pose_servo_twist, press_wrench_command, reaim_azimuth, rotation_vector,
+                                   tilt_hold_twist, tilt_sweep_rate)
 from leafsystems.contact_model import PegHole, planar_wrench_from_tcp, three_point_geometry
 
 G = PegHole(0.0127, 0.012685, 0.001)
@@ -50,7 +50,8 @@ def test_tilt_sweep_increases_the_relative_tilt_at_the_rate():
 def test_hole_in_world_is_the_three_point_contact():
     """The estimated hole is touched at three points: the end-face rim crosses the bore's rim circle (radius R, in
     the plane ⟂ z^H through O_H) at two points, and the side point P_c = O_P + h z^P − r x^P lies on the bore
-    cylinder (distance R from the axis) at the rim's height — checked by root finding on the geometry, not by Eqs. 2.30–2.32."""
+    cylinder (distance R from the axis) at the rim's height — checked by root finding on the geometry, not by
+    Eqs. 2.30–2.32."""
     rng = np.random.default_rng(2)
     for _ in range(15):
         X_WT = _random_pose(rng)
@@ -166,3 +167,48 @@ def test_peg_never_passes_through_the_wall(quick_run):
     runs = results["trials"] + results["calibration"]["trials"]
     assert all(r["initial_penetration_mm"] == 0.0 for r in runs)
     assert 0.0 < results["summary"]["max_penetration_mm"] < 0.015
+
+
+def _sequencer_on_fixed_inputs(wrench, t_end):
+    from pydrake.common.value import AbstractValue
+    from pydrake.systems.analysis import Simulator
+
+    from leafsystems.alignment import PHASES, SEQUENCER_RESULT_LAYOUT, AlignmentConfig, AlignmentSequencer
+
+    seq = AlignmentSequencer(G, AlignmentConfig(), lead_in_psi=0.3)
+    sim = Simulator(seq)
+    ctx = sim.get_mutable_context()
+    X = RigidTransform(RotationMatrix(np.diag([1.0, -1.0, -1.0])), [0.55, 0.0, 0.25])
+    seq.GetInputPort("X_WTcp").FixValue(ctx, AbstractValue.Make(X))
+    seq.GetInputPort("wrench_tcp").FixValue(ctx, wrench)
+    seq.GetInputPort("estimate").FixValue(ctx, np.zeros(8))  # never valid, press error 0
+    phases = []
+    for t in np.arange(0.01, t_end, 0.01):
+        sim.AdvanceTo(t)
+        phases.append(PHASES[int(seq.GetOutputPort("phase").Eval(ctx)[0])])
+    return seq, ctx, phases, SEQUENCER_RESULT_LAYOUT
+
+
+def test_sequencer_presses_where_the_force_points_and_fails_safely_without_slip():
+    """Lead-in ends at 90 % of the lateral press; the skill's press takes the measured azimuth; a contact that never
+    slips (fixed pose) gives no estimate: failed, all commands zero, the estimate NaN."""
+    psi = -0.7
+    seq, ctx, phases, L = _sequencer_on_fixed_inputs(-press_wrench_command(psi, 30.0, 10.0), 1.8)
+    assert phases[0] == "press" and "estimate" in phases and phases[-1] == "failed"
+    result = seq.GetOutputPort("result").Eval(ctx)
+    assert FAILURES[int(result[L["reason"]])] == "no_estimate" and np.isnan(result[L["alpha"]])
+    for port in ("twist_command", "wrench_command", "compliance", "hold"):
+        np.testing.assert_array_equal(seq.GetOutputPort(port).Eval(ctx), 0.0)
+
+
+def test_sequencer_press_command_and_bad_input():
+    psi = 1.1
+    seq, ctx, phases, _ = _sequencer_on_fixed_inputs(-press_wrench_command(psi, 30.0, 10.0), 0.06)
+    assert phases[-1] == "press"
+    np.testing.assert_allclose(seq.GetOutputPort("wrench_command").Eval(ctx), press_wrench_command(psi, 30.0, 10.0))
+    assert seq.GetOutputPort("hold").Eval(ctx)[0] == 1.0
+    bad = np.full(6, np.nan)
+    seq, ctx, phases, L = _sequencer_on_fixed_inputs(bad, 0.03)
+    assert phases[-1] == "failed"
+    assert FAILURES[int(seq.GetOutputPort("result").Eval(ctx)[L["reason"]])] == "bad_input"
+    np.testing.assert_array_equal(seq.GetOutputPort("twist_command").Eval(ctx), 0.0)
