@@ -30,7 +30,6 @@ Person-like variability (:func:`sample_operator`): each demonstration draws its 
 Conventions: those of :mod:`leafsystems.gmr` — wrench ``[τ; f]`` of the environment on the peg about the TCP in the
 tool frame T (+z_T along the peg axis into the hole), twist ``[ω; v]`` of the TCP in T.
 """
-from __future__ import annotations
 
 from dataclasses import dataclass, replace
 

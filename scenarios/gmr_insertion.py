@@ -19,7 +19,6 @@ Success: the TCP 20 mm below the top face within ``timeout_s``.  Cycle time: fro
 20 mm.  Forces and torques: the station's filtered F/T reading (5 ms low-pass, ``ft.wrench_tcp``, at the TCP), mean
 of ‖f‖ and ‖τ‖ from first contact (‖f‖ > 0.2 N) to the end of the trial; raw point-contact peaks are 2–5× higher.
 """
-from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path

@@ -1,0 +1,106 @@
+"""The scripted demonstrator and the learned-insertion scenario (Sec. 3.4): math, one tilted demonstration, a smoke run."""
+import json
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from leafsystems.demonstration import process
+from leafsystems.demonstrator import (BORE, CHAMFER, OperatorStyle, demonstrator_twist, insertion_phase,
+                                      sample_operator)
+from leafsystems.gmr import FeedRule
+from scenarios.gmr_insertion import GmrInsertionConfig, Start, constant_admittance, demonstration_trial, main
+
+R_UP = RollPitchYaw(np.pi, 0, 0).ToRotationMatrix()  # z_T down in H
+PEG_R, BORE_R, CHAMFER_DEPTH = 0.012685, 0.0127, 0.001
+
+
+def test_demonstrator_twist_is_phase_aware_and_feeds_by_the_rule():
+    rng = np.random.default_rng(0)
+    style = OperatorStyle(speed=0.01, stop_force=20.0)
+    feed = FeedRule()
+    for _ in range(50):
+        w, theta = rng.normal(size=6) * [0.1, 0.1, 0.01, 5, 5, 10], rng.normal(size=3) * 0.02
+        chamfer = demonstrator_twist(style, CHAMFER, w, theta, np.zeros(6))
+        bore = demonstrator_twist(style, BORE, w, theta, np.zeros(6))
+        np.testing.assert_allclose(chamfer[:3], 0.0)  # orientation held at the chamfer
+        np.testing.assert_allclose(bore[:2], style.rotational_compliance * w[:2] - style.align_gain * theta[:2])
+        for V in (chamfer, bore):
+            np.testing.assert_allclose(V[3:5], style.lateral_compliance * w[3:5])
+            assert V[5] == pytest.approx(float(feed(w[5])))  # the same law as the learned controller's feed
+    s = sample_operator(rng, style, 0.3)
+    assert s.speed <= 0.01 and s != style
+    with pytest.raises(ValueError, match="lateral_compliance"):
+        OperatorStyle(lateral_compliance=-1.0)
+
+
+def _rim_lowest(X_HT, r, n=20000):
+    phi = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    P = X_HT.translation()[:, None] + X_HT.rotation().matrix() @ np.vstack([r * np.cos(phi), r * np.sin(phi),
+                                                                            np.zeros(n)])
+    return P[:, np.argmin(P[2])]
+
+
+def test_insertion_phase_matches_a_brute_force_lowest_rim_point():
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        tilt = np.radians(rng.uniform(-3, 3, 2))
+        X = RigidTransform(RollPitchYaw(*tilt, 0).ToRotationMatrix() @ R_UP,
+                           np.r_[rng.uniform(-1.5e-3, 1.5e-3, 2), rng.uniform(-2e-3, 0.5e-3)])
+        p = _rim_lowest(X, PEG_R)
+        margin_z, margin_r = abs(p[2] + CHAMFER_DEPTH), abs(np.hypot(*p[:2]) - BORE_R - 1e-4)
+        if min(margin_z, margin_r) < 2e-6:  # on the boundary to the sampling's resolution
+            continue
+        expected = BORE if (p[2] <= -CHAMFER_DEPTH and np.hypot(*p[:2]) <= BORE_R + 1e-4) else CHAMFER
+        assert insertion_phase(X, PEG_R, BORE_R, CHAMFER_DEPTH) == expected
+
+
+def test_constant_admittance_is_the_diagonal_law():
+    rng = np.random.default_rng(2)
+    c = np.array([0.1, 0.2, 0.0, 3e-4, 4e-4, 0.0])
+    m = constant_admittance(c)
+    W = rng.normal(size=(20, 6))
+    np.testing.assert_allclose(m.predict(W), np.column_stack([c[3] * W[:, 3], c[4] * W[:, 4], c[0] * W[:, 0],
+                                                              c[1] * W[:, 1]]), atol=1e-12)
+    with pytest.raises(ValueError, match="compliance"):
+        constant_admittance([1.0, 2.0])
+
+
+def test_demonstrator_inserts_a_tilted_peg_and_the_recording_is_consistent():
+    """One short demonstration from a 2.5° tilt: it reaches 5 mm depth (which needs the tilt under ≈ 0.3°)."""
+    config = GmrInsertionConfig()
+    start = Start(np.array([0.6e-3, -0.2e-3]), np.radians([1.5, -2.0]))
+    demo = demonstration_trial((config, 0, start, config.operator))
+    assert demo.metadata["success"]
+    assert np.median(np.diff(demo.t_w)) == pytest.approx(1e-3) and np.median(np.diff(demo.t_v)) == pytest.approx(
+        1 / 960)
+    # Second computation from the recorded twist alone: ∫ v_z dt is the travel from the start to 5 mm depth, and
+    # the rotation ∫ ω_xy dt undoes the initial tilt (small angles).
+    synced = process(demo)
+    travel = np.trapezoid(synced.V[:, 5], synced.t)  # v_z along +z_T = into the hole
+    assert travel == pytest.approx(5e-3 + config.gap_mm * 1e-3 + PEG_R * np.sin(np.linalg.norm(start.tilt)),
+                                   abs=0.2e-3)
+    turned = np.trapezoid(synced.V[:, :2], synced.t, axis=0)
+    assert np.linalg.norm(turned) == pytest.approx(np.linalg.norm(start.tilt), abs=np.radians(0.3))
+
+
+def test_quick_scenario_smoke(tmp_path):
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text("demonstrations: 3\ndepth_mm: 3.0\ntimeout_s: 1.0\n")
+    out = tmp_path / "out"
+    main(["--quick", "--trials", "1", "--no-replay", "--out", str(out), "--config", str(cfg)])
+    res = json.loads((out / "results.json").read_text())
+    s = res["summary"]
+    assert isinstance(s["certified_stable"], bool)
+    assert np.isfinite(s["heldout_error_mm_s"]) and s["heldout_error_mm_s"] > 0
+    successes = 0
+    for block in (s["groups"], s["baseline"]["groups"]):
+        assert set(block) == {"a", "b", "c", "d"}
+        for g in block.values():
+            for k in ("success_rate", "mean_contact_force_N", "mean_contact_torque_Nm"):
+                assert np.isfinite(g[k]) and g[k] >= 0
+            successes += g["success_rate"] * g["trials"]
+    assert s["demonstrations_inserted"] >= 1 and successes >= 1
+    for png in ("fig3_10_demonstrations.png", "fig3_11_gmr_heldout.png", "fig3_13_force.png", "fig3_14_torque.png"):
+        assert (out / png).stat().st_size > 1000
+    assert (out / "demos" / "demo_00.csv").exists()
