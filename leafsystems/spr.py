@@ -140,11 +140,13 @@ class SprParams:
         ``"auto"``, ``"dense"`` or ``"truncated"`` E-step.
 
     Defaults: β = 2, λ = 3, K = 5, μ = 0.1 are the dissertation's (Sec. 4.5).  τ = 100 (with ρ = 0.5, which makes
-    L = K - 1 on curves) replaces its τ = 10, which only ties CPD: in ``scenarios/registration_benchmark`` (paired
-    trials, 24-30 per level) occlusion errors fall with τ (30 % occlusion of the fish: 0.89× CPD at τ = 100, 0.79×
-    at 150, 0.73× at K = 8 and τ = 100), but the strongest deformations rise above CPD's + 10 % from τ ≈ 150 on
-    (character, level 4: 1.09× at τ = 100, 1.12× at 150, 1.25× at K = 8 and τ = 100).  τ = 100 is the largest value
-    that kept every deformation level within + 10 % of CPD, the hard constraint of the single setting.
+    L = K - 1 on curves) replaces its τ = 10, which only ties CPD.  In ``scenarios/registration_benchmark`` occlusion
+    errors fall with τ (fish, 30 % occlusion, paired trials: 0.89× CPD at τ = 100, 0.79× at 150, 0.73× at K = 8 and
+    τ = 100), but the strongest deformations rise above CPD's + 10 % from τ ≈ 150 on (character, level 4: 1.09× at
+    τ = 100, 1.12× at 150, 1.25× at K = 8 and τ = 100).  τ = 100 is the largest value that kept every deformation
+    level within + 10 % of CPD, the hard constraint of one setting for all families.  Measured with it (100 trials
+    per level): 0.91× / 0.86× CPD at 30 % occlusion (fish / character), 0.995× / 0.91× at 50 %, 0.96-1.015× with
+    outliers, at most 1.06× / 1.09× under deformation.
     """
 
     beta: float = 2.0
