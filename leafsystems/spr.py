@@ -646,7 +646,7 @@ def mstep_lowrank(U, lamG, PhiU, P1, R, lam: float, tau: float, sigma2: float) -
 
 
 def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
-    """EM on normalised data.  Returns (W, GW, E-step, σ², Q, iterations, converged, μ, U) ."""
+    """EM on normalised data.  Returns (W, X̄ = T(X), last E-step, σ², Q, iterations, converged, μ)."""
     N, D = Xn.shape
     M = Yn.shape[0]
     beta, lam, tau = float(params.beta), float(params.lam), float(params.tau)
