@@ -82,7 +82,7 @@ class HighwayReplanningConfig:
 def demos() -> dict[str, Demo]:
     """The three training scenes with their demonstrations (hand-made, collision-free: checked at run time)."""
     return {
-        "overtaking": Demo(22.0, [(0.5, 2.5, 1), (5.0, 7.0, 0)], [Car(0, 20.0, 15.0)]),
+        "overtaking": Demo(22.0, [(0.5, 2.5, 1), (4.0, 6.0, 0)], [Car(0, 20.0, 15.0)]),
         "lane_switch": Demo(20.0, [(1.5, 3.5, 1)], [Car(0, 30.0, 15.0), Car(1, -20.0, 20.0), Car(1, 20.0, 20.0)]),
         "lane_switch_return": Demo(20.0, [(3.5, 5.5, 1), (7.5, 9.5, 0)],
                                    [Car(0, 50.0, 12.0), Car(1, -25.0, 28.0)]),

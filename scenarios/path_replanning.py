@@ -133,7 +133,8 @@ class PathReplanningConfig:
     size_range: float = 0.02  # m, opening width and height
     target_range: float = 0.01  # m, target depth and in-plane offset
     goal_min_distance: float = 0.015  # m, clearance of the goal IK
-    warp_waypoints: int = 24  # samples of A's path that are warped (IK per waypoint)
+    blend_clearance: float = 0.10  # m, A's path is "free" (start correction spread there) while this far from bars
+    warp_waypoints: int = 14  # samples of A's path that are warped (IK per waypoint)
     point_spacing: float = 0.03  # m, spacing of the registered bar points
     spr: SprParams = field(default_factory=SprParams)
     warp_field: str = "similarity"  # the part of the registration that carries the path: "similarity" or "full"
@@ -179,10 +180,31 @@ def similarity_registration(result: SprResult, X: np.ndarray) -> SprResult:
                                y_mean=s * R @ m + t, y_scale=s, y_rot=R)
 
 
-def blend_endpoints(s: np.ndarray, Q: np.ndarray, q0: np.ndarray, qf: np.ndarray) -> np.ndarray:
-    """Q (K, nq) at s (K,) ∈ [0, 1] plus the linearly blended endpoint corrections (1 - s)(q0 - Q_0) + s (qf - Q_K)."""
+def blend_endpoints(s: np.ndarray, Q: np.ndarray, q0: np.ndarray, qf: np.ndarray, s_free: float = 1.0) -> np.ndarray:
+    """Moves the ends of a warped path Q (K, nq) at s (K,) ∈ [0, 1] onto q0 and qf.
+
+    The start correction q0 - Q_0 fades out linearly by ``s_free`` (the part of A's path in free space: the robot's
+    start does not move with the scene, so the correction, up to the azimuth change of joint 1, is spread where it
+    cannot push the path into a bar); the goal correction qf - Q_K (the target's residual, millimetres to a
+    centimetre) fades in linearly over the whole path::
+
+        Q'(s) = Q(s) + max(0, 1 - s / s_free) (q0 - Q_0) + s (qf - Q_K)
+    """
+    if not 0.0 < s_free <= 1.0:
+        raise ValueError(f"s_free must be in (0, 1], got {s_free!r}")
     s = np.asarray(s, float)[:, None]
-    return Q + (1 - s) * (q0 - Q[0]) + s * (qf - Q[-1])
+    return Q + np.maximum(0.0, 1.0 - s / s_free) * (q0 - Q[0]) + s * (qf - Q[-1])
+
+
+def free_prefix(world, trajectory, clearance: float, samples: int = 100) -> float:
+    """The path parameter s ∈ (0, 1] up to which the robot stays ≥ ``clearance`` (m) from every obstacle."""
+    from leafsystems.replanning import min_distance
+
+    T = trajectory.end_time()
+    for s in np.linspace(0.0, 1.0, samples)[1:]:
+        if min_distance(world, trajectory.value(s * T).ravel()) < clearance:
+            return float(max(s - 1.0 / (samples - 1), 1.0 / (samples - 1)))
+    return 1.0
 
 
 # ------------------------------------------------------------------------------------------------------------------
@@ -246,7 +268,7 @@ def _control_points(traj) -> np.ndarray:
     return np.array([c.ravel() for c in traj.control_points()])
 
 
-def plan_scene(cfg: PathReplanningConfig, scene: WindowScene, a_traj) -> tuple[dict, dict]:
+def plan_scene(cfg: PathReplanningConfig, scene: WindowScene, a_traj, s_free: float) -> tuple[dict, dict]:
     """Linear, two-stage and warped initialisations in one test scene: (row of figures, the PlanResults)."""
     pc = cfg.planner
     world = make_planning_world(scene.bars())
@@ -271,7 +293,7 @@ def plan_scene(cfg: PathReplanningConfig, scene: WindowScene, a_traj) -> tuple[d
     t_reg = time.process_time() - t0
     t0 = time.process_time()
     warp = warp_joint_path(sim if cfg.warp_field == "similarity" else reg, world.plant, world.tcp, s * a_duration, Q_a)
-    guess = fit_bspline(s, blend_endpoints(s, warp.q, q0, qf), pc, a_duration)
+    guess = fit_bspline(s, blend_endpoints(s, warp.q, q0, qf, s_free), pc, a_duration)
     t_ik = time.process_time() - t0
     plans["warped"] = planner.plan(q0, qf, guess)
     plans["warped_guess"] = guess
@@ -293,12 +315,12 @@ def run_test_scene(item) -> dict:
 
     Scenes are drawn from ``default_rng(seed)`` until the goal IK finds a collision-free goal (``rejected`` counts
     the redraws; a scene without one is not a planning problem)."""
-    cfg, seed, a_control_points, a_duration = item
+    cfg, seed, a_control_points, a_duration, s_free = item
     rng = np.random.default_rng(seed)
     a_traj = _bspline(a_control_points, a_duration, cfg.planner)
     for rejected in range(20):
         scene = random_scene(cfg, rng)
-        row = plan_scene(cfg, scene, a_traj)[0]
+        row = plan_scene(cfg, scene, a_traj, s_free)[0]
         if row["goal_ik"]:
             row.update(seed=seed, rejected=rejected, scene=dataclasses.asdict(scene))
             return row
@@ -413,9 +435,10 @@ def run(cfg: PathReplanningConfig, ctx: ScenarioContext) -> dict:
     named, paths, trajectories = {}, {}, {}
     world_a = make_planning_world(cfg.scene_a.bars())
     paths["A"] = {"linear": (tcp_path(world_a, a.trajectory), a.success)}
+    s_free = free_prefix(world_a, a.trajectory, cfg.blend_clearance)
     trajectories["A"] = {a_method: a.trajectory}
     for name in ("B", "C"):
-        row, plans = plan_scene(cfg, scenes[name], a.trajectory)
+        row, plans = plan_scene(cfg, scenes[name], a.trajectory, s_free)
         if not row["goal_ik"]:
             raise RuntimeError(f"scene {name}: goal IK failed")
         named[name] = row
@@ -424,11 +447,12 @@ def run(cfg: PathReplanningConfig, ctx: ScenarioContext) -> dict:
         paths[name]["warped_guess"] = (tcp_path(world, plans["warped_guess"]), True)
         trajectories[name] = {k: plans[k].trajectory for k in ("linear", "warped")}
     n = ctx.trials_or(cfg.trials, cfg.quick_trials)
-    rows = map_trials(run_test_scene, [(cfg, ctx.seed * 100_003 + i, a_cp, a_T) for i in range(n)], ctx.jobs,
+    rows = map_trials(run_test_scene, [(cfg, ctx.seed * 100_003 + i, a_cp, a_T, s_free) for i in range(n)], ctx.jobs,
                       desc="test scenes")
     summary = summarize(rows)
     summary["warp_field"] = cfg.warp_field
     summary["scene_a_method"] = a_method
+    summary["scene_a_free_prefix_s"] = s_free
     for name, row in named.items():
         for key in ("linear", "two_stage", "warped"):
             summary[f"{name}.{key}_success"] = row[key]["success"]
