@@ -10,6 +10,9 @@ Regimes (the issue's targets in brackets)::
               truncated) and one M-step (dense vs low-rank) at its final sigma^2
 
 Run:  python -m benchmarks.registration_speed [--repeats R] [--only tracking,grasp,scaling] [--out FILE.json]
+
+Each problem is timed as the best of k runs (tracking k = 3, grasp k = 2, the same k for SPR and pycpd), so other
+jobs on the shared machine inflate the figures less; medians are over the problems.
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import time  # noqa: E402
 import tracemalloc  # noqa: E402
 
@@ -73,71 +77,61 @@ def cpd(X, Y, lam, max_iter, tol, normalize=True):
     return TX * sy + my, reg.iteration
 
 
-def _timed(fn, repeats):
-    times, out = [], None
-    for _ in range(repeats):
+def _best(fn, k: int):
+    """(min wall time over k runs, last result): the least-disturbed run on a machine shared with other jobs.
+    Every method gets the same k, so the ratio stays fair."""
+    best, out = math.inf, None
+    for _ in range(k):
         t0 = time.perf_counter()
         out = fn()
-        times.append(time.perf_counter() - t0)
-    return np.array(times), out
+        best = min(best, time.perf_counter() - t0)
+    return best, out
 
 
-def bench_tracking(repeats: int) -> dict:
+def bench_tracking(repeats: int, k: int = 3) -> dict:
     rng = np.random.default_rng(0)
     problems = [tracking_problem(rng) for _ in range(repeats)]
     register(*problems[0][:2], TRACKING)  # warm-up (imports, caches)
-    t_spr, it_spr, t_cpd, it_cpd, t_forced, e_spr, e_cpd = [], [], [], [], [], [], []
-    t_loose, it_loose, e_loose = [], [], []
+    rows = {"spr": [], "loose": [], "forced": [], "cpd": []}
     forced = SprParams(max_iter=30, tol=1e-300)
     for X, Y, truth in problems:
-        t0 = time.perf_counter()
-        res = register(X, Y, TRACKING)
-        t_spr.append(time.perf_counter() - t0)
-        it_spr.append(res.iterations)
-        e_spr.append(np.linalg.norm(res.X_warped - truth, axis=1).mean())
-        t0 = time.perf_counter()
-        res_l = register(X, Y, TRACKING_LOOSE)
-        t_loose.append(time.perf_counter() - t0)
-        it_loose.append(res_l.iterations)
-        e_loose.append(np.linalg.norm(res_l.X_warped - truth, axis=1).mean())
-        t0 = time.perf_counter()
-        res_f = register(X, Y, forced)
-        t_forced.append((time.perf_counter() - t0) / res_f.iterations)
-        t0 = time.perf_counter()
-        TX, it = cpd(X, Y, 3.0, 30, 1e-3)
-        t_cpd.append(time.perf_counter() - t0)
-        it_cpd.append(it)
-        e_cpd.append(np.linalg.norm(TX - truth, axis=1).mean())
-    med_spr, med_cpd = float(np.median(t_spr)), float(np.median(t_cpd))
+        for name, fn in (("spr", lambda: register(X, Y, TRACKING)), ("loose", lambda: register(X, Y, TRACKING_LOOSE)),
+                         ("forced", lambda: register(X, Y, forced)), ("cpd", lambda: cpd(X, Y, 3.0, 30, 1e-3))):
+            t, out = _best(fn, k)
+            if name == "cpd":
+                TX, it = out
+            else:
+                TX, it = out.X_warped, out.iterations
+            rows[name].append((t, it, np.linalg.norm(TX - truth, axis=1).mean()))
+    med = {n: float(np.median([r[0] for r in v])) for n, v in rows.items()}
+    its = {n: float(np.median([r[1] for r in v])) for n, v in rows.items()}
+    err = {n: 1e3 * float(np.mean([r[2] for r in v])) for n, v in rows.items()}
+    per_it = float(np.median([r[0] / r[1] for r in rows["forced"]]))
     return {
-        "spr_median_ms": 1e3 * med_spr, "pycpd_median_ms": 1e3 * med_cpd, "ratio": med_spr / med_cpd,
-        "spr_iterations_median": float(np.median(it_spr)), "pycpd_iterations_median": float(np.median(it_cpd)),
-        "spr_forced30_us_per_iteration_median": 1e6 * float(np.median(t_forced)),
-        "spr_error_mm": 1e3 * float(np.mean(e_spr)), "pycpd_error_mm": 1e3 * float(np.mean(e_cpd)),
-        "spr_tol3e-3_median_ms": 1e3 * float(np.median(t_loose)),
-        "spr_tol3e-3_ratio": float(np.median(t_loose)) / med_cpd,
-        "spr_tol3e-3_iterations_median": float(np.median(it_loose)),
-        "spr_tol3e-3_error_mm": 1e3 * float(np.mean(e_loose)),
-        "target_median_met": bool(med_spr <= 2e-3 and med_spr <= 0.5 * med_cpd),
-        "target_per_iteration_met": bool(float(np.median(t_forced)) <= 120e-6),
+        "spr_median_ms": 1e3 * med["spr"], "pycpd_median_ms": 1e3 * med["cpd"], "ratio": med["spr"] / med["cpd"],
+        "spr_iterations_median": its["spr"], "pycpd_iterations_median": its["cpd"],
+        "spr_forced30_us_per_iteration_median": 1e6 * per_it,
+        "spr_error_mm": err["spr"], "pycpd_error_mm": err["cpd"],
+        "spr_tol3e-3_median_ms": 1e3 * med["loose"], "spr_tol3e-3_ratio": med["loose"] / med["cpd"],
+        "spr_tol3e-3_iterations_median": its["loose"], "spr_tol3e-3_error_mm": err["loose"],
+        "target_median_met": bool(med["spr"] <= 2e-3 and med["spr"] <= 0.5 * med["cpd"]),
+        "target_per_iteration_met": bool(per_it <= 120e-6),
     }
 
 
-def bench_grasp(repeats: int) -> dict:
+def bench_grasp(repeats: int, k: int = 2) -> dict:
+    from scipy.spatial import cKDTree
+
     rng = np.random.default_rng(1)
     problems = [grasp_problem(rng) for _ in range(repeats)]
     t_spr, t_cpd, e_spr, e_cpd, it_spr = [], [], [], [], []
     for X, Y in problems:
-        t0 = time.perf_counter()
-        res = register(X, Y, GRASP)
-        t_spr.append(time.perf_counter() - t0)
+        t, res = _best(lambda: register(X, Y, GRASP), k)
+        t_spr.append(t)
         it_spr.append(res.iterations)
-        t0 = time.perf_counter()
-        TX, _ = cpd(X, Y, 50.0, 30, 1e-3)
-        t_cpd.append(time.perf_counter() - t0)
+        t, (TX, _) = _best(lambda: cpd(X, Y, 50.0, 30, 1e-3), k)
+        t_cpd.append(t)
         # error: mean distance of T(X) to the nearest target point (no ground-truth correspondence exists)
-        from scipy.spatial import cKDTree
-
         tree = cKDTree(Y)
         e_spr.append(tree.query(res.X_warped)[0].mean())
         e_cpd.append(tree.query(TX)[0].mean())
@@ -171,12 +165,12 @@ def bench_scaling(sizes=(50, 200, 1000, 5000)) -> list:
         s2 = res.sigma2 / res.y_scale**2
         c = spr._outlier_constant(s2, 0.1, n, 1.0 / n, 3)
         yy = np.einsum("ij,ij->i", Yn, Yn)
-        t_dense = _timed(lambda: spr._estep_dense(Xw, Yn, yy, s2, c, n * n >= spr._SINGLE_MIN), 3)[0].min()
-        t_tr, E = _timed(lambda: spr._estep_truncated(Xw, Yn, s2, c), 3)
+        t_dense = _best(lambda: spr._estep_dense(Xw, Yn, yy, s2, c, n * n >= spr._SINGLE_MIN), 3)[0]
+        t_tr, E = _best(lambda: spr._estep_truncated(Xw, Yn, s2, c), 3)
         row = {"N": n, "M": n, "iterations": res.iterations, "register_ms": 1e3 * dt,
                "register_ms_per_iteration": 1e3 * dt / res.iterations, "peak_MB": peak / 2**20,
                "final_P_sparse": not isinstance(res.P, np.ndarray),
-               "estep_dense_ms": 1e3 * t_dense, "estep_truncated_ms": 1e3 * t_tr.min() if E is not None else None}
+               "estep_dense_ms": 1e3 * t_dense, "estep_truncated_ms": 1e3 * t_tr if E is not None else None}
         Ed = spr._estep_dense(Xw, Yn, yy, s2, c)
         R = Ed.PY - Ed.P1[:, None] * Xn
         Phi = spr.local_structure_matrix(Xn, 5)
@@ -187,12 +181,12 @@ def bench_scaling(sizes=(50, 200, 1000, 5000)) -> list:
             U, lam = eig
             PhiU = Phi @ U
             row["rank"] = int(len(lam))
-            row["mstep_lowrank_ms"] = 1e3 * _timed(
-                lambda: spr.mstep_lowrank(U, lam, PhiU, Ed.P1, R, 3.0, 100.0, s2), 3)[0].min()
+            row["mstep_lowrank_ms"] = 1e3 * _best(
+                lambda: spr.mstep_lowrank(U, lam, PhiU, Ed.P1, R, 3.0, 100.0, s2), 3)[0]
         if n <= 2000:
             G = spr.gaussian_kernel(Xn, Xn, 2.0)
             C = 100.0 * (Phi @ G) + 3.0 * np.eye(n)
-            row["mstep_dense_ms"] = 1e3 * _timed(lambda: spr.mstep_dense(G, C, Ed.P1, R, s2), 3)[0].min()
+            row["mstep_dense_ms"] = 1e3 * _best(lambda: spr.mstep_dense(G, C, Ed.P1, R, s2), 3)[0]
         rows.append(row)
     return rows
 
@@ -210,7 +204,7 @@ def main(argv=None) -> dict:
             out["tracking"] = bench_tracking(args.repeats)
             print("tracking:", json.dumps(out["tracking"], indent=1), flush=True)
         if "grasp" in which:
-            out["grasp"] = bench_grasp(max(3, args.repeats // 5))
+            out["grasp"] = bench_grasp(max(3, args.repeats // 4))
             print("grasp:", json.dumps(out["grasp"], indent=1), flush=True)
         if "scaling" in which:
             out["scaling"] = bench_scaling()
