@@ -58,6 +58,7 @@ outliers no longer shift and shrink the target.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -96,8 +97,20 @@ _DENSE_PHI_MAX = 400  # Φ as a dense matrix up to this N
 _SMALL_SV = 0.5  # a singular value of D_n below 0.5 × the largest counts as "small" (L of Eq. 4.16)
 _EIG_RTOL = 1e-9  # low-rank G keeps eigenvalues >= _EIG_RTOL * λ_max
 # SPR's matrices are small (N ≤ a few thousand, D ≤ 3): multi-threaded OpenBLAS only spins on them, and on a loaded
-# 2-core machine it made registrations 5-20× slower.  Every public entry point runs with one BLAS thread (7 µs).
+# 2-core machine it made registrations 5-20× slower (kernel_eigs at N = 300: 4.9 s against 0.04 s).  Every public
+# entry point runs with one BLAS thread (a 7 µs switch).
 _BLAS = ThreadpoolController()
+
+
+def _one_blas_thread(fn):
+    """Runs ``fn`` with one BLAS thread; internal hot paths call ``fn.__wrapped__`` to skip the 7 µs switch."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with _BLAS.limit(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
 _W_MIN, _W_MAX = 1e-4, 0.99  # range of the EM-estimated outlier weight (μ = 0 would be absorbing)
 
 
@@ -239,6 +252,7 @@ class SprResult:
         Zn = (Z - self.x_mean) / self.x_scale
         return Zn, gaussian_kernel(Zn, self.X_norm, self.beta)
 
+    @_one_blas_thread
     def transform(self, Z: np.ndarray) -> np.ndarray:
         """T at arbitrary points, Eq. (4.22) in the displacement form.
 
@@ -253,6 +267,7 @@ class SprResult:
         Zn, Gz = self._kernel_at(Z, "Z")
         return self.to_target_frame(Zn + Gz @ self.W)
 
+    @_one_blas_thread
     def jacobian(self, Z: np.ndarray) -> np.ndarray:
         """∂T/∂z at arbitrary points (for pose transfer, Eqs. 5.4, 6.5, 7.2).
 
@@ -353,6 +368,7 @@ def _knn(X: np.ndarray, k: int) -> np.ndarray:
     return np.take_along_axis(idx, order, axis=1)[:, :k]
 
 
+@_one_blas_thread
 def mlle_weights(X: np.ndarray, k: int, rho: float = _SMALL_SV) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The L suboptimal MLLE weight vectors of every point, Eqs. (4.12)-(4.17).
 
@@ -426,6 +442,7 @@ def mlle_weights(X: np.ndarray, k: int, rho: float = _SMALL_SV) -> tuple[np.ndar
     return idx, S, L
 
 
+@_one_blas_thread
 def local_structure_matrix(X: np.ndarray, k: int, rho: float = _SMALL_SV, dense: bool = False):
     """Φ = Σ_l S^(l)ᵀ S^(l), Eq. (4.33), as a sparse (N, N) matrix.
 
@@ -433,7 +450,7 @@ def local_structure_matrix(X: np.ndarray, k: int, rho: float = _SMALL_SV, dense:
     E_Local(V) = Σ_nl |Σ_i S_ni^(l) v_i|² = Tr(Vᵀ Φ V).  Returns a ``scipy.sparse.csr_array``, or with ``dense``
     an ndarray (faster for small N).
     """
-    idx, S, L = mlle_weights(X, k, rho)
+    idx, S, L = mlle_weights.__wrapped__(X, k, rho)
     N, Lmax, _ = S.shape
     # B (N Lmax, N) stacks the rows of every S^(l); padded rows (l ≥ L_n) are zero.
     row = np.arange(N * Lmax).reshape(N, Lmax)
@@ -463,6 +480,7 @@ def _kernel_matmul(X: np.ndarray, V: np.ndarray, beta: float, chunk: int = 1 << 
     return out
 
 
+@_one_blas_thread
 def kernel_eigs(X: np.ndarray, beta: float, rtol: float = _EIG_RTOL, seed: int = 0, max_rank: int | None = None):
     """Top eigenpairs of G by a randomised range finder with one power iteration (Halko et al. 2011), Sec. 4.4.
 
@@ -654,15 +672,17 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
     use_lowrank = params.solver == "lowrank" or (params.solver == "auto" and N > 600)
     U = lamG = None
     if use_lowrank:
-        eig = kernel_eigs(Xn, beta)
+        eig = kernel_eigs.__wrapped__(Xn, beta)
         if eig is None and params.solver == "lowrank":
-            eig = kernel_eigs(Xn, beta, max_rank=N)
+            eig = kernel_eigs.__wrapped__(Xn, beta, max_rank=N)
         if eig is not None:
             U, lamG = eig
         use_lowrank = eig is not None
     if not use_lowrank:
         G = gaussian_kernel(Xn, Xn, beta)
-    Phi = local_structure_matrix(Xn, params.k, params.rho, dense=N <= _DENSE_PHI_MAX) if tau > 0 else None
+    Phi = None
+    if tau > 0:
+        Phi = local_structure_matrix.__wrapped__(Xn, params.k, params.rho, dense=N <= _DENSE_PHI_MAX)
     C = PhiU = None
     if not use_lowrank:
         C = lam * np.eye(N) if Phi is None else tau * (Phi @ G) + lam * np.eye(N)  # (4.34): d(P1) G + σ² C
@@ -772,6 +792,7 @@ def _robust_target_frame(Xn, Yn, E: _Estep, y_mean, y_scale, y_rot):
     return new_mean, new_scale, new_rot
 
 
+@_one_blas_thread
 def register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> SprResult:
     """Registers the source ``X`` onto the target ``Y`` by SPR (Sec. 4.4; corrections in the module docstring).
 
@@ -785,8 +806,7 @@ def register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> S
     -------
     SprResult
     """
-    with _BLAS.limit(limits=1, user_api="blas"):
-        return _register(X, Y, params)
+    return _register(X, Y, params)
 
 
 def _register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> SprResult:
@@ -848,6 +868,7 @@ def _median_spacing(A: np.ndarray) -> float:
     return float(np.median(d)) or float(np.mean(d)) or 1e-3
 
 
+@_one_blas_thread
 def similarity(X_s: np.ndarray, X_t: np.ndarray, params: SprParams | None = None) -> float:
     """Similarity η of Eq. (6.2): η = Q_t^t / Q_s^t, 1.0 for identical sets, dropping with deformation.
 
@@ -867,6 +888,7 @@ def similarity(X_s: np.ndarray, X_t: np.ndarray, params: SprParams | None = None
     return similarity_from_result(register(X_s, X_t, params), X_t)
 
 
+@_one_blas_thread
 def similarity_from_result(result: SprResult, X_t: np.ndarray) -> float:
     """η of Eq. (6.2) for a registration ``result`` of some X_s onto ``X_t``.
 

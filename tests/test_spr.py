@@ -230,6 +230,34 @@ def test_estep_matches_eq_4_8_and_truncated_path():
     np.testing.assert_allclose(Et.Pt1, P_ref.sum(0), atol=1e-7)
 
 
+def test_single_precision_estep_agrees_with_double():
+    """Stated tolerance of the float32 E-step (N M ≥ 250 000): posteriors within ~3e-7/σ² relative."""
+    rng = np.random.default_rng(16)
+    X = _blob(rng, 300, 3)
+    X = (X - X.mean(0)) / np.sqrt(((X - X.mean(0)) ** 2).sum(1).mean())
+    Y = _warp(X, rng, 0.1)
+    yy = (Y * Y).sum(1)
+    for sigma2 in (1.0, 1e-2, 1e-3):
+        c = spr._outlier_constant(sigma2, 0.1, 300, 1 / 300, 3)
+        E64 = spr._estep_dense(X, Y, yy, sigma2, c)
+        E32 = spr._estep_dense(X, Y, yy, sigma2, c, single=True)
+        tol = 2e-6 + 1e-6 / sigma2
+        np.testing.assert_allclose(E32.P1, E64.P1, rtol=tol, atol=tol * E64.P1.max())
+        np.testing.assert_allclose(E32.PY, E64.PY, rtol=tol, atol=tol * np.abs(E64.PY).max())
+        np.testing.assert_allclose(E32.Pt1, E64.Pt1, rtol=tol, atol=tol)
+
+
+def test_single_precision_registration_agrees_with_double(monkeypatch):
+    rng = np.random.default_rng(17)
+    X = _blob(rng, 520, 3)
+    Y = _warp(X, rng, 0.2)[rng.permutation(520)[:500]]
+    params = SprParams(max_iter=40, solver="dense")
+    res32 = register(X, Y, params)  # N M = 260 000: float32 E-step
+    monkeypatch.setattr(spr, "_SINGLE_MIN", 10**12)
+    res64 = register(X, Y, params)
+    assert np.abs(res32.X_warped - res64.X_warped).max() < 1e-4 * np.abs(Y).max()
+
+
 def test_lowrank_and_truncated_paths_agree_with_dense():
     """Stated tolerance: 1e-4 of the target's scale on T(X) for both accelerated paths."""
     rng = np.random.default_rng(10)
