@@ -456,7 +456,8 @@ def local_structure_matrix(X: np.ndarray, k: int, rho: float = _SMALL_SV, dense:
     row = np.arange(N * Lmax).reshape(N, Lmax)
     m = np.arange(Lmax)[None, :] < L[:, None]
     rows = np.concatenate([row[m], np.repeat(row[m], k)])
-    cols = np.concatenate([np.repeat(np.arange(N), Lmax).reshape(N, Lmax)[m], np.repeat(idx[:, None, :], Lmax, 1)[m].ravel()])
+    own = np.repeat(np.arange(N), Lmax).reshape(N, Lmax)[m]
+    cols = np.concatenate([own, np.repeat(idx[:, None, :], Lmax, 1)[m].ravel()])
     vals = np.concatenate([-np.ones(int(m.sum())), S[m].ravel()])
     if dense:
         B = np.zeros((N * Lmax, N))

@@ -9,8 +9,8 @@ Protocol (one trial = one random target; every method registers the same source 
 * outlier family: Y = X* (level ``base_deformation``) plus ratio × N uniform points in its bounding box (+20 %);
 * error: mean |T(x_n) - x*_n| divided by the total-variance scale of X* ("unit-variance units"), averaged over trials.
 
-Methods: ``spr`` (``SprParams()``), ``spr_dissertation`` (μ = 0.1, λ = 3, β = 2, K = 5, τ = 10), ``spr_tau0`` (the defaults
-without the local term), ``spr_robust`` (the defaults with the EM outlier weight and the correspondence-based target
+Methods: ``spr`` (``SprParams()``), ``spr_dissertation`` (μ = 0.1, λ = 3, β = 2, K = 5, τ = 10), ``spr_tau0``
+(the defaults without the local term), ``spr_robust`` (the defaults with the EM outlier weight and the correspondence-based target
 normalisation), and ``cpd`` (pycpd 2.0.0, β = 2, λ = 3, μ = 0.1, each set normalised to zero mean and unit variance
 as in Sec. 4.5, then mapped back).
 """
@@ -100,7 +100,10 @@ def _run_trial(job: tuple) -> dict:
     X, Y, truth = make_trial(shape, family, level, base_deformation, seed)
     out = {}
     for name, params in METHODS.items():
-        TX = cpd_register(X, Y, max_iter=cpd_max_iter, tol=cpd_tol) if params is None else register(X, Y, params).X_warped
+        if params is None:
+            TX = cpd_register(X, Y, max_iter=cpd_max_iter, tol=cpd_tol)
+        else:
+            TX = register(X, Y, params).X_warped
         out[name] = _error(TX, truth)
     return out
 
