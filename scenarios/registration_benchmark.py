@@ -10,9 +10,12 @@ Protocol (one trial = one random target; every method registers the same source 
 * error: mean |T(x_n) - x*_n| divided by the total-variance scale of X* ("unit-variance units"), averaged over trials.
 
 Methods: ``spr`` (``SprParams()``), ``spr_dissertation`` (μ = 0.1, λ = 3, β = 2, K = 5, τ = 10), ``spr_tau0``
-(the defaults without the local term), ``spr_robust`` (the defaults with the EM outlier weight and the correspondence-based target
-normalisation), and ``cpd`` (pycpd 2.0.0, β = 2, λ = 3, μ = 0.1, each set normalised to zero mean and unit variance
-as in Sec. 4.5, then mapped back).
+(the defaults without the local term), ``spr_robust`` (the defaults with the EM outlier weight and the
+correspondence-based target normalisation), and ``cpd`` (pycpd 2.0.0, β = 2, λ = 3, μ = 0.1, each set normalised to
+zero mean and unit variance as in Sec. 4.5, then mapped back).
+
+Measured (``python -m scenarios.registration_benchmark --jobs 2``, 100 trials per level): see the ``SprParams``
+docstring; the occlusion targets (≤ 0.75× / ≤ 0.6× CPD at 30 / 50 %) are not met (0.91× / 0.995× on the fish).
 """
 from __future__ import annotations
 
