@@ -63,11 +63,12 @@ class OperatorStyle:
     speed: float = 0.009
     stop_force: float = 20.0
     lateral_compliance: float = 4e-4
-    rotational_compliance: float = 0.15
-    align_gain: float = 8.0
+    rotational_compliance: float = 0.3
+    align_gain: float = 0.0
     tremor_angular: float = 2e-3
     tremor_linear: float = 5e-5
     tremor_time_constant: float = 0.03
+    pivot: str = "high_rim"
 
     def __post_init__(self):
         for name in ("speed", "stop_force", "lateral_compliance", "rotational_compliance", "align_gain",
@@ -75,6 +76,8 @@ class OperatorStyle:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"OperatorStyle.{name} must be finite and ≥ 0, got {v}")
+        if self.pivot not in ("tcp", "high_rim"):
+            raise ValueError(f"OperatorStyle.pivot must be 'tcp' or 'high_rim', got {self.pivot!r}")
         if self.stop_force <= 0:
             raise ValueError(f"OperatorStyle.stop_force must be > 0, got {self.stop_force}")
 
@@ -117,17 +120,31 @@ def insertion_phase(X_HT: RigidTransform, peg_radius: float, bore_radius: float,
     return BORE if (p[2] <= -chamfer and inside) else CHAMFER
 
 
+def lowest_rim_direction(R_HT: RotationMatrix) -> np.ndarray:
+    """Unit vector u_T (3,) in the end face (T coordinates) towards its lowest rim point (−z_H projected); 0 if level."""
+    down_T = R_HT.inverse() @ np.array([0.0, 0.0, -1.0])
+    u = np.array([down_T[0], down_T[1], 0.0])
+    n = np.linalg.norm(u)
+    return u / n if n > 1e-12 else np.zeros(3)
+
+
 def demonstrator_twist(style: OperatorStyle, phase: int, w_T: np.ndarray, theta_T: np.ndarray,
-                       tremor: np.ndarray) -> np.ndarray:
+                       tremor: np.ndarray, pivot_T=None) -> np.ndarray:
     """The expert's twist command ``[ω; v]`` (6,) in T for the wrench ``w_T`` (6,) (module docstring).
 
     theta_T (3,): tilt in T (rad), used in the bore phase only.  tremor (6,): added to the ω_xy, v_xy components.
+    pivot_T (3,) : the point q (in T) the bore-phase rotational compliance acts about (default the TCP): the moment
+    about q, ``τ_q = τ − q × f``, drives ``ω = a_m τ_q``, and the TCP moves with the rotation about q,
+    ``v += ω × (−q)``.
     """
     w_T = np.asarray(w_T, float)
     V = np.zeros(6)
     V[3:5] = style.lateral_compliance * w_T[3:5]
     if phase == BORE:
-        V[0:2] = style.rotational_compliance * w_T[0:2] - style.align_gain * np.asarray(theta_T, float)[:2]
+        q = np.zeros(3) if pivot_T is None else np.asarray(pivot_T, float)
+        tau_q = w_T[:3] - np.cross(q, w_T[3:])
+        V[0:2] = style.rotational_compliance * tau_q[0:2] - style.align_gain * np.asarray(theta_T, float)[:2]
+        V[3:5] += np.cross(V[:3], -q)[:2]
     V[5] = max(0.0, style.speed * (1.0 + w_T[5] / style.stop_force))
     V[[0, 1, 3, 4]] += np.asarray(tremor, float)[[0, 1, 3, 4]]
     return V
@@ -178,11 +195,12 @@ class ScriptedDemonstrator(LeafSystem):
         X_HT = self._X_HW @ self._pose.Eval(context)
         theta = tilt_vector(X_HT.rotation(), self._R_HT_up)
         phase = insertion_phase(X_HT, self._r, self._R, self._c)
+        pivot = -self._r * lowest_rim_direction(X_HT.rotation()) if self._style.pivot == "high_rim" else None
         tremor = self._decay * context.get_discrete_state(self._tremor).get_value() \
             + self._kick * self._rng.standard_normal(6)
         discrete_state.set_value(self._tremor, tremor)
         discrete_state.set_value(self._phase, [phase])
-        discrete_state.set_value(self._cmd, demonstrator_twist(self._style, phase, w, theta, tremor))
+        discrete_state.set_value(self._cmd, demonstrator_twist(self._style, phase, w, theta, tremor, pivot))
 
 
 class MotionCapture(LeafSystem):

@@ -65,6 +65,8 @@ class GmrInsertionConfig:
     # Free-space samples (wrench = sensor noise + the tool's inertia) carry no admittance but give the gates of tiny
     # wrench variance and spuriously large A^i there; the fit uses the samples with ‖f‖ above this (N).
     min_training_force: float = 0.5
+    reg_covar: float = 0.1  # covariance floor and ridge of the fit, relative to unit-variance wrench channels
+    ridge: float = 0.1
     # Abstract gains of Theorem 1 (diagonal, twist order [ω; v]) the certificate is for, and the servo stiffness of
     # the sampled-data check (N·m/rad, N/m): an estimate, not a measurement — the arm's Cartesian servo (≈ 8e5 N/m)
     # in series with the 1e7 N/m point contact; in rotation the end face on the rim, k r²/2 ≈ 800 N·m/rad.
@@ -171,10 +173,9 @@ class InsertionRig:
         for k, logger in self._logs.items():
             log = logger.FindLog(root)
             out[f"t_{k}"], out[k] = log.sample_times().copy(), log.data().T.copy()
-        pose = out["pose"]
-        reached = np.flatnonzero(-pose[:, 2] >= depth)
-        out["cycle_time"] = float(out["t_pose"][reached[0]]) if reached.size else float("nan")
-        out["success"] = bool(reached.size)
+        reached = np.flatnonzero(-out["pose"][:, 2] >= depth)
+        out["cycle_time"] = (float(out["t_pose"][reached[0]]) if reached.size else out["t_end"]) if success \
+            else float("nan")
         return out
 
 
@@ -278,6 +279,25 @@ def demonstrations(config: GmrInsertionConfig, ctx: ScenarioContext, n: int) -> 
     return demos
 
 
+def fit_learned_admittance(W, V, config: GmrInsertionConfig, seed: int = 0) -> GmrModel:
+    """:func:`leafsystems.gmr.fit_stable_gmr` (condition "dissipation") on standardised wrenches, returned in SI.
+
+    Torques (~0.1 N·m) and forces (~10 N) differ by two orders and, at the chamfer, the moment is nearly collinear
+    with the force (τ ≈ p × f): an unregularised fit then buys its last digits of training error with large, opposing
+    admittance entries, which the sampled-data loop cannot take.  So the fit runs on ``w̃ = w / s`` (s (6,) the
+    per-channel standard deviation of the training wrenches), with ``reg_covar`` and ``ridge`` relative to unit
+    variance, and the GMM is mapped back exactly (``μ_w = s μ̃_w``, ``Σ = D Σ̃ D``, D = diag(s, 1)).  The constraint
+    is imposed with ``K_d / s`` (``K_P E Ã (K_d / s) = K_P E A K_d``); its ``+ K_d`` term then differs from the SI
+    one, so the certificate is the SI :func:`leafsystems.gmr.lyapunov_check` run afterwards, not the fit's.
+    """
+    s = np.maximum(W.std(axis=0), 1e-9)
+    K_P, K_d = np.array(config.K_P), np.array(config.K_d)
+    m = fit_stable_gmr(W / s, V, K_P, K_d / s, condition="dissipation", n_components=config.n_components,
+                       random_state=seed, reg_covar=config.reg_covar, ridge=config.ridge)
+    D = np.diag(np.r_[s, np.ones(m.output_dim)])
+    return GmrModel(m.priors, m.means @ D, D @ m.covariances @ D, m.input_dim)
+
+
 def _heldout_error(model: GmrModel, synced) -> tuple[float, float]:
     """Mean ‖(v̂_x, v̂_y) − (v_x, v_y)‖ (mm/s) and mean ‖(ω̂_x, ω̂_y) − (ω_x, ω_y)‖ (deg/s) over all samples."""
     W = np.vstack([d.W for d in synced])
@@ -310,9 +330,7 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
     W, V = training_data(train)
     touch = np.linalg.norm(W[:, 3:], axis=1) > config.min_training_force  # contact samples only (see config)
     W, V = W[touch], V[touch]
-    K_P, K_d = np.array(config.K_P), np.array(config.K_d)
-    model = fit_stable_gmr(W, V, K_P, K_d, condition="dissipation", n_components=config.n_components,
-                           random_state=ctx.seed)
+    model = fit_learned_admittance(W, V, config, ctx.seed)
     model_path, base_path = ctx.out_dir / "gmr_model.npz", ctx.out_dir / "baseline_model.npz"
     model.save(model_path)
     constant_admittance(config.baseline_compliance).save(base_path)
