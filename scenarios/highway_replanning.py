@@ -28,6 +28,12 @@ lane of a slow car into the gap between two cars in the left lane), ``lane_switc
 in the left lane to pass, switch behind it, pass a slow car, return).  ``summary``: per case the
 ``collision_free`` and ``time_monotone`` rates over randomised speeds, and ``unwarped_collision_free`` (the
 demonstration replayed unchanged in the test scene) for comparison.  Writes ``results.json`` and ``CASE.png``.
+
+Measured (``python -m scenarios.highway_replanning``, 50 speed draws per case, ±3 m/s, seed 0): every warped
+trajectory is time-monotone; collision-free overtaking 100 % (unwarped demonstration 86 %), lane switch 84 % (56 %),
+lane switch and return 100 % (48 %).  The lane-switch failures are draws where the left-lane gap closes (rear car
+≥ 20.6 m/s, front car ≤ 18.7 m/s): the warped ego keeps its speed profile and is caught in the closing gap.  T moves
+the ego's start by a median 1.7-1.9 m (reported per trial as ``start_error_m``).
 """
 from __future__ import annotations
 

@@ -16,14 +16,27 @@ Planner (:class:`leafsystems.replanning.PathPlanner`): ``KinematicTrajectoryOpti
   X → T(X), scale · rotation + translation, :func:`similarity_registration`), and carries A's path through it by
   :func:`leafsystems.trajectory_warper.warp_joint_path` (TCP poses by (7.1)-(7.2), IK per waypoint); the endpoints
   are then blended onto q_0 and q_f (:func:`blend_endpoints`).  The scene point sets constrain the space the path
-  sweeps: bar surfaces *and* the window's inside and the approach corridor to the target.  The full non-rigid field
-  is evaluated too (``target_error_full_m``): off the point sets it moves the target by centimetres, which is why
-  the similarity part carries the path.
+  sweeps: bar surfaces *and* the window's inside and the approach corridor to the target.
+
+Which part carries the path: the similarity part (``warp_field = "similarity"``, default).  The full non-rigid field
+(``"full"``) is measured too: it puts A's target within ~0.2 mm of the new one (the target is one of the registered
+points; the similarity part leaves ~1 cm, the scenes' reshaping and target jitter), but most of A's path runs
+through free space 0.2-0.5 m off the point sets, where only the similarity part is constrained; on the same 13
+scenes (seed 1) both warps solved 12, and the full field's warped solves were slower (median speedup 0.81× vs
+1.12×).  The robot's start does not move with the scene, so every warped path is bent back to q_0 over A's
+free-space prefix, which the solver then re-optimises: from A's own optimum a solve takes ~0.015 s CPU, from a
+warped guess ~0.1 s.
 
 Success = the solver's success **and** no penetration anywhere along the path (dense check, joint steps ≤ 5 mrad).
 ``median_speedup`` = linear solve time / (registration + IK + warped solve time) over scenes both solve;
 ``median_speedup_solve_only`` leaves out registration and IK.  Writes ``results.json``, ``scenes.png`` (TCP paths of
 A, B, C, Figs. 7.4-7.6) and ``replay.html`` (A, B, C with both paths).
+
+Measured (``python -m scenarios.path_replanning``, 50 scenes, seed 0, CPU time of this process): linear init
+succeeds in 56 % (its failures: iteration limit, infeasible, or one solver "success" tunnelling through a bar
+between samples), warped init in 100 %, two-stage 36 %; median speedup 1.25× total, 1.72× solve-only (28 scenes
+both solve; warp = registration 0.01 s + IK 0.03 s).  Where the linear initialisation succeeds it is mostly quick
+(median 0.25 s), so the issue's 3× target is not met.  Scene B: linear fails, warped 0.18 s; scene C: 0.52 s vs 0.27 s.
 """
 from __future__ import annotations
 
@@ -32,7 +45,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.math import RigidTransform, RotationMatrix
 
 from leafsystems.replanning import (BoxObstacle, PathPlanner, PlannerConfig, make_planning_world, fit_bspline,
                                     linear_guess, solve_ik)
@@ -403,7 +416,7 @@ def plot_scenes(ctx: ScenarioContext, scenes: dict, paths: dict) -> None:
     save_figure(fig, ctx, "scenes.png")
 
 
-def record_replay(ctx: ScenarioContext, cfg: PathReplanningConfig, scenes: dict, trajectories: dict) -> None:
+def record_replay(ctx: ScenarioContext, scenes: dict, trajectories: dict) -> None:
     """replay.html: one robot per (scene, initialisation), laid out in a grid, each playing its path."""
     meshcat = ctx.recording_meshcat()
     if meshcat is None:
@@ -459,7 +472,7 @@ def run(cfg: PathReplanningConfig, ctx: ScenarioContext) -> dict:
         summary[f"{name}.linear_solve_time_s"] = row["linear"]["solve_time_s"]
         summary[f"{name}.warped_total_time_s"] = row["warped"]["total_s"]
     plot_scenes(ctx, scenes, paths)
-    record_replay(ctx, cfg, scenes, trajectories)
+    record_replay(ctx, scenes, trajectories)
     return {"summary": summary, "scene_a": {"method": a_method, "solve_time_s": a.solve_time,
                                             "dense_min_distance_m": a.dense_min_distance},
             "named_scenes": named, "test_scenes": rows}

@@ -62,3 +62,18 @@ def test_path_replanning_quick(tmp_path):
         assert row["warped"]["target_error_similarity_m"] < 0.05
     assert (tmp_path / "scenes.png").stat().st_size > 20_000
     assert json.loads((tmp_path / "results.json").read_text())["summary"]["trials"] == 2
+
+
+def test_dense_check_matches_brute_force_and_sees_between_samples():
+    from leafsystems.replanning import dense_min_distance, make_planning_world, min_distance
+
+    cfg = pr.PathReplanningConfig()
+    world = make_planning_world(cfg.scene_a.bars())
+    q0 = np.radians(cfg.q_start_deg)
+    qf, ok = pr._goal(world, cfg.scene_a, cfg)
+    assert ok and min_distance(world, q0) > 0 and min_distance(world, qf) >= cfg.goal_min_distance - 1e-6
+    line = linear_guess(q0, qf, cfg.planner)
+    brute = min(min_distance(world, line.value(t).ravel()) for t in np.linspace(0, 1, 4001))
+    dense = dense_min_distance(world, line, 0.005)
+    assert brute < 0  # the straight line passes through a bar although both ends are clear
+    assert abs(dense - brute) < 2e-3
