@@ -17,7 +17,6 @@ SNOPT with its default major optimality tolerance (1e-6) often stopped at feasib
 cannot be improved" (exit 41), which Drake reports as a failure; 1e-3 (``optimality_tolerance``) stops there as
 a success.  The major iteration limit bounds the time of a solve that gets stuck.
 """
-from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field

@@ -35,7 +35,6 @@ lane switch and return 100 % (48 %).  The lane-switch failures are draws where t
 ≥ 20.6 m/s, front car ≤ 18.7 m/s): the warped ego keeps its speed profile and is caught in the closing gap.  T moves
 the ego's start by a median 1.7-1.9 m (reported per trial as ``start_error_m``).
 """
-from __future__ import annotations
 
 from dataclasses import dataclass, field
 

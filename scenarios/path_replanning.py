@@ -38,7 +38,6 @@ between samples), warped init in 100 %, two-stage 36 %; median speedup 1.25× to
 both solve; warp = registration 0.01 s + IK 0.03 s).  Where the linear initialisation succeeds it is mostly quick
 (median 0.25 s), so the issue's 3× target is not met.  Scene B: linear fails, warped 0.18 s; scene C: 0.52 s vs 0.27 s.
 """
-from __future__ import annotations
 
 import dataclasses
 import time
