@@ -34,9 +34,10 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 from leafsystems import shapes  # noqa: E402
 from leafsystems.spr import SprParams, register  # noqa: E402
 
-TRACKING = SprParams(max_iter=30, tol=1e-3)
-TRACKING_LOOSE = SprParams(max_iter=30, tol=3e-3)  # reported beside: fewer iterations, error still below pycpd's
-GRASP = SprParams(lam=50.0, max_iter=30, tol=1e-4)
+# The EM alone (one pass, like pycpd): robust_normalize's second pass is an accuracy option, not part of the timing.
+TRACKING = SprParams(max_iter=30, tol=1e-3, robust_normalize=False)
+TRACKING_LOOSE = SprParams(max_iter=30, tol=3e-3, robust_normalize=False)  # beside: fewer iterations, still < pycpd
+GRASP = SprParams(lam=50.0, max_iter=30, tol=1e-4, robust_normalize=False)
 
 
 def tracking_problem(rng: np.random.Generator):
@@ -93,7 +94,7 @@ def bench_tracking(repeats: int, k: int = 3) -> dict:
     problems = [tracking_problem(rng) for _ in range(repeats)]
     register(*problems[0][:2], TRACKING)  # warm-up (imports, caches)
     rows = {"spr": [], "loose": [], "forced": [], "cpd": []}
-    forced = SprParams(max_iter=30, tol=1e-300)
+    forced = SprParams(max_iter=30, tol=1e-300, robust_normalize=False)
     for X, Y, truth in problems:
         for name, fn in (("spr", lambda: register(X, Y, TRACKING)), ("loose", lambda: register(X, Y, TRACKING_LOOSE)),
                          ("forced", lambda: register(X, Y, forced)), ("cpd", lambda: cpd(X, Y, 3.0, 30, 1e-3))):
@@ -153,7 +154,7 @@ def bench_scaling(sizes=(50, 200, 1000, 5000)) -> list:
     rng = np.random.default_rng(2)
     for n in sizes:
         X, Y = grasp_problem(rng, n)
-        params = SprParams(max_iter=60, tol=1e-5)
+        params = SprParams(max_iter=60, tol=1e-5, robust_normalize=False)
         tracemalloc.start()
         t0 = time.perf_counter()
         res = register(X, Y, params)

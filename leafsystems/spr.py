@@ -111,6 +111,8 @@ def _one_blas_thread(fn):
 
     return wrapper
 
+_FRAME_GATE = 0.15  # robust_normalize: a second pass only if the target frame moves by more (log-scale, offset)
+_PASS2_SIGMA2 = 0.03  # ... starting from at least this σ² (normalised units; σ ≈ 0.17)
 _W_MIN, _W_MAX = 1e-4, 0.99  # range of the EM-estimated outlier weight (μ = 0 would be absorbing)
 
 
@@ -145,8 +147,8 @@ class SprParams:
     estimate_w : bool
         Estimate μ by EM each iteration, never below ``w`` (beyond the dissertation).
     robust_normalize : bool
-        Re-estimate the target's normalisation from the correspondences of a first pass and register again
-        (beyond the dissertation; only with ``normalize``).
+        Re-estimate the target's normalisation from the correspondences of a first pass and, if it moved, register
+        again in the new frame (beyond the dissertation; only with ``normalize``; see :func:`_robust_target_frame`).
     solver : str
         ``"auto"``, ``"dense"`` or ``"lowrank"`` M-step.
     estep : str
@@ -173,7 +175,7 @@ class SprParams:
     normalize: bool = True
     sigma2_init: float | None = None
     estimate_w: bool = False
-    robust_normalize: bool = False
+    robust_normalize: bool = True
     solver: str = "auto"
     estep: str = "auto"
 
@@ -765,12 +767,14 @@ def _robust_target_frame(Xn, Yn, E: _Estep, y_mean, y_scale, y_rot):
     Each target point y_m gets the posterior-mean source point x̂_m = Σ_n P_nm x_n / Σ_n P_nm and the inlier
     weight r_m = Σ_n P_nm.  The weighted similarity (s, R, t) with x̂_m ≈ s R y_m + t (Umeyama 1991) then puts the
     target into the source's normalised frame: outliers (r ≈ 0) no longer shift or shrink it, and an occluded
-    target is no longer blown up to unit variance.  Returns the new (y_mean, y_scale, y_rot).
+    target is no longer blown up to unit variance.  Returns the new (y_mean, y_scale, y_rot), or None when the fit
+    changes the scale by less than e^±0.15 and the offset by less than 0.15 (normalised units): then the first
+    pass stands (a second pass under pure deformation only cost accuracy).
     """
     r = np.asarray(E.Pt1).ravel()
     keep = r > 1e-6 * max(r.max(), 1e-300)
     if keep.sum() < Yn.shape[1] + 1:
-        return y_mean, y_scale, y_rot
+        return None
     P = E.matrix()
     Pk = P[:, keep] if isinstance(P, np.ndarray) else P.tocsc()[:, np.flatnonzero(keep)]
     xhat = np.asarray(Pk.T @ Xn) / r[keep, None]
@@ -784,8 +788,10 @@ def _robust_target_frame(Xn, Yn, E: _Estep, y_mean, y_scale, y_rot):
     var_a = rk @ np.sum((a - ma) ** 2, axis=1)
     s = float(sv @ d) / var_a
     if not s > 0:
-        return y_mean, y_scale, y_rot
+        return None
     t = mb - s * R @ ma
+    if abs(math.log(s)) < _FRAME_GATE and np.linalg.norm(t) < _FRAME_GATE:
+        return None  # the moment-based frame was fine: keep the first pass
     # ŷ' = s R ŷ + t with ŷ = (y - m) y_rot / sc   =>   ŷ' = (y - m') y_rot Rᵀ / sc',  sc' = sc / s
     new_scale = y_scale / s
     new_rot = y_rot @ R.T
@@ -832,11 +838,19 @@ def _register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> 
         Yn = (Y - y_mean) @ y_rot / y_scale
         if params.sigma2_init is not None:
             sigma2 = params.sigma2_init / y_scale**2
-        else:
+        elif p == 0:
             sigma2 = initial_sigma2(Xn, Yn)
+        else:
+            # the frames are aligned now: a data-sized σ² would re-run the coarse phase that squeezes the unmatched
+            # part of X onto the target; start from the first pass's σ², at least _PASS2_SIGMA2
+            sigma2 = max(sigma2_y / y_scale**2, _PASS2_SIGMA2)
         W, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2)
+        sigma2_y = sigma2 * y_scale**2
         if p + 1 < passes:
-            y_mean, y_scale, y_rot = _robust_target_frame(Xn, Yn, E, y_mean, y_scale, y_rot)
+            frame = _robust_target_frame(Xn, Yn, E, y_mean, y_scale, y_rot)
+            if frame is None:
+                break
+            y_mean, y_scale, y_rot = frame
     return SprResult(
         X_warped=(Xw * y_scale) @ y_rot.T + y_mean, P=E.matrix(), sigma2=float(sigma2 * y_scale**2), Q=float(Q),
         iterations=it, converged=converged, w=float(w), beta=float(params.beta), W=W, X_norm=Xn, x_mean=x_mean,

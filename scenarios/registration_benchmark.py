@@ -9,13 +9,13 @@ Protocol (one trial = one random target; every method registers the same source 
 * outlier family: Y = X* (level ``base_deformation``) plus ratio × N uniform points in its bounding box (+20 %);
 * error: mean |T(x_n) - x*_n| divided by the total-variance scale of X* ("unit-variance units"), averaged over trials.
 
-Methods: ``spr`` (``SprParams()``), ``spr_dissertation`` (μ = 0.1, λ = 3, β = 2, K = 5, τ = 10), ``spr_tau0``
-(the defaults without the local term), ``spr_robust`` (the defaults with the EM outlier weight and the
-correspondence-based target normalisation), and ``cpd`` (pycpd 2.0.0, β = 2, λ = 3, μ = 0.1, each set normalised to
+Methods: ``spr`` (``SprParams()``), ``spr_dissertation`` (μ = 0.1, λ = 3, β = 2, K = 5, τ = 10, the Sec. 4.5
+normalisation only), ``spr_tau0`` (the defaults without the local term), ``spr_robust`` (the defaults with the EM
+outlier weight), and ``cpd`` (pycpd 2.0.0, β = 2, λ = 3, μ = 0.1, each set normalised to
 zero mean and unit variance as in Sec. 4.5, then mapped back).
 
 Measured (``python -m scenarios.registration_benchmark --jobs 2``, 100 trials per level): see the ``SprParams``
-docstring; the occlusion targets (≤ 0.75× / ≤ 0.6× CPD at 30 / 50 %) are not met (0.91× / 0.995× on the fish).
+docstring.
 """
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ DESCRIPTION = "Registration benchmark of Ch. 4: SPR vs CPD (pycpd) under deforma
 FAMILIES = ("deformation", "occlusion", "outliers")
 METHODS = {
     "spr": SprParams(),
-    "spr_dissertation": SprParams(w=0.1, lam=3.0, beta=2.0, k=5, tau=10.0),
+    "spr_dissertation": SprParams(w=0.1, lam=3.0, beta=2.0, k=5, tau=10.0, robust_normalize=False),
     "spr_tau0": SprParams(tau=0.0),
     "spr_robust": SprParams(estimate_w=True, robust_normalize=True),
     "cpd": None,
