@@ -317,6 +317,31 @@ def test_sigma2_init_and_units():
     assert res3.converged and np.abs(res3.X_warped - res.X_warped).max() < 1e-2 * np.abs(Y).max()
 
 
+def test_robust_normalize_recovers_an_occluded_similarity_copy():
+    """30 % of a rotated, scaled, shifted fish is missing: the Sec. 4.5 normalisation blows the rest up to unit
+    variance and the missing part gets squeezed; the correspondence-based frame of the second pass undoes that."""
+    from leafsystems import shapes
+
+    X = shapes.fish()
+    R = np.array([[math.cos(0.3), -math.sin(0.3)], [math.sin(0.3), math.cos(0.3)]])
+    truth = 2.0 * X @ R.T + [3.0, -1.0]
+    plain, robust = [], []
+    for seed in range(3):
+        Y = truth[shapes.occlude(truth, np.random.default_rng(seed), 0.3)]
+        plain.append(np.linalg.norm(register(X, Y, SprParams(robust_normalize=False)).X_warped - truth, axis=1).mean())
+        res = register(X, Y, SprParams(robust_normalize=True))
+        robust.append(np.linalg.norm(res.X_warped - truth, axis=1).mean())
+        np.testing.assert_allclose(res.transform(X), res.X_warped, atol=1e-9)  # the rotated frame maps back
+        assert np.abs(res.y_rot - np.eye(2)).max() > 1e-3  # ... and is a rotation here: check J through it
+        h, Z = 1e-5, X[:4] + 0.05
+        J_fd = np.stack([(res.transform(Z + h * e) - res.transform(Z - h * e)) / (2 * h) for e in np.eye(2)], axis=2)
+        np.testing.assert_allclose(res.jacobian(Z), J_fd, atol=1e-6)
+    assert np.mean(robust) < 0.5 * np.mean(plain)
+    # an unoccluded deformed copy: the frame does not move, the gate keeps the first pass
+    Y = _warp(X, np.random.default_rng(5), 0.1)
+    np.testing.assert_allclose(register(X, Y).X_warped, register(X, Y, SprParams(robust_normalize=False)).X_warped)
+
+
 def test_estimated_outlier_weight_tracks_the_true_fraction():
     rng = np.random.default_rng(14)
     X = _blob(rng, 80, 2)
