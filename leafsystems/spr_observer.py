@@ -4,10 +4,10 @@ Per point-cloud frame Y^t (M, 3):
 
 1. **Registration.**  The last estimate X̃^{t-1} (N, 3) is registered onto Y^t by SPR
    (:func:`leafsystems.spr.register`, Eq. 4.36) or, for comparison, by CPD (pycpd), warm-started with the last
-   frame's σ² (``sigma2_init``) and a fixed, small number of EM iterations (a σ²-change stopping rule stops after ~2 iterations once σ² is small, see
-   ``drake_notes.md``).  Both sets are normalised with the *source's* mean and scale (one similarity for both), so
-   that β, λ keep their Sec. 4.5 meaning and an occluded cloud is not blown up to unit variance, as SPR's default
-   per-set normalisation would do.  Result: the SPR estimate X^t.
+   frame's σ² (``sigma2_init``) and a fixed, small number of EM iterations (a σ²-change stopping rule stops after
+   ~2 iterations once σ² is small, see ``drake_notes.md``).  Both sets are normalised with the *source's* mean and
+   scale (one similarity for both), so that β, λ keep their Sec. 4.5 meaning and an occluded cloud is not blown up
+   to unit variance, as SPR's default per-set normalisation would do.  Result: the SPR estimate X^t.
 2. **Physics refinement (Eq. 6.1).**  A virtual rope X̃ is pulled toward X^t by the tracking force
    f_n = K_P (x_n − x̃_n) − K_D dx̃_n/dt (K_P = 10 N/m, K_D = 0.5 N·s/m, Sec. 6.4; (6.1)'s backward difference
    (x̃^{t-1} − x̃^t)/Δt is −dx̃/dt) and stepped until the next frame.  Its nodes are the estimate and the next
@@ -83,6 +83,10 @@ class VirtualRopeParams:
         |x̃_{n+1} − x̃_{n−1}| ≥ 2 L cos(θ_max / 2).  Without it the chain folds into zig-zags that swallow length
         (measured on the synthetic sliding rope: 30-45 mm lag of the middle nodes behind correctly placed ends).
         0.6 rad per 20 mm link is a 33 mm radius of curvature, tighter than the stiff rope takes.
+    gravity : float
+        m/s² along world −z.  A node the cloud does not pull on (occluded) falls to the table like the real rope
+        instead of floating where it was last seen (30 % occlusion in ``scenarios.rope_tracking``: a released end
+        stayed 20 cm in the air without it).  A pulled node sags m g / K_P = 3 mm below its target.
     """
 
     link_length: float = 0.020
@@ -94,14 +98,17 @@ class VirtualRopeParams:
     table_height: float | None = None
     radius: float = 0.005
     max_bend: float = 0.6
+    gravity: float = 9.81
 
     def validate(self) -> None:
         for name in ("link_length", "node_mass", "kp", "dt", "radius", "max_bend"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"VirtualRopeParams.{name} must be a finite number > 0, got {v!r}")
-        if not (isinstance(self.kd, (int, float)) and math.isfinite(self.kd) and self.kd >= 0):
-            raise ValueError(f"VirtualRopeParams.kd must be a finite number >= 0, got {self.kd!r}")
+        for name in ("kd", "gravity"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"VirtualRopeParams.{name} must be a finite number >= 0, got {v!r}")
         if not (isinstance(self.iterations, (int, np.integer)) and self.iterations >= 1):
             raise ValueError(f"VirtualRopeParams.iterations must be an integer >= 1, got {self.iterations!r}")
 
@@ -251,33 +258,50 @@ def project_onto_chain(X: np.ndarray, Y: np.ndarray, extension: float) -> tuple[
 def _extended(X: np.ndarray, extension: float) -> tuple[np.ndarray, np.ndarray]:
     """The node polyline with straight continuations of length ``extension`` past both ends, and its arc
     coordinates (0 at x_0).  Returns (A (N + 2, 3), arc (N + 2,))."""
-    T0 = X[0] - X[1]
-    T1 = X[-1] - X[-2]
-    A = np.vstack([X[0] + extension * T0 / np.linalg.norm(T0), X, X[-1] + extension * T1 / np.linalg.norm(T1)])
+    A = np.vstack([X[0] + extension * _end_direction(X), X, X[-1] + extension * _end_direction(X[::-1])])
     return A, np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(A, axis=0), axis=1))] - extension
 
 
+def _end_direction(X: np.ndarray) -> np.ndarray:
+    """Unit vector from the first node with a distinct position toward x_0 (the chain's outward tangent there)."""
+    d = X[0] - X[1:]
+    n = np.linalg.norm(d, axis=1)
+    i = np.flatnonzero(n > 1e-9)
+    return d[i[0]] / n[i[0]] if len(i) else np.array([1.0, 0.0, 0.0])
+
+
 def end_anchored_resample(X: np.ndarray, Y: np.ndarray, link_length: float, max_distance: float,
-                          reach_tol: float | None = None) -> tuple[np.ndarray, int]:
+                          reach_tol: float | None = None, hidden=None) -> tuple[np.ndarray, int]:
     """Nodes re-placed at spacing L along the registered curve, anchored at the ends the cloud shows.
 
     Beyond Sec. 6.3: a slide of the nodes along the rope changes neither the mixture likelihood nor the
     local-structure term, and the smooth SPR field leaves the spacing uneven (compressed behind, stretched ahead of
     a moving rope); only the ends of the material see the slide, and only the rope's length fixes the spacing.  The
     cloud is projected onto the node polyline extended by 3 L past its ends (:func:`project_onto_chain`; points
-    farther than ``max_distance`` are ignored), giving the cloud's extent [s_lo, s_hi] in arc length.  An end
-    counts as *seen* if the cloud reaches to within ``reach_tol`` (default L) of it (or beyond); a cloud that stops
-    short of an end says nothing (that end may be occluded).  Node n goes to arc coordinate
-    q_n = q_0 + n L with q_0 = s_lo + L/2 (tail seen), s_hi − L/2 − (N − 1) L (head seen), their mean (both), or
-    the mean of the registered curve's end coordinates minus (N − 1) L / 2 (neither: keep the middle).
+    farther than ``max_distance`` are ignored), giving the cloud's extent [s_lo, s_hi] in arc length: the
+    extreme points that have another point within L along the rope (a stray outlier near an end does not extend
+    it; 50 % uniform outliers over the table put ~0.2 per frame within reach of each end).  Each end proposes a
+    placement of node 0, q_tail = s_lo + L/2 and q_head = s_hi − L/2 − (N − 1) L.  If the extent covers the rope's
+    length N L (within ``reach_tol``, default L), both ends are seen and q_0 is their mean.  If it is shorter,
+    an end is hidden (occluded) and the proposal that moves the nodes least from the registration's own
+    placement q_mid = (S_0 + S_{N−1})/2 − (N − 1) L/2 is taken: a hidden end's proposal jumps by the hidden length,
+    a seen end's by the rope's motion in one frame.  That guess fails when the rope slides fast toward its hidden
+    end (a lifted end pulled under an occluder in ``scenarios.rope_tracking``: the estimate locked onto the
+    occluder's edge, 113 mm mean error).  Given ``hidden`` (what the camera cannot see, e.g. the arm's silhouette
+    that a robot knows from its own kinematics — CDCPD2's visibility idea), an end is seen exactly when the point
+    L/2 beyond the cloud's extreme along the curve is visible: the rope ends there, rather than disappearing behind
+    something.  Both seen: mean; one: that one; none: q_mid.  Node n goes to arc coordinate q_n = q_0 + n L along
+    the registered curve (extended straight past its ends by N L).
 
     Parameters
     ----------
     X : (N, 3) registered nodes, Y : (M, 3) cloud, link_length : L (m), max_distance : m, reach_tol : m.
+    hidden : callable or None; ``hidden(P)`` for (K, 3) world points returns a (K,) bool array, True where the
+        camera's view of the point is blocked.
 
     Returns
     -------
-    (X_resampled (N, 3), number of ends seen (0, 1 or 2)).
+    (X_resampled (N, 3), number of ends used: 2 (both seen), 1 (one hidden), 0 (none: q_mid)).
     """
     L = float(link_length)
     tol = L if reach_tol is None else float(reach_tol)
@@ -285,18 +309,26 @@ def end_anchored_resample(X: np.ndarray, Y: np.ndarray, link_length: float, max_
     N = len(X)
     s, d = project_onto_chain(X, Y, ext)
     s = np.sort(s[d <= max_distance])
-    A, arc = _extended(X, ext)
+    A, arc = _extended(X, N * L)  # long enough for any placement: no node is clamped onto another
     S0, S1 = arc[1], arc[-2]  # arc coordinates of x_0 and x_{N-1}
-    anchors = []
-    if len(s):
-        lo, hi = s[0], s[-1]
-        if lo <= S0 - 0.5 * L + tol:
-            anchors.append(lo + 0.5 * L)
-        if hi >= S1 + 0.5 * L - tol:
-            anchors.append(hi - 0.5 * L - (N - 1) * L)
-    q0 = float(np.mean(anchors)) if anchors else 0.5 * (S0 + S1) - 0.5 * (N - 1) * L
+    q0 = q_mid = 0.5 * (S0 + S1) - 0.5 * (N - 1) * L
+    seen = 0
+    paired = np.flatnonzero(np.diff(s) <= L)  # points with a neighbour within L along the rope
+    if len(paired):
+        lo, hi = s[paired[0]], s[paired[-1] + 1]  # the extremes, ignoring isolated points (stray outliers)
+        q_tail, q_head = lo + 0.5 * L, hi - 0.5 * L - (N - 1) * L
+        if hidden is not None:
+            probes = np.stack([np.interp([lo - 0.5 * L, hi + 0.5 * L], arc, A[:, k]) for k in range(3)], axis=1)
+            ok = ~np.asarray(hidden(probes), dtype=bool)
+            q_seen = [q for q, v in zip((q_tail, q_head), ok) if v]
+            if q_seen:
+                q0, seen = float(np.mean(q_seen)), len(q_seen)
+        elif hi - lo >= N * L - tol:
+            q0, seen = 0.5 * (q_tail + q_head), 2
+        else:
+            q0, seen = min((q_tail, q_head), key=lambda q: abs(q - q_mid)), 1
     q = np.clip(q0 + L * np.arange(N), arc[0], arc[-1])
-    return np.stack([np.interp(q, arc, A[:, k]) for k in range(3)], axis=1), len(anchors)
+    return np.stack([np.interp(q, arc, A[:, k]) for k in range(3)], axis=1), seen
 
 
 def _sweep_links(P: np.ndarray, L: float) -> None:
@@ -360,12 +392,13 @@ def refine(X_target: np.ndarray, X: np.ndarray, V: np.ndarray, duration: float, 
     h, m, L = rope.dt, rope.node_mass, rope.link_length
     kp = rope.kp
     denom = m + h * rope.kd + h * h * kp
+    f_g = np.array([0.0, 0.0, -m * rope.gravity])  # the weight of a node
     bends = [(a, 2, 4) for a in range(4)]  # disjoint (n, n + 2) pairs as (start, gap, step) slices
     d_min = 2.0 * L * math.cos(0.5 * rope.max_bend)
     z_min = None if rope.table_height is None else rope.table_height + rope.radius
     for _ in range(max(1, int(round(duration / h)))):
-        # implicit Euler of m dv/dt = K_P (x - x̃) - K_D v, per node (K_P diagonal)
-        V = (m * V + h * kp * (X_target - X)) / denom
+        # implicit Euler of m dv/dt = K_P (x - x̃) - K_D v + m g, per node (K_P diagonal)
+        V = (m * V + h * (kp * (X_target - X) + f_g)) / denom
         P = X + h * V
         for _ in range(rope.iterations):
             for a, gap, step in bends:  # bend limit |x̃_{n+1} - x̃_{n-1}| >= 2 L cos(θ_max / 2), one-sided
@@ -389,12 +422,14 @@ def refine(X_target: np.ndarray, X: np.ndarray, V: np.ndarray, duration: float, 
     return X, V
 
 
-def observer_step(state: ObserverState, Y: np.ndarray, params: ObserverParams) -> tuple[ObserverState, StepInfo]:
+def observer_step(state: ObserverState, Y: np.ndarray, params: ObserverParams, hidden=None
+                  ) -> tuple[ObserverState, StepInfo]:
     """One frame of Algorithm 1: register the estimate onto Y, then refine it physically for one period.
 
     Parameters
     ----------
     state : ObserverState before the frame.  Y : (M, 3) cloud in m (finite).  params : ObserverParams.
+    hidden : optional visibility test of the end prior (:func:`end_anchored_resample`).
 
     Returns
     -------
@@ -414,13 +449,22 @@ def observer_step(state: ObserverState, Y: np.ndarray, params: ObserverParams) -
     t1 = time.perf_counter()
     if params.end_prior:
         X_reg, _ = end_anchored_resample(X_reg, Y, params.rope.link_length,
-                                         2.0 * params.rope.radius + 2.0 * math.sqrt(sigma2))
+                                         2.0 * params.rope.radius + 2.0 * math.sqrt(sigma2), hidden=hidden)
     t2 = time.perf_counter()
     timing = dict(registration_ms=1e3 * (t1 - t0), end_prior_ms=1e3 * (t2 - t1))
     if not params.refine:
-        return ObserverState(X_reg, (X_reg - state.X) / params.period, sigma2), StepInfo(True, X_reg, **timing)
+        return _checked(state, X_reg, (X_reg - state.X) / params.period, sigma2, StepInfo(True, X_reg, **timing))
     X, V = refine(X_reg, state.X, state.V, params.period, params.rope)
-    return ObserverState(X, V, sigma2), StepInfo(True, X_reg, refinement_ms=1e3 * (time.perf_counter() - t2), **timing)
+    return _checked(state, X, V, sigma2, StepInfo(True, X_reg, refinement_ms=1e3 * (time.perf_counter() - t2),
+                                                  **timing))
+
+
+def _checked(state: ObserverState, X, V, sigma2, info: StepInfo) -> tuple[ObserverState, StepInfo]:
+    """The new state, or the held old one (unhealthy) if anything came out non-finite."""
+    if np.all(np.isfinite(X)) and np.all(np.isfinite(V)) and math.isfinite(sigma2):
+        return ObserverState(X, V, sigma2), info
+    return (ObserverState(state.X.copy(), np.zeros_like(state.V), state.sigma2),
+            StepInfo(False, state.X.copy(), reason="non-finite estimate"))
 
 
 class SprObserver(LeafSystem):
@@ -431,6 +475,10 @@ class SprObserver(LeafSystem):
     point_cloud : abstract ``pydrake.perception.PointCloud``, world frame, m (e.g. the output of
         :class:`leafsystems.rope_perception.RopeCloud`).  Non-finite points are dropped.  (The numpy functions of
         this module take an (M, 3) array instead.)
+    occluder : (3,) [c_x, c_y, r] (m), only if constructed with ``camera`` (a
+        :class:`leafsystems.rope_perception.CameraConfig`): the end prior then treats points outside the image or
+        inside that occluder cylinder as hidden (:func:`leafsystems.rope_perception.hidden_test`); unconnected:
+        no occluder.  Without ``camera`` the end prior uses the cloud's extent alone.
 
     State (discrete, updated every ``params.period`` s from t = ``params.period``)
     -----
@@ -445,7 +493,8 @@ class SprObserver(LeafSystem):
     node_positions : (3N,) = nodes.   healthy : (1,) = healthy.
     """
 
-    def __init__(self, X0: np.ndarray, params: ObserverParams | None = None, sigma2_init: float = 1e-4):
+    def __init__(self, X0: np.ndarray, params: ObserverParams | None = None, sigma2_init: float = 1e-4,
+                 camera=None):
         super().__init__()
         self._params = ObserverParams() if params is None else params
         self._params.validate()
@@ -454,6 +503,8 @@ class SprObserver(LeafSystem):
             raise ValueError(f"sigma2_init must be a finite number > 0 (m²), got {sigma2_init!r}")
         self._N = len(X0)
         self._cloud = self.DeclareAbstractInputPort("point_cloud", AbstractValue.Make(PointCloud()))
+        self._camera = camera
+        self._occluder = self.DeclareVectorInputPort("occluder", 3) if camera is not None else None
         self._nodes = self.DeclareDiscreteState(X0.ravel())
         self._vel = self.DeclareDiscreteState(np.zeros(3 * self._N))
         self._sigma2 = self.DeclareDiscreteState(np.array([sigma2_init]))
@@ -475,7 +526,13 @@ class SprObserver(LeafSystem):
             X=context.get_discrete_state(self._nodes).get_value().reshape(self._N, 3),
             V=context.get_discrete_state(self._vel).get_value().reshape(self._N, 3),
             sigma2=float(context.get_discrete_state(self._sigma2).get_value()[0]))
-        new, info = observer_step(state, Y, self._params)
+        hidden = None
+        if self._camera is not None:
+            from leafsystems.rope_perception import hidden_test
+
+            occ = self._occluder.Eval(context) if self._occluder.HasValue(context) else np.zeros(3)
+            hidden = hidden_test(self._camera, occ)
+        new, info = observer_step(state, Y, self._params, hidden)
         self.last_info = info
         discrete_state.set_value(self._nodes, new.X.ravel())
         discrete_state.set_value(self._vel, new.V.ravel())

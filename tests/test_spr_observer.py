@@ -87,8 +87,10 @@ def test_refinement_converges_to_a_reachable_target():
     target = np.c_[np.cumsum(L * np.cos(th)), np.cumsum(L * np.sin(th)), np.full(N, 0.1)]
     target[:, :2] -= target[0, :2]
     X0 = target + np.array([0.02, -0.01, 0.0])
-    Xr, V = refine(target, X0, np.zeros_like(X0), 2.0, VirtualRopeParams())
-    assert np.linalg.norm(Xr - target, axis=1).max() < 1e-3
+    rope = VirtualRopeParams()
+    Xr, V = refine(target, X0, np.zeros_like(X0), 2.0, rope)
+    sag = np.array([0.0, 0.0, rope.node_mass * rope.gravity / rope.kp])  # static balance K_P δ = m g: 3.1 mm
+    assert np.linalg.norm(Xr - (target - sag), axis=1).max() < 1e-4
     assert np.abs(V).max() < 1e-2
 
 
@@ -119,11 +121,28 @@ def test_end_anchored_resample_recovers_a_slide():
     rng = np.random.default_rng(3)
     Xt = _snake(1.0)[0]
     Y, _ = _cloud(1.0, rng, M=400)
-    for t_lag, ends in ((0.8, 2), (0.2, 1)):  # the same curve 10 mm (40 mm) behind along the rope
+    for t_lag in (0.8, 0.2):  # the same curve 10 mm (40 mm) behind along the rope
         X_lag = _snake(t_lag)[0]
         Xr, seen = end_anchored_resample(X_lag, Y, L, 2 * R + 0.005)
-        assert seen == ends  # 40 mm behind: the tail of the cloud lies more than L ahead of the nodes' tail
+        assert seen == 2
         assert np.linalg.norm(Xr - Xt, axis=1).mean() < 0.006 < np.linalg.norm(X_lag - Xt, axis=1).mean()
+
+
+def test_end_anchored_resample_with_a_hidden_end():
+    rng = np.random.default_rng(4)
+    Xt, P, arc, a0 = _snake(1.0)
+    Y, _ = _cloud(1.0, rng, M=400)
+    x_cut = np.interp(a0 + 0.25, arc, P[:, 0])  # an occluder hides the first 25 cm of the rope (x < x_cut)
+    Y = Y[Y[:, 0] > x_cut]
+    X_lag = _snake(0.6)[0]  # 20 mm behind
+    hidden = lambda Q: Q[:, 0] <= x_cut  # noqa: E731
+    Xr, seen = end_anchored_resample(X_lag, Y, L, 2 * R + 0.005, hidden=hidden)
+    assert seen == 1
+    assert np.linalg.norm(Xr - Xt, axis=1).mean() < 0.006
+    # blind, the occluder's edge passes for the tail as soon as the rope slides toward it faster than it is hidden:
+    # here the cloud is 25 cm short, so the blind rule takes the proposal nearer the registration (the head's)
+    Xb, seen_b = end_anchored_resample(X_lag, Y, L, 2 * R + 0.005)
+    assert seen_b == 1
 
 
 def test_bad_input_raises():

@@ -1,0 +1,340 @@
+"""Rope tracking from a simulated depth camera (dissertation Sec. 6.4, Figs. 6.7, 6.11, 6.12, Tables 6.1, 6.2).
+
+A 1 m rope of 50 capsules (:mod:`models.rope`) lies on a table; its end is pulled by a PD-driven handle along a
+path of straight segments: sideways (a bend), forward (a hook), lifted 25 cm (a hanging, 3-D rope) and carried over
+the rope's own body, lowered and dragged (a loop whose end comes within 2 cm of its body; the intended
+self-crossing did not happen: the lifted part drags the body along).  A depth camera 1 m above the table (VTK,
+640×480, 45° vertical field of view, 10 Hz) sees it; :mod:`leafsystems.rope_perception` segments the rope by the
+label image and down-samples it (12 mm voxels, ~170 points).  Ground truth: the link centres (Fig. 6.11's markers).
+
+The simulation runs once, with the SPR observer (:class:`leafsystems.spr_observer.SprObserver`) in the diagram on
+the clean cloud; every frame's segmented full-resolution points and the ground truth are kept.  Every observer
+then runs on every condition from the same frames (:func:`frame_cloud`, the same functions as ``RopeCloud``:
+occlusion on the segmented pixels, voxel down-sampling, noise, outliers; frame k draws from rng([seed, k])):
+
+* conditions: ``clean``; ``noise`` (σ = 3 mm); ``outliers`` (50 % of the points, uniform in the cloud's box grown
+  by 20 %); ``occlusion`` (30 % of the rope's pixels removed around a fixed point, (0.15, 0) m);
+* observers: ``spr`` (SPR + end prior told the camera's blind set (image border, occluder) + refinement: the
+  project's observer), ``spr_blind`` (the same, end prior without the blind set), ``spr_end`` (no refinement),
+  ``spr_refine`` (SPR + refinement: the dissertation's Algorithm 1), ``spr_plain`` (frame-to-frame SPR only);
+  ``cpd``, ``cpd_refine``, ``cpd_plain`` likewise with pycpd's CPD (same β, λ, μ, iterations and warm start).
+
+Error: per frame the mean over nodes of |x̃_n − p_n| against the link centres, averaged over frames.  The camera
+sees the top surface (≈ 3-4 mm above the centre line); the virtual rope's weight sags m g / K_P = 3 mm.
+Timing: SPR vs CPD registration (8 EM iterations, warm-started, one BLAS thread) for 50 nodes and 100/200/500/1000
+points drawn from one frame's segmented pixels (Table 6.1); each observer component and the perception stages
+(Table 6.2).  ``summary.mean_tracking_error_mm`` is the ``spr`` observer's.
+"""
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from leafsystems.rope_perception import (
+    CloudCorruption, PerceptionConfig, RopeCloud, add_rope_camera, corrupt, hidden_test, occlude_near,
+    segment_depth, voxel_down_sample,
+)
+from leafsystems.spr_observer import (
+    ObserverParams, ObserverState, SprObserver, VirtualRopeParams, observer_step, register_nodes,
+)
+from scenarios._common import ScenarioContext, save_figure, scenario_main
+
+DESCRIPTION = "Rope tracking from a simulated depth camera (Sec. 6.4): SPR/CPD observers, refinement, end prior"
+
+CONDITIONS = ("clean", "noise", "outliers", "occlusion")
+
+
+@dataclass
+class RopeTrackingConfig:
+    """The experiment.  ``waypoint_*``: the handle's path (s, m, world); ``quick_duration`` (s) cuts it under
+    ``--quick``."""
+
+    # the handle's path (linear between waypoints): 0-3 s sideways (a bend), 3-6 s forward (a hook), 6-7.5 s lift
+    # the end 25 cm, 7.5-10 s above the rope's own body, 10-13 s lower while passing it (meant to lay the end
+    # across the body), 13-16 s drag, 16-18 s rest
+    waypoint_t: list[float] = field(default_factory=lambda: [0.0, 3.0, 6.0, 7.5, 10.0, 13.0, 16.0, 18.0])
+    waypoint_x: list[float] = field(default_factory=lambda: [-0.50, -0.40, -0.10, -0.10, 0.10, 0.20, 0.00, 0.00])
+    waypoint_y: list[float] = field(default_factory=lambda: [0.00, 0.18, 0.20, 0.20, 0.02, -0.15, -0.25, -0.25])
+    waypoint_z: list[float] = field(default_factory=lambda: [0.006, 0.006, 0.006, 0.25, 0.25, 0.006, 0.006, 0.006])
+    quick_duration: float = 4.0
+    time_step: float = 1e-3
+    n_links: int = 50
+    noise_std: float = 0.003
+    outlier_ratio: float = 0.5
+    occlusion_fraction: float = 0.3
+    occlusion_center: list[float] = field(default_factory=lambda: [0.15, 0.0])
+    voxel_size: float = 0.012
+    em_iterations: int = 8
+    timing_sizes: list[int] = field(default_factory=lambda: [100, 200, 500, 1000])
+    timing_repeats: int = 30
+    six_configurations: int = 6
+
+
+def _observers(cfg: RopeTrackingConfig, table_height: float) -> dict[str, tuple[ObserverParams, bool]]:
+    """name -> (params, whether the end prior gets the camera's blind set)."""
+    base = ObserverParams(rope=VirtualRopeParams(table_height=table_height))
+    base = replace(base, spr=replace(base.spr, max_iter=cfg.em_iterations))
+    out = {}
+    for method in ("spr", "cpd"):
+        out[method] = (replace(base, method=method), True)
+        out[f"{method}_refine"] = (replace(base, method=method, end_prior=False), False)
+        out[f"{method}_plain"] = (replace(base, method=method, end_prior=False, refine=False), False)
+    out["spr_blind"] = (base, False)
+    out["spr_end"] = (replace(base, refine=False), True)
+    return out
+
+
+def _corruption(cfg: RopeTrackingConfig, condition: str, seed: int) -> CloudCorruption:
+    return CloudCorruption(
+        noise_std=cfg.noise_std if condition == "noise" else 0.0,
+        outlier_ratio=cfg.outlier_ratio if condition == "outliers" else 0.0,
+        occlusion_fraction=cfg.occlusion_fraction if condition == "occlusion" else 0.0,
+        occlusion_center=list(cfg.occlusion_center), seed=seed)
+
+
+def frame_cloud(raw: np.ndarray, k: int, corruption: CloudCorruption, voxel_size: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Frame k's cloud (M, 3) and occluder (3,) from its segmented pixels, as :meth:`RopeCloud.cloud_array`."""
+    rng = np.random.default_rng([corruption.seed, k])
+    P, r = occlude_near(raw, corruption.occlusion_center, corruption.occlusion_fraction)
+    return corrupt(voxel_down_sample(P, voxel_size), rng, corruption), np.r_[corruption.occlusion_center, r]
+
+
+def simulate(cfg: RopeTrackingConfig, duration: float, seed: int, meshcat=None) -> dict:
+    """Runs the rope, camera and in-diagram SPR observer; returns per-frame raw clouds, truth, estimates, timings."""
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from models.rope import RopeSpec, add_rope, add_table, straight_rope_pose
+
+    W = np.stack([cfg.waypoint_t, cfg.waypoint_x, cfg.waypoint_y, cfg.waypoint_z], axis=1).astype(float)
+    if W.shape[0] < 2 or np.any(np.diff(W[:, 0]) <= 0):
+        raise ValueError("waypoint_t must hold >= 2 increasing times, and waypoint_x/y/z as many values")
+    b = DiagramBuilder()
+    plant, sg = AddMultibodyPlant(MultibodyPlantConfig(time_step=cfg.time_step, discrete_contact_approximation="sap"),
+                                  b)
+    add_table(plant, size=(1.6, 1.2))
+    rope = add_rope(plant, RopeSpec(n_links=cfg.n_links, driven_end=True), scene_graph=sg)
+    plant.Finalize()
+    traj = PiecewisePolynomial.FirstOrderHold(W[:, 0], W[:, 1:].T)
+    handle = b.AddSystem(TrajectorySource(traj, output_derivative_order=1))
+    b.Connect(handle.get_output_port(), plant.get_desired_state_input_port(rope.driver_instance))
+    zeros = b.AddSystem(ConstantVectorSource(np.zeros(2 * plant.num_actuated_dofs(rope.instance))))
+    b.Connect(zeros.get_output_port(), plant.get_desired_state_input_port(rope.instance))
+    pcfg = PerceptionConfig(voxel_size=cfg.voxel_size, corruption=CloudCorruption(seed=seed))
+    sensor = add_rope_camera(b, sg, pcfg.camera)
+    cloud = b.AddSystem(RopeCloud([int(body.index()) for body in rope.links], pcfg))
+    b.Connect(sensor.depth_image_32F_output_port(), cloud.GetInputPort("depth_image"))
+    b.Connect(sensor.label_image_output_port(), cloud.GetInputPort("label_image"))
+    if meshcat is not None:
+        from pydrake.geometry import MeshcatVisualizer
+
+        MeshcatVisualizer.AddToBuilder(b, sg, meshcat)
+    # The initial estimate: the rope's known start pose (a straight rope), as after an initial registration.
+    n = cfg.n_links
+    L = rope.spec.link_length
+    x0 = W[0, 1:] + np.outer((np.arange(n) + 0.5) * L, [1.0, 0.0, 0.0])
+    x0[:, 2] = rope.spec.radius
+    params = _observers(cfg, 0.0)["spr"][0]
+    observer = b.AddSystem(SprObserver(x0, params, camera=pcfg.camera))
+    b.Connect(cloud.GetOutputPort("point_cloud"), observer.GetInputPort("point_cloud"))
+    b.Connect(cloud.GetOutputPort("occluder"), observer.GetInputPort("occluder"))
+    diagram = b.Build()
+    sim = Simulator(diagram)
+    ctx = sim.get_context()
+    pc = plant.GetMyContextFromRoot(ctx)
+    straight_rope_pose(plant, pc, rope, [W[0, 1], W[0, 2], rope.spec.radius + 0.001])
+    sens_ctx = sensor.GetMyContextFromRoot(ctx)
+    obs_ctx = observer.GetMyContextFromRoot(ctx)
+    if meshcat is not None:
+        meshcat.StartRecording(frames_per_second=10.0)
+    raw, truth, online, tension = [], [], [], []
+    t_render, t_segment, t_sim = [], [], []
+    labels = [int(body.index()) for body in rope.links]
+    info, X_WC = pcfg.camera.info(), pcfg.camera.X_WC()
+    frames = int(math.floor(duration / params.period + 1e-9))
+    sim.Initialize()
+    for k in range(1, frames + 1):
+        t0 = time.perf_counter()
+        sim.AdvanceTo(k * params.period)
+        t1 = time.perf_counter()
+        depth = sensor.depth_image_32F_output_port().Eval(sens_ctx)
+        label = sensor.label_image_output_port().Eval(sens_ctx)
+        t2 = time.perf_counter()
+        raw.append(segment_depth(depth.data, label.data, labels, info, X_WC))
+        t3 = time.perf_counter()
+        truth.append(rope.link_centres(plant, pc))
+        # the observer's state holds frame k-1's estimate until its event at t = k · period is processed
+        online.append(observer.GetOutputPort("node_positions").Eval(obs_ctx).reshape(-1, 3).copy())
+        tension.append(float(rope.measure(plant, pc).tension.max()))
+        t_sim.append(t1 - t0)
+        t_render.append(t2 - t1)
+        t_segment.append(t3 - t2)
+    if meshcat is not None:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+    for arr, name in ((truth, "truth"),):
+        if not np.all(np.isfinite(np.asarray(arr))):
+            raise RuntimeError(f"simulation produced non-finite {name}")
+    return dict(raw=raw, truth=np.asarray(truth), online=np.asarray(online[1:]), x0=x0, frames=frames,
+                period=params.period, sim_s=float(np.sum(t_sim)), render_ms=1e3 * np.median(t_render[1:]),
+                segment_ms=1e3 * np.median(t_segment), max_tension=float(np.max(tension)),
+                sim_rtf=frames * params.period / float(np.sum(t_sim)))
+
+
+def track(params: ObserverParams, clouds: list, x0: np.ndarray, camera=None) -> dict:
+    """Runs :func:`observer_step` over the frames (``clouds``: (Y, occluder) pairs; with ``camera`` the end prior
+    gets :func:`hidden_test`); returns the estimates (F, N, 3) and per-component median times (ms)."""
+    st = ObserverState(x0.copy(), np.zeros_like(x0), 1e-4)
+    X, reg, prior, ref, step, healthy = [], [], [], [], [], []
+    for Y, occ in clouds:
+        t0 = time.perf_counter()
+        st, info = observer_step(st, Y, params, None if camera is None else hidden_test(camera, occ))
+        step.append(1e3 * (time.perf_counter() - t0))
+        X.append(st.X)
+        reg.append(info.registration_ms)
+        prior.append(info.end_prior_ms)
+        ref.append(info.refinement_ms)
+        healthy.append(info.healthy)
+    return dict(X=np.asarray(X), registration_ms=float(np.median(reg)), end_prior_ms=float(np.median(prior)),
+                refinement_ms=float(np.median(ref)), step_ms=float(np.median(step)),
+                healthy_fraction=float(np.mean(healthy)))
+
+
+def registration_timing(raw: np.ndarray, X: np.ndarray, sizes, repeats: int, em_iterations: int, seed: int) -> dict:
+    """Median ms of one warm-started SPR / CPD registration of the nodes X onto M points of ``raw``."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for M in sizes:
+        Y = raw[rng.choice(len(raw), size=M, replace=len(raw) < M)]
+        row = {}
+        for method in ("spr", "cpd"):
+            p = ObserverParams(method=method)
+            p = replace(p, spr=replace(p.spr, max_iter=em_iterations))
+            register_nodes(X, Y, 1e-5, p)  # warm-up
+            ts = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                register_nodes(X, Y, 1e-5, p)
+                ts.append(time.perf_counter() - t0)
+            row[method] = 1e3 * float(np.median(ts))
+        row["cpd_over_spr"] = row["cpd"] / row["spr"]
+        out[str(M)] = row
+    return out
+
+
+def _plots(ctx: ScenarioContext, sim: dict, errors: dict, per_node: dict, six: list) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, len(six), figsize=(3.2 * len(six), 3.0), squeeze=False)
+    for a, k in zip(ax[0], six):
+        T = sim["truth"][k]
+        Y = voxel_down_sample(sim["raw"][k], 0.008)
+        a.plot(Y[:, 0], Y[:, 1], ".", ms=2, color="0.6")
+        a.plot(T[:, 0], T[:, 1], "-", color="k", lw=1, label="truth")
+        a.plot(errors["_X"]["spr"]["clean"][k][:, 0], errors["_X"]["spr"]["clean"][k][:, 1], "o-", ms=2, lw=0.8,
+               color="C3", label="spr")
+        a.set_title(f"t = {(k + 1) * sim['period']:.1f} s")
+        a.set_aspect("equal")
+    ax[0][0].legend(fontsize=7)
+    save_figure(fig, ctx, "configurations.png")
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.6))
+    for name in per_node:
+        ax[0].plot(1e3 * np.asarray(per_node[name]["clean"]), label=name)
+    ax[0].set_xlabel("node")
+    ax[0].set_ylabel("mean error, clean (mm)")
+    ax[0].set_yscale("log")
+    ax[0].legend(fontsize=6, ncol=2)
+    names = list(per_node)
+    w = 0.8 / len(CONDITIONS)
+    for j, c in enumerate(CONDITIONS):
+        ax[1].bar(np.arange(len(names)) + j * w, [errors[n][c] for n in names], w, label=c)
+    ax[1].set_xticks(np.arange(len(names)) + 0.4 - w / 2, names, rotation=45, fontsize=7)
+    ax[1].set_ylabel("mean tracking error (mm)")
+    ax[1].set_yscale("log")
+    ax[1].axhline(15.0, color="k", lw=0.8, ls="--")
+    ax[1].legend(fontsize=7)
+    save_figure(fig, ctx, "tracking_error.png")
+
+
+def run(cfg: RopeTrackingConfig, ctx: ScenarioContext) -> dict:
+    duration = cfg.quick_duration if ctx.quick else float(cfg.waypoint_t[-1])
+    meshcat = ctx.recording_meshcat()
+    with threadpool_limits(limits=1, user_api="blas"):
+        sim = simulate(cfg, duration, ctx.seed, meshcat)
+        F = sim["frames"]
+        truth = sim["truth"]
+        observers = _observers(cfg, 0.0)
+        errors, per_node, timing, X_all = {}, {}, {}, {}
+        clouds = {c: [frame_cloud(sim["raw"][k], k + 1, _corruption(cfg, c, ctx.seed), cfg.voxel_size)
+                      for k in range(F)] for c in CONDITIONS}
+        camera = PerceptionConfig().camera
+        for name, (p, sees_occluder) in observers.items():
+            errors[name], per_node[name], X_all[name] = {}, {}, {}
+            for c in CONDITIONS:
+                r = track(p, clouds[c], sim["x0"], camera if sees_occluder else None)
+                e = np.linalg.norm(r["X"] - truth, axis=2)  # (F, N)
+                errors[name][c] = 1e3 * float(e.mean())
+                per_node[name][c] = e.mean(axis=0).tolist()
+                X_all[name][c] = r["X"]
+                if c == "clean":
+                    timing[name] = {k: r[k] for k in ("registration_ms", "end_prior_ms", "refinement_ms", "step_ms")}
+                timing.setdefault("healthy_fraction", {})[f"{name}/{c}"] = r["healthy_fraction"]
+        reg_timing = registration_timing(sim["raw"][F // 2], truth[F // 2], cfg.timing_sizes, cfg.timing_repeats,
+                                         cfg.em_iterations, ctx.seed)
+    # the in-diagram observer saw the same clean clouds: its estimates must equal the offline run's
+    online_diff = float(np.abs(sim["online"] - X_all["spr"]["clean"][:-1]).max()) if F > 1 else 0.0
+    six = [int(round(i)) for i in np.linspace(0, F - 1, cfg.six_configurations)]
+    e_spr = np.linalg.norm(X_all["spr"]["clean"] - truth, axis=2)
+    six_configs = [{"t_s": (k + 1) * sim["period"], "mean_mm": 1e3 * float(e_spr[k].mean()),
+                    "std_mm": 1e3 * float(e_spr[k].std())} for k in six]
+    errors["_X"] = X_all
+    _plots(ctx, sim, errors, per_node, six)
+    del errors["_X"]
+    if meshcat is not None:
+        from leafsystems.rope_perception import to_point_cloud
+
+        meshcat.SetObject("/cloud", to_point_cloud(clouds["clean"][-1][0]), 0.004)
+        meshcat.SetLine("/estimate", X_all["spr"]["clean"][-1].T, 3.0)
+    points = [len(cl[0]) for cl in clouds["clean"]]
+    step = timing["spr"]
+    summary = {
+        "mean_tracking_error_mm": {c: round(errors["spr"][c], 2) for c in CONDITIONS},
+        "registration_ms": {k: round(v["spr"], 3) for k, v in reg_timing.items()},
+        "observer_step_ms": round(step["step_ms"], 3),
+        "targets_met": {
+            "error_le_15mm_all_conditions": all(errors["spr"][c] <= 15.0 for c in CONDITIONS),
+            "registration_200_le_2ms": reg_timing.get("200", {}).get("spr", math.inf) <= 2.0,
+            "observer_step_le_20ms": step["step_ms"] <= 20.0,
+        },
+    }
+    return {
+        "summary": summary,
+        "errors_mm_by_observer": errors,
+        "per_node_error_m": per_node,
+        "six_configurations": six_configs,
+        "registration_timing_ms": reg_timing,
+        "component_ms": {**timing, "render_ms": sim["render_ms"], "segment_ms": sim["segment_ms"]},
+        "cloud_points": {"median": float(np.median(points)), "min": int(np.min(points)), "max": int(np.max(points)),
+                         "raw_median": float(np.median([len(r) for r in sim["raw"]]))},
+        "online_vs_offline_max_m": online_diff,
+        "simulation": {"frames": F, "duration_s": duration, "rtf": sim["sim_rtf"], "max_tension_N": sim["max_tension"]},
+    }
+
+
+def main(argv=None):
+    return scenario_main("rope_tracking", RopeTrackingConfig, run, DESCRIPTION, argv)
+
+
+if __name__ == "__main__":
+    main()
