@@ -13,7 +13,6 @@ Exported ports (arm prefix ``fanuc`` for one arm; ``fanuc_left``/``fanuc_right``
 The controllers and sensors are periodic discrete systems (``controller_period``, 1 kHz by default) whose outputs
 depend only on their own state, so the plant can step at 0.1 ms without calling Python every step.
 """
-from __future__ import annotations
 
 from dataclasses import dataclass, field
 

@@ -21,7 +21,6 @@ keep c_f·k_t·T ≲ 0.4 with k the contact-plus-servo stiffness.
 Vectors are in Drake's order: twists ``[ωx ωy ωz vx vy vz]`` and wrenches ``[τx τy τz fx fy fz]``, both in the TCP
 frame.
 """
-from __future__ import annotations
 
 from dataclasses import dataclass, field
 

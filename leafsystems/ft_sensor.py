@@ -13,7 +13,6 @@ wrench appears in the reading too, as on a real sensor.
 
 Wrenches are 6-vectors in Drake's ``SpatialForce`` order ``[τx, τy, τz, fx, fy, fz]`` (N·m, N).
 """
-from __future__ import annotations
 
 from dataclasses import dataclass, field
 

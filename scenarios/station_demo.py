@@ -4,7 +4,6 @@ presses on the bore floor with 10 N by the force-control mode, holds, and retrac
 Writes ``results.json`` (``summary``: ``max_contact_force_N``, ``steady_press_force_N``, ``rtf``), ``ft.png`` (F/T
 reading vs time) and ``replay.html``.
 """
-from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field

@@ -27,7 +27,6 @@ curved by the same amount on top of the demonstrated bend.
 This is kinematic: the physical rope in Drake comes with the deformable-object work.  Writes ``results.json`` and
 one figure per case (``CASE.png``: training, SPR and T-SPR frames of the first test rope).
 """
-from __future__ import annotations
 
 from dataclasses import dataclass, field
 
