@@ -12,17 +12,24 @@ marker noise), assembled into :class:`leafsystems.demonstration.Demonstration` o
 The expert (:class:`ScriptedDemonstrator`, math in :func:`demonstrator_twist`)
 ------------------------------------------------------------------------------
 A person sees the parts: the expert knows the peg's pose in the hole frame (privileged; the learned controller never
-gets it — it is trained on the recorded wrench/twist pairs only).  Measured in this simulator (``drake_notes.md``):
-at the chamfer a rotation *with* the measured moment turns a tilted peg the wrong way half of the time (a single
-contact cannot tell which way), while at the bore mouth (two-point contact) it straightens it.  So the expert is
-phase-aware:
+gets it — it is trained on the recorded wrench/twist pairs only) and uses it for two things only, the phase and the
+pivot below; its motion is a reaction to the measured wrench.  Measured in this simulator (``drake_notes.md`` and
+here): at the chamfer a rotation *with* the measured moment about the TCP turns a tilted peg the wrong way half of the
+time (a single contact cannot tell which way), and in the wedge at the bore mouth (low rim inside the bore, high rim on
+the chamfer) it turns it the wrong way too — the moment about the TCP is the chamfer's push on the *high* rim
+(``drake_notes``' "bore-mouth contact straightens it" holds only for a compliance centre at that rim).  So the expert
+is phase-aware:
 
-- chamfer phase (the peg's lowest rim point above the chamfer/bore junction): comply laterally,
-  ``v_xy = a_f f_xy`` (slides along the chamfer towards the axis), and *hold* the orientation, ``ω_xy = 0``;
-- bore phase (the lowest rim point below the junction): comply laterally and rotationally,
-  ``v_xy = a_f f_xy``, ``ω_xy = a_m τ_xy − k_θ θ_xy`` — rotate with the bore-mouth moment and, as a person who sees
-  the tilt does, towards upright (θ: the peg's tilt, rotation vector of the upright-to-current rotation, in T);
+- chamfer phase (the peg's lowest rim point not yet inside the bore below the chamfer, :func:`insertion_phase`):
+  comply laterally, ``v_xy = a_f f_xy`` (slides along the chamfer towards the axis), and *hold* the orientation;
+- bore phase: comply about the high rim point q (the rim point opposite the lowest one, the chamfer contact of the
+  wedge): ``τ_q = τ − q × f``, ``ω_xy = a_m τ_q,xy − k_θ θ_xy``, ``v_xy = a_f f_xy + (ω × (−q))_xy`` — a remote-centre
+  compliance at the contact, which lifts the low side off the wall and straightens the peg (3° tilts straightened in
+  ≈ 0.4 s, measured); ``k_θ`` (default 0) adds a visual straightening towards upright, not used for the data set
+  because what the expert does by sight no wrench-to-twist map can learn;
 - axially in both phases the feed of Sec. 3.4 at the operator's own pace, ``v_z = max{0, s (1 − F_z/20)}``, ω_z = 0.
+
+The gains stay inside the sampled-data limits of the station's loop (a·K_s·T ≲ 0.4, ``drake_notes``).
 
 Person-like variability (:func:`sample_operator`): each demonstration draws its own feed speed s, gains a_f, a_m, k_θ
 (log-uniform around the nominal) and a hand tremor — first-order low-passed white noise on the commanded twist.
@@ -40,7 +47,8 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem
 
 __all__ = [
-    "CHAMFER", "BORE", "OperatorStyle", "sample_operator", "tilt_vector", "insertion_phase", "demonstrator_twist",
+    "CHAMFER", "BORE", "OperatorStyle", "sample_operator", "tilt_vector", "insertion_phase", "lowest_rim_direction",
+    "demonstrator_twist",
     "ScriptedDemonstrator", "MotionCapture", "solve_tcp_ik",
 ]
 
@@ -55,7 +63,8 @@ class OperatorStyle:
     ----------
     speed : feed speed s (m/s) of ``v_z = max{0, s (1 − F_z/stop_force)}``.  stop_force : F_stop (N).
     lateral_compliance : a_f (m/s per N).  rotational_compliance : a_m (rad/s per N·m), bore phase only.
-    align_gain : k_θ (1/s), the visual straightening in the bore phase.
+    align_gain : k_θ (1/s), the visual straightening in the bore phase (0: none).
+    pivot : "high_rim" (the bore-phase compliance centre at the high rim point) or "tcp".
     tremor_angular, tremor_linear : standard deviation of the hand tremor on ω_xy (rad/s) and v_xy (m/s).
     tremor_time_constant : its low-pass time constant (s).
     """
@@ -103,6 +112,14 @@ def tilt_vector(R_HT: RotationMatrix, R_HT_upright: RotationMatrix) -> np.ndarra
     return R_HT.inverse() @ (aa.angle() * aa.axis())
 
 
+def lowest_rim_direction(R_HT: RotationMatrix) -> np.ndarray:
+    """Unit vector u_T (3,) in the end face (T coordinates) towards its lowest rim point (−z_H projected); 0 if level."""
+    down_T = R_HT.inverse() @ np.array([0.0, 0.0, -1.0])
+    u = np.array([down_T[0], down_T[1], 0.0])
+    n = np.linalg.norm(u)
+    return u / n if n > 1e-12 else np.zeros(3)
+
+
 def insertion_phase(X_HT: RigidTransform, peg_radius: float, bore_radius: float, chamfer: float) -> int:
     """:data:`BORE` once the peg's lowest end-face rim point is inside the bore below the chamfer, else :data:`CHAMFER`.
 
@@ -111,21 +128,9 @@ def insertion_phase(X_HT: RigidTransform, peg_radius: float, bore_radius: float,
     along the projection of −z_H; it is "in the bore" when it is deeper than ``chamfer`` and within ``bore_radius`` of
     the axis (to 0.1 mm: it touches the wall there).
     """
-    R = X_HT.rotation().matrix()
-    down_T = R.T @ np.array([0.0, 0.0, -1.0])
-    u = np.array([down_T[0], down_T[1], 0.0])
-    n = np.linalg.norm(u)
-    p = X_HT.translation() + (peg_radius * R @ (u / n) if n > 1e-12 else 0.0)
+    p = X_HT.translation() + peg_radius * (X_HT.rotation() @ lowest_rim_direction(X_HT.rotation()))
     inside = np.hypot(p[0], p[1]) <= bore_radius + 1e-4
     return BORE if (p[2] <= -chamfer and inside) else CHAMFER
-
-
-def lowest_rim_direction(R_HT: RotationMatrix) -> np.ndarray:
-    """Unit vector u_T (3,) in the end face (T coordinates) towards its lowest rim point (−z_H projected); 0 if level."""
-    down_T = R_HT.inverse() @ np.array([0.0, 0.0, -1.0])
-    u = np.array([down_T[0], down_T[1], 0.0])
-    n = np.linalg.norm(u)
-    return u / n if n > 1e-12 else np.zeros(3)
 
 
 def demonstrator_twist(style: OperatorStyle, phase: int, w_T: np.ndarray, theta_T: np.ndarray,

@@ -3,10 +3,15 @@
 1. Demonstrations: the scripted, phase-aware expert of :mod:`leafsystems.demonstrator` inserts the peg from random
    misalignments on the station arm (the demonstration device); each recording is the F/T sensor's wrench (1 kHz, at
    the sensor) and motion-capture twist (960 Hz).  Cached in ``OUT/demos/demo_XX.csv`` (re-used when present).
-2. Learning: Sec. 3.2 processing (:func:`leafsystems.demonstration.process`), a stable-by-construction GMR
-   (:func:`leafsystems.gmr.fit_stable_gmr`, condition "dissipation"), checked by
-   :func:`leafsystems.gmr.lyapunov_check` including the sampled-data loop; held-out prediction error on
-   demonstrations left out of the fit.
+2. Learning: Sec. 3.2 processing (:func:`leafsystems.demonstration.process`: Eq. 3.1, synchronisation onto the
+   960 Hz clock by linear interpolation, 10 ms moving average; no DTW — the demonstrations start from different
+   misalignments, so they do not share one contact sequence to warp onto), the samples in contact (‖f‖ > 0.5 N), a
+   stable-by-construction GMR (:func:`fit_learned_admittance`: :func:`leafsystems.gmr.fit_stable_gmr`, condition
+   "dissipation", on standardised wrenches), checked in SI by :func:`leafsystems.gmr.lyapunov_check` including the
+   sampled-data loop (``certified_stable``); held-out prediction error on the last ``heldout`` demonstrations, which
+   the fit never sees: mean ‖(v̂_x, v̂_y) − (v_x, v_y)‖ in mm/s over all their samples (ω in deg/s beside it).
+   Gains of Theorem 1 (abstract, diagonal, twist order): K_P = K_I = K_d = I; servo stiffness of the sampled-data
+   check K_s = diag(800 N·m/rad ×3, 7e5 N/m ×3) (an estimate, see the config).
 3. Evaluation: four groups of starts, 20 mm insertion with :class:`leafsystems.gmr_controller.GmrAdmittanceController`
    (GMR laterally and in tilt, the feed rule v_z = max{0, 0.01(1 − F_z/20)} axially, ω_z = 0), and on the same
    starts a hand-tuned constant (diagonal) admittance with the same feed.
@@ -16,8 +21,9 @@ offset of uniformly random direction and magnitude uniform in the group's ``offs
 chamfer's capture range (1.015 mm; no search phase: a start outside it lands on the flat top face, where a wrench
 carries no direction); tilt about the TCP, per axis uniform in ±``tilt_deg`` (x_H and y_H independently).
 Success: the TCP 20 mm below the top face within ``timeout_s``.  Cycle time: from the start (peg in free space) to
-20 mm.  Forces and torques: the station's filtered F/T reading (5 ms low-pass, ``ft.wrench_tcp``, at the TCP), mean
-of ‖f‖ and ‖τ‖ from first contact (‖f‖ > 0.2 N) to the end of the trial; raw point-contact peaks are 2–5× higher.
+20 mm.  Forces and torques: the station's filtered F/T reading (5 ms low-pass, ``ft.wrench_tcp``, at the TCP), per
+trial the mean of ‖f‖ and ‖τ‖ from first contact (‖f‖ > 0.2 N) to the end of the trial; raw point-contact peaks are
+2–5× higher.  Group figures: cycle time, force and torque averaged over the successful trials (``*_all_*`` over all).
 """
 
 from dataclasses import dataclass, field
@@ -77,7 +83,8 @@ class GmrInsertionConfig:
     baseline_compliance: list[float] = field(default_factory=lambda: [0.15, 0.15, 0.0, 4e-4, 4e-4, 0.0])
     gap_mm: float = 0.3
     depth_mm: float = 20.0
-    timeout_s: float = 4.0
+    timeout_s: float = 4.0  # evaluation trials
+    demo_timeout_s: float = 4.0  # demonstrations (recorded to 5 mm depth)
 
 
 # ------------------------------------------------------------------------------------------------------------------
@@ -219,7 +226,7 @@ def demonstration_trial(item) -> Demonstration:
     """One demonstration: ``item = (config, k, start, style)``; recorded until 5 mm depth (contact is over by then)."""
     config, k, start, style = item
     rig = InsertionRig(config.station, ("demonstrator", style, 1000 + k), config.mocap_noise, seed=2000 + k)
-    r = rig.run(start, config.gap_mm * 1e-3, 5e-3, config.timeout_s)
+    r = rig.run(start, config.gap_mm * 1e-3, 5e-3, config.demo_timeout_s)
     meta = {"index": k, "offset_m": start.offset.tolist(), "tilt_rad": start.tilt.tolist(), "success": r["success"],
             "speed": style.speed, "lateral_compliance": style.lateral_compliance,
             "rotational_compliance": style.rotational_compliance, "align_gain": style.align_gain}
@@ -253,7 +260,7 @@ def _demo_key(config: GmrInsertionConfig, n: int, seed: int) -> dict:
     return {"n": n, "seed": seed, "station": dataclasses.asdict(config.station),
             "operator": dataclasses.asdict(config.operator), "spread": config.operator_spread,
             "offset_mm": list(config.demo_offset_mm), "tilt_deg": config.demo_tilt_deg,
-            "mocap_noise": list(config.mocap_noise), "gap_mm": config.gap_mm, "timeout_s": config.timeout_s}
+            "mocap_noise": list(config.mocap_noise), "gap_mm": config.gap_mm, "timeout_s": config.demo_timeout_s}
 
 
 def demonstrations(config: GmrInsertionConfig, ctx: ScenarioContext, n: int) -> list[Demonstration]:
@@ -308,11 +315,14 @@ def _heldout_error(model: GmrModel, synced) -> tuple[float, float]:
 
 
 def _group_summary(rows: list[dict]) -> dict:
+    """Success rate; cycle time, mean force and torque over the successful trials (``*_all``: over every trial)."""
     ok = [r for r in rows if r["success"]]
     mean = (lambda k, rs: float(np.mean([r[k] for r in rs])) if rs else float("nan"))
     return {"success_rate": len(ok) / len(rows), "mean_cycle_time_s": mean("cycle_time_s", ok),
-            "mean_contact_force_N": mean("mean_contact_force_N", rows),
-            "mean_contact_torque_Nm": mean("mean_contact_torque_Nm", rows), "trials": len(rows),
+            "mean_contact_force_N": mean("mean_contact_force_N", ok),
+            "mean_contact_torque_Nm": mean("mean_contact_torque_Nm", ok), "trials": len(rows),
+            "mean_contact_force_all_N": mean("mean_contact_force_N", rows),
+            "mean_contact_torque_all_Nm": mean("mean_contact_torque_Nm", rows),
             "peak_contact_force_N": float(max(r["peak_contact_force_N"] for r in rows)),
             "peak_contact_torque_Nm": float(max(r["peak_contact_torque_Nm"] for r in rows))}
 
@@ -322,7 +332,8 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
     if ctx.quick:  # a smoke run: short insertions, short timeout
         from dataclasses import replace
 
-        config = replace(config, depth_mm=min(config.depth_mm, 5.0), timeout_s=min(config.timeout_s, 1.5))
+        config = replace(config, depth_mm=min(config.depth_mm, 5.0), timeout_s=min(config.timeout_s, 1.5),
+                         demo_timeout_s=min(config.demo_timeout_s, 2.0))
     n_held = min(config.heldout, n_demos // 3) if not ctx.quick else 1
     demos = demonstrations(config, ctx, n_demos)
     synced = [process(d, window_s=config.smoothing_window_s) for d in demos]

@@ -7,7 +7,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 
 from leafsystems.demonstration import process
 from leafsystems.demonstrator import (BORE, CHAMFER, OperatorStyle, demonstrator_twist, insertion_phase,
-                                      sample_operator)
+                                      lowest_rim_direction, sample_operator)
 from leafsystems.gmr import FeedRule
 from scenarios.gmr_insertion import GmrInsertionConfig, Start, constant_admittance, demonstration_trial, main
 
@@ -25,13 +25,24 @@ def test_demonstrator_twist_is_phase_aware_and_feeds_by_the_rule():
         bore = demonstrator_twist(style, BORE, w, theta, np.zeros(6))
         np.testing.assert_allclose(chamfer[:3], 0.0)  # orientation held at the chamfer
         np.testing.assert_allclose(bore[:2], style.rotational_compliance * w[:2] - style.align_gain * theta[:2])
+        # About a pivot q: the moment about q drives ω, and the TCP moves on the rotation about q (second computation:
+        # the velocity of the TCP point of a body turning at ω about q is ω × (p_TCP − q)).
+        q = np.r_[rng.normal(size=2) * 0.01, 0.0]
+        pivot = demonstrator_twist(style, BORE, w, theta, np.zeros(6), q)
+        tau_q = w[:3] - np.cross(q, w[3:])
+        np.testing.assert_allclose(pivot[:2], style.rotational_compliance * tau_q[:2] - style.align_gain * theta[:2])
+        omega = np.r_[pivot[:2], 0.0]
+        np.testing.assert_allclose(pivot[3:5], style.lateral_compliance * w[3:5] + np.cross(omega, -q)[:2])
+        for V in (chamfer, bore, pivot):
+            assert V[5] == pytest.approx(float(feed(w[5])))  # the same law as the learned controller's feed
         for V in (chamfer, bore):
             np.testing.assert_allclose(V[3:5], style.lateral_compliance * w[3:5])
-            assert V[5] == pytest.approx(float(feed(w[5])))  # the same law as the learned controller's feed
     s = sample_operator(rng, style, 0.3)
     assert s.speed <= 0.01 and s != style
     with pytest.raises(ValueError, match="lateral_compliance"):
         OperatorStyle(lateral_compliance=-1.0)
+    with pytest.raises(ValueError, match="pivot"):
+        OperatorStyle(pivot="elbow")
 
 
 def _rim_lowest(X_HT, r, n=20000):
@@ -53,6 +64,8 @@ def test_insertion_phase_matches_a_brute_force_lowest_rim_point():
             continue
         expected = BORE if (p[2] <= -CHAMFER_DEPTH and np.hypot(*p[:2]) <= BORE_R + 1e-4) else CHAMFER
         assert insertion_phase(X, PEG_R, BORE_R, CHAMFER_DEPTH) == expected
+        u = X.rotation() @ lowest_rim_direction(X.rotation())
+        np.testing.assert_allclose(X.translation() + PEG_R * u, p, atol=PEG_R * 2 * np.pi / 20000)
 
 
 def test_constant_admittance_is_the_diagonal_law():
@@ -97,8 +110,10 @@ def test_quick_scenario_smoke(tmp_path):
     for block in (s["groups"], s["baseline"]["groups"]):
         assert set(block) == {"a", "b", "c", "d"}
         for g in block.values():
-            for k in ("success_rate", "mean_contact_force_N", "mean_contact_torque_Nm"):
+            for k in ("success_rate", "mean_contact_force_all_N", "mean_contact_torque_all_Nm"):
                 assert np.isfinite(g[k]) and g[k] >= 0
+            if g["success_rate"] > 0:
+                assert 0 < g["mean_cycle_time_s"] <= 1.0 and np.isfinite(g["mean_contact_force_N"])
             successes += g["success_rate"] * g["trials"]
     assert s["demonstrations_inserted"] >= 1 and successes >= 1
     for png in ("fig3_10_demonstrations.png", "fig3_11_gmr_heldout.png", "fig3_13_force.png", "fig3_14_torque.png"):

@@ -1,0 +1,3 @@
+# Defaults of python -m scenarios.gmr_insertion (override with --config FILE).
+# A successful insertion takes < 3 s (the feed caps 20 mm at 2.0 s); a trial stops at 3.2 s.
+timeout_s: 3.2
