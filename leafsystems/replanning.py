@@ -201,9 +201,14 @@ def linear_guess(q0: np.ndarray, qf: np.ndarray, config: PlannerConfig, duration
     return BsplineTrajectory(basis, [(q0 + a * (qf - q0))[:, None] for a in u])
 
 
-def fit_bspline(s: np.ndarray, Q: np.ndarray, config: PlannerConfig, duration: float = 1.0) -> BsplineTrajectory:
+def fit_bspline(s: np.ndarray, Q: np.ndarray, config: PlannerConfig, duration: float = 1.0, *,
+                zero_end_velocity: bool = False) -> BsplineTrajectory:
     """Least-squares B-spline (the planner's basis on [0, duration]) through waypoints Q (K, nq) at s (K,) in [0, 1],
-    its end control points pinned to Q[0] and Q[-1] (a clamped spline then starts and ends there exactly)."""
+    its end control points pinned to Q[0] and Q[-1] (a clamped spline then starts and ends there exactly).
+
+    ``zero_end_velocity``: also pin the second and second-to-last control points to the ends, which makes the
+    spline's velocity zero at both ends (of a clamped spline q̇(0) ∝ c_1 - c_0), as the planner requires.
+    """
     s = np.asarray(s, float)
     Q = np.asarray(Q, float)
     if Q.ndim != 2 or len(s) != len(Q) or len(Q) < 2:
@@ -211,9 +216,12 @@ def fit_bspline(s: np.ndarray, Q: np.ndarray, config: PlannerConfig, duration: f
     n = config.control_points
     basis = BsplineBasis(config.order, n, initial_parameter_value=0.0, final_parameter_value=1.0)
     A = np.array([[basis.EvaluateBasisFunctionI(i, float(si)) for i in range(n)] for si in s])
+    if zero_end_velocity:  # c_1 = c_0 and c_{n-2} = c_{n-1}: merge their basis functions
+        A = np.column_stack([A[:, 0] + A[:, 1], A[:, 2:-2], A[:, -2] + A[:, -1]])
     rhs = Q - np.outer(A[:, 0], Q[0]) - np.outer(A[:, -1], Q[-1])
     inner = np.linalg.lstsq(A[:, 1:-1], rhs, rcond=None)[0]
-    C = np.vstack([Q[0], inner, Q[-1]])
+    ends = 2 if zero_end_velocity else 1
+    C = np.vstack([Q[:1]] * ends + [inner] + [Q[-1:]] * ends)
     basis_T = BsplineBasis(config.order, n, initial_parameter_value=0.0, final_parameter_value=duration)
     return BsplineTrajectory(basis_T, [c[:, None] for c in C])
 
@@ -235,6 +243,11 @@ class PathPlanner:
         self._options.SetOption(sid, "Major optimality tolerance", self.config.optimality_tolerance)
         self._options.SetOption(sid, "Major iterations limit", self.config.major_iterations)
         self._solver = SnoptSolver()
+
+    @property
+    def velocity_limits(self) -> np.ndarray:
+        """(nq,) joint speed bounds imposed by the planner (rad/s): the URDF limits × ``velocity_limit_fraction``."""
+        return self._vmax.copy()
 
     def plan(self, q0: np.ndarray, qf: np.ndarray, guess: BsplineTrajectory, *, collision: bool = True,
              check: bool = True) -> PlanResult:

@@ -13,19 +13,19 @@ Planner (:class:`leafsystems.replanning.PathPlanner`): ``KinematicTrajectoryOpti
 * ``two_stage``: solve without the collision constraints from the line, then with them from that path;
 * ``warped``: A's path warped into the test scene, then one solve from it.  The warp registers the scenes' point sets
   by SPR (:func:`leafsystems.spr.register`), takes the **similarity part** of the registration (the Umeyama fit of
-  X → T(X), scale · rotation + translation, :func:`similarity_registration`), and carries A's path through it by
-  :func:`leafsystems.trajectory_warper.warp_joint_path` (TCP poses by (7.1)-(7.2), IK per waypoint); the endpoints
-  are then blended onto q_0 and q_f (:func:`blend_endpoints`).  The scene point sets constrain the space the path
-  sweeps: bar surfaces *and* the window's inside and the approach corridor to the target.
+  X → T(X), scale · rotation + translation, :func:`similarity_registration`), carries A's TCP pose at its closest
+  approach to the bars through it by (7.1)-(7.2), solves that one pose by IK and moves A's path near the window by
+  the resulting joint-space correction; A's free-space prefix becomes the straight joint line from q_0, re-timed
+  (:func:`window_warp_guess`).  The scene point sets constrain the space the path sweeps: bar surfaces *and* the
+  window's inside and the approach corridor to the target.
 
 Which part carries the path: the similarity part (``warp_field = "similarity"``, default).  The full non-rigid field
 (``"full"``) is measured too: it puts A's target within ~0.2 mm of the new one (the target is one of the registered
 points; the similarity part leaves ~1 cm, the scenes' reshaping and target jitter), but most of A's path runs
 through free space 0.2-0.5 m off the point sets, where only the similarity part is constrained; on the same 13
 scenes (seed 1) both warps solved 12, and the full field's warped solves were slower (median speedup 0.81× vs
-1.12×).  The robot's start does not move with the scene, so every warped path is bent back to q_0 over A's
-free-space prefix, which the solver then re-optimises: from A's own optimum a solve takes ~0.015 s CPU, from a
-warped guess ~0.1 s.
+1.12×, with the earlier 14-waypoint warp).  The robot's start does not move with the scene, so the warped path's free-space prefix is
+re-planned as a straight joint-space line (from A's own optimum a solve takes ~0.01 s CPU).
 
 Success = the solver's success **and** no penetration anywhere along the path (dense check, joint steps ≤ 5 mrad).
 ``median_speedup`` = linear solve time / (registration + IK + warped solve time) over scenes both solve;
@@ -34,9 +34,12 @@ A, B, C, Figs. 7.4-7.6) and ``replay.html`` (A, B, C with both paths).
 
 Measured (``python -m scenarios.path_replanning``, 50 scenes, seed 0, CPU time of this process): linear init
 succeeds in 56 % (its failures: iteration limit, infeasible, or one solver "success" tunnelling through a bar
-between samples), warped init in 100 %, two-stage 36 %; median speedup 1.25× total, 1.72× solve-only (28 scenes
-both solve; warp = registration 0.01 s + IK 0.03 s).  Where the linear initialisation succeeds it is mostly quick
-(median 0.25 s), so the issue's 3× target is not met.  Scene B: linear fails, warped 0.18 s; scene C: 0.52 s vs 0.27 s.
+between samples), warped init in 98 % (95 % where linear fails), two-stage 36 %; median speedup 1.83× total,
+2.09× solve-only (28 scenes both solve; warp = registration 0.01 s + one IK and the fit 0.003 s; median linear
+solve 0.26 s, warped total 0.12 s).  The issue's 3× target is not met.  Scene B: linear fails, warped 0.12 s;
+scene C: 0.53 s vs 0.10 s.  The earlier warp (IK at 14 waypoints with the full TCP orientation, start correction
+blended over the prefix) gave 1.25× (warp 0.039 s): its wrist joints swung by up to ±90° between waypoints near
+the wrist singularity where A's path crosses the window.
 """
 
 import dataclasses
@@ -44,12 +47,14 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import BsplineBasis, RigidTransform, RotationMatrix
+from pydrake.trajectories import BsplineTrajectory
 
 from leafsystems.replanning import (BoxObstacle, PathPlanner, PlannerConfig, make_planning_world, fit_bspline,
                                     linear_guess, solve_ik)
+from leafsystems.analogy import transfer_poses
 from leafsystems.spr import SprParams, SprResult, register
-from leafsystems.trajectory_warper import warp_joint_path
+from leafsystems.trajectory_warper import check_homeomorphism
 from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
 
 DESCRIPTION = "Path re-planning on the FANUC (Sec. 7.2): KTO from linear vs SPR-warped initialisation."
@@ -145,8 +150,8 @@ class PathReplanningConfig:
     size_range: float = 0.02  # m, opening width and height
     target_range: float = 0.01  # m, target depth and in-plane offset
     goal_min_distance: float = 0.015  # m, clearance of the goal IK
-    blend_clearance: float = 0.10  # m, A's path is "free" (start correction spread there) while this far from bars
-    warp_waypoints: int = 14  # samples of A's path that are warped (IK per waypoint)
+    blend_clearance: float = 0.10  # m, A's path is "free" (replaced by a straight line) while this far from bars
+    guess_samples: int = 30  # samples of A's path fitted into the warped guess (one IK, at the window)
     point_spacing: float = 0.03  # m, spacing of the registered bar points
     spr: SprParams = field(default_factory=SprParams)
     warp_field: str = "similarity"  # the part of the registration that carries the path: "similarity" or "full"
@@ -192,20 +197,68 @@ def similarity_registration(result: SprResult, X: np.ndarray) -> SprResult:
                                y_mean=s * R @ m + t, y_scale=s, y_rot=R)
 
 
-def blend_endpoints(s: np.ndarray, Q: np.ndarray, q0: np.ndarray, qf: np.ndarray, s_free: float = 1.0) -> np.ndarray:
-    """Moves the ends of a warped path Q (K, nq) at s (K,) ∈ [0, 1] onto q0 and qf.
+def window_warp_guess(registration: SprResult, world, a_traj, q0: np.ndarray, qf: np.ndarray, s_free: float,
+                      s_window: float, v_max: np.ndarray, config: PlannerConfig,
+                      samples: int = 30) -> tuple[BsplineTrajectory, bool]:
+    """A's path warped into a test scene as the planner's initial guess, with one IK (at the window).
 
-    The start correction q0 - Q_0 fades out linearly by ``s_free`` (the part of A's path in free space: the robot's
-    start does not move with the scene, so the correction, up to the azimuth change of joint 1, is spread where it
-    cannot push the path into a bar); the goal correction qf - Q_K (the target's residual, millimetres to a
-    centimetre) fades in linearly over the whole path::
+    A's path q_A(s), s ∈ [0, 1], has a free-space prefix s < ``s_free`` and a part near the bars.  Only the latter
+    has to move with the scene, and there the registration (a similarity, mostly a turn about the base axis) moves
+    the joints nearly rigidly.  So the TCP pose of A at its closest approach to the bars, ``s_window``, is carried
+    through the registration by (7.1)-(7.2) and solved by IK (the peg's axis only; seed q_A(s_w) with joint 1
+    turned by the registration's yaw), which gives the joint-space correction Δ_w = q_w - q_A(s_w).  Near the
+    window the guess is A's path plus a correction that is Δ_w up to s_w and then fades linearly into the goal's
+    Δ_f = q_f - q_A(1)::
 
-        Q'(s) = Q(s) + max(0, 1 - s / s_free) (q0 - Q_0) + s (qf - Q_K)
+        q(s) = q_A(s) + Δ_w + max(0, (s - s_w) / (1 - s_w)) (Δ_f - Δ_w),   s ≥ s_free
+
+    and the free-space prefix is the straight joint-space line from q_0 to that path's first point, timed at A's
+    ratio of prefix duration to the prefix's slowest-joint time max_i |Δq_i| / v_max,i (the robot's start does not
+    move with the scene, so the prefix changes length; A's own timing is kept near the window).  The samples are
+    fitted by the planner's B-spline with zero end velocities (:func:`fit_bspline`).
+
+    IK of every waypoint of the path (the earlier recipe) fixed the TCP orientation all along, which near the wrist
+    singularity (q_5 ≈ 0, where A's path crosses the window) swung joints 4 and 6 by up to ±90° between waypoints:
+    the solver spent most of its iterations undoing that (measured in the module docstring).
+
+    Parameters
+    ----------
+    registration : SprResult, scene A → test scene (its similarity part, or the full field).
+    world : the test scene's PlanningWorld.  a_traj : A's path (BsplineTrajectory on [0, T_A]).
+    q0, qf : (nq,) start and goal of the test scene (rad).
+    s_free, s_window : A's free-prefix end and closest approach to the bars, 0 < s_free ≤ s_window < 1.
+    v_max : (nq,) joint speed bounds (rad/s).  config : the planner's settings (spline basis).
+    samples : number of samples of A's path fitted (no IK at them).
+
+    Returns
+    -------
+    (BsplineTrajectory guess on [0, T'], the window IK's success flag)
     """
-    if not 0.0 < s_free <= 1.0:
-        raise ValueError(f"s_free must be in (0, 1], got {s_free!r}")
-    s = np.asarray(s, float)[:, None]
-    return Q + np.maximum(0.0, 1.0 - s / s_free) * (q0 - Q[0]) + s * (qf - Q[-1])
+    if not 0.0 < s_free <= s_window < 1.0:
+        raise ValueError(f"need 0 < s_free <= s_window < 1, got s_free={s_free!r}, s_window={s_window!r}")
+    if samples < 4:
+        raise ValueError(f"samples must be >= 4, got {samples!r}")
+    T_a = a_traj.end_time()
+    q_a = lambda u: a_traj.value(u * T_a).ravel()  # noqa: E731
+    q_w = q_a(s_window)
+    world.plant.SetPositions(world.plant_context, q_w)
+    X_a = world.tcp.CalcPoseInWorld(world.plant_context).GetAsMatrix4()  # the robot is the same in every scene
+    X_w = transfer_poses(registration, X_a[None])[0]
+    R = X_w[:3, :3] @ X_a[:3, :3].T
+    seed = q_w.copy()
+    seed[0] += np.arctan2(R[1, 0], R[0, 0])  # the yaw the registration turns the window's TCP pose by
+    q_ik, ok = solve_ik(world, X_w, seed, free_axis_rotation=True)
+    d_w, d_f = q_ik - q_w, qf - q_a(1.0)
+    s = np.linspace(0.0, 1.0, samples)
+    s_near = s[s >= s_free]
+    ramp = np.clip((s_near - s_window) / (1.0 - s_window), 0.0, 1.0)[:, None]
+    Q_near = np.array([q_a(u) for u in s_near]) + d_w + ramp * (d_f - d_w)
+    slowest = lambda dq: float(np.max(np.abs(dq) / v_max))  # noqa: E731
+    T_pre = T_a * s_near[0] * slowest(Q_near[0] - q0) / max(slowest(q_a(s_near[0]) - q_a(0.0)), 1e-9)
+    n_pre = len(s) - len(s_near)
+    t = np.concatenate([np.linspace(0.0, T_pre, n_pre + 1)[:-1], T_pre + (s_near - s_near[0]) * T_a])
+    Q = np.vstack([q0 + np.outer(t[:n_pre] / max(T_pre, 1e-9), Q_near[0] - q0), Q_near])
+    return fit_bspline(t / t[-1], Q, config, t[-1], zero_end_velocity=True), ok
 
 
 def free_prefix(world, trajectory, clearance: float, samples: int = 100) -> float:
@@ -217,6 +270,15 @@ def free_prefix(world, trajectory, clearance: float, samples: int = 100) -> floa
         if min_distance(world, trajectory.value(s * T).ravel()) < clearance:
             return float(max(s - 1.0 / (samples - 1), 1.0 / (samples - 1)))
     return 1.0
+
+
+def closest_approach(world, trajectory, samples: int = 100) -> float:
+    """The path parameter s ∈ [0, 1] where the robot comes closest to the obstacles (``samples`` evenly spaced)."""
+    from leafsystems.replanning import min_distance
+
+    T = trajectory.end_time()
+    s = np.linspace(0.0, 1.0, samples)
+    return float(s[int(np.argmin([min_distance(world, trajectory.value(u * T).ravel()) for u in s]))])
 
 
 # ------------------------------------------------------------------------------------------------------------------
@@ -269,9 +331,6 @@ def solve_scene_a(cfg: PathReplanningConfig):
 
 
 def _bspline(control_points: np.ndarray, duration: float, pc: PlannerConfig):
-    from pydrake.math import BsplineBasis
-    from pydrake.trajectories import BsplineTrajectory
-
     basis = BsplineBasis(pc.order, pc.control_points, initial_parameter_value=0.0, final_parameter_value=duration)
     return BsplineTrajectory(basis, [c[:, None] for c in control_points])
 
@@ -280,7 +339,8 @@ def _control_points(traj) -> np.ndarray:
     return np.array([c.ravel() for c in traj.control_points()])
 
 
-def plan_scene(cfg: PathReplanningConfig, scene: WindowScene, a_traj, s_free: float) -> tuple[dict, dict]:
+def plan_scene(cfg: PathReplanningConfig, scene: WindowScene, a_traj, s_free: float,
+               s_window: float) -> tuple[dict, dict]:
     """Linear, two-stage and warped initialisations in one test scene: (row of figures, the PlanResults)."""
     pc = cfg.planner
     world = make_planning_world(scene.bars())
@@ -295,17 +355,18 @@ def plan_scene(cfg: PathReplanningConfig, scene: WindowScene, a_traj, s_free: fl
     stage1 = planner.plan(q0, qf, lin, collision=False, check=False)
     plans["two_stage"] = planner.plan(q0, qf, stage1.trajectory)
     # Warp: register A → this scene, take the similarity part, carry A's path through it, then solve.
-    a_duration = a_traj.end_time()
-    s = np.linspace(0.0, 1.0, cfg.warp_waypoints)
-    Q_a = np.array([a_traj.value(u * a_duration).ravel() for u in s])
     X_pts, Y_pts = cfg.scene_a.points(cfg.point_spacing), scene.points(cfg.point_spacing)
     t0 = time.process_time()
     reg = register(X_pts, Y_pts, cfg.spr)
     sim = similarity_registration(reg, X_pts)
     t_reg = time.process_time() - t0
     t0 = time.process_time()
-    warp = warp_joint_path(sim if cfg.warp_field == "similarity" else reg, world.plant, world.tcp, s * a_duration, Q_a)
-    guess = fit_bspline(s, blend_endpoints(s, warp.q, q0, qf, s_free), pc, a_duration)
+    field_ = sim if cfg.warp_field == "similarity" else reg
+    guess, window_ik_ok = window_warp_guess(field_, world, a_traj, q0, qf, s_free, s_window,
+                                            planner.velocity_limits, pc, cfg.guess_samples)
+    # A similarity (s R, s > 0) is a homeomorphism everywhere; the full field is checked along A's TCP path.
+    homeomorphism_ok = True if cfg.warp_field == "similarity" else bool(
+        check_homeomorphism(reg, tcp_path(world, a_traj, cfg.guess_samples)).ok)
     t_ik = time.process_time() - t0
     plans["warped"] = planner.plan(q0, qf, guess)
     plans["warped_guess"] = guess
@@ -315,7 +376,7 @@ def plan_scene(cfg: PathReplanningConfig, scene: WindowScene, a_traj, s_free: fl
     target_a, target = cfg.scene_a.X_WTarget()[:3, 3], scene.X_WTarget()[:3, 3]
     row["warped"].update({
         "registration_s": t_reg, "ik_s": t_ik, "total_s": t_reg + t_ik + plans["warped"].solve_time,
-        "ik_failed_waypoints": int(len(warp.failed)), "homeomorphism_ok": bool(warp.check.ok),
+        "window_ik_ok": bool(window_ik_ok), "homeomorphism_ok": homeomorphism_ok,
         "target_error_similarity_m": float(np.linalg.norm(sim.transform(target_a[None])[0] - target)),
         "target_error_full_m": float(np.linalg.norm(reg.transform(target_a[None])[0] - target)),
     })
@@ -327,12 +388,12 @@ def run_test_scene(item) -> dict:
 
     Scenes are drawn from ``default_rng(seed)`` until the goal IK finds a collision-free goal (``rejected`` counts
     the redraws; a scene without one is not a planning problem)."""
-    cfg, seed, a_control_points, a_duration, s_free = item
+    cfg, seed, a_control_points, a_duration, s_free, s_window = item
     rng = np.random.default_rng(seed)
     a_traj = _bspline(a_control_points, a_duration, cfg.planner)
     for rejected in range(20):
         scene = random_scene(cfg, rng)
-        row = plan_scene(cfg, scene, a_traj, s_free)[0]
+        row = plan_scene(cfg, scene, a_traj, s_free, s_window)[0]
         if row["goal_ik"]:
             row.update(seed=seed, rejected=rejected, scene=dataclasses.asdict(scene))
             return row
@@ -448,9 +509,10 @@ def run(cfg: PathReplanningConfig, ctx: ScenarioContext) -> dict:
     world_a = make_planning_world(cfg.scene_a.bars())
     paths["A"] = {"linear": (tcp_path(world_a, a.trajectory), a.success)}
     s_free = free_prefix(world_a, a.trajectory, cfg.blend_clearance)
+    s_window = closest_approach(world_a, a.trajectory)
     trajectories["A"] = {a_method: a.trajectory}
     for name in ("B", "C"):
-        row, plans = plan_scene(cfg, scenes[name], a.trajectory, s_free)
+        row, plans = plan_scene(cfg, scenes[name], a.trajectory, s_free, s_window)
         if not row["goal_ik"]:
             raise RuntimeError(f"scene {name}: goal IK failed")
         named[name] = row
@@ -459,12 +521,13 @@ def run(cfg: PathReplanningConfig, ctx: ScenarioContext) -> dict:
         paths[name]["warped_guess"] = (tcp_path(world, plans["warped_guess"]), True)
         trajectories[name] = {k: plans[k].trajectory for k in ("linear", "warped")}
     n = ctx.trials_or(cfg.trials, cfg.quick_trials)
-    rows = map_trials(run_test_scene, [(cfg, ctx.seed * 100_003 + i, a_cp, a_T, s_free) for i in range(n)], ctx.jobs,
+    rows = map_trials(run_test_scene, [(cfg, ctx.seed * 100_003 + i, a_cp, a_T, s_free, s_window) for i in range(n)], ctx.jobs,
                       desc="test scenes")
     summary = summarize(rows)
     summary["warp_field"] = cfg.warp_field
     summary["scene_a_method"] = a_method
     summary["scene_a_free_prefix_s"] = s_free
+    summary["scene_a_window_s"] = s_window
     for name, row in named.items():
         for key in ("linear", "two_stage", "warped"):
             summary[f"{name}.{key}_success"] = row[key]["success"]

@@ -22,16 +22,12 @@ def test_similarity_part_of_a_registration_recovers_a_rigid_scene_motion():
         np.testing.assert_allclose(sim.jacobian(Z[:2]), np.stack([R, R]), atol=5e-3)
 
 
-def test_umeyama_matches_closed_form_and_blend_hits_endpoints():
+def test_umeyama_matches_closed_form():
     rng = np.random.default_rng(1)
     X = rng.normal(size=(30, 3))
     R = RollPitchYaw(*rng.uniform(-1, 1, 3)).ToRotationMatrix().matrix()
     s, R_est, t = pr.umeyama(X, 1.3 * X @ R.T + [1.0, 2.0, 3.0])
     assert abs(s - 1.3) < 1e-12 and np.allclose(R_est, R) and np.allclose(t, [1, 2, 3])
-    u = np.linspace(0, 1, 7)
-    Q = rng.normal(size=(7, 6))
-    B = pr.blend_endpoints(u, Q, np.zeros(6), np.ones(6))
-    np.testing.assert_allclose(B[[0, -1]], [np.zeros(6), np.ones(6)], atol=1e-15)
 
 
 def test_bspline_fit_reproduces_a_spline_of_its_own_basis():
@@ -77,3 +73,48 @@ def test_dense_check_matches_brute_force_and_sees_between_samples():
     dense = dense_min_distance(world, line, 0.005)
     assert brute < 0  # the straight line passes through a bar although both ends are clear
     assert abs(dense - brute) < 2e-3
+
+
+def test_fit_bspline_with_zero_end_velocity_reproduces_such_a_spline():
+    cfg = PlannerConfig()
+    rng = np.random.default_rng(3)
+    C = rng.normal(size=(cfg.control_points, 6))
+    C[1], C[-2] = C[0], C[-1]
+    truth = pr._bspline(C, 1.5, cfg)
+    s = np.linspace(0, 1, 25)
+    fit = fit_bspline(s, np.array([truth.value(1.5 * u).ravel() for u in s]), cfg, 1.5, zero_end_velocity=True)
+    np.testing.assert_allclose(pr._control_points(fit), C, atol=1e-9)
+    np.testing.assert_allclose(fit.EvalDerivative(0.0, 1).ravel(), 0.0, atol=1e-12)
+
+
+def test_window_warp_guess_identity_and_base_rotation():
+    """Identity registration: A's own path near the window and A's timing.  The scene turned by φ about the
+    robot's base axis (joint 1, world z): A's path near the window with joint 1 turned by φ."""
+    from leafsystems.replanning import PathPlanner, make_planning_world
+
+    cfg = pr.PathReplanningConfig()
+    a, _ = pr.solve_scene_a(cfg)
+    world = make_planning_world(cfg.scene_a.bars())
+    s_free = pr.free_prefix(world, a.trajectory, cfg.blend_clearance)
+    s_w = pr.closest_approach(world, a.trajectory)
+    assert 0 < s_free <= s_w < 1
+    X = cfg.scene_a.points()
+    v_max = PathPlanner(world, cfg.planner).velocity_limits
+    q0, T = np.radians(cfg.q_start_deg), a.trajectory.end_time()
+    for phi in (0.0, np.radians(25.0)):
+        Rz = RollPitchYaw(0.0, 0.0, phi).ToRotationMatrix().matrix()
+        sim = pr.similarity_registration(register(X, X @ Rz.T), X)
+        qf = a.trajectory.value(T).ravel() + [phi, 0, 0, 0, 0, 0]
+        guess, ok = pr.window_warp_guess(sim, world, a.trajectory, q0, qf, s_free, s_w, v_max, cfg.planner)
+        assert ok
+        Tg = guess.end_time()
+        np.testing.assert_allclose(guess.value(0.0).ravel(), q0, atol=1e-12)
+        np.testing.assert_allclose(guess.value(Tg).ravel(), qf, atol=1e-12)
+        for t in (0.0, Tg):
+            np.testing.assert_allclose(guess.EvalDerivative(t, 1).ravel(), 0.0, atol=1e-9)
+        if phi == 0.0:
+            assert abs(Tg - T) < 1e-3 * T
+        for u in np.linspace(s_w, 1.0, 8):  # near the window: A's path, joint 1 turned by φ
+            t_g = Tg - (1.0 - u) * T  # the part after the prefix keeps A's timing
+            expect = a.trajectory.value(u * T).ravel() + [phi, 0, 0, 0, 0, 0]
+            np.testing.assert_allclose(guess.value(t_g).ravel(), expect, atol=5e-3)
