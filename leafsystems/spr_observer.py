@@ -24,17 +24,19 @@ chain takes a few ms.
 **End prior** (beyond the dissertation, ``ObserverParams.end_prior``, on by default).  Plain frame-to-frame
 registration lets nodes slide *along* the rope (``drake_notes.md``: 31 mm over push-and-loop, 67-150 mm with 30 %
 occlusion): a slide changes neither the mixture likelihood nor the local term, and the smooth field leaves the
-spacing uneven.  The physics refinement alone does not fix it: on a rope sliding along its own sinusoidal path at
-5 cm/s (``tests/test_spr_observer.py``), plain SPR drifted to 130 mm mean error in 8 s, and with the refinement to
-154 mm (the pull toward the drifted nodes wins over the chain; without a bend limit the chain also folded into
-zig-zags that swallowed length).  :func:`end_anchored_resample` re-places the registered nodes at spacing L along
-their own curve, anchored at the ends of the material that the cloud shows (a geodesic / length prior in the
-spirit of CDCPD2 and TrackDLO): 4-7 mm on the same sequence, 10 mm with 30 % of the cloud occluded.
+spacing uneven.  The physics refinement alone does not fix it (the pull toward the drifted nodes wins over the
+chain; without a bend limit the chain also folded into zig-zags that swallowed length).
+:func:`end_anchored_resample` re-places the nodes at spacing L along their own curve, anchored at the ends of
+the material that the cloud shows — a length/geodesic prior in the spirit of CDCPD2 and TrackDLO.  On a rope
+sliding along its own sinusoidal path (``tests/test_spr_observer.py``) it keeps the mean error under 15 mm where
+plain registration is more than 3× worse.  In ``python -m scenarios.rope_tracking`` (a simulated rope and camera,
+mean error over 180 frames): SPR alone 35.6 mm, SPR + refinement (Algorithm 1) 63.8 mm, with the end prior 3.9 mm
+clean, 4.4 (3 mm noise), 5.9 (50 % outliers); under 30 % occlusion the prior needs the camera's blind set
+(``hidden``, CDCPD2's visibility reasoning): 113 mm without, 16.8 mm with it.
 
 Tried and dropped: scaling a node's K_P by its data support s_n = min(1, P1_n / median(P1)) (a visibility
 weight, so that occluded nodes follow the chain rather than the field's extrapolation) made 30 % occlusion on the
-sliding rope worse (152 mm against 6 mm with the end prior): the unsupported nodes are exactly the ones the end
-prior has just placed.
+sliding rope far worse with an earlier version of the end prior.
 
 The math is in plain functions (:func:`register_nodes`, :func:`refine`, :func:`observer_step`); :class:`SprObserver`
 is the LeafSystem around them.
