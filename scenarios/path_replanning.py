@@ -34,10 +34,11 @@ A, B, C, Figs. 7.4-7.6) and ``replay.html`` (A, B, C with both paths).
 
 Measured (``python -m scenarios.path_replanning``, 50 scenes, seed 0, CPU time of this process): linear init
 succeeds in 56 % (its failures: iteration limit, infeasible, or one solver "success" tunnelling through a bar
-between samples), warped init in 98 % (95 % where linear fails), two-stage 36 %; median speedup 1.83× total,
-2.09× solve-only (28 scenes both solve; warp = registration 0.01 s + one IK and the fit 0.003 s; median linear
-solve 0.26 s, warped total 0.12 s).  The issue's 3× target is not met.  Scene B: linear fails, warped 0.12 s;
-scene C: 0.53 s vs 0.10 s.  The earlier warp (IK at 14 waypoints with the full TCP orientation, start correction
+between samples), warped init in 100 %, two-stage 36 %; median speedup 2.16× total, 2.46× solve-only (28 scenes
+both solve; warp = registration 0.005 s + one IK and the fit 0.003 s; median linear solve 0.25 s, warped total
+0.093 s; with 0.03 m point spacing the same warp gave 1.83× / 2.09×, so the CPU-time figures on this shared
+machine vary by ~15 % between runs).  The issue's 3× target is not met.  Scene B: linear fails, warped 0.10 s; scene C: 0.55 s vs 0.10 s.
+The earlier warp (IK at 14 waypoints with the full TCP orientation, start correction
 blended over the prefix) gave 1.25× (warp 0.039 s): its wrist joints swung by up to ±90° between waypoints near
 the wrist singularity where A's path crosses the window.
 """
@@ -152,7 +153,7 @@ class PathReplanningConfig:
     goal_min_distance: float = 0.015  # m, clearance of the goal IK
     blend_clearance: float = 0.10  # m, A's path is "free" (replaced by a straight line) while this far from bars
     guess_samples: int = 30  # samples of A's path fitted into the warped guess (one IK, at the window)
-    point_spacing: float = 0.03  # m, spacing of the registered bar points
+    point_spacing: float = 0.05  # m, spacing of the registered bar points (0.03: 126 points, SPR 8.6 ms; 0.05: 86, 4.3 ms)
     spr: SprParams = field(default_factory=SprParams)
     warp_field: str = "similarity"  # the part of the registration that carries the path: "similarity" or "full"
     trials: int = 50
