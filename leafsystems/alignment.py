@@ -32,7 +32,10 @@ on the bore's rim circle (``chamfer`` below the top face) and z^H along the bore
 - *feed*: straight down the axis at ``feed_speed`` until the F/T reads contact (Fig. 2.5 c→d).
 - *insert*: hybrid force/velocity control: force mode with zero commanded wrench laterally and in tilt (the peg yields
   to the bore), velocity ``insert_speed`` along the axis with an axial force cap (V_z = v − c_z·F_resist), until the
-  estimated depth reaches ``insertion_depth`` + ``depth_margin``.
+  estimated depth reaches ``insertion_depth`` + ``depth_margin``.  If the peg jams (resisting force above
+  ``jam_force``: with ≳ 0.8° of tilt left it stops where the chamfer meets the bore) a tilt search turns it about the
+  estimated y^P, θ(t) = A·sin(2πft), until the resisting force falls below half of ``jam_force``; the tilt reached
+  is kept.
 - *failed*: a filtered F/T force above ``force_limit`` during the compensation or the insertion, a phase timeout, no
   valid estimate, or a non-finite input (the commands then drop to zero: the arm holds still).
 """
@@ -50,8 +53,8 @@ from leafsystems.ft_estimator import ESTIMATE_LAYOUT
 
 __all__ = [
     "AlignmentConfig", "AlignmentSequencer", "PHASES", "press_wrench_command", "tilt_sweep_rate", "tilt_hold_twist",
-    "pose_servo_twist", "rotation_vector", "hole_in_world", "aligned_tcp_pose", "backoff_pose", "insertion_depth",
-    "reaim_azimuth", "lateral_force_azimuth", "SEQUENCER_RESULT_LAYOUT", "FAILURES",
+    "pose_servo_twist", "rotation_vector", "tilt_search_rate", "hole_in_world", "aligned_tcp_pose", "backoff_pose",
+    "insertion_depth", "reaim_azimuth", "lateral_force_azimuth", "SEQUENCER_RESULT_LAYOUT", "FAILURES",
 ]
 
 PHASES = ("lead_in", "press", "estimate", "backoff", "reorient", "feed", "insert", "done", "failed")
@@ -80,8 +83,8 @@ class AlignmentConfig:
     slip_angle_deg: float = 0.2  # ° the TCP must have turned since the sweep began: the contacts slip
     reaim_gain: float = 0.5  # k in ψ ← ψ − k·e (e ≈ 1.3·aim error while the contacts slip)
     reaim_period: float = 0.06  # s between re-aims and from a re-aim to the latch (> the estimator window)
-    reaim_tolerance_deg: float = 1.0  # |e| below which the press counts as aimed
-    estimate_timeout: float = 1.5  # s
+    reaim_tolerance_deg: float = 1.0  # |e| below which the press counts as aimed (0.3°: longer sweeps, no better)
+    estimate_timeout: float = 2.5  # s
     backoff_distance: float = 0.025  # m along the peg axis
     preapproach_height: float = 0.004  # m above the estimated top face, on the estimated axis
     servo_gain: float = 30.0  # 1/s, pose servo of the free-space motions
@@ -92,12 +95,15 @@ class AlignmentConfig:
     servo_timeout: float = 3.0  # s per free-space motion
     feed_speed: float = 0.02  # m/s along the axis
     contact_force: float = 1.5  # N (filtered |f|) that ends the feed
-    insert_speed: float = 0.02  # m/s along the axis
-    insert_force_cap: float = 30.0  # N: the axial velocity drops to zero at this resisting force
+    insert_speed: float = 0.01  # m/s along the axis (0.02: one trial exceeded 45 N where chamfer meets bore)
+    insert_force_cap: float = 25.0  # N: the axial velocity drops to zero at this resisting force
+    jam_force: float = 12.0  # N resisting the insertion above which the tilt search runs (below half: it stops)
+    search_amplitude_deg: float = 1.5  # tilt search θ(t) = A·sin(2πft) about the estimated y^P
+    search_frequency: float = 1.0  # Hz
     insert_tilt_compliance: float = 0.4  # rad/s per N·m during the insertion (0 jammed at 6 mm, 0.05 at 1 mm)
     insertion_depth: float = 0.020  # m below the top face
     depth_margin: float = 0.0005  # m inserted beyond insertion_depth by the estimated depth
-    insert_timeout: float = 4.0  # s
+    insert_timeout: float = 8.0  # s (4 s: two trials stopped at 20.1–20.4 mm, still inserting)
     force_limit: float = 45.0  # N, filtered F/T |f| that aborts the compensation or the insertion
 
 
@@ -148,6 +154,15 @@ def tilt_sweep_rate(psi: float, rate: float) -> np.ndarray:
     """
     psi = _check_scalar("psi", psi)
     return -_check_scalar("rate", rate) * np.array([np.sin(psi), -np.cos(psi), 0.0])
+
+
+def tilt_search_rate(psi: float, t: float, amplitude: float, frequency: float) -> np.ndarray:
+    """ω_T (3,) of the jam tilt search θ(t) = A·sin(2πft) about y^P = [sinψ, −cosψ, 0]_T: θ̇ = 2πfA·cos(2πft).
+
+    θ > 0 turns the peg as :func:`tilt_sweep_rate` does (away from the estimated hole axis).
+    """
+    rate = 2 * np.pi * frequency * amplitude * np.cos(2 * np.pi * frequency * _check_scalar("t", t))
+    return tilt_sweep_rate(psi, rate)
 
 
 def rotation_vector(R) -> np.ndarray:
@@ -268,7 +283,8 @@ class AlignmentSequencer(LeafSystem):
     State (discrete)
     ----------------
     mode : (5,)
-        [phase index, phase start time (s), press azimuth ψ_cmd in T (rad), time of the last re-aim (s), failure code].
+        [phase index, phase start time (s), press azimuth ψ_cmd in T (rad), time of the last re-aim (s), start time of
+        the tilt search (s; NaN when not searching)].
     hold : (9,)
         Goal orientation R_WT (row-major) of the compliant tilt hold during lead_in / press / estimate.
     goal : (12,)
@@ -307,7 +323,7 @@ class AlignmentSequencer(LeafSystem):
         self._pose = self.DeclareAbstractInputPort("X_WTcp", _abstract_pose())
         self._wrench = self.DeclareVectorInputPort("wrench_tcp", 6)
         self._estimate = self.DeclareVectorInputPort("estimate", 8)
-        self._mode = self.DeclareDiscreteState(np.array([LEAD_IN, 0.0, lead_in_psi, 0.0, 0.0]))
+        self._mode = self.DeclareDiscreteState(np.array([LEAD_IN, 0.0, lead_in_psi, 0.0, np.nan]))
         self._hold_R = self.DeclareDiscreteState(np.eye(3).ravel())
         self._goal = self.DeclareDiscreteState(np.concatenate([np.eye(3).ravel(), np.zeros(3)]))
         hole = np.full(_RESULT_SIZE, np.nan)
@@ -341,7 +357,7 @@ class AlignmentSequencer(LeafSystem):
     def _update(self, context, discrete_state):
         cfg, g = self._cfg, self._g
         t = context.get_time()
-        phase, t0, psi_cmd, t_reaim, _ = context.get_discrete_state(self._mode).get_value()
+        phase, t0, psi_cmd, t_reaim, t_search = context.get_discrete_state(self._mode).get_value()
         phase = int(phase)
         R_hold = context.get_discrete_state(self._hold_R).get_value().reshape(3, 3)
         goal = context.get_discrete_state(self._goal).get_value()
@@ -437,6 +453,14 @@ class AlignmentSequencer(LeafSystem):
             c_i = cfg.insert_tilt_compliance
             command[5] = cfg.insert_speed
             command[12:18] = [c_i, c_i, c_i, c_f, c_f, c_z]
+            resisting = -w[5]
+            if np.isnan(t_search) and resisting > cfg.jam_force:
+                t_search = t
+            elif not np.isnan(t_search) and resisting < 0.5 * cfg.jam_force:
+                t_search = np.nan
+            if not np.isnan(t_search):
+                command[0:3] = tilt_search_rate(hole[7], t - t_search, np.radians(cfg.search_amplitude_deg),
+                                                cfg.search_frequency)
             depth = insertion_depth(X_WT.translation(), hole[0:3] + g.chamfer * hole[3:6], hole[3:6])
             if depth >= cfg.insertion_depth + cfg.depth_margin:
                 new_phase = DONE
@@ -450,7 +474,7 @@ class AlignmentSequencer(LeafSystem):
             hole[8] = reason
         if new_phase != phase:
             t0 = t
-        discrete_state.set_value(self._mode, [new_phase, t0, psi_cmd, t_reaim, reason])
+        discrete_state.set_value(self._mode, [new_phase, t0, psi_cmd, t_reaim, t_search])
         discrete_state.set_value(self._hold_R, R_hold.ravel())
         discrete_state.set_value(self._goal, np.concatenate([X_WG.rotation().matrix().ravel(), X_WG.translation()]))
         discrete_state.set_value(self._hole, hole)

@@ -27,6 +27,7 @@ import numpy as np
 from diagrams.station import StationConfig
 from leafsystems.alignment import FAILURES, PHASES, SEQUENCER_RESULT_LAYOUT, AlignmentConfig
 from leafsystems.contact_model import PegHole
+from leafsystems.io import atomic_write_json
 from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
 
 DESCRIPTION = ("Ch. 2 auto-alignment: μ calibration at four tilts, then random tilted holes: estimate from three-point "
@@ -300,7 +301,11 @@ def _offline_errors(trials, g: PegHole, mu: float, method: str):
 
     tilt_err, pos_err = [], []
     for tr in trials:
-        alpha, psi, _, valid = misalignment_from_tcp_wrench(np.asarray(tr["window_wrench"]), g, mu, method)
+        w = np.asarray(tr["window_wrench"], float)
+        # a trial that failed before the latch has no window (and misalignment_from_tcp_wrench raises on NaN ψ)
+        valid = np.all(np.isfinite(w))
+        if valid:
+            alpha, psi, _, valid = misalignment_from_tcp_wrench(w, g, mu, method)
         if not valid:
             tilt_err.append(np.nan)
             pos_err.append(np.nan)
@@ -321,7 +326,6 @@ def _lateral_error_mm(tr) -> float:
 
 def run(config: PegAlignmentConfig, ctx: ScenarioContext) -> dict:
     g = _geometry(config.station)
-    mu_true = float(config.station.mu)
     # 1. Calibration (Fig. 2.7): the known hole at the four tilts, the wrench of the slipping press recorded.
     tilts = CALIBRATION_TILTS_DEG if not ctx.quick else CALIBRATION_TILTS_DEG[::3]  # --quick: 10.36° and 26.47°
     cal_specs = [TrialSpec(k, 10_000 + ctx.seed * 100 + k, config, config.mu0, tilt_deg=a, azimuth_deg=0.0,
@@ -338,10 +342,23 @@ def run(config: PegAlignmentConfig, ctx: ScenarioContext) -> dict:
     mu_fit = fit_friction(W_cal, a_cal, g, mu0=config.mu0)
     mu_fit_rim3d = fit_friction(W_cal, a_cal, g, mu0=config.mu0, method="rim3d")
 
-    # 2. Trials on random holes, the skill's estimator with the calibrated μ.
+    # 2. Trials on random holes, the skill's estimator with the calibrated μ; the raw trials are saved after each
+    # chunk (trials.json), so a long run that is stopped keeps what it has (trial k's seed does not depend on n).
     n = ctx.trials_or(25, 2)
     specs = [TrialSpec(k, ctx.seed * 1_000_003 + k, config, mu_fit) for k in range(n)]
-    trials = map_trials(run_trial, specs, jobs=ctx.jobs, desc="trials")
+    trials = []
+    for start in range(0, n, 10):
+        trials += map_trials(run_trial, specs[start:start + 10], jobs=ctx.jobs, desc=f"trials {start + 1}-")
+        atomic_write_json(ctx.out_dir / "trials.json", {"mu_fitted": mu_fit, "mu_fitted_rim3d": mu_fit_rim3d,
+                                                        "calibration": cal, "trials": trials})
+    return summarise(config, cal, W_cal, a_cal, mu_fit, mu_fit_rim3d, trials, ctx)
+
+
+def summarise(config: PegAlignmentConfig, cal, W_cal, a_cal, mu_fit, mu_fit_rim3d, trials, ctx) -> dict:
+    """The summary, estimator comparison and figures from the calibration and the trials' raw results."""
+    g = _geometry(config.station)
+    mu_true = float(config.station.mu)
+    n = len(trials)
 
     success = np.array([t["success"] for t in trials])
     estimated = np.array([np.isfinite(t["alpha_hat_deg"]) for t in trials])

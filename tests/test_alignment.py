@@ -193,7 +193,7 @@ def test_sequencer_presses_where_the_force_points_and_fails_safely_without_slip(
     """Lead-in ends at 90 % of the lateral press; the skill's press takes the measured azimuth; a contact that never
     slips (fixed pose) gives no estimate: failed, all commands zero, the estimate NaN."""
     psi = -0.7
-    seq, ctx, phases, L = _sequencer_on_fixed_inputs(-press_wrench_command(psi, 30.0, 10.0), 1.8)
+    seq, ctx, phases, L = _sequencer_on_fixed_inputs(-press_wrench_command(psi, 30.0, 10.0), 2.8)
     assert phases[0] == "press" and "estimate" in phases and phases[-1] == "failed"
     result = seq.GetOutputPort("result").Eval(ctx)
     assert FAILURES[int(result[L["reason"]])] == "no_estimate" and np.isnan(result[L["alpha"]])
@@ -212,3 +212,15 @@ def test_sequencer_press_command_and_bad_input():
     assert phases[-1] == "failed"
     assert FAILURES[int(seq.GetOutputPort("result").Eval(ctx)[L["reason"]])] == "bad_input"
     np.testing.assert_array_equal(seq.GetOutputPort("twist_command").Eval(ctx), 0.0)
+
+
+def test_tilt_search_rate_integrates_to_the_sinusoid():
+    """∫ω dt of the search equals A·sin(2πft) about y^P (trapezoid rule against the closed form)."""
+    from leafsystems.alignment import tilt_search_rate
+
+    psi, A, f = 0.4, np.radians(1.5), 1.0
+    t = np.linspace(0.0, 0.8, 8001)
+    y_P = np.array([np.sin(psi), -np.cos(psi), 0.0])
+    rate = np.array([-(tilt_search_rate(psi, tk, A, f) @ y_P) for tk in t])  # +θ turns like tilt_sweep_rate: −y^P
+    theta = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
+    np.testing.assert_allclose(theta, A * np.sin(2 * np.pi * f * t), atol=1e-8)
