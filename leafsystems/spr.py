@@ -56,7 +56,6 @@ place of (4.4)'s 1/M); ``robust_normalize=True`` re-estimates the target's norma
 of a first registration (a weighted similarity fit, :func:`_robust_target_frame`) and registers again, so uniform
 outliers no longer shift and shrink the target.
 """
-from __future__ import annotations
 
 import functools
 import math

@@ -17,7 +17,6 @@ zero mean and unit variance as in Sec. 4.5, then mapped back).
 Measured (``python -m scenarios.registration_benchmark --jobs 2``, 100 trials per level): see the ``SprParams``
 docstring.
 """
-from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
