@@ -250,17 +250,48 @@ class PathPlanner:
         return self._vmax.copy()
 
     def plan(self, q0: np.ndarray, qf: np.ndarray, guess: BsplineTrajectory, *, collision: bool = True,
-             check: bool = True) -> PlanResult:
+             check: bool = True, near_margin: float | None = None) -> PlanResult:
         """Solves from the initial guess; ``collision=False`` drops the distance constraints (stage 1 of the
-        two-stage recipe).  The solve is timed (problem construction included); the dense check is not."""
-        cfg = self.config
+        two-stage recipe).  The solve is timed (problem construction included); the dense check is not.
+
+        ``near_margin`` (m): impose φ ≥ d_min only at the samples s_j where the *guess* comes within that distance
+        of the obstacles, then check every sample at the solution and, if one is violated or the solve failed,
+        solve the full problem from the guess (all of it timed).  A KKT point of the problem with fewer
+        constraints that satisfies the others is a KKT point of the full problem (their multipliers zero), so the
+        result solves the same problem; it costs fewer constraint evaluations when the guess keeps most of the path
+        clear (a re-solve, when needed, costs more).
+        """
         nq = self.world.plant.num_positions()
         q0, qf = np.asarray(q0, float), np.asarray(qf, float)
         if q0.shape != (nq,) or qf.shape != (nq,):
             raise ValueError(f"q0 and qf must have shape ({nq},), got {q0.shape}, {qf.shape}")
+        if near_margin is not None and not (np.isfinite(near_margin) and near_margin > 0):
+            raise ValueError(f"near_margin must be a positive float or None, got {near_margin!r}")
         t_start = time.process_time()
+        samples = np.linspace(0.0, 1.0, self.config.collision_samples) if collision else np.zeros(0)
+        if near_margin is not None and collision:
+            T = guess.end_time()
+            near = np.array([min_distance(self.world, guess.value(s * T).ravel(), near_margin) < near_margin
+                             for s in samples])
+            result, trajopt = self._solve(q0, qf, guess, samples[near])
+            traj = trajopt.ReconstructTrajectory(result)
+            T = traj.end_time()
+            if not (result.is_success() and all(
+                    self._collision.CheckSatisfied(traj.value(s * T).ravel(), 1e-6) for s in samples[~near])):
+                result, trajopt = self._solve(q0, qf, guess, samples)  # from the guess: traj may cut through a bar
+        else:
+            result, trajopt = self._solve(q0, qf, guess, samples)
+        elapsed = time.process_time() - t_start
+        traj = trajopt.ReconstructTrajectory(result)
+        dmin = dense_min_distance(self.world, traj, self.config.dense_step) if check else float("nan")
+        return PlanResult(bool(result.is_success()), elapsed, traj, dmin,
+                          str(result.get_solution_result()).split(".")[-1])
+
+    def _solve(self, q0: np.ndarray, qf: np.ndarray, guess: BsplineTrajectory, samples: np.ndarray):
+        """Builds the program (see module) with φ ≥ d_min at path parameters ``samples`` and solves it by SNOPT."""
+        cfg = self.config
+        nq = len(q0)
         trajopt = KinematicTrajectoryOptimization(nq, cfg.control_points, cfg.order)
-        prog = trajopt.get_mutable_prog()
         trajopt.AddDurationCost(cfg.duration_cost)
         trajopt.AddPathLengthCost(cfg.path_length_cost)
         trajopt.AddPositionBounds(self._lower, self._upper)
@@ -271,13 +302,7 @@ class PathPlanner:
         zeros = np.zeros((nq, 1))
         trajopt.AddPathVelocityConstraint(zeros, zeros, 0.0)
         trajopt.AddPathVelocityConstraint(zeros, zeros, 1.0)
-        if collision:
-            for s in np.linspace(0.0, 1.0, cfg.collision_samples):
-                trajopt.AddPathPositionConstraint(self._collision, float(s))
+        for s in samples:
+            trajopt.AddPathPositionConstraint(self._collision, float(s))
         trajopt.SetInitialGuess(guess)
-        result = self._solver.Solve(prog, None, self._options)
-        elapsed = time.process_time() - t_start
-        traj = trajopt.ReconstructTrajectory(result)
-        dmin = dense_min_distance(self.world, traj, cfg.dense_step) if check else float("nan")
-        return PlanResult(bool(result.is_success()), elapsed, traj, dmin,
-                          str(result.get_solution_result()).split(".")[-1])
+        return self._solver.Solve(trajopt.get_mutable_prog(), None, self._options), trajopt

@@ -10,10 +10,14 @@ Planner (:class:`leafsystems.replanning.PathPlanner`): ``KinematicTrajectoryOpti
 ``MinimumDistanceLowerBoundConstraint`` at sampled path points, SNOPT (optimality tolerance 1e-3).  Per test scene:
 
 * ``linear``: one solve from the straight joint-space line q_0 → q_f;
+* ``linear_near``: the same with the warped solve's reduced constraint set (below), to show how much of the speedup
+  that solver device alone gives;
 * ``two_stage``: solve without the collision constraints from the line, then with them from that path;
-* ``warped``: A's path warped into the test scene, then one solve from it.  The warp registers the scenes' point sets
-  by SPR (:func:`leafsystems.spr.register`), takes the **similarity part** of the registration (the Umeyama fit of
-  X → T(X), scale · rotation + translation, :func:`similarity_registration`), carries A's TCP pose at its closest
+* ``warped``: A's path warped into the test scene, then one solve from it, with φ ≥ d_min imposed only at the samples
+  where the guess comes within ``near_margin`` of the bars (``PathPlanner.plan``: every sample is checked at the
+  solution, and if one is violated the full problem is solved from the guess; all timed).  The warp registers the
+  scenes' point sets by SPR (:func:`leafsystems.spr.register`), takes the **similarity part** of the registration
+  (the Umeyama fit of X → T(X), scale · rotation + translation, :func:`similarity_registration`), carries A's TCP pose at its closest
   approach to the bars through it by (7.1)-(7.2), solves that one pose by IK and moves A's path near the window by
   the resulting joint-space correction; A's free-space prefix becomes the straight joint line from q_0, re-timed
   (:func:`window_warp_guess`).  The scene point sets constrain the space the path sweeps: bar surfaces *and* the
@@ -24,8 +28,8 @@ Which part carries the path: the similarity part (``warp_field = "similarity"``,
 points; the similarity part leaves ~1 cm, the scenes' reshaping and target jitter), but most of A's path runs
 through free space 0.2-0.5 m off the point sets, where only the similarity part is constrained; on the same 13
 scenes (seed 1) both warps solved 12, and the full field's warped solves were slower (median speedup 0.81× vs
-1.12×, with the earlier 14-waypoint warp).  The robot's start does not move with the scene, so the warped path's free-space prefix is
-re-planned as a straight joint-space line (from A's own optimum a solve takes ~0.01 s CPU).
+1.12×, with the earlier 14-waypoint warp).  The robot's start does not move with the scene, so the warped path's
+free-space prefix is re-planned as a straight joint-space line (from A's own optimum a solve takes ~0.01 s CPU).
 
 Success = the solver's success **and** no penetration anywhere along the path (dense check, joint steps ≤ 5 mrad).
 ``median_speedup`` = linear solve time / (registration + IK + warped solve time) over scenes both solve;
@@ -34,13 +38,17 @@ A, B, C, Figs. 7.4-7.6) and ``replay.html`` (A, B, C with both paths).
 
 Measured (``python -m scenarios.path_replanning``, 50 scenes, seed 0, CPU time of this process): linear init
 succeeds in 56 % (its failures: iteration limit, infeasible, or one solver "success" tunnelling through a bar
-between samples), warped init in 100 %, two-stage 36 %; median speedup 2.16× total, 2.46× solve-only (28 scenes
+between samples), warped init in 100 %, two-stage 36 %; median speedup 2.34× total, 2.79× solve-only (28 scenes
 both solve; warp = registration 0.005 s + one IK and the fit 0.003 s; median linear solve 0.25 s, warped total
-0.093 s; with 0.03 m point spacing the same warp gave 1.83× / 2.09×, so the CPU-time figures on this shared
-machine vary by ~15 % between runs).  The issue's 3× target is not met.  Scene B: linear fails, warped 0.10 s; scene C: 0.55 s vs 0.10 s.
-The earlier warp (IK at 14 waypoints with the full TCP orientation, start correction
-blended over the prefix) gave 1.25× (warp 0.039 s): its wrist joints swung by up to ±90° between waypoints near
-the wrist singularity where A's path crosses the window.
+0.078 s).  The reduced constraint set alone speeds up the linear solves too (median 0.73× of their time where both
+succeed; ``linear_near`` succeeds in 60 %): against it the warped init is 2.98× faster
+(``median_speedup_same_solver``, 30 scenes).  The issue's 3× target is not met.  Scene B: linear fails, warped
+0.08 s; scene C: 0.54 s vs 0.07 s.  CPU-time figures on this shared machine vary by ~15 % between runs.  Steps
+(same scenes and timing rule): IK at 14 waypoints with the full TCP orientation and the start correction blended
+over the prefix, 1.25× (warp 0.039 s); one IK at the window and a straight re-timed prefix, 1.83×; 0.05 m point
+spacing, 2.16×; reduced constraint set (``near_margin`` 0.08 m; 0.06 m failed scene B), 2.34×.
+The 14-waypoint IK fixed the TCP orientation all along; near the wrist singularity where A's path crosses the
+window its wrist joints swung by up to ±90° between waypoints, and the solver spent its iterations undoing that.
 """
 
 import dataclasses
@@ -153,7 +161,8 @@ class PathReplanningConfig:
     goal_min_distance: float = 0.015  # m, clearance of the goal IK
     blend_clearance: float = 0.10  # m, A's path is "free" (replaced by a straight line) while this far from bars
     guess_samples: int = 30  # samples of A's path fitted into the warped guess (one IK, at the window)
-    point_spacing: float = 0.05  # m, spacing of the registered bar points (0.03: 126 points, SPR 8.6 ms; 0.05: 86, 4.3 ms)
+    near_margin: float = 0.08  # m, warped solve: φ ≥ d_min only where the guess is this close (PathPlanner.plan)
+    point_spacing: float = 0.05  # m, registered bar points (0.03: 126 points, SPR 8.6 ms; 0.05: 86, 4.3 ms)
     spr: SprParams = field(default_factory=SprParams)
     warp_field: str = "similarity"  # the part of the registration that carries the path: "similarity" or "full"
     trials: int = 50
@@ -352,7 +361,8 @@ def plan_scene(cfg: PathReplanningConfig, scene: WindowScene, a_traj, s_free: fl
         return row, {}
     planner = PathPlanner(world, pc)
     lin = linear_guess(q0, qf, pc)
-    plans = {"linear": planner.plan(q0, qf, lin)}
+    plans = {"linear": planner.plan(q0, qf, lin),
+             "linear_near": planner.plan(q0, qf, lin, near_margin=cfg.near_margin)}
     stage1 = planner.plan(q0, qf, lin, collision=False, check=False)
     plans["two_stage"] = planner.plan(q0, qf, stage1.trajectory)
     # Warp: register A → this scene, take the similarity part, carry A's path through it, then solve.
@@ -369,9 +379,9 @@ def plan_scene(cfg: PathReplanningConfig, scene: WindowScene, a_traj, s_free: fl
     homeomorphism_ok = True if cfg.warp_field == "similarity" else bool(
         check_homeomorphism(reg, tcp_path(world, a_traj, cfg.guess_samples)).ok)
     t_ik = time.process_time() - t0
-    plans["warped"] = planner.plan(q0, qf, guess)
+    plans["warped"] = planner.plan(q0, qf, guess, near_margin=cfg.near_margin)
     plans["warped_guess"] = guess
-    for key in ("linear", "two_stage", "warped"):
+    for key in ("linear", "linear_near", "two_stage", "warped"):
         row[key] = _result_row(plans[key])
     row["two_stage"]["solve_time_s"] += stage1.solve_time
     target_a, target = cfg.scene_a.X_WTarget()[:3, 3], scene.X_WTarget()[:3, 3]
@@ -418,6 +428,9 @@ def summarize(rows: list[dict]) -> dict:
         "median_speedup": med([r["linear"]["solve_time_s"] / r["warped"]["total_s"] for r in both]),
         "median_speedup_solve_only": med([r["linear"]["solve_time_s"] / r["warped"]["solve_time_s"] for r in both]),
         "median_warp_time_s": med([r["warped"]["registration_s"] + r["warped"]["ik_s"] for r in rows]),
+        "linear_near_init_success_rate": _rate(rows, "linear_near"),
+        "median_speedup_same_solver": med([r["linear_near"]["solve_time_s"] / r["warped"]["total_s"] for r in rows
+                                           if r["linear_near"]["success"] and r["warped"]["success"]]),
         "trials": len(rows),
         "both_solved": len(both),
         "two_stage_success_rate": _rate(rows, "two_stage"),
@@ -522,15 +535,15 @@ def run(cfg: PathReplanningConfig, ctx: ScenarioContext) -> dict:
         paths[name]["warped_guess"] = (tcp_path(world, plans["warped_guess"]), True)
         trajectories[name] = {k: plans[k].trajectory for k in ("linear", "warped")}
     n = ctx.trials_or(cfg.trials, cfg.quick_trials)
-    rows = map_trials(run_test_scene, [(cfg, ctx.seed * 100_003 + i, a_cp, a_T, s_free, s_window) for i in range(n)], ctx.jobs,
-                      desc="test scenes")
+    items = [(cfg, ctx.seed * 100_003 + i, a_cp, a_T, s_free, s_window) for i in range(n)]
+    rows = map_trials(run_test_scene, items, ctx.jobs, desc="test scenes")
     summary = summarize(rows)
     summary["warp_field"] = cfg.warp_field
     summary["scene_a_method"] = a_method
     summary["scene_a_free_prefix_s"] = s_free
     summary["scene_a_window_s"] = s_window
     for name, row in named.items():
-        for key in ("linear", "two_stage", "warped"):
+        for key in ("linear", "linear_near", "two_stage", "warped"):
             summary[f"{name}.{key}_success"] = row[key]["success"]
         summary[f"{name}.linear_solve_time_s"] = row["linear"]["solve_time_s"]
         summary[f"{name}.warped_total_time_s"] = row["warped"]["total_s"]

@@ -51,7 +51,7 @@ def test_path_replanning_quick(tmp_path):
     assert s["B.linear_success"] is False and s["B.warped_success"] is True
     assert s["C.warped_success"] is True
     for row in res["test_scenes"]:
-        for key in ("linear", "two_stage", "warped"):
+        for key in ("linear", "linear_near", "two_stage", "warped"):
             r = row[key]
             # success means the solver's flag and a densely checked, penetration-free path
             assert r["success"] == (r["solver_success"] and r["dense_min_distance_m"] >= 0.0)
@@ -118,3 +118,26 @@ def test_window_warp_guess_identity_and_base_rotation():
             t_g = Tg - (1.0 - u) * T  # the part after the prefix keeps A's timing
             expect = a.trajectory.value(u * T).ravel() + [phi, 0, 0, 0, 0, 0]
             np.testing.assert_allclose(guess.value(t_g).ravel(), expect, atol=5e-3)
+
+
+def test_near_margin_solve_is_a_solution_of_the_full_problem():
+    """Constraints dropped where the guess is clear: the result satisfies every sample's constraint and has the
+    full problem's cost (a KKT point of the relaxed problem that satisfies the rest is one of the full problem)."""
+    import pytest
+    from leafsystems.replanning import PathPlanner, make_planning_world, min_distance
+
+    cfg = pr.PathReplanningConfig()
+    a, _ = pr.solve_scene_a(cfg)
+    world = make_planning_world(cfg.scene_a.bars())
+    planner = PathPlanner(world, cfg.planner)
+    q0, T = np.radians(cfg.q_start_deg), a.trajectory.end_time()
+    qf = a.trajectory.value(T).ravel()
+    near = planner.plan(q0, qf, a.trajectory, near_margin=0.06)
+    full = planner.plan(q0, qf, a.trajectory)
+    assert near.success and full.success
+    traj = near.trajectory
+    for s in np.linspace(0, 1, cfg.planner.collision_samples):  # d_min at every sample (to SNOPT's tolerance)
+        assert min_distance(world, traj.value(s * traj.end_time()).ravel()) >= cfg.planner.min_distance - 1e-4
+    assert abs(traj.end_time() - full.trajectory.end_time()) < 1e-2 * T
+    with pytest.raises(ValueError, match="near_margin"):
+        planner.plan(q0, qf, a.trajectory, near_margin=-1.0)
