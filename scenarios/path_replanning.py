@@ -17,11 +17,11 @@ Planner (:class:`leafsystems.replanning.PathPlanner`): ``KinematicTrajectoryOpti
   where the guess comes within ``near_margin`` of the bars (``PathPlanner.plan``: every sample is checked at the
   solution, and if one is violated the full problem is solved from the guess; all timed).  The warp registers the
   scenes' point sets by SPR (:func:`leafsystems.spr.register`), takes the **similarity part** of the registration
-  (the Umeyama fit of X → T(X), scale · rotation + translation, :func:`similarity_registration`), carries A's TCP pose at its closest
-  approach to the bars through it by (7.1)-(7.2), solves that one pose by IK and moves A's path near the window by
-  the resulting joint-space correction; A's free-space prefix becomes the straight joint line from q_0, re-timed
-  (:func:`window_warp_guess`).  The scene point sets constrain the space the path sweeps: bar surfaces *and* the
-  window's inside and the approach corridor to the target.
+  (the Umeyama fit of X → T(X), scale · rotation + translation, :func:`similarity_registration`), carries A's TCP
+  pose at its closest approach to the bars through it by (7.1)-(7.2), solves that one pose by IK and moves A's path
+  near the window by the resulting joint-space correction; A's free-space prefix becomes the straight joint line
+  from q_0, re-timed (:func:`window_warp_guess`).  The scene point sets constrain the space the path sweeps: bar
+  surfaces *and* the window's inside and the approach corridor to the target.
 
 Which part carries the path: the similarity part (``warp_field = "similarity"``, default).  The full non-rigid field
 (``"full"``) is measured too: it puts A's target within ~0.2 mm of the new one (the target is one of the registered
