@@ -228,6 +228,7 @@ def demonstration_trial(item) -> Demonstration:
     rig = InsertionRig(config.station, ("demonstrator", style, 1000 + k), config.mocap_noise, seed=2000 + k)
     r = rig.run(start, config.gap_mm * 1e-3, 5e-3, config.demo_timeout_s)
     meta = {"index": k, "offset_m": start.offset.tolist(), "tilt_rad": start.tilt.tolist(), "success": r["success"],
+            "final_depth_m": float(-r["pose"][-1, 2]),
             "speed": style.speed, "lateral_compliance": style.lateral_compliance,
             "rotational_compliance": style.rotational_compliance, "align_gain": style.align_gain}
     return Demonstration(r["t_wrench_sensor"], r["wrench_sensor"], r["t_twist"], r["twist"], rig.X_MTcp, meta)

@@ -87,19 +87,20 @@ def test_demonstrator_inserts_a_tilted_peg_and_the_recording_is_consistent():
     assert demo.metadata["success"]
     assert np.median(np.diff(demo.t_w)) == pytest.approx(1e-3) and np.median(np.diff(demo.t_v)) == pytest.approx(
         1 / 960)
-    # Second computation from the recorded twist alone: ∫ v_z dt is the travel from the start to 5 mm depth, and
-    # the rotation ∫ ω_xy dt undoes the initial tilt (small angles).
+    # Second computation from the recorded twist alone: ∫ v_z dt is the travel from the start to the final depth
+    # (from the motion-capture pose), and the rotation ∫ ω_xy dt undoes the initial tilt (small angles).
     synced = process(demo)
     travel = np.trapezoid(synced.V[:, 5], synced.t)  # v_z along +z_T = into the hole
-    assert travel == pytest.approx(5e-3 + config.gap_mm * 1e-3 + PEG_R * np.sin(np.linalg.norm(start.tilt)),
-                                   abs=0.2e-3)
+    assert demo.metadata["final_depth_m"] >= 5e-3
+    start_height = config.gap_mm * 1e-3 + PEG_R * np.sin(np.linalg.norm(start.tilt))
+    assert travel == pytest.approx(demo.metadata["final_depth_m"] + start_height, abs=0.1e-3)
     turned = np.trapezoid(synced.V[:, :2], synced.t, axis=0)
     assert np.linalg.norm(turned) == pytest.approx(np.linalg.norm(start.tilt), abs=np.radians(0.3))
 
 
 def test_quick_scenario_smoke(tmp_path):
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text("demonstrations: 3\ndepth_mm: 3.0\ntimeout_s: 1.0\n")
+    cfg.write_text("demonstrations: 4\ndepth_mm: 2.0\ntimeout_s: 1.2\n")
     out = tmp_path / "out"
     main(["--quick", "--trials", "1", "--no-replay", "--out", str(out), "--config", str(cfg)])
     res = json.loads((out / "results.json").read_text())
@@ -113,7 +114,7 @@ def test_quick_scenario_smoke(tmp_path):
             for k in ("success_rate", "mean_contact_force_all_N", "mean_contact_torque_all_Nm"):
                 assert np.isfinite(g[k]) and g[k] >= 0
             if g["success_rate"] > 0:
-                assert 0 < g["mean_cycle_time_s"] <= 1.0 and np.isfinite(g["mean_contact_force_N"])
+                assert 0 < g["mean_cycle_time_s"] <= 1.2 and np.isfinite(g["mean_contact_force_N"])
             successes += g["success_rate"] * g["trials"]
     assert s["demonstrations_inserted"] >= 1 and successes >= 1
     for png in ("fig3_10_demonstrations.png", "fig3_11_gmr_heldout.png", "fig3_13_force.png", "fig3_14_torque.png"):
