@@ -38,15 +38,18 @@ A, B, C, Figs. 7.4-7.6) and ``replay.html`` (A, B, C with both paths).
 
 Measured (``python -m scenarios.path_replanning``, 50 scenes, seed 0, CPU time of this process): linear init
 succeeds in 56 % (its failures: iteration limit, infeasible, or one solver "success" tunnelling through a bar
-between samples), warped init in 100 %, two-stage 36 %; median speedup 2.34× total, 2.79× solve-only (28 scenes
-both solve; warp = registration 0.005 s + one IK and the fit 0.003 s; median linear solve 0.25 s, warped total
-0.078 s).  The reduced constraint set alone speeds up the linear solves too (median 0.73× of their time where both
-succeed; ``linear_near`` succeeds in 60 %): against it the warped init is 2.98× faster
-(``median_speedup_same_solver``, 30 scenes).  The issue's 3× target is not met.  Scene B: linear fails, warped
-0.08 s; scene C: 0.54 s vs 0.07 s.  CPU-time figures on this shared machine vary by ~15 % between runs.  Steps
-(same scenes and timing rule): IK at 14 waypoints with the full TCP orientation and the start correction blended
-over the prefix, 1.25× (warp 0.039 s); one IK at the window and a straight re-timed prefix, 1.83×; 0.05 m point
-spacing, 2.16×; reduced constraint set (``near_margin`` 0.08 m; 0.06 m failed scene B), 2.34×.
+between samples), warped init in 100 %, two-stage 36 %; median speedup 2.82× total, 3.48× solve-only (28 scenes
+both solve; warp = registration 0.006 s + one IK and the fit 0.003 s; median linear solve 0.24 s, warped total
+0.066 s; a second run gave 2.85× / 3.48×).  The reduced constraint set alone speeds up the linear solves too
+(median 0.72× of their time where both succeed; ``linear_near`` succeeds in 60 %): against it the warped init is
+2.34× faster (``median_speedup_same_solver``, 30 scenes).  The issue's 3× total target is not met (solve-only
+passes it).  Scene B: linear fails, warped 0.22 s (its reduced solve violated a dropped sample, so the full problem
+was solved again); scene C: 0.57 s vs 0.07 s.  CPU-time figures on this shared machine vary by ~15 % between
+runs.  Steps (same scenes and timing rule): IK at 14 waypoints with the full TCP orientation and the start
+correction blended over the prefix, 1.25× (warp 0.039 s); one IK at the window and a straight re-timed prefix,
+1.83×; 0.05 m point spacing, 2.16×; reduced constraint set with ``near_margin`` 0.08 m, 2.34× (same-solver
+2.98×); 0.06 m (the constraint's influence distance: the dropped samples are exactly those where the constraint
+is inactive at the guess), 2.82×.
 The 14-waypoint IK fixed the TCP orientation all along; near the wrist singularity where A's path crosses the
 window its wrist joints swung by up to ±90° between waypoints, and the solver spent its iterations undoing that.
 """
@@ -161,7 +164,7 @@ class PathReplanningConfig:
     goal_min_distance: float = 0.015  # m, clearance of the goal IK
     blend_clearance: float = 0.10  # m, A's path is "free" (replaced by a straight line) while this far from bars
     guess_samples: int = 30  # samples of A's path fitted into the warped guess (one IK, at the window)
-    near_margin: float = 0.08  # m, warped solve: φ ≥ d_min only where the guess is this close (PathPlanner.plan)
+    near_margin: float = 0.06  # m (= influence_distance), warped solve: φ ≥ d_min only where the guess is this close
     point_spacing: float = 0.05  # m, registered bar points (0.03: 126 points, SPR 8.6 ms; 0.05: 86, 4.3 ms)
     spr: SprParams = field(default_factory=SprParams)
     warp_field: str = "similarity"  # the part of the registration that carries the path: "similarity" or "full"
