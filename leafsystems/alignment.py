@@ -39,7 +39,6 @@ on the bore's rim circle (``chamfer`` below the top face) and z^H along the bore
 - *failed*: a filtered F/T force above ``force_limit`` during the compensation or the insertion, a phase timeout, no
   valid estimate, or a non-finite input (the commands then drop to zero: the arm holds still).
 """
-from __future__ import annotations
 
 from dataclasses import dataclass
 

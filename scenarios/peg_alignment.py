@@ -16,7 +16,6 @@ Writes ``results.json`` (``summary``: ``success_rate``, ``mean_abs_tilt_error_de
 ``position.png`` (Fig. 2.9), ``closed_form_error.png`` and ``estimators.png`` (planar with the true μ, planar with the
 calibrated μ, rim3d, on the same trials).
 """
-from __future__ import annotations
 
 import dataclasses
 import time

@@ -37,3 +37,31 @@ def test_trials_and_pool(tmp_path):
     assert ctx.trials_or(25, 2) == 7
     assert map_trials(_square, range(5), jobs=1) == [0, 1, 4, 9, 16]
     assert map_trials(_square, range(4), jobs=2) == [0, 1, 4, 9]
+
+
+def _scenario_configs():
+    import dataclasses
+    import importlib
+    import pkgutil
+
+    import scenarios
+
+    for info in pkgutil.iter_modules(scenarios.__path__):
+        if info.name.startswith("_"):
+            continue
+        module = importlib.import_module(f"scenarios.{info.name}")
+        for name, obj in vars(module).items():
+            if (isinstance(obj, type) and dataclasses.is_dataclass(obj) and obj.__module__ == module.__name__
+                    and name.endswith("Config")):
+                yield pytest.param(obj, id=f"{info.name}.{name}")
+
+
+@pytest.mark.parametrize("config_type", list(_scenario_configs()))
+def test_every_scenario_config_round_trips_through_yaml(config_type):
+    """``--config FILE`` must work for every field, nested ones included.  (``from __future__ import annotations`` in
+    a module defining a config dataclass breaks ``yaml_load_typed`` for nested dataclasses: it needs real types.)"""
+    from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+
+    default = config_type()
+    text = yaml_dump_typed(default)
+    assert yaml_load_typed(schema=config_type, data=text) == default
