@@ -331,15 +331,7 @@ def test_controller_in_a_sampled_loop_decays_or_grows_at_the_predicted_rate():
         servo = b.AddSystem(_StiffServo(K_s, T))
         b.Connect(servo.GetOutputPort("wrench"), ctrl.GetInputPort("wrench_tcp"))
         b.Connect(ctrl.GetOutputPort("twist_command"), servo.GetInputPort("twist"))
-        sim = Simulator(b.Build())
-        sctx = servo.GetMyContextFromRoot(sim.get_context())
-        sctx.SetDiscreteState(np.r_[0, 0, 0, 1e-4, 0, 0])
-        e = []
-        for k in range(1, 401):
-            sim.AdvanceTo(k * T + 0.5 * T)
-            e.append(sctx.get_discrete_state().get_value()[3])
-        e = np.abs(e)
-        rho_sim = (e[380:].max() / e[180:200].max()) ** (1 / 200)
+        rho_sim = _measured_decay_rate(b, servo, T)
         rho = ctrl.report.sampled.max_spectral_radius
         np.testing.assert_allclose(rho_sim, rho, rtol=2e-3)
         assert ctrl.report.conditions["sampled_data"].holds == (g < 1.0)
@@ -383,14 +375,19 @@ def test_sampled_loop_with_a_filtering_sensor_stage():
         b.Connect(servo.GetOutputPort("wrench"), sensor.GetInputPort("u"))
         b.Connect(sensor.GetOutputPort("y"), ctrl.GetInputPort("wrench_tcp"))
         b.Connect(ctrl.GetOutputPort("twist_command"), servo.GetInputPort("twist"))
-        sim = Simulator(b.Build())
-        sctx = servo.GetMyContextFromRoot(sim.get_context())
-        sctx.SetDiscreteState(np.r_[0, 0, 0, 1e-4, 0, 0])
-        e = []
-        for k in range(1, 401):
-            sim.AdvanceTo(k * T + 0.5 * T)
-            e.append(sctx.get_discrete_state().get_value()[3])
-        e = np.abs(e)
-        rho_sim = (e[380:].max() / e[180:200].max()) ** (1 / 200)
+        rho_sim = _measured_decay_rate(b, servo, T)
         np.testing.assert_allclose(rho_sim, ctrl.report.sampled.max_spectral_radius, rtol=2e-3)
         assert ctrl.report.conditions["sampled_data"].holds == (ctrl.report.sampled.max_spectral_radius < 1)
+
+
+def _measured_decay_rate(builder, servo, T):
+    """Per-step decay rate of the servo's x error after a 0.1 mm kick, simulated for 400 controller periods."""
+    sim = Simulator(builder.Build())
+    sctx = servo.GetMyContextFromRoot(sim.get_context())
+    sctx.SetDiscreteState(np.r_[0, 0, 0, 1e-4, 0, 0])
+    e = []
+    for k in range(1, 401):
+        sim.AdvanceTo(k * T + 0.5 * T)
+        e.append(sctx.get_discrete_state().get_value()[3])
+    e = np.abs(e)
+    return (e[380:].max() / e[180:200].max()) ** (1 / 200)
