@@ -762,8 +762,9 @@ def misalignment_from_tcp_wrench(wrench_tcp, g: PegHole, mu, method: str = "exac
     valid = valid & ok
     if max_press_error is not None:
         valid = valid & (np.abs(press_azimuth_error(wrench_tcp)) <= max_press_error)
+    valid = valid & np.isfinite(psi)
     safe = np.where(valid, alpha, 0.5 * (g.alpha_min + np.pi / 2))
-    _, p_TH = hole_pose_in_tcp(safe, psi, g)
+    _, p_TH = hole_pose_in_tcp(safe, np.where(valid, psi, 0.0), g)  # placeholders where invalid: never raises
     return np.where(valid, alpha, np.nan), psi, np.where(valid[..., None], p_TH, np.nan), valid
 
 

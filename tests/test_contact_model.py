@@ -558,3 +558,12 @@ def test_planar_estimate_in_simulation_needs_slipping_contacts():
         w, a_true, _, ratio_min = _simulated_press(alpha_deg, mu, tilt_rate_deg_s=0.0)
         alpha, _, _, ok = misalignment_from_tcp_wrench(w, G, mu)
         assert ratio_min < 0.9 * mu and ok and alpha < a_true - np.radians(0.5)
+
+
+def test_misalignment_from_tcp_wrench_flags_non_finite_wrenches_instead_of_raising():
+    from leafsystems.contact_model import misalignment_from_tcp_wrench
+
+    W = np.array([[0.0, 0.1, 0.0, np.nan, 0.0, -10.0], [np.nan, 0.1, 0.0, -30.0, 0.0, -10.0], [0.0] * 6])
+    alpha, psi, p_TH, valid = misalignment_from_tcp_wrench(W, PegHole(), 0.25)
+    assert not valid.any()
+    assert np.all(np.isnan(alpha)) and np.all(np.isnan(p_TH))
