@@ -52,8 +52,6 @@ class DualArmTrajectory:
 
     def validated(self, name: str = "trajectory") -> "DualArmTrajectory":
         """A float copy; ``ValueError`` naming ``name`` and the bad field."""
-        if not isinstance(self, DualArmTrajectory):
-            raise ValueError(f"{name} must be a DualArmTrajectory, got {type(self).__name__}")
         times = np.asarray(self.times, dtype=float)
         if times.ndim != 1 or len(times) < 2 or not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
             raise ValueError(f"{name}.times must be a finite, strictly increasing (K,) array with K >= 2, "
@@ -222,7 +220,10 @@ class TaskPlanner:
         taught = self.recovery(X_t)
         if not (isinstance(taught, tuple) and len(taught) == 2):
             raise ValueError(f"recovery must return (X_r, trajectory), got {type(taught).__name__}")
-        index = self.add_step(f"recovery_{len(self.memory)}", taught[0], taught[1], kind="recovery")
+        try:
+            index = self.add_step(f"recovery_{len(self.memory)}", taught[0], taught[1], kind="recovery")
+        except ValueError as e:
+            raise ValueError(f"recovery returned a bad demonstration: {e}") from e
         result = register(self.memory.entries[index].scene, X_t, self.memory.params)
         return StepPlan(index, self.names[index], eta, etas, True, True, result, *self._warp(index, result))
 

@@ -58,7 +58,7 @@ def test_picks_the_recorded_step_on_perturbed_copies():
     memory = AnalogyMemory(tp.memory.params, shortlist=len(STEPS))  # second computation of η: the memory's remind
     for X in STEPS.values():
         memory.add(X, tp.memory.entries[0].action)
-    for trial in range(2):
+    for trial in range(5):
         for s, X in enumerate(STEPS.values()):
             X_t, _ = _perturbed(X, rng)
             plan = tp.plan(X_t)
@@ -161,4 +161,16 @@ def test_bad_input_raises_value_error():
         TaskPlanner(recovery=3)
     with pytest.raises(ValueError, match="recovery must return"):
         _planner(rng, lambda X: None).plan(COIL)
+    with pytest.raises(ValueError, match="recovery returned a bad demonstration: X_s"):
+        _planner(rng, lambda X: (X[:3], good)).plan(COIL)
     assert len(tp) == len(STEPS)
+
+
+def test_load_refuses_a_memory_that_is_not_a_task_pool(tmp_path):
+    rng = np.random.default_rng(5)
+    tp = _planner(rng)
+    memory = AnalogyMemory()
+    memory.add(STEPS["z"], tp.memory.entries[1].action, {"kind": "step"})  # no name, no times
+    memory.save(tmp_path)
+    with pytest.raises(ValueError, match="entry 0 is not a task-planner step"):
+        TaskPlanner.load(tmp_path)
