@@ -71,6 +71,7 @@ __all__ = [
     "SprParams",
     "SprResult",
     "register",
+    "as_points",
     "similarity",
     "similarity_from_result",
     "mlle_weights",
@@ -251,7 +252,7 @@ class SprResult:
         return (Z - self.y_mean) @ self.y_rot / self.y_scale
 
     def _kernel_at(self, Z: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
-        Z = _as_points(Z, name, dim=self.X_norm.shape[1], min_points=0)
+        Z = as_points(Z, name, dim=self.X_norm.shape[1], min_points=0)
         Zn = (Z - self.x_mean) / self.x_scale
         return Zn, gaussian_kernel(Zn, self.X_norm, self.beta)
 
@@ -297,7 +298,8 @@ class SprResult:
 # Validation and small helpers
 
 
-def _as_points(A, name: str, dim: int | None = None, min_points: int = 1) -> np.ndarray:
+def as_points(A, name: str, dim: int | None = None, min_points: int = 1) -> np.ndarray:
+    """``A`` as a finite float (n, D) array (D = ``dim``, or 2 or 3) with ≥ ``min_points`` rows, else ValueError."""
     try:
         A = np.asarray(A, dtype=float)
     except (TypeError, ValueError) as e:
@@ -400,7 +402,7 @@ def mlle_weights(X: np.ndarray, k: int, rho: float = _SMALL_SV) -> tuple[np.ndar
     S : (N, Lmax, K) ndarray, S[n, l] = S_n^(l) (rows l ≥ L_n are zero).
     L : (N,) int ndarray, L_n.
     """
-    X = _as_points(X, "X")
+    X = as_points(X, "X")
     N, D = X.shape
     if not (isinstance(k, (int, np.integer)) and k >= 1):
         raise ValueError(f"k must be an integer >= 1, got {k!r}")
@@ -820,8 +822,8 @@ def register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> S
 def _register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> SprResult:
     params = SprParams() if params is None else params
     params.validate()
-    X = _as_points(X, "X")
-    Y = _as_points(Y, "Y", dim=X.shape[1])
+    X = as_points(X, "X")
+    Y = as_points(Y, "Y", dim=X.shape[1])
     if X.shape[0] < params.k + 1:
         raise ValueError(f"X must have at least k + 1 = {params.k + 1} points (SprParams.k = {params.k}), "
                          f"got N = {X.shape[0]}")
@@ -899,8 +901,8 @@ def similarity(X_s: np.ndarray, X_t: np.ndarray, params: SprParams | None = None
     float in [0, 1].
     """
     params = SprParams() if params is None else params
-    X_s = _as_points(X_s, "X_s")
-    X_t = _as_points(X_t, "X_t", dim=X_s.shape[1], min_points=2)
+    X_s = as_points(X_s, "X_s")
+    X_t = as_points(X_t, "X_t", dim=X_s.shape[1], min_points=2)
     return similarity_from_result(register(X_s, X_t, params), X_t)
 
 
@@ -925,7 +927,7 @@ def similarity_from_result(result: SprResult, X_t: np.ndarray) -> float:
     -------
     float in [0, 1].
     """
-    X_t = _as_points(X_t, "X_t", dim=result.X_warped.shape[1], min_points=2)
+    X_t = as_points(X_t, "X_t", dim=result.X_warped.shape[1], min_points=2)
     Yn = result.to_normalized_target(X_t)
     Xw = result.to_normalized_target(result.X_warped)
     sig = 0.5 * max(_median_spacing(Yn), _median_spacing(Xw))

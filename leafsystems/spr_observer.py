@@ -52,7 +52,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.perception import PointCloud
 from pydrake.systems.framework import LeafSystem
 
-from leafsystems.spr import SprParams, register
+from leafsystems.spr import SprParams, as_points, register
 
 __all__ = [
     "VirtualRopeParams", "ObserverParams", "ObserverState", "StepInfo", "register_nodes", "project_onto_chain",
@@ -190,14 +190,8 @@ class StepInfo:
 
 
 def _points(A, name: str, min_rows: int = 0) -> np.ndarray:
-    A = np.asarray(A, dtype=float)
-    if A.ndim != 2 or A.shape[1] != 3:
-        raise ValueError(f"{name} must be an (n, 3) array, got shape {A.shape}")
-    if A.shape[0] < min_rows:
-        raise ValueError(f"{name} must have at least {min_rows} rows, got {A.shape[0]}")
-    if not np.all(np.isfinite(A)):
-        raise ValueError(f"{name} contains NaN or inf")
-    return A
+    """``A`` as a finite (n, 3) array with at least ``min_rows`` rows (the rope lives in 3-D)."""
+    return as_points(A, name, dim=3, min_points=min_rows)
 
 
 def register_nodes(X: np.ndarray, Y: np.ndarray, sigma2: float | None, params: ObserverParams
