@@ -54,7 +54,7 @@ class PressSequencer(LeafSystem):
         self._R_WT = X_WTcp_home.rotation()
         self._pose = self.DeclareAbstractInputPort("X_WTcp", _abstract_pose())
         self._wrench = self.DeclareVectorInputPort("wrench_tcp", 6)
-        self._s = self.DeclareDiscreteState(np.array([APPROACH, 0.0, 0.0]))  # phase, t_start, unused
+        self._s = self.DeclareDiscreteState(np.array([APPROACH, 0.0]))  # phase, phase start time
         self.DeclareVectorOutputPort("twist_command", 6, self._calc_twist, prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("wrench_command", 6, self._calc_wrench, prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("compliance", 6, self._calc_compliance, prerequisites_of_calc={self.xd_ticket()})
@@ -78,7 +78,7 @@ class PressSequencer(LeafSystem):
         return np.concatenate([R_TW @ w_W, R_TW @ v_W])
 
     def _update(self, context, discrete_state):
-        phase, t0, _ = self._state(context)
+        phase, t0 = self._state(context)
         t = context.get_time()
         X_WT = self._pose.Eval(context)
         f_env = self._wrench.Eval(context)[3:]
@@ -100,7 +100,7 @@ class PressSequencer(LeafSystem):
             if X_WT.translation()[2] > self._p_retract[2]:
                 new_phase = DONE
         discrete_state.set_value(self._tw, twist)
-        discrete_state.set_value(self._s, [new_phase, t if new_phase != phase else t0, 0.0])
+        discrete_state.set_value(self._s, [new_phase, t if new_phase != phase else t0])
 
     def _calc_twist(self, context, output):
         output.SetFromVector(context.get_discrete_state(self._tw).get_value())
