@@ -139,7 +139,7 @@ def make_station(config: StationConfig = StationConfig(), meshcat: Meshcat | Non
         for k, j in enumerate(models.FANUC_JOINTS):
             actuator = plant.GetJointActuatorByName(j, instance)
             actuator.set_controller_gains(PdControllerGains(p=config.joint_kp[k], d=config.joint_kd[k]))
-    _filter_arm_self_collisions(plant, scene_graph, [a[2] for a in arms] + [a[3] for a in arms])
+    _filter_arm_self_collisions(plant, scene_graph, [(a[2], a[3]) for a in arms])
     plant.Finalize()
 
     q_home = np.radians(config.q_home_deg)
@@ -249,16 +249,13 @@ def _add_object(plant, obj: ObjectConfig) -> None:
         plant.SetDefaultFreeBodyPose(body, X)
 
 
-def _filter_arm_self_collisions(plant, scene_graph, instances) -> None:
-    """The arms' box geometry overlaps at the joints: filter collisions within each arm + its tool."""
+def _filter_arm_self_collisions(plant, scene_graph, arm_tool_pairs) -> None:
+    """The arms' box geometry overlaps at the joints: filter collisions within each (arm, tool) pair."""
     from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 
-    for k in range(0, len(instances) // 2):
-        arm, tool = instances[k], instances[len(instances) // 2 + k]
-        ids = []
-        for inst in (arm, tool):
-            for b in plant.GetBodyIndices(inst):
-                ids += plant.GetCollisionGeometriesForBody(plant.get_body(b))
+    for pair in arm_tool_pairs:
+        ids = [g for inst in pair for b in plant.GetBodyIndices(inst)
+               for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
         scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeWithin(GeometrySet(ids)))
 
 
