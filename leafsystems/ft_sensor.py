@@ -88,10 +88,6 @@ class FtSensor(LeafSystem):
         self._frame_M = weld_joint.frame_on_child()
         self._X_MTcp = tcp_frame.CalcPose(self._plant_context, self._frame_M)  # X_MTcp, fixed: both on the tool body
         self._tool_bodies = [b.index() for b in (tool_bodies or [weld_joint.child_body()])]
-        # A single rigid tool has a constant mass and COM in M; only a tool with moving parts (gripper fingers) needs
-        # its composite inertia at each reading.
-        self._M_rigid = (plant.CalcSpatialInertia(self._plant_context, self._frame_M, self._tool_bodies)
-                         if len(self._tool_bodies) == 1 else None)
         self._config = config
         self._a = lowpass_gain(config.period, config.filter_time_constant)
         self._rng = np.random.default_rng(config.seed)
@@ -125,9 +121,7 @@ class FtSensor(LeafSystem):
         w = -np.asarray(F_joint, float)
         if self._config.gravity_compensation:
             self._plant.SetPositionsAndVelocities(self._plant_context, self._state.Eval(context))
-            M = self._M_rigid
-            if M is None:
-                M = self._plant.CalcSpatialInertia(self._plant_context, self._frame_M, self._tool_bodies)
+            M = self._plant.CalcSpatialInertia(self._plant_context, self._frame_M, self._tool_bodies)
             R_WM = self._frame_M.CalcPoseInWorld(self._plant_context).rotation()
             w = w - gravity_wrench(M.get_mass(), M.get_com(), R_WM)
         return w
