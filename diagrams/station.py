@@ -15,6 +15,7 @@ depend only on their own state, so the plant can step at 0.1 ms without calling 
 """
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role
@@ -107,11 +108,17 @@ def _check(config: StationConfig) -> None:
             raise ValueError(f"config.{name} must have 6 entries")
 
 
-def make_station(config: StationConfig = StationConfig(), meshcat: Meshcat | None = None) -> Diagram:
+def make_station(config: StationConfig = StationConfig(), meshcat: Meshcat | None = None, *,
+                 prefinalize: Callable | None = None, postfinalize: Callable | None = None) -> Diagram:
     """Builds the station Diagram (see the module docstring for its ports).  ``meshcat`` is optional.
 
     Subsystems by name: ``plant``, ``scene_graph``, ``{arm}.controller``, ``{ft}`` (the FtSensor),
     ``meshcat_visualizer`` (with Meshcat).
+
+    Optional callbacks for extra models (e.g. a rope, whose PD actuators need their desired-state port fed):
+    ``prefinalize(plant, scene_graph)`` runs just before ``plant.Finalize()`` (add bodies, joints, constraints,
+    collision filters); ``postfinalize(builder, plant, scene_graph)`` runs after it, before ``builder.Build()``
+    (add and connect systems, e.g. cameras; export ports with ``builder.ExportOutput``).
     """
     _check(config)
     builder = DiagramBuilder()
@@ -140,7 +147,11 @@ def make_station(config: StationConfig = StationConfig(), meshcat: Meshcat | Non
             actuator = plant.GetJointActuatorByName(j, instance)
             actuator.set_controller_gains(PdControllerGains(p=config.joint_kp[k], d=config.joint_kd[k]))
     _filter_arm_self_collisions(plant, scene_graph, [(a[2], a[3]) for a in arms])
+    if prefinalize is not None:
+        prefinalize(plant, scene_graph)
     plant.Finalize()
+    if postfinalize is not None:
+        postfinalize(builder, plant, scene_graph)
 
     q_home = np.radians(config.q_home_deg)
     for arm, ft, instance, tool_instance, weld, tcp, tool_bodies in arms:
