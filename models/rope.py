@@ -17,8 +17,18 @@ independent of the rope's (all zeros: the straight rope).
 
 Ground truth for tracking is :meth:`RopeHandles.link_centres` (the coloured markers of Fig. 6.11).
 
-Tension: the reaction force of the joint that carries link n+1 (:meth:`RopeHandles.measure`), projected onto link
-n+1's axis.  Revolute joints are exact (minimal coordinates), so the *gap* between link ends is zero up to round-off
+Grasping (:func:`add_grasp_welds`, :func:`grasp_nearest_link`, :func:`release_grasp`): by *weld constraints*, not
+by finger contact.  Before ``Finalize()`` two welds per (gripper, link) pair are added (the link's axis along the
+jaws' ±y, so that one of the two matches the rope's direction) and all are switched off in the context; when the
+jaws close, the weld of the link nearest the gripper's grasp frame (within a capture distance) whose orientation is
+closer is switched on with ``plant.SetConstraintActiveStatus``.  Contact grasping of a 1 cm capsule between box
+fingers at dt = 2 ms was not attempted: the welds give a grasp whose slip is zero by construction, and the
+capture distance keeps the violation at switch-on small (``drake_notes.md``: a weld switched on at a cm-size
+violation can blow up a chain).  Gripper–rope collisions are filtered, so the fingers do not push the rope.
+
+Tension: the reaction force of the joint that carries link n+1 (:meth:`RopeHandles.measure`), projected onto the
+chord from link n+1's centre to link n's (the rope's direction at the joint; link n+1's axis where it is straight,
+and still the pull between the links at a sharp bend, where the force is across link n+1's own axis).  Revolute joints are exact (minimal coordinates), so the *gap* between link ends is zero up to round-off
 by construction; it is reported anyway, so that a rope made of constraints can be measured the same way.
 """
 from __future__ import annotations
@@ -38,7 +48,8 @@ from pydrake.multibody.tree import (
     UnitInertia,
 )
 
-__all__ = ["RopeSpec", "RopeHandles", "RopeMeasurement", "add_rope", "add_table", "SHORT_ROPE", "straight_rope_pose"]
+__all__ = ["RopeSpec", "RopeHandles", "RopeMeasurement", "add_rope", "add_table", "SHORT_ROPE", "straight_rope_pose",
+           "GraspWelds", "add_grasp_welds", "grasp_nearest_link", "release_grasp", "grasped_link"]
 
 
 @dataclass(frozen=True)
@@ -160,12 +171,18 @@ class RopeHandles:
         """Tension in each joint (from ``plant.get_reaction_forces_output_port()``), link gaps and the break flag.
 
         The reaction port gives, per joint, the spatial force on the joint's child body at the child frame Jc,
-        expressed in Jc.  Here Jc of a carrier joint sits at link n+1's start with x along the link, so the force
-        the chain exerts on link n+1 there is f_x; the rope pulls it backwards (−x) when in tension: T = −f_x.
+        expressed in Jc.  Here Jc of a carrier joint sits at link n+1's start, oriented as link n+1, so the force
+        the chain exerts on link n+1 there is f_W = R_WL(n+1) f_Jc; the rope pulls link n+1 toward link n when in
+        tension: T = f_W · u, u the unit chord from link n+1's centre to link n's (on a straight rope −f_x).
         """
         F = plant.get_reaction_forces_output_port().Eval(plant_context)
-        tension = np.array([-F[j.index()].translational()[0] for j in self.carrier_joints])
         start, end = self.link_ends(plant, plant_context)
+        c = 0.5 * (start + end)
+        u = c[:-1] - c[1:]  # chord from link n+1's centre to link n's: a pull along it is tension
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        tension = np.array([
+            plant.EvalBodyPoseInWorld(plant_context, self.links[n + 1]).rotation().multiply(
+                F[j.index()].translational()) @ u[n] for n, j in enumerate(self.carrier_joints)])
         gap = np.linalg.norm(start[1:] - end[:-1], axis=1)
         return RopeMeasurement(tension=tension, gap=gap, broken=bool(np.max(tension) > self.spec.tension_limit))
 
@@ -179,8 +196,8 @@ def _rope_props(spec: RopeSpec) -> ProximityProperties:
 
 
 def add_table(plant: MultibodyPlant, height: float = 0.0, size=(1.6, 1.2), mu: float = 0.5,
-              color=(0.2, 0.5, 0.25, 1.0)):
-    """A table slab welded to the world, top face at z = ``height``; returns the body."""
+              color=(0.2, 0.5, 0.25, 1.0), center_xy=(0.0, 0.0)):
+    """A table slab welded to the world, top face at z = ``height``, centred at ``center_xy`` (m); returns the body."""
     from pydrake.geometry import Box
 
     body = plant.AddRigidBody("table", plant.AddModelInstance("table"),
@@ -193,7 +210,7 @@ def add_table(plant: MultibodyPlant, height: float = 0.0, size=(1.6, 1.2), mu: f
     props.AddProperty("material", "hunt_crossley_dissipation", 20.0)
     plant.RegisterCollisionGeometry(body, X_BG, box, "table_collision", props)
     plant.RegisterVisualGeometry(body, X_BG, box, "table_visual", np.asarray(color))
-    plant.WeldFrames(plant.world_frame(), body.body_frame(), RigidTransform([0.0, 0.0, height]))
+    plant.WeldFrames(plant.world_frame(), body.body_frame(), RigidTransform([center_xy[0], center_xy[1], height]))
     return body
 
 
@@ -305,3 +322,111 @@ def straight_rope_pose(plant: MultibodyPlant, plant_context, handles: RopeHandle
             j.set_translation(plant_context, v)
         plant.GetJointByName(handles.links[0].name().replace("_link0", "") + "_hold_z",
                              handles.driver_instance).set_angle(plant_context, heading)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Grasping by weld constraints
+
+# Grasp frame P on the gripper, relative to its TCP frame T: the link's x along T.y, its z along −T.z (up when the
+# gripper points down), so R_TP has columns [T.y, T.x, −T.z]; the second variant is turned by π about P's z.
+_R_TP = (RotationMatrix(np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])),
+         RotationMatrix(np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])))
+
+
+@dataclass
+class GraspWelds:
+    """The weld constraints of one gripper on every rope link (see the module docstring).
+
+    Attributes
+    ----------
+    gripper : RigidBody the grasp frame P is fixed to.
+    X_GP : tuple of two RigidTransforms, the grasp frame's two orientation variants in the gripper body frame G.
+    ids : list of N pairs of MultibodyConstraintId (link n: variant 0, variant 1).
+    links : the rope's N link bodies.
+    """
+
+    gripper: object
+    X_GP: tuple
+    ids: list
+    links: list
+
+    def p_WP(self, plant: MultibodyPlant, plant_context) -> np.ndarray:
+        """The grasp point in the world frame, (3,) m."""
+        return plant.EvalBodyPoseInWorld(plant_context, self.gripper).multiply(self.X_GP[0].translation())
+
+
+def add_grasp_welds(plant: MultibodyPlant, gripper_body, X_GT: RigidTransform, handles: RopeHandles,
+                    depth: float = 0.0, scene_graph=None, filter_bodies=()) -> GraspWelds:
+    """Adds 2 N weld constraints between a gripper and the rope's links, before ``Finalize()`` (SAP only).
+
+    Parameters
+    ----------
+    plant : MultibodyPlant (not finalised, SAP).
+    gripper_body : the gripper's RigidBody G.
+    X_GT : pose of the gripper's TCP frame T in G.
+    handles : RopeHandles of the rope.
+    depth : the grasp point's offset along T's z (m): P = T translated by ``depth`` T.z.
+    scene_graph : if given, collisions between ``filter_bodies`` (e.g. the gripper and its fingers) and the rope
+        are filtered.
+    filter_bodies : bodies whose contact with the rope is filtered.
+
+    Returns
+    -------
+    GraspWelds.  Call :func:`release_grasp` on a new context: Drake creates constraints switched on.
+    """
+    if plant.is_finalized():
+        raise ValueError("plant must not be finalised: add_grasp_welds adds constraints")
+    if not np.isfinite(depth):
+        raise ValueError(f"depth must be finite (m), got {depth!r}")
+    p_GP = X_GT.multiply([0.0, 0.0, float(depth)])
+    X_GP = tuple(RigidTransform(X_GT.rotation().multiply(R), p_GP) for R in _R_TP)
+    ids = [tuple(plant.AddWeldConstraint(gripper_body, X, link, RigidTransform()) for X in X_GP)
+           for link in handles.links]
+    if scene_graph is not None and filter_bodies:
+        rope = plant.CollectRegisteredGeometries(handles.links)
+        tool = plant.CollectRegisteredGeometries(list(filter_bodies))
+        scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(rope, tool))
+    return GraspWelds(gripper=gripper_body, X_GP=X_GP, ids=ids, links=list(handles.links))
+
+
+def release_grasp(plant: MultibodyPlant, plant_context, welds: GraspWelds) -> None:
+    """Switches every weld of ``welds`` off (the jaws open)."""
+    for pair in welds.ids:
+        for cid in pair:
+            plant.SetConstraintActiveStatus(plant_context, cid, False)
+
+
+def grasped_link(plant: MultibodyPlant, plant_context, welds: GraspWelds) -> int | None:
+    """Index of the link held by ``welds`` (an active weld), or None."""
+    for n, pair in enumerate(welds.ids):
+        if any(plant.GetConstraintActiveStatus(plant_context, cid) for cid in pair):
+            return n
+    return None
+
+
+def grasp_nearest_link(plant: MultibodyPlant, plant_context, welds: GraspWelds, capture_distance: float = 0.015
+                       ) -> int | None:
+    """The jaws close: welds the link whose centre is nearest the grasp point, if within ``capture_distance`` (m).
+
+    Of the link's two weld variants the one whose frame is closer in orientation to the link's is switched on.
+    Any earlier grasp of this gripper is released first.
+
+    Returns
+    -------
+    The grasped link index, or None (nothing within reach: the jaws close on air).
+    """
+    if not (np.isfinite(capture_distance) and capture_distance > 0):
+        raise ValueError(f"capture_distance must be a finite number > 0 (m), got {capture_distance!r}")
+    release_grasp(plant, plant_context, welds)
+    X_WG = plant.EvalBodyPoseInWorld(plant_context, welds.gripper)
+    p_WP = X_WG.multiply(welds.X_GP[0].translation())
+    X_WL = [plant.EvalBodyPoseInWorld(plant_context, b) for b in welds.links]
+    d = np.array([np.linalg.norm(X.translation() - p_WP) for X in X_WL])
+    n = int(np.argmin(d))
+    if d[n] > capture_distance:
+        return None
+    R_WL = X_WL[n].rotation()
+    angles = [(X_WG.rotation().multiply(X.rotation())).InvertAndCompose(R_WL).ToAngleAxis().angle()
+              for X in welds.X_GP]
+    plant.SetConstraintActiveStatus(plant_context, welds.ids[n][int(np.argmin(angles))], True)
+    return n
