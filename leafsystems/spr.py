@@ -55,6 +55,24 @@ mixing weight of (4.2)-(4.3), never below ``w``, with a proper uniform density 1
 place of (4.4)'s 1/M); ``robust_normalize=True`` re-estimates the target's normalisation from the correspondences
 of a first registration (a weighted similarity fit, :func:`_robust_target_frame`) and registers again, so uniform
 outliers no longer shift and shrink the target.
+
+Self-registration and ``debias``.  T = id is a fixed point of the EM only if the M-step's right-hand side
+R = P Y - d(P1) X vanishes at X̄ = X, i.e. if every posterior mean ŷ_n = (P Y)_n / (P1)_n equals x_n.  For Y = X
+that holds at σ → 0 only: at finite σ, ŷ_n - x_n is the mixture's deconvolution bias b_n(σ) (the ML centroids of a
+Gaussian mixture sit inside the data), inward at the ends of open curves and toward the concave side of bends.  A
+circle only shrinks radially and re-expands as σ falls, but an open curve is compressed along itself in the coarse
+phase, and a compression along a uniformly sampled curve is a flat direction of the mixture likelihood (and lies in
+the MLLE null space) until σ reaches the sampling spacing, when the nodes lock onto neighbours one spacing off:
+``register(L, L)`` of 40 points on a 1 m line slid nodes by up to 28 mm (pycpd does the same: τ = 0 is CPD), and
+``similarity(L, L)`` was 0.986.  Slower σ² annealing (σ² ≥ 0.8 × its previous value) fixed 40 points but not 100.
+``debias=True`` subtracts the same bias measured on the current centroids against themselves::
+
+    x̂_n = Σ_n' P^self_nn' x̄_n' / Σ_n' P^self_nn'    (Eq. 4.8 with X̄ as the target, same σ², μ)
+    R = P Y - d(P1) X - d(P1) (x̂ - X̄)
+
+so that Y = X gives P = P^self, X̄ = X, R = 0 and W = 0 at every σ (T = id exactly), and the correction vanishes as
+σ → 0 (x̂ → X̄).  It is not the default: with uniform outliers far above the fixed μ the uncorrected shrinkage had
+been cancelling their outward pull, and debiasing raised the outlier errors to 1.2× CPD (benchmark, 30 trials).
 """
 
 import functools
@@ -153,6 +171,9 @@ class SprParams:
         ``"auto"``, ``"dense"`` or ``"lowrank"`` M-step.
     estep : str
         ``"auto"``, ``"dense"`` or ``"truncated"`` E-step.
+    debias : bool
+        Subtract the mixture's own deconvolution bias from each M-step (module docstring): T = id exactly when
+        Y = X, also for open curves; one extra (N, N) E-step per iteration (dense).  Off by default (outliers).
 
     Defaults: β = 2, λ = 3, K = 5, μ = 0.1 are the dissertation's (Sec. 4.5).  τ = 100 (with ρ = 0.5, which makes
     L = K - 1 on curves) replaces its τ = 10, which only ties CPD.  In ``scenarios/registration_benchmark`` occlusion
@@ -180,6 +201,7 @@ class SprParams:
     robust_normalize: bool = True
     solver: str = "auto"
     estep: str = "auto"
+    debias: bool = False
 
     def validate(self) -> None:
         """Raises ``ValueError`` naming the first invalid field."""
@@ -702,6 +724,7 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
         w = min(w_floor, _W_MAX)
     else:
         u = 1.0 / M
+    u_self = u if params.estimate_w else 1.0 / N  # the self-E-step's uniform density (debias)
     trunc_ok = params.estep == "truncated" or (params.estep == "auto" and N * M >= _TRUNC_MIN)
     single = N * M >= _SINGLE_MIN
     # try the truncated E-step once the cut radius is below eight target spacings
@@ -734,6 +757,11 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
             continue
         # M-step (4.34) corrected: [d(P1) G + λσ² I + τσ² Φ G] W = P Y - d(P1) X.
         R = E.PY - E.P1[:, None] * Xn
+        if params.debias:
+            # the self-posterior means x̂ of X̄ against itself; R -= d(P1) (x̂ - X̄)  (module docstring)
+            Es = _estep_dense(Xw, Xw, np.einsum("ij,ij->i", Xw, Xw), sigma2,
+                              _outlier_constant(sigma2, w, N, u_self, D), single)
+            R -= E.P1[:, None] * (Es.PY / np.maximum(Es.P1, 1e-300)[:, None] - Xw)
         if not use_lowrank:
             W = mstep_dense(G, C, E.P1, R, sigma2)
             GW = G @ W

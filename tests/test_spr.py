@@ -298,6 +298,35 @@ def test_similarity_is_one_for_identical_sets_and_drops_with_deformation():
     assert similarity(X, other) < etas[0]
 
 
+def _self_registration_sets(rng):
+    """A 2-D and a 3-D straight line (40 points over 1 m), a circle, and an open smooth 3-D curve (a rope)."""
+    from leafsystems import shapes
+
+    u = np.linspace(0.0, 1.0, 40)
+    t = np.linspace(0.0, 2.0 * np.pi, 60, endpoint=False)
+    return {"line2d": np.c_[u, 0.3 * u], "line3d": np.c_[u, 0.5 * u, 0.2 * u] / np.sqrt(1.29) + [0.1, -0.2, 0.3],
+            "circle": np.c_[np.cos(t), np.sin(t)], "curve3d": shapes.curve3d(rng, 50, 1.0)}
+
+
+def test_debias_makes_self_registration_the_identity():
+    """With ``debias`` a set registered onto itself stays put (T = id is then an exact fixed point of the EM), and
+    η = 1; without it the nodes of an open curve slide along it by about one spacing (module docstring)."""
+    sets = _self_registration_sets(np.random.default_rng(18))
+    line = sets["line2d"]
+    assert np.abs(register(line, line).X_warped - line).max() > 0.01  # the slide (> 10 mm) that debias removes
+    for name, X in sets.items():
+        res = register(X, X, SprParams(debias=True))
+        assert np.abs(res.X_warped - X).max() < 1e-9, name
+        np.testing.assert_allclose(res.transform(X[::7] + 0.01), X[::7] + 0.01, atol=1e-9, err_msg=name)
+        assert similarity(X, X, SprParams(debias=True)) == pytest.approx(1.0, abs=1e-12), name
+    circle = sets["circle"]  # a closed, uniformly sampled curve only shrinks radially: the identity without debias
+    assert np.abs(register(circle, circle).X_warped - circle).max() < 1e-9
+    # debias leaves a genuine registration intact: a deformed line is still recovered
+    Y = line + 0.05 * np.sin(np.pi * line[:, :1]) * [0.0, 1.0]
+    res = register(line, Y, SprParams(debias=True))
+    assert np.abs(res.X_warped - Y).max() < 1e-3
+
+
 def test_sigma2_init_and_units():
     rng = np.random.default_rng(13)
     X = _blob(rng, 60, 2)
