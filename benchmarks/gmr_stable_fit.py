@@ -1,9 +1,10 @@
 """What the stability certificate costs in prediction error: ``python -m benchmarks.gmr_stable_fit [--data FILE]``.
 
-Three fits of the same data, scored on held-out demonstrations: the plain GMR of Sec. 3.3 (:func:`fit_gmr`), and the
-stable-by-construction fits (:func:`fit_stable_gmr`) under the printed condition 3.16 and under the weaker
-dissipation condition of the corrected proof (both with zero preloads, 3.15).  Each model is then run through
-:func:`lyapunov_check` on the 6-D embedding with the Sec. 3.4 feed.
+Four fits of the same data, scored on held-out demonstrations: the plain GMR of Sec. 3.3 (:func:`fit_gmr`), and the
+stable-by-construction fits (:func:`fit_stable_gmr`) under the printed condition 3.16, under the weaker
+dissipation condition of the corrected proof (both with zero preloads, 3.15), and under dissipation plus the
+sampled-data small-gain ball of the station's loop (``--servo`` stiffness, T = 1 ms, d = 2, τ_s = 5 ms).  Each model
+is then run through :func:`lyapunov_check` on the 6-D embedding with the Sec. 3.4 feed and that sampled loop.
 
 ``--data`` takes an ``.npz`` with ``W`` (n, 6) [τ; f] wrenches on the peg (N·m, N), ``V`` (n, 4)
 [v_x, v_y, ω_x, ω_y] (m/s, rad/s) and ``episode`` (n,) demonstration ids; the last ``--heldout`` episodes are held
@@ -57,6 +58,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--kp", type=float, nargs=6, default=[0.5, 0.5, 0.5, 40.0, 40.0, 40.0])
     ap.add_argument("--ki", type=float, nargs=6, default=[2.0, 2.0, 2.0, 400.0, 400.0, 400.0])
     ap.add_argument("--kd", type=float, nargs=6, default=[0.2, 0.2, 0.2, 30.0, 30.0, 30.0])
+    ap.add_argument("--servo", type=float, nargs=6, default=[8e2, 8e2, 8e2, 7e5, 7e5, 7e5],
+                    help="servo stiffness K_s of the sampled loop (N·m/rad ×3, N/m ×3)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     if args.data:
@@ -66,17 +69,20 @@ def main(argv=None) -> dict:
         W, V, ep = synthetic_demonstrations(np.random.default_rng(args.seed))
     test = np.isin(ep, np.unique(ep)[-args.heldout:])
     K_P, K_I, K_d = (np.diag(k) for k in (args.kp, args.ki, args.kd))
+    loop = dict(servo_stiffness=np.array(args.servo), period=1e-3, filter_time_constant=0.0, delay_steps=2,
+                sensor_filter_time_constant=5e-3)
     results = {}
-    for name in ("unconstrained", "3.16", "dissipation"):
+    for name in ("unconstrained", "3.16", "dissipation", "dissipation+sampled"):
         t0 = time.perf_counter()
         if name == "unconstrained":
             m = fit_gmr(W[~test], V[~test], n_components=args.components, random_state=args.seed)
         else:
-            m = fit_stable_gmr(W[~test], V[~test], K_P, K_d, condition=name, n_components=args.components,
-                               random_state=args.seed)
+            extra = loop if name == "dissipation+sampled" else {}
+            m = fit_stable_gmr(W[~test], V[~test], K_P, K_d, condition=name.split("+")[0],
+                               n_components=args.components, random_state=args.seed, **extra)
         t_fit = time.perf_counter() - t0
         err = np.abs(m.predict(W[test]) - V[test]).mean(axis=0)
-        rep = lyapunov_check(m, K_P, K_I, K_d)
+        rep = lyapunov_check(m, K_P, K_I, K_d, **loop)
         results[name] = {
             "heldout_error_mm_s": [float(1e3 * err[0]), float(1e3 * err[1])],
             "heldout_error_mrad_s": [float(1e3 * err[2]), float(1e3 * err[3])],
@@ -87,7 +93,7 @@ def main(argv=None) -> dict:
         }
     base = np.mean(results["unconstrained"]["heldout_error_mm_s"])
     base_r = np.mean(results["unconstrained"]["heldout_error_mrad_s"])
-    for name in ("3.16", "dissipation"):
+    for name in ("3.16", "dissipation", "dissipation+sampled"):
         results[name]["translational_error_ratio"] = float(np.mean(results[name]["heldout_error_mm_s"]) / base)
         results[name]["rotational_error_ratio"] = float(np.mean(results[name]["heldout_error_mrad_s"]) / base_r)
     out = {"data": args.data or "synthetic", "train_samples": int((~test).sum()), "heldout_samples": int(test.sum()),

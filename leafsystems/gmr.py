@@ -67,6 +67,7 @@ Beyond the dissertation (:func:`lyapunov_check`)
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -80,7 +81,7 @@ from leafsystems.io import atomic_save_npz, load_npz
 __all__ = [
     "WRENCH_NAMES", "OUTPUT_NAMES", "TWIST_NAMES", "FeedRule", "GmrModel", "fit_gmr", "fit_stable_gmr", "embedding",
     "embedded_dampers", "Condition", "SdpResult", "SampledDataResult", "LyapunovReport", "lyapunov_check",
-    "sampled_data_check", "closed_loop_matrix", "common_lyapunov_search",
+    "sampled_data_check", "sampled_gain_disc", "closed_loop_matrix", "common_lyapunov_search",
 ]
 
 WRENCH_NAMES = ("tau_x", "tau_y", "tau_z", "f_x", "f_y", "f_z")
@@ -468,7 +469,8 @@ class LyapunovReport:
         "K_d ⪰ 0" (passive environment, the term the printed proof omits), "dissipation" (the strict condition the
         proof needs) and, when a servo was given, "sampled_data" (every frozen-damper sampled loop has spectral
         radius < 1; whether a common discrete Lyapunov function for arbitrary switching was also found is in its
-        detail and in ``sampled``).
+        detail and in ``sampled``) and, for a diagonal K_s, "sampled_small_gain" (every damper in the ball of
+        :func:`sampled_gain_disc`: stable under any switching among the dampers; sufficient, not required).
     theorem1 : the printed conditions 3.13–3.16 all hold.
     certificate : "theorem1" (printed conditions + passive environment + strict dissipation), "energy" (V of 3.17
         with the weaker dissipation condition), "sdp" (a common quadratic Lyapunov function), or None.
@@ -568,9 +570,94 @@ def common_lyapunov_search(dampers, inertias, K_P, K_I, K_d, kappa: float = 1e6)
     return SdpResult(found=found, t=t, P=None if P is None else T_inv.T @ P @ T_inv, solver=solver, detail=detail)
 
 
+def _sampled_loop(dampers, K_s, T: float, tau: float, d: int, tau_s: float) -> np.ndarray:
+    """Φ (K, n, n) of the sampled loop of :func:`sampled_data_check` for each damper (arguments already checked)."""
+    sensor = tau_s > 0
+    alpha = T / (tau + T)
+    beta = T / (tau_s + T)
+    d_e = d - int(sensor)  # pure delays of e
+    # z = [e_k, w̄_k, e_{k−1}, …, e_{k−d_e}, (s_k)], blocks of 6
+    n = 6 * (2 + d_e + int(sensor))
+    I6 = np.eye(6)
+
+    def sel(b):  # (6, n) picking block b
+        out = np.zeros((6, n))
+        out[:, 6 * b:6 * b + 6] = I6
+        return out
+
+    def e_lag(j):  # block holding e_{k−j}
+        return 0 if j == 0 else 1 + j
+
+    s_blk = 2 + d_e
+    w_k = sel(s_blk) if sensor else -K_s @ sel(e_lag(d))
+    wbar_next = (1 - alpha) * sel(1) + alpha * w_k
+    Phi = []
+    for A in dampers:
+        F = np.zeros((n, n))
+        F[0:6] = sel(0) + T * A @ wbar_next
+        F[6:12] = wbar_next
+        for j in range(1, d_e + 1):  # shift register
+            F[6 * e_lag(j):6 * e_lag(j) + 6] = sel(e_lag(j - 1))
+        if sensor:
+            F[6 * s_blk:6 * s_blk + 6] = (1 - beta) * sel(s_blk) - beta * K_s @ sel(e_lag(d_e))
+        Phi.append(F)
+    return np.array(Phi)
+
+
+@functools.lru_cache(maxsize=32)
+def sampled_gain_disc(period: float = 1e-3, filter_time_constant: float = 5e-3, delay_steps: int = 1,
+                      sensor_filter_time_constant: float = 0.0, n_freq: int = 4096) -> tuple[float, float]:
+    """The disc |g − g0| ≤ r of normalised loop gains that the sampled loop tolerates under arbitrary switching.
+
+    In the coordinates ``ẽ = K_s^½ e`` the loop of :func:`sampled_data_check` is the same scalar loop on every axis,
+    closed through the matrix gain ``G = T K_s^½ Â K_s^½`` (for a scalar damper a, G = a·K_s·T): ``ẽ_{k+1} = ẽ_k +
+    G ŵ_{k+1}`` with ``ŵ = K_s^-½ w̄`` the filtered, delayed ``−ẽ``.  Write ``G = g0 I + Δ``: the loop with g0 is
+    stable with the scalar closed-loop map H_g0(z) from a disturbance on ẽ to ŵ, and by the small-gain theorem the
+    loop stays stable for every *time-varying* Δ_k with ``‖Δ_k‖₂ ≤ r < 1 / ‖H_g0‖∞`` — so every matrix in the
+    spectral-norm ball ``‖G − g0 I‖₂ ≤ r`` is certified, and so is any switching or blending among such dampers
+    (the ball is convex).  The ball is a convex (LMI) constraint on Â, which :func:`fit_stable_gmr` imposes.
+
+    Returns
+    -------
+    (g0, r): the centre maximising r = 1/‖H_g0‖∞ (grid over g0 in the scalar loop's stable interval, ‖·‖∞ on
+    ``n_freq`` frequencies in [0, π]; a grid estimate, so callers keep a margin below r).  T = 1 ms, τ_s = 5 ms,
+    d = 2, τ = 0 (the station): g0 ≈ 0.187, r ≈ 0.107 (the stable interval is 0 < g < 0.52).
+    """
+    if not period > 0:
+        raise ValueError(f"period must be > 0, got {period}")
+    if not (filter_time_constant >= 0 and sensor_filter_time_constant >= 0):
+        raise ValueError("filter_time_constant and sensor_filter_time_constant must be ≥ 0")
+    if not (isinstance(delay_steps, (int, np.integer)) and delay_steps >= int(sensor_filter_time_constant > 0)):
+        raise ValueError(f"delay_steps must be an integer ≥ 0 (≥ 1 with a sensor filter), got {delay_steps!r}")
+    # One axis of the 6-axis loop (K_s = I): Φ(g) = Φ0 + g e_0 cᵀ (e_0: the e row).
+    Phi = _sampled_loop(np.array([np.zeros((6, 6)), np.eye(6) / period]), np.eye(6), period, filter_time_constant,
+                        int(delay_steps), sensor_filter_time_constant)
+    axis0 = np.arange(0, Phi.shape[1], 6)
+    Phi0, c = Phi[0][np.ix_(axis0, axis0)], (Phi[1] - Phi[0])[np.ix_(axis0, axis0)][0]
+    n = Phi0.shape[0]
+    z = np.exp(1j * np.linspace(0.0, np.pi, n_freq))
+
+    def radius(g0: float) -> float:  # 1/‖H_g0‖∞, H(z) = cᵀ (zI − Φn)⁻¹ e_0 by the modes of Φn; 0 if Φn is unstable
+        lam, U = np.linalg.eig(Phi0 + g0 * np.outer(np.eye(n)[0], c))
+        if np.abs(lam).max() >= 1.0:
+            return 0.0
+        H = ((c @ U) * np.linalg.solve(U, np.eye(n)[:, 0])) @ (1.0 / (z[None, :] - lam[:, None]))
+        return float(1.0 / np.abs(H).max())
+
+    grid = np.linspace(1e-3, 2.0, 400)
+    r = np.array([radius(g) for g in grid])
+    k = int(r.argmax())
+    fine = np.linspace(grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)], 41)
+    r_fine = np.array([radius(g) for g in fine])
+    best = (float(fine[r_fine.argmax()]), float(r_fine.max()))
+    if best[1] == 0.0:
+        raise ValueError("the sampled loop is unstable for every scalar gain")
+    return best
+
+
 def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_time_constant: float = 5e-3,
                        delay_steps: int = 1, kappa: float = 1e6,
-                       sensor_filter_time_constant: float = 0.0) -> SampledDataResult:
+                       sensor_filter_time_constant: float = 0.0, search_lmi: bool = True) -> SampledDataResult:
     """The sampled-data loop: the controller at period T against a stiff velocity servo and a rigid contact.
 
     Model (per vertex damper Â, (6, 6) twist [ω; v] ← wrench [τ; f]): the servo tracks the commanded twist exactly
@@ -605,6 +692,8 @@ def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_ti
     ω_z) are constant inputs to the rest and are removed first (``pinned``).  :func:`lyapunov_check` passes the feed
     at its slope only: the saturated branch of the feed commands exactly v_z = 0, which closes no loop on z (the z
     deflection stays where it is) — the continuous-time sector vertex a = 0 has no sampled-data counterpart.
+    ``search_lmi=False`` skips the LMI (``lmi_found`` False, ``lmi_t`` NaN), e.g. when the small-gain ball of
+    :func:`sampled_gain_disc` already certifies switching.
     """
     dampers = np.asarray(dampers, float)
     if dampers.ndim != 3 or dampers.shape[1:] != (6, 6):
@@ -621,37 +710,9 @@ def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_ti
     sensor = sensor_filter_time_constant > 0
     if sensor and delay_steps < 1:
         raise ValueError("a sampled sensor filter is one of the delay steps: delay_steps must be ≥ 1")
-    T, d = period, int(delay_steps)
-    alpha = T / (filter_time_constant + T)
-    beta = T / (sensor_filter_time_constant + T)
-    d_e = d - int(sensor)  # pure delays of e
-    # z = [e_k, w̄_k, e_{k−1}, …, e_{k−d_e}, (s_k)], blocks of 6
-    n_blocks = 2 + d_e + int(sensor)
-    n = 6 * n_blocks
-    I6 = np.eye(6)
-
-    def sel(b):  # (6, n) picking block b
-        out = np.zeros((6, n))
-        out[:, 6 * b:6 * b + 6] = I6
-        return out
-
-    def e_lag(j):  # block holding e_{k−j}
-        return 0 if j == 0 else 1 + j
-
-    s_blk = 2 + d_e
-    w_k = sel(s_blk) if sensor else -K_s @ sel(e_lag(d))
-    Phi = []
-    for A in dampers:
-        F = np.zeros((n, n))
-        wbar_next = (1 - alpha) * sel(1) + alpha * w_k
-        F[0:6] = sel(0) + T * A @ wbar_next
-        F[6:12] = wbar_next
-        for j in range(1, d_e + 1):  # shift register
-            F[6 * e_lag(j):6 * e_lag(j) + 6] = sel(e_lag(j - 1))
-        if sensor:
-            F[6 * s_blk:6 * s_blk + 6] = (1 - beta) * sel(s_blk) - beta * K_s @ sel(e_lag(d_e))
-        Phi.append(F)
-    Phi = np.array(Phi)
+    d_e = int(delay_steps) - int(sensor)  # pure delays of e
+    Phi = _sampled_loop(dampers, K_s, period, filter_time_constant, int(delay_steps), sensor_filter_time_constant)
+    n = Phi.shape[1]
     # Axes the controller never commands (a zero row in every damper, e.g. ω_z) keep e constant: such a coordinate is
     # a constant input to the rest of the loop (it moves the fixed point only) and is removed before the test.
     unit = np.eye(n)
@@ -659,8 +720,9 @@ def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_ti
     Phi = Phi[:, keep][:, :, keep]
     rho = np.abs(np.linalg.eigvals(Phi)).max(axis=1)
     pinned = np.flatnonzero(~keep)
-    if rho.max() >= 1.0:
-        return SampledDataResult(spectral_radii=rho, lmi_found=False, lmi_t=math.inf, P=None, Phi=Phi, pinned=pinned)
+    if rho.max() >= 1.0 or not search_lmi:
+        return SampledDataResult(spectral_radii=rho, lmi_found=False, lmi_t=math.inf if search_lmi else math.nan,
+                                 P=None, Phi=Phi, pinned=pinned)
     # Coordinates in which the mean vertex is a Euclidean contraction: R from its discrete Lyapunov matrix
     # (Φ̄ᵀ P0 Φ̄ − P0 + I = 0, P0 = RᵀR).  The search then starts near P = I whatever the units of e and w̄.
     # First the units: w̄ per axis in units of K_s·e (so w̄ ≈ −e on a stiff axis).
@@ -757,16 +819,29 @@ def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRu
 
     sampled = None
     if servo_stiffness is not None:
-        sampled = sampled_data_check(dampers[n_feed - 1::n_feed], servo_stiffness, period, filter_time_constant,
-                                     delay_steps, kappa, sensor_filter_time_constant)
+        K_s = _gain(servo_stiffness, "servo_stiffness")
+        ball = False
+        if _is_diagonal(K_s) and np.all(np.diag(K_s) > 0):
+            g0, r = sampled_gain_disc(period, filter_time_constant, delay_steps, sensor_filter_time_constant)
+            axes = np.flatnonzero(embedding(m.output_dim).any(axis=1))
+            A6 = np.einsum("ij,njk->nik", embedding(m.output_dim), m.admittances)
+            dev = np.linalg.norm(_loop_gains(A6, K_s, period, axes) - g0 * np.eye(axes.size), 2, axis=(1, 2))
+            ball = bool(dev.max() < r)
+            C["sampled_small_gain"] = Condition(
+                "sampled_small_gain", ball, float(1.0 - dev.max() / r),
+                f"every damper in the small-gain ball ‖T K_s^½ Â K_s^½ − {g0:.3g} I‖₂ < r = {r:.3g} on the commanded "
+                f"axes {[TWIST_NAMES[a] for a in axes]}: 1 − max ‖·‖/r (worst damper {int(dev.argmax())}); "
+                f"sufficient for any switching among the dampers (sampled_gain_disc), not required for `stable`")
+        sampled = sampled_data_check(dampers[n_feed - 1::n_feed], K_s, period, filter_time_constant,
+                                     delay_steps, kappa, sensor_filter_time_constant, search_lmi=not ball)
         rho = sampled.max_spectral_radius
+        lmi = ("not searched (the small-gain ball certifies it)" if ball else
+               f"{'found' if sampled.lmi_found else 'not found'} (t = {sampled.lmi_t:.3g})")
         C["sampled_data"] = Condition(
             "sampled_data", bool(rho < 1.0), 1.0 - rho,
             f"T = {period:g} s, τ = {filter_time_constant:g} s, d = {delay_steps}, τ_s = "
             f"{sensor_filter_time_constant:g} s: 1 − max spectral radius of the "
-            f"frozen-damper loops (ρ = {rho:.4g}); a common discrete Lyapunov function for arbitrary switching "
-            f"{'found' if sampled.lmi_found else 'not found'} "
-            f"(t = {sampled.lmi_t:.3g})")
+            f"frozen-damper loops (ρ = {rho:.4g}); a common discrete Lyapunov function for arbitrary switching {lmi}")
     stable = certificate is not None and (sampled is None or C["sampled_data"].holds)
     return LyapunovReport(conditions=C, theorem1=theorem1, certificate=certificate, stable=stable, dampers=dampers,
                           sdp=sdp, sampled=sampled)
@@ -775,55 +850,102 @@ def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRu
 # ------------------------------------------------------------------------------------------------------------------
 # (b) Stable by construction
 # ------------------------------------------------------------------------------------------------------------------
+def _loop_gains(admittances6, K_s, period: float, axes) -> np.ndarray:
+    """G^i = T K_s^½ Â^i K_s^½ on the given twist axes (principal block): (N, k, k); K_s diagonal (6, 6)."""
+    kh = np.sqrt(np.diag(K_s))[axes]
+    return period * kh[:, None] * np.asarray(admittances6)[:, axes][:, :, axes] * kh[None, :]
+
+
+def _is_diagonal(K) -> bool:
+    return bool(np.all(K == np.diag(np.diag(K))))
+
+
 def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | None = FeedRule(),
                    n_components: int = 15, random_state: int = 0, reg_covar: float = 1e-6,
-                   ridge: float = 1e-8) -> GmrModel:
+                   ridge: float = 1e-8, standardize: bool = False, servo_stiffness=None, period: float = 1e-3,
+                   filter_time_constant: float = 5e-3, delay_steps: int = 1,
+                   sensor_filter_time_constant: float = 0.0, sampled_margin: float = 0.1) -> GmrModel:
     """A GMR whose every damper satisfies 3.15 and an LMI by construction (SEDS-like, Khansari-Zadeh & Billard).
 
     Fits :func:`fit_gmr`, keeps its gates (α^i, μ^i_w, Σ^i_w, hence h(w)), and re-solves all admittances jointly:
 
-        min_{A^1..A^N}  Σ_n ‖v_n − Σ_i h^i(w_n) A^i w_n‖² + ridge·tr(G)/N ‖A − A_0‖²
+        min_{A^1..A^N}  Σ_n ‖v_n − Σ_i h^i(w_n) A^i w_n‖² + ridge·tr(G)/N ‖(A − A_0) S‖²
         s.t.  sym(K_P Â^{i,k} K_d) ⪰ 0            (condition="3.16"),  or
-              sym(K_P Â^{i,k} K_d + K_P + K_d) ⪰ ε (condition="dissipation", ε = 1e-6 · scale),
+              sym(K_P Â^{i,k} K_d + K_P + K_d) ⪰ ε (condition="dissipation", ε = 1e-4 (‖K_P‖ + ‖K_d‖)),
+              ‖T K_s^½ (E A^i)_LL K_s^½ − g0 I‖₂ ≤ (1 − sampled_margin) r   (if ``servo_stiffness`` is given),
 
     over every vertex (i, k) of the embedding (module docs); the preloads are zero (μ^i_ẋ = A^i μ^i_w, 3.15), so the
     prediction is linear in the A^i and the problem is a convex SDP (Drake MathematicalProgram, Clarabel).  The
     joint covariances are rebuilt with the new cross blocks ``Σ_ẋw = A Σ_w`` and the old conditional covariance.
 
+    The last constraint certifies the sampled-data loop of :func:`sampled_data_check` by construction: (g0, r) is
+    the small-gain disc of :func:`sampled_gain_disc` for that loop, L the axes the model commands (rows of E; ω_x,
+    ω_y, v_x, v_y for a 4-output model).  Every blend of such dampers, however h(w) switches, is inside the ball, so
+    the loop on L is stable; the feed's v_z row (only its slope on f_z, the same in every damper) is a scalar loop of
+    its own whose output enters L as an input (a cascade), and ω_z is not commanded.  So this needs the feed's scalar
+    loop to be stable, which is checked (``ValueError`` otherwise).
+
     Parameters
     ----------
     W (n, 6), V (n, 4) : as :func:`fit_gmr`.  K_P, K_d : (6, 6) or (6,) gains the certificate is for.
     condition : "3.16" (the printed condition) or "dissipation" (the weaker condition of the corrected proof).
+    standardize : the least-squares problem and its ridge in units of the wrench channels' standard deviations
+        (S = diag(std W); else S = I).  Torques (~0.1 N·m) and forces (~10 N) differ by two orders, and at a single
+        contact the moment is nearly collinear with the force (τ ≈ p × f): an SI ridge then leaves the torque columns
+        free to take large, opposing entries.  The constraints are in SI either way.
+    servo_stiffness : (6,) or diagonal (6, 6) K_s (N·m/rad, N/m) of the sampled loop, with ``period``,
+        ``filter_time_constant``, ``delay_steps``, ``sensor_filter_time_constant`` as in :func:`lyapunov_check`;
+        None: no sampled-data constraint.  sampled_margin : in [0, 1), the fraction of r kept in reserve (the disc
+        comes from a frequency grid).
     """
     if condition not in ("3.16", "dissipation"):
         raise ValueError(f"condition must be '3.16' or 'dissipation', got {condition!r}")
     K_P, K_d = _gain(K_P, "K_P"), _gain(K_d, "K_d")
     if not ridge >= 0:
         raise ValueError(f"ridge must be ≥ 0, got {ridge}")
+    if not 0 <= sampled_margin < 1:
+        raise ValueError(f"sampled_margin must be in [0, 1), got {sampled_margin}")
     m0 = fit_gmr(W, V, n_components, random_state, reg_covar=reg_covar)
     if m0.input_dim != 6 or (m0.output_dim == 6 and feed is not None):
         raise ValueError("fit_stable_gmr needs W (n, 6) and V (n, 4) (or V (n, 6) in twist order with feed=None)")
     W, V = _check_data(W, V)
     N, dw, dv = m0.n_components, m0.input_dim, m0.output_dim
     E = embedding(dv)
+    sw = np.maximum(W.std(axis=0), 1e-300) if standardize else np.ones(dw)
     H = m0.weights(W)
-    F = (H[:, :, None] * W[:, None, :]).reshape(len(W), N * dw)  # v̂ = F θ, θ = stacked A^iᵀ (N·dw, dv)
+    F = (H[:, :, None] * (W / sw)[:, None, :]).reshape(len(W), N * dw)  # v̂ = F θ, θ = stacked (A^i S)ᵀ (N·dw, dv)
     G = F.T @ F
     lam = ridge * np.trace(G) / N
-    theta0 = m0.admittances.transpose(0, 2, 1).reshape(N * dw, dv)
+    theta0 = (m0.admittances * sw).transpose(0, 2, 1).reshape(N * dw, dv)
     try:
         L = np.linalg.cholesky(G + lam * np.eye(N * dw))
     except np.linalg.LinAlgError:
         raise ValueError("the gated design matrix is singular (a constant wrench channel or too few samples): "
                          "use ridge > 0") from None
     rhs = np.linalg.solve(L, F.T @ V + lam * theta0)  # ‖Lᵀθ − rhs‖² = objective + const
+    disc = None
+    if servo_stiffness is not None:
+        K_s = _gain(servo_stiffness, "servo_stiffness")
+        if not _is_diagonal(K_s) or np.any(np.diag(K_s) <= 0):
+            raise ValueError("servo_stiffness must be diagonal with positive entries for the sampled-data constraint")
+        g0, r = sampled_gain_disc(period, filter_time_constant, delay_steps, sensor_filter_time_constant)
+        axes = np.flatnonzero(E.any(axis=1))
+        if feed is not None and feed.speed > 0:
+            Fz = np.zeros((1, 6, 6))
+            Fz[0, _IV_Z, _IF_Z] = feed.admittance
+            rho_feed = sampled_data_check(Fz, K_s, period, filter_time_constant, delay_steps, kappa=1e6,
+                                          sensor_filter_time_constant=sensor_filter_time_constant).max_spectral_radius
+            if rho_feed >= 1.0:
+                raise ValueError(f"the feed's own sampled loop is unstable (ρ = {rho_feed:.4g}): lower "
+                                 f"feed.speed / feed.stop_force or servo_stiffness[5]")
+        disc = (g0, (1.0 - sampled_margin) * r, axes, K_s)
     # Scaled for the solver: θ = θ_s θ̃, residual / ‖rhs‖, every LMI / c (a positive factor leaves it unchanged).
     th_s = max(np.abs(theta0).max(), 1e-300)
     r_s = max(np.linalg.norm(rhs), 1e-300)
     verts = _feed_vertices(feed)
     nP, nd = np.linalg.norm(K_P, 2), np.linalg.norm(K_d, 2)
-    c = nP * nd * max(th_s, verts[-1]) + (nP + nd if condition == "dissipation" else 0.0)
-    eps = 0.0 if condition == "3.16" else 1e-6 * (nP + nd) / c
+    c = nP * nd * max(th_s * np.abs(1.0 / sw).max(), verts[-1]) + (nP + nd if condition == "dissipation" else 0.0)
+    eps = 0.0 if condition == "3.16" else 1e-4 * (nP + nd) / c  # well above lyapunov_check's rtol · scale
     prog = MathematicalProgram()
     theta_t = prog.NewContinuousVariables(N * dw, dv, "theta")
     s = prog.NewContinuousVariables(1, "s")[0]
@@ -832,7 +954,7 @@ def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | 
         prog.AddLorentzConeConstraint(np.r_[s, resid])
         prog.AddLinearCost(s)
         for i in range(N):
-            A6 = (E * th_s) @ theta_t[i * dw:(i + 1) * dw, :].T
+            A6 = (E * th_s) @ theta_t[i * dw:(i + 1) * dw, :].T / sw  # E A^i in SI
             for a in verts:
                 Fz = np.zeros((6, 6))
                 Fz[_IV_Z, _IF_Z] = a
@@ -840,11 +962,16 @@ def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | 
                 if condition == "dissipation":
                     X = X + (K_P + K_d) / c
                 prog.AddPositiveSemidefiniteConstraint(0.5 * (X + X.T) - eps * np.eye(6))
+            if disc is not None:
+                g0, rad, axes, K_s = disc
+                k = axes.size
+                D = _loop_gains(A6[None], K_s, period, axes)[0] - g0 * np.eye(k)
+                prog.AddPositiveSemidefiniteConstraint(np.block([[rad * np.eye(k), D], [D.T, rad * np.eye(k)]]))
     res = ClarabelSolver().Solve(prog)
     if not res.is_success():
-        raise ValueError(f"the constrained fit failed ({res.get_solution_result()}): condition {condition!r} may be "
-                         f"infeasible for these gains")
+        raise ValueError(f"the constrained fit failed ({res.get_solution_result()}): condition {condition!r} "
+                         f"{'and the sampled-data ball ' if disc is not None else ''}may be infeasible for these gains")
     theta = th_s * res.GetSolution(theta_t)
-    A = theta.reshape(N, dw, dv).transpose(0, 2, 1)
+    A = theta.reshape(N, dw, dv).transpose(0, 2, 1) / sw
     S_cond = m0.covariances[:, dw:, dw:] - np.einsum("nij,nkj->nik", m0.admittances, m0.covariances[:, dw:, :dw])
     return GmrModel.from_dampers(m0.priors, m0.means[:, :dw], m0.covariances[:, :dw, :dw], A, None, S_cond)

@@ -7,8 +7,9 @@
    960 Hz clock by linear interpolation, 10 ms moving average; no DTW — the demonstrations start from different
    misalignments, so they do not share one contact sequence to warp onto), the samples in contact (‖f‖ > 0.5 N), a
    stable-by-construction GMR (:func:`fit_learned_admittance`: :func:`leafsystems.gmr.fit_stable_gmr`, condition
-   "dissipation", on standardised wrenches), checked in SI by :func:`leafsystems.gmr.lyapunov_check` including the
-   sampled-data loop (``certified_stable``); held-out prediction error on the last ``heldout`` demonstrations, which
+   "dissipation" and the sampled-data small-gain ball, standardised least squares), checked by
+   :func:`leafsystems.gmr.lyapunov_check` including the sampled-data loop (``certified_stable``; the controller
+   refuses an uncertified model); held-out prediction error on the last ``heldout`` demonstrations, which
    the fit never sees: mean ‖(v̂_x, v̂_y) − (v_x, v_y)‖ in mm/s over all their samples (ω in deg/s beside it).
    Gains of Theorem 1 (abstract, diagonal, twist order): K_P = K_I = K_d = I; servo stiffness of the sampled-data
    check K_s = diag(800 N·m/rad ×3, 7e5 N/m ×3) (an estimate, see the config).
@@ -192,14 +193,13 @@ class InsertionRig:
 _RIGS: dict = {}
 
 
-def _controller(config: GmrInsertionConfig, model: GmrModel, allow_unverified: bool = False
-                ) -> GmrAdmittanceController:
+def _controller(config: GmrInsertionConfig, model: GmrModel) -> GmrAdmittanceController:
     """The learned (or constant) admittance behind the station's filtered ``ft.wrench_tcp`` (d = 2, τ_s = 5 ms)."""
     return GmrAdmittanceController(
         model, np.array(config.K_P), np.array(config.K_I), np.array(config.K_d),
         period=config.station.controller_period, filter_time_constant=0.0, feed=FeedRule(),
         servo_stiffness=np.array(config.servo_stiffness), delay_steps=2,
-        sensor_filter_time_constant=config.station.ft.filter_time_constant, allow_unverified=allow_unverified)
+        sensor_filter_time_constant=config.station.ft.filter_time_constant)
 
 
 def constant_admittance(compliance) -> GmrModel:
@@ -237,8 +237,7 @@ def demonstration_trial(item) -> Demonstration:
 def evaluation_trial(item) -> dict:
     """One 20 mm insertion: ``item = (config, policy, model_path, start)``; returns the trial's figures and traces."""
     config, policy, model_path, start = item
-    rig = _rig(config, (policy, str(model_path)),
-               lambda: ("gmr", _controller(config, GmrModel.load(model_path), allow_unverified=True)))
+    rig = _rig(config, (policy, str(model_path)), lambda: ("gmr", _controller(config, GmrModel.load(model_path))))
     r = rig.run(start, config.gap_mm * 1e-3, config.depth_mm * 1e-3, config.timeout_s)
     w = r["wrench_tcp"]
     f, tau = np.linalg.norm(w[:, 3:], axis=1), np.linalg.norm(w[:, :3], axis=1)
@@ -288,22 +287,15 @@ def demonstrations(config: GmrInsertionConfig, ctx: ScenarioContext, n: int) -> 
 
 
 def fit_learned_admittance(W, V, config: GmrInsertionConfig, seed: int = 0) -> GmrModel:
-    """:func:`leafsystems.gmr.fit_stable_gmr` (condition "dissipation") on standardised wrenches, returned in SI.
-
-    Torques (~0.1 N·m) and forces (~10 N) differ by two orders and, at the chamfer, the moment is nearly collinear
-    with the force (τ ≈ p × f): an unregularised fit then buys its last digits of training error with large, opposing
-    admittance entries, which the sampled-data loop cannot take.  So the fit runs on ``w̃ = w / s`` (s (6,) the
-    per-channel standard deviation of the training wrenches), with ``reg_covar`` and ``ridge`` relative to unit
-    variance, and the GMM is mapped back exactly (``μ_w = s μ̃_w``, ``Σ = D Σ̃ D``, D = diag(s, 1)).  The constraint
-    is imposed with ``K_d / s`` (``K_P E Ã (K_d / s) = K_P E A K_d``); its ``+ K_d`` term then differs from the SI
-    one, so the certificate is the SI :func:`leafsystems.gmr.lyapunov_check` run afterwards, not the fit's.
+    """:func:`leafsystems.gmr.fit_stable_gmr`: condition "dissipation", standardised least squares, and the
+    sampled-data small-gain ball of the station's loop (the loop :func:`_controller` checks: T, d = 2, the F/T
+    sensor's τ_s, no controller filter), so the model is certified by construction.
     """
-    s = np.maximum(W.std(axis=0), 1e-9)
-    K_P, K_d = np.array(config.K_P), np.array(config.K_d)
-    m = fit_stable_gmr(W / s, V, K_P, K_d / s, condition="dissipation", n_components=config.n_components,
-                       random_state=seed, reg_covar=config.reg_covar, ridge=config.ridge)
-    D = np.diag(np.r_[s, np.ones(m.output_dim)])
-    return GmrModel(m.priors, m.means @ D, D @ m.covariances @ D, m.input_dim)
+    return fit_stable_gmr(W, V, np.array(config.K_P), np.array(config.K_d), condition="dissipation",
+                          n_components=config.n_components, random_state=seed, reg_covar=config.reg_covar,
+                          ridge=config.ridge, standardize=True, servo_stiffness=np.array(config.servo_stiffness),
+                          period=config.station.controller_period, filter_time_constant=0.0, delay_steps=2,
+                          sensor_filter_time_constant=config.station.ft.filter_time_constant)
 
 
 def _heldout_error(model: GmrModel, synced) -> tuple[float, float]:
@@ -346,10 +338,9 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
     model_path, base_path = ctx.out_dir / "gmr_model.npz", ctx.out_dir / "baseline_model.npz"
     model.save(model_path)
     constant_admittance(config.baseline_compliance).save(base_path)
-    # The check is reported; the trials run even an uncertified model (allow_unverified) so that its behaviour is
-    # measured rather than assumed.
-    learned_check = _controller(config, model, allow_unverified=True).report
-    base_check = _controller(config, GmrModel.load(base_path), allow_unverified=True).report
+    # The trials run only certified models: the controller refuses any other (ValueError naming the condition).
+    learned_check = _controller(config, model).report
+    base_check = _controller(config, GmrModel.load(base_path)).report
     err_v, err_w = _heldout_error(model, held)
 
     n = ctx.trials_or(25, 2)
@@ -365,6 +356,7 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
         "certificate": learned_check.certificate,
         "failing_conditions": learned_check.failing(),
         "sampled_data_spectral_radius": float(learned_check.sampled.max_spectral_radius),
+        "sampled_small_gain_margin": float(learned_check.conditions["sampled_small_gain"].margin),
         "heldout_error_mm_s": err_v,
         "heldout_error_deg_s": err_w,
         "demonstrations": n_demos, "demonstrations_inserted": int(sum(d.metadata["success"] for d in demos)),

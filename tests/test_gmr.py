@@ -7,13 +7,14 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from leafsystems.gmr import (FeedRule, GmrModel, embedded_dampers, embedding, fit_gmr, fit_stable_gmr,
-                             lyapunov_check)
+                             lyapunov_check, sampled_gain_disc)
 from leafsystems.gmr_controller import GmrAdmittanceController
 from leafsystems.io import atomic_save_npz
 
 K_P = np.r_[2.0, 2.0, 2.0, 40.0, 40.0, 40.0]
 K_I = np.r_[5.0, 5.0, 5.0, 100.0, 100.0, 100.0]
 K_D = np.r_[0.5, 0.5, 0.5, 20.0, 20.0, 20.0]
+ACT = [0, 1, 3, 4]  # the twist axes [ω_x, ω_y, v_x, v_y] of the 4 outputs
 
 
 def random_model(rng, n=6, dw=6, dv=4, spread=3.0):
@@ -231,3 +232,28 @@ def test_six_output_model_embeds_as_identity():
         lyapunov_check(m6, K_P, K_I, K_D)
     with pytest.raises(ValueError, match="4 .* or 6 outputs"):
         embedding(3)
+
+
+def test_stable_fit_with_the_sampled_data_ball_is_certified_for_the_sampled_loop():
+    rng = np.random.default_rng(12)
+    W, V = synthetic_demo(rng, 1000)
+    K_s, T, tau_s = np.r_[800.0, 800.0, 800.0, 7e5, 7e5, 7e5], 1e-3, 5e-3
+    loop = dict(servo_stiffness=K_s, period=T, filter_time_constant=0.0, delay_steps=2,
+                sensor_filter_time_constant=tau_s)
+    free = fit_stable_gmr(W, V, K_P, K_D, condition="dissipation", n_components=4, standardize=True)
+    ball = fit_stable_gmr(W, V, K_P, K_D, condition="dissipation", n_components=4, standardize=True,
+                          sampled_margin=0.1, **loop)
+    rep_free, rep_ball = (lyapunov_check(m, K_P, K_I, K_D, **loop) for m in (free, ball))
+    # the demonstrated lateral gains (2e-3 m/s per N: a·K_s·T = 1.4) are far outside the sampled loop's range
+    assert not rep_free.conditions["sampled_data"].holds and not rep_free.stable
+    assert rep_ball.stable and rep_ball.conditions["sampled_data"].holds, rep_ball.failing()
+    assert rep_ball.conditions["sampled_small_gain"].margin >= 0.1 - 1e-6  # the margin asked for
+    # Second computation of the ball: T K^½ (E A^i) K^½ on [ω_x, ω_y, v_x, v_y] within (1 − margin) r of g0 I.
+    g0, r = sampled_gain_disc(T, 0.0, 2, tau_s)
+    kh = np.sqrt(K_s)[ACT]
+    for A in np.einsum("ij,njk->nik", embedding(4), ball.admittances):
+        G = T * kh[:, None] * A[np.ix_(ACT, ACT)] * kh[None, :]
+        assert np.linalg.norm(G - g0 * np.eye(4), 2) <= 0.9 * r * (1 + 1e-6)
+    assert ((ball.predict(W) - V) ** 2).sum() > ((free.predict(W) - V) ** 2).sum()
+    with pytest.raises(ValueError, match="feed"):  # the feed's own loop a·K_s·T = 0.7 > 0.52
+        fit_stable_gmr(W, V, K_P, K_D, condition="dissipation", n_components=4, feed=FeedRule(0.02), **loop)

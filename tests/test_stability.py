@@ -8,8 +8,8 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
-from leafsystems.gmr import (FeedRule, GmrModel, closed_loop_matrix, common_lyapunov_search, embedded_dampers,
-                             embedding, lyapunov_check, sampled_data_check)
+from leafsystems.gmr import (FeedRule, GmrModel, _sampled_loop, closed_loop_matrix, common_lyapunov_search, embedded_dampers,
+                             embedding, lyapunov_check, sampled_data_check, sampled_gain_disc)
 from leafsystems.gmr_controller import GmrAdmittanceController
 
 ACT = [0, 1, 3, 4]  # the twist axes [ω_x, ω_y, v_x, v_y] the 4-output block commands
@@ -287,8 +287,9 @@ def test_sampled_data_lmi_certificate_and_report():
     c = rep.conditions["sampled_data"]
     assert c.holds and rep.stable and 0 < c.margin < 1
     assert list(rep.sampled.pinned) == [2]  # e_ωz: no damper commands ω_z
-    # Without the filter the loop is far from neutral and a common P for arbitrary switching exists:
-    S = lyapunov_check(m, K_P, K_I, K_D, servo_stiffness=soft, filter_time_constant=0.0).sampled
+    # Without the filter the loop is far from neutral and a common P for arbitrary switching exists (the loop
+    # lyapunov_check builds: the feed at its slope, d = 1):
+    S = sampled_data_check(embedded_dampers(m, FeedRule())[1::2], soft, filter_time_constant=0.0, delay_steps=1)
     assert S.lmi_found and len(S.Phi) == 4
     for F in S.Phi:  # the switching certificate, checked independently
         assert np.linalg.eigvalsh(F.T @ S.P @ F - S.P)[-1] < 0
@@ -391,3 +392,44 @@ def _measured_decay_rate(builder, servo, T):
         e.append(sctx.get_discrete_state().get_value()[3])
     e = np.abs(e)
     return (e[380:].max() / e[180:200].max()) ** (1 / 200)
+
+
+def _scalar_loop_unstable(g, beta):
+    """The station's scalar loop (d = 2, sensor filter β, no controller filter) from its characteristic polynomial:
+    ẽ_{k+1} = ẽ_k + g s_k, s_{k+1} = (1 − β) s_k − β ẽ_{k−1}  ⇒  z (z − 1)(z − 1 + β) + g β = 0 (complex g allowed)."""
+    return np.abs(np.roots(np.r_[np.polymul([1, -1], [1, -1 + beta]), 0] + np.r_[0, 0, 0, g * beta])).max() >= 1
+
+
+def test_sampled_gain_disc_is_the_complex_gain_margin_and_certifies_switching():
+    T, tau_s = 1e-3, 5e-3
+    beta = T / (tau_s + T)
+    g0, r = sampled_gain_disc(T, 0.0, 2, tau_s)
+    # Second computation: for complex scalar gains the small-gain disc is exact — the nearest complex gain that
+    # destabilises the g0 loop (bisection on the characteristic polynomial, over directions) lies at distance r.
+    dist = []
+    for phi in np.linspace(0, 2 * np.pi, 181):
+        lo, hi = 0.0, 1.0
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if _scalar_loop_unstable(g0 + mid * np.exp(1j * phi), beta) else (mid, hi)
+        dist.append(lo)
+    np.testing.assert_allclose(min(dist), r, rtol=1e-3)
+    assert not _scalar_loop_unstable(0.51, beta) and _scalar_loop_unstable(0.53, beta)  # the interval 0 < g < 0.52
+    # Arbitrary switching among non-normal matrices in the ball: the 6-axis loop (sampled_data_check's Φ) decays.
+    rng = np.random.default_rng(11)
+    K_s = np.r_[800.0, 800.0, 800.0, 7e5, 7e5, 7e5]
+    kh = np.sqrt(K_s)
+    dampers = []
+    for _ in range(8):
+        D = rng.normal(size=(6, 6))
+        D *= 0.98 * r / np.linalg.norm(D, 2)
+        dampers.append((g0 * np.eye(6) + D) / (T * kh[:, None] * kh[None, :]))  # Â with T K^½ Â K^½ = g0 I + D
+    Phi = _sampled_loop(np.array(dampers), np.diag(K_s), T, 0.0, 2, tau_s)  # the matrices sampled_data_check tests
+    assert np.abs(np.linalg.eigvals(Phi)).max() < 1
+    scale = np.r_[np.ones(6), K_s, np.ones(6), K_s]  # e, w̄, e_{k-1}, s in comparable units
+    for trial in range(5):
+        z = rng.normal(size=Phi.shape[1]) * scale
+        z0 = np.linalg.norm(z / scale)
+        for k in range(4000):
+            z = Phi[rng.integers(len(dampers))] @ z
+        assert np.linalg.norm(z / scale) < 1e-3 * z0
