@@ -254,26 +254,29 @@ def evaluation_trial(item) -> dict:
 # ------------------------------------------------------------------------------------------------------------------
 # The scenario
 # ------------------------------------------------------------------------------------------------------------------
-def _demo_key(config: GmrInsertionConfig, n: int, seed: int) -> dict:
+def _demo_key(config: GmrInsertionConfig, seed: int) -> dict:
     import dataclasses
 
-    return {"n": n, "seed": seed, "station": dataclasses.asdict(config.station),
+    return {"seed": seed, "station": dataclasses.asdict(config.station),
             "operator": dataclasses.asdict(config.operator), "spread": config.operator_spread,
             "offset_mm": list(config.demo_offset_mm), "tilt_deg": config.demo_tilt_deg,
             "mocap_noise": list(config.mocap_noise), "gap_mm": config.gap_mm, "timeout_s": config.demo_timeout_s}
 
 
-def demonstrations(config: GmrInsertionConfig, ctx: ScenarioContext, n: int) -> list[Demonstration]:
-    """The ``n`` demonstrations (Fig. 3.10), from ``OUT/demos`` if they were recorded with the same settings."""
+def demonstrations(config: GmrInsertionConfig, ctx: ScenarioContext, n: int, folder: Path | None = None
+                   ) -> list[Demonstration]:
+    """The ``n`` demonstrations (Fig. 3.10), from ``folder`` (default ``OUT/demos``) if at least ``n`` were recorded
+    there with the same settings (demonstration k does not depend on n: the starts are drawn in order)."""
     from leafsystems.io import atomic_write_json, read_json
 
-    folder = ctx.out_dir / "demos"
-    key = _demo_key(config, n, ctx.seed)
+    folder = ctx.out_dir / "demos" if folder is None else Path(folder)
+    key = _demo_key(config, ctx.seed)
     paths = [folder / f"demo_{k:02d}.csv" for k in range(n)]
     try:
-        if read_json(folder / "key.json") == key and all(p.exists() for p in paths):
+        stored = read_json(folder / "key.json")
+        if stored.pop("n") >= n and stored == key and all(p.exists() for p in paths):
             return [load_demonstration_csv(p) for p in paths]
-    except (OSError, ValueError):
+    except (OSError, ValueError, KeyError):
         pass
     rng = np.random.default_rng([ctx.seed, 1])
     items = [(config, k, sample_start(rng, config.demo_offset_mm, config.demo_tilt_deg),
@@ -282,7 +285,7 @@ def demonstrations(config: GmrInsertionConfig, ctx: ScenarioContext, n: int) -> 
     folder.mkdir(parents=True, exist_ok=True)
     for p, d in zip(paths, demos):
         save_demonstration_csv(p, d)
-    atomic_write_json(folder / "key.json", key)
+    atomic_write_json(folder / "key.json", {"n": n, **key})
     return demos
 
 
@@ -320,6 +323,19 @@ def _group_summary(rows: list[dict]) -> dict:
             "peak_contact_torque_Nm": float(max(r["peak_contact_torque_Nm"] for r in rows))}
 
 
+def learn(config: GmrInsertionConfig, ctx: ScenarioContext, n_demos: int, n_held: int, demos_dir=None):
+    """Demonstrations → Sec. 3.2 processing → contact samples → the certified fit (:func:`fit_learned_admittance`).
+
+    Returns (model, demonstrations, the last ``n_held`` processed demonstrations, held out of the fit).
+    """
+    demos = demonstrations(config, ctx, n_demos, demos_dir)
+    synced = [process(d, window_s=config.smoothing_window_s) for d in demos]
+    train, held = synced[:n_demos - n_held], synced[n_demos - n_held:]
+    W, V = training_data(train)
+    touch = np.linalg.norm(W[:, 3:], axis=1) > config.min_training_force  # contact samples only (see config)
+    return fit_learned_admittance(W[touch], V[touch], config, ctx.seed), demos, held
+
+
 def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
     n_demos = config.demonstrations if not ctx.quick else min(config.demonstrations, 6)
     if ctx.quick:  # a smoke run: short insertions, short timeout
@@ -328,13 +344,7 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
         config = replace(config, depth_mm=min(config.depth_mm, 5.0), timeout_s=min(config.timeout_s, 1.5),
                          demo_timeout_s=min(config.demo_timeout_s, 2.0))
     n_held = min(config.heldout, n_demos // 3) if not ctx.quick else 1
-    demos = demonstrations(config, ctx, n_demos)
-    synced = [process(d, window_s=config.smoothing_window_s) for d in demos]
-    train, held = synced[:n_demos - n_held], synced[n_demos - n_held:]
-    W, V = training_data(train)
-    touch = np.linalg.norm(W[:, 3:], axis=1) > config.min_training_force  # contact samples only (see config)
-    W, V = W[touch], V[touch]
-    model = fit_learned_admittance(W, V, config, ctx.seed)
+    model, demos, held = learn(config, ctx, n_demos, n_held)
     model_path, base_path = ctx.out_dir / "gmr_model.npz", ctx.out_dir / "baseline_model.npz"
     model.save(model_path)
     constant_admittance(config.baseline_compliance).save(base_path)
