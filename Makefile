@@ -26,8 +26,10 @@ $(STAMP): pyproject.toml | sysdeps
 
 install: sysdeps $(STAMP)
 
+# The whole assembly, one trial: lead-through, Ch. 2 alignment, learned (certified) GMR insertion (≈ 2 min).
 demo: install
-	$(PY) -m scenarios.station_demo --quick
+	$(PY) -m scenarios.assembly --quick
+	@echo "Replay (open in a browser): out/assembly/replay.html   plots: out/assembly/*.png   results: out/assembly/results.json"
 
 test: install
 	$(PY) -m pytest -q
