@@ -15,14 +15,15 @@ on the bore's rim circle (``chamfer`` below the top face) and z^H along the bore
 - *lead_in*: a scripted lead-through (the demonstrator, who knows where the hole is) has placed the peg above the
   wedge; the sequencer pushes it in with its press (F_x along −x^P, F_z along −z^P) aimed at the lead-through's
   azimuth, the tilt held compliantly (stiffness K about the TCP, realised through the rotational compliance), until
-  the lateral F/T force reaches 90 % of the press.
+  the lateral and the axial F/T forces reach 90 % of the press (the peg rests in the wedge, not still sliding down).
 - *press*: the skill takes over with its own press, aimed at the azimuth of the *measured* lateral force, held
   statically for ``press_settle_time``.
 - *estimate*: the tilt command is swept up (away from the hole axis) at a few °/s.  Once the TCP has turned by
   ``slip_angle_deg`` the contacts slip at |f_t| = μ|f_n| (the model's fully mobilised friction; under a static press
   they do not).  While slipping, the press is re-aimed, ψ ← ψ − k·e, from the estimator's press error
   e = atan2(M_x, M_y) (``contact_model.press_azimuth_error``: a press off the hole's lean plane gives wrong tilts;
-  measured here, e has the sign of the aiming error in T's ψ and ≈ 1.3× its size while slipping); once |e| is small
+  measured here, e has the sign of the aiming error in T's ψ and ≈ 1.3× its size while slipping; ψ stays within
+  ``max_reaim_deg`` of the azimuth measured at the press, since not every e is an aiming error); once |e| is small
   and ``reaim_period`` has passed since the last re-aim, the estimate of the short-window
   :class:`leafsystems.ft_estimator.FtMisalignmentEstimator` is latched with the TCP pose of the same instant and
   turned into the hole in W (:func:`hole_in_world`).
@@ -76,13 +77,15 @@ class AlignmentConfig:
     force_compliance: float = 2e-4  # m/s per N, translational axes in contact (c·k·T ≲ 0.4 with k ≈ 5e5 N/m)
     tilt_compliance: float = 0.1  # rad/s per N·m, rotational axes during the press
     tilt_stiffness: float = 20.0  # N·m/rad, compliant tilt hold about the TCP (drake_notes: ≈ 20 slips)
-    lead_in_timeout: float = 1.0  # s: the lead-in ends once the lateral F/T force reaches 90 % of the press
+    lead_in_timeout: float = 1.0  # s: the lead-in ends once the lateral and axial F/T forces reach 90 % of the press
     press_settle_time: float = 0.1  # s of static press before the sweep
     sweep_rate_deg: float = 4.0  # °/s, tilt command swept up during the estimate
-    slip_angle_deg: float = 0.2  # ° the TCP must have turned since the sweep began: the contacts slip
+    slip_angle_deg: float = 0.05  # ° the TCP must have turned since the sweep began: the contacts slip (0.2: at 7°
+    # tilt the symmetric three-point contact gave way to an asymmetric one before the turn reached 0.2°)
     reaim_gain: float = 0.5  # k in ψ ← ψ − k·e (e ≈ 1.3·aim error while the contacts slip)
     reaim_period: float = 0.06  # s between re-aims and from a re-aim to the latch (> the estimator window)
     reaim_tolerance_deg: float = 1.0  # |e| below which the press counts as aimed (0.3°: longer sweeps, no better)
+    max_reaim_deg: float = 10.0  # ψ_cmd stays within this of the azimuth measured at the start of the press
     estimate_timeout: float = 2.5  # s
     backoff_distance: float = 0.025  # m along the peg axis
     preapproach_height: float = 0.004  # m above the estimated top face, on the estimated axis
@@ -257,9 +260,20 @@ def insertion_depth(p_WT, p_Wtop, z_WH) -> float:
     return float((_check_vector("p_Wtop", p_Wtop) - _check_vector("p_WT", p_WT)) @ (z / np.linalg.norm(z)))
 
 
-def reaim_azimuth(psi: float, press_error: float, gain: float) -> float:
-    """ψ − k·e wrapped to (−π, π]: the press re-aimed against the press error e (``press_azimuth_error``)."""
+def reaim_azimuth(psi: float, press_error: float, gain: float, psi_center: float | None = None,
+                  max_offset: float = np.pi) -> float:
+    """ψ − k·e wrapped to (−π, π]: the press re-aimed against the press error e (``press_azimuth_error``).
+
+    With ``psi_center``, the result is clamped to within ``max_offset`` rad of it (wrapped difference).  A press
+    error that is not an aiming error — measured here at 7° tilt: the two end-face rim contacts reported with
+    unlike normals (one n_z ≈ 0.9, one horizontal) where the peg's corner meets the bore's chamfer–bore junction,
+    e ≈ 8° with the press on the lean plane — otherwise drives ψ away without bound (it turned by 120°).
+    """
     out = _check_scalar("psi", psi) - _check_scalar("gain", gain) * _check_scalar("press_error", press_error)
+    if psi_center is not None:
+        c = _check_scalar("psi_center", psi_center)
+        d = np.arctan2(np.sin(out - c), np.cos(out - c))
+        out = c + np.clip(d, -abs(max_offset), abs(max_offset))
     return float(np.arctan2(np.sin(out), np.cos(out)))
 
 
@@ -281,9 +295,9 @@ class AlignmentSequencer(LeafSystem):
 
     State (discrete)
     ----------------
-    mode : (5,)
+    mode : (6,)
         [phase index, phase start time (s), press azimuth ψ_cmd in T (rad), time of the last re-aim (s), start time of
-        the tilt search (s; NaN when not searching)].
+        the tilt search (s; NaN when not searching), azimuth measured at the start of the press (rad)].
     hold : (9,)
         Goal orientation R_WT (row-major) of the compliant tilt hold during lead_in / press / estimate.
     goal : (12,)
@@ -322,7 +336,7 @@ class AlignmentSequencer(LeafSystem):
         self._pose = self.DeclareAbstractInputPort("X_WTcp", _abstract_pose())
         self._wrench = self.DeclareVectorInputPort("wrench_tcp", 6)
         self._estimate = self.DeclareVectorInputPort("estimate", 8)
-        self._mode = self.DeclareDiscreteState(np.array([LEAD_IN, 0.0, lead_in_psi, 0.0, np.nan]))
+        self._mode = self.DeclareDiscreteState(np.array([LEAD_IN, 0.0, lead_in_psi, 0.0, np.nan, lead_in_psi]))
         self._hold_R = self.DeclareDiscreteState(np.eye(3).ravel())
         self._goal = self.DeclareDiscreteState(np.concatenate([np.eye(3).ravel(), np.zeros(3)]))
         hole = np.full(_RESULT_SIZE, np.nan)
@@ -356,7 +370,7 @@ class AlignmentSequencer(LeafSystem):
     def _update(self, context, discrete_state):
         cfg, g = self._cfg, self._g
         t = context.get_time()
-        phase, t0, psi_cmd, t_reaim, t_search = context.get_discrete_state(self._mode).get_value()
+        phase, t0, psi_cmd, t_reaim, t_search, psi_press = context.get_discrete_state(self._mode).get_value()
         phase = int(phase)
         R_hold = context.get_discrete_state(self._hold_R).get_value().reshape(3, 3)
         goal = context.get_discrete_state(self._goal).get_value()
@@ -394,8 +408,12 @@ class AlignmentSequencer(LeafSystem):
             pass
         elif phase == LEAD_IN:
             press(self._lead_in_psi)
-            if np.linalg.norm(w[3:5]) >= 0.9 * cfg.press_lateral_force:
+            # both: at 7° tilt the side contact's friction alone held the axial press (F_z = μF_x < 10 N, the peg
+            # still sliding down the bore, no end-face contact) while the lateral force was already there
+            if (np.linalg.norm(w[3:5]) >= 0.9 * cfg.press_lateral_force
+                    and -w[5] >= 0.9 * cfg.press_axial_force):
                 new_phase, psi_cmd = PRESS, lateral_force_azimuth(w)
+                psi_press = psi_cmd
             elif elapsed > cfg.lead_in_timeout:
                 new_phase, reason = FAILED, FAILURES.index("timeout")
         elif phase == PRESS:
@@ -414,7 +432,8 @@ class AlignmentSequencer(LeafSystem):
             settled = t - t_reaim >= cfg.reaim_period
             aimed = slipping and abs(e) <= np.radians(cfg.reaim_tolerance_deg)
             if slipping and settled and not aimed:
-                psi_cmd, t_reaim = reaim_azimuth(psi_cmd, e, cfg.reaim_gain), t
+                psi_cmd = reaim_azimuth(psi_cmd, e, cfg.reaim_gain, psi_press, np.radians(cfg.max_reaim_deg))
+                t_reaim = t
             elif aimed and settled and self._calibration:
                 hole[11], hole[12:21], hole[21:24] = t, R_WT.ravel(), X_WT.translation()
                 new_phase = DONE
@@ -473,7 +492,7 @@ class AlignmentSequencer(LeafSystem):
             hole[8] = reason
         if new_phase != phase:
             t0 = t
-        discrete_state.set_value(self._mode, [new_phase, t0, psi_cmd, t_reaim, t_search])
+        discrete_state.set_value(self._mode, [new_phase, t0, psi_cmd, t_reaim, t_search, psi_press])
         discrete_state.set_value(self._hold_R, R_hold.ravel())
         discrete_state.set_value(self._goal, np.concatenate([X_WG.rotation().matrix().ravel(), X_WG.translation()]))
         discrete_state.set_value(self._hole, hole)

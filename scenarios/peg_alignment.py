@@ -11,6 +11,11 @@ re-positioning, feed, hybrid force/velocity insertion.  Success = the sequencer 
 true top face along the true axis, and the *filtered* F/T force |f| (``ft.wrench_tcp``, 5 ms low-pass) never above
 ``alignment.force_limit`` during the compensation and the insertion (the press itself commands 31.6 N).
 
+The calibration presses the known hole at the four tilts of Fig. 2.7, once with the hole leaning toward four world
+azimuths (0°, 90°, 180°, −90°: the μ the skill uses) and once all at 0° (a single-azimuth protocol like the
+dissertation's): the effective μ depends on the world azimuth of the lean (``summarise``), and the summary compares
+both on the same trials.
+
 Writes ``results.json`` (``summary``: ``success_rate``, ``mean_abs_tilt_error_deg``, ``mean_abs_position_error_mm``,
 ``mu_fitted``, ``mu_true``, ``trials``, ``clearance_mm``, ``time_step_s`` and more), ``tilt.png`` (Fig. 2.8),
 ``position.png`` (Fig. 2.9), ``closed_form_error.png`` and ``estimators.png`` (planar with the true μ, planar with the
@@ -40,6 +45,10 @@ class PegAlignmentConfig:
     station: StationConfig = field(default_factory=lambda: StationConfig(mu=0.25))
     alignment: AlignmentConfig = field(default_factory=AlignmentConfig)
     mu0: float = 0.4  # start of the friction fit (the nominal μ)
+    # Hole azimuth of each calibration press (one per tilt of Fig. 2.7).  The planar model's bias depends on the
+    # world azimuth of the lean (the end-face contacts' lateral force, see summarise()); presses spread over the
+    # azimuths fit an effective μ for all of them.  The single-azimuth protocol (all 0°) is always run as well.
+    calibration_azimuths_deg: list[float] = field(default_factory=lambda: [0.0, 90.0, 180.0, -90.0])
     tilt_range_deg: list[float] = field(default_factory=lambda: [5.0, 30.0])
     hole_offset_mm: float = 5.0  # the hole's top-face centre: uniform in ±this box around the default (x, y)
     start_offset_mm: list[float] = field(default_factory=lambda: [0.2, 1.0])  # lead-through start, toward the far rim
@@ -316,6 +325,41 @@ def _offline_errors(trials, g: PegHole, mu: float, method: str):
     return np.array(tilt_err), np.array(pos_err)
 
 
+def end_face_ratio(wrench, alpha, g: PegHole, mu):
+    """κ = X_e / Z_e, the lateral-to-axial ratio of the end-face contact forces, that a measured wrench implies at the
+    true tilt — the one quantity the planar model fixes (κ = μ: friction along +x^P on a normal along z^P).
+
+    Generalised statics (Eqs. 2.6–2.8 with the end-face forces' x^P and z^P sums X_e, Z_e left free)::
+
+        F_x = F_c + X_e,   F_z = μF_c + Z_e,   M_y = F_c (h + μr) + Z_e r sinβ
+
+    so F_c = (M_y − F_z r sinβ) / (h + μr − μ r sinβ) and κ = (F_x − F_c) / (F_z − μF_c), with h, β of (2.23)–(2.24)
+    at the true α.  A rim normal in the bore rim's normal plane (which contains z^H) has n_x/n_z ≈ tanα, and friction
+    along +x^P adds to it: κ lies between ≈ tanα and tan(α + atan μ) for such contacts.
+
+    Parameters
+    ----------
+    wrench : array_like, shape (..., 3)
+        [F_x, F_z, M_y] in P (N, N, N·m).
+    alpha : array_like, shape (...)
+        True tilt, rad.
+    g : PegHole
+    mu : float
+        Friction coefficient at the side contact (fully mobilised there in simulation).
+
+    Returns
+    -------
+    kappa : ndarray, shape (...)
+    """
+    from leafsystems.contact_model import three_point_geometry
+
+    W = np.asarray(wrench, float)
+    h, beta = three_point_geometry(alpha, g)
+    S = g.peg_radius * np.sin(beta)
+    F_c = (W[..., 2] - W[..., 1] * S) / (h + mu * g.peg_radius - mu * S)
+    return (W[..., 0] - F_c) / (W[..., 1] - mu * F_c)
+
+
 def _lateral_error_mm(tr) -> float:
     """Error of the estimated O_H across the true hole axis (the dissertation's L_PH error, Fig. 2.9), mm."""
     d = np.asarray(tr["p_WH_hat"]) - np.asarray(tr["p_WH_true"])
@@ -325,21 +369,21 @@ def _lateral_error_mm(tr) -> float:
 
 def run(config: PegAlignmentConfig, ctx: ScenarioContext) -> dict:
     g = _geometry(config.station)
-    # 1. Calibration (Fig. 2.7): the known hole at the four tilts, the wrench of the slipping press recorded.
+    # 1. Calibration (Fig. 2.7): the known hole at the four tilts, the wrench of the slipping press recorded; once at
+    # the configured azimuths (the skill's μ) and once all at azimuth 0° (the single-azimuth protocol, for comparison).
     tilts = CALIBRATION_TILTS_DEG if not ctx.quick else CALIBRATION_TILTS_DEG[::3]  # --quick: 10.36° and 26.47°
-    cal_specs = [TrialSpec(k, 10_000 + ctx.seed * 100 + k, config, config.mu0, tilt_deg=a, azimuth_deg=0.0,
-                           calibration=True) for k, a in enumerate(tilts)]
-    cal = map_trials(run_trial, cal_specs, jobs=ctx.jobs, desc="calibration")
-    cal_ok = [c for c in cal if c["final_phase"] == "done" and np.all(np.isfinite(c["window_wrench"]))]
-    if len(cal_ok) < min(2, len(tilts)):
-        raise RuntimeError(f"calibration: only {len(cal_ok)} of {len(tilts)} presses reached a slipping, aimed "
-                           f"press: {cal}")
-    W_cal = _planar([c["window_wrench"] for c in cal_ok])
-    a_cal = np.radians([c["alpha_true_deg"] for c in cal_ok])
-    from leafsystems.contact_model import fit_friction
-
-    mu_fit = fit_friction(W_cal, a_cal, g, mu0=config.mu0)
-    mu_fit_rim3d = fit_friction(W_cal, a_cal, g, mu0=config.mu0, method="rim3d")
+    azimuths = config.calibration_azimuths_deg if not ctx.quick else config.calibration_azimuths_deg[::3]
+    if len(config.calibration_azimuths_deg) != len(CALIBRATION_TILTS_DEG):
+        raise ValueError(f"calibration_azimuths_deg needs one azimuth per calibration tilt "
+                         f"({len(CALIBRATION_TILTS_DEG)}), got {config.calibration_azimuths_deg}")
+    sets = {"spread": azimuths, "az0": [0.0] * len(tilts)}
+    cal_specs = [TrialSpec(k, 10_000 + ctx.seed * 100 + k, config, config.mu0, tilt_deg=a, azimuth_deg=az,
+                           calibration=True) for name, azs in sets.items() for k, (a, az) in enumerate(zip(tilts, azs))]
+    cal_all = map_trials(run_trial, cal_specs, jobs=ctx.jobs, desc="calibration")
+    cal, cal_az0 = cal_all[:len(tilts)], cal_all[len(tilts):]
+    fits = {name: _calibrate(c, g, config.mu0) for name, c in (("spread", cal), ("az0", cal_az0))}
+    W_cal, a_cal, mu_fit, mu_fit_rim3d = fits["spread"]
+    mu_fit_az0 = fits["az0"][2]
 
     # 2. Trials on random holes, the skill's estimator with the calibrated μ; the raw trials are saved after each
     # chunk (trials.json), so a long run that is stopped keeps what it has (trial k's seed does not depend on n).
@@ -349,11 +393,24 @@ def run(config: PegAlignmentConfig, ctx: ScenarioContext) -> dict:
     for start in range(0, n, 10):
         trials += map_trials(run_trial, specs[start:start + 10], jobs=ctx.jobs, desc=f"trials {start + 1}-")
         atomic_write_json(ctx.out_dir / "trials.json", {"mu_fitted": mu_fit, "mu_fitted_rim3d": mu_fit_rim3d,
-                                                        "calibration": cal, "trials": trials})
-    return summarise(config, cal, W_cal, a_cal, mu_fit, mu_fit_rim3d, trials, ctx)
+                                                        "mu_fitted_az0": mu_fit_az0, "calibration": cal,
+                                                        "calibration_az0": cal_az0, "trials": trials})
+    return summarise(config, cal + cal_az0, W_cal, a_cal, mu_fit, mu_fit_rim3d, mu_fit_az0, trials, ctx)
 
 
-def summarise(config: PegAlignmentConfig, cal, W_cal, a_cal, mu_fit, mu_fit_rim3d, trials, ctx) -> dict:
+def _calibrate(cal, g: PegHole, mu0: float):
+    """(W (n, 3), α (n,) rad, μ* planar, μ* rim3d) from calibration presses (Eq. 2.34); raises if < 2 usable."""
+    from leafsystems.contact_model import fit_friction
+
+    ok = [c for c in cal if c["final_phase"] == "done" and np.all(np.isfinite(c["window_wrench"]))]
+    if len(ok) < min(2, len(cal)):
+        raise RuntimeError(f"calibration: only {len(ok)} of {len(cal)} presses reached a slipping, aimed press: {cal}")
+    W = _planar([c["window_wrench"] for c in ok])
+    a = np.radians([c["alpha_true_deg"] for c in ok])
+    return W, a, fit_friction(W, a, g, mu0=mu0), fit_friction(W, a, g, mu0=mu0, method="rim3d")
+
+
+def summarise(config: PegAlignmentConfig, cal, W_cal, a_cal, mu_fit, mu_fit_rim3d, mu_fit_az0, trials, ctx) -> dict:
     """The summary, estimator comparison and figures from the calibration and the trials' raw results."""
     g = _geometry(config.station)
     mu_true = float(config.station.mu)
@@ -366,12 +423,19 @@ def summarise(config: PegAlignmentConfig, cal, W_cal, a_cal, mu_fit, mu_fit_rim3
     lat_err = np.array([_lateral_error_mm(t) for t in trials])
     compare = {}
     for name, mu, method in (("planar_true_mu", mu_true, "exact"), ("planar_calibrated", mu_fit, "exact"),
+                             ("planar_calibrated_az0", mu_fit_az0, "exact"),
                              ("closed_form_calibrated", mu_fit, "closed_form"), ("rim3d_true_mu", mu_true, "rim3d"),
                              ("rim3d_calibrated", mu_fit_rim3d, "rim3d")):
         te, pe = _offline_errors(trials, g, mu, method)
         compare[name] = {"mu": mu, "valid": int(np.isfinite(te).sum()), "mean_abs_tilt_error_deg": _nanmean(np.abs(te)),
                          "mean_tilt_error_deg": _nanmean(te), "mean_abs_position_error_mm": _nanmean(pe),
                          "tilt_error_deg": te.tolist()}
+    # the cause of the azimuth-dependent bias: the end-face forces' lateral share κ (planar model: κ = μ)
+    latched = [t for t in trials if np.all(np.isfinite(t["window_wrench"]))]
+    kappa = end_face_ratio(_planar([t["window_wrench"] for t in latched]),
+                           np.radians([t["alpha_true_deg"] for t in latched]), g, mu_true) if latched else np.array([])
+    az_latched = np.array([t["azimuth_deg"] for t in latched])
+    near_plane = np.abs(np.sin(np.radians(az_latched))) < 0.5  # lean within ±30° of the arm's x–z plane
     penetration = max(t["max_penetration_mm"] for t in cal + trials)
     summary = {
         "success_rate": float(success.mean()),
@@ -381,6 +445,8 @@ def summarise(config: PegAlignmentConfig, cal, W_cal, a_cal, mu_fit, mu_fit_rim3
         "mu_fitted": mu_fit,
         "mu_true": mu_true,
         "mu_fitted_rim3d": mu_fit_rim3d,
+        "mu_fitted_az0": mu_fit_az0,
+        "calibration_azimuths_deg": list(config.calibration_azimuths_deg),
         "trials": n,
         "successes": int(success.sum()),
         "estimates": int(estimated.sum()),
@@ -392,18 +458,26 @@ def summarise(config: PegAlignmentConfig, cal, W_cal, a_cal, mu_fit, mu_fit_rim3
         "max_penetration_mm": penetration,
         "mean_abs_tilt_error_true_mu_deg": compare["planar_true_mu"]["mean_abs_tilt_error_deg"],
         "mean_abs_tilt_error_rim3d_deg": compare["rim3d_calibrated"]["mean_abs_tilt_error_deg"],
+        "mean_abs_tilt_error_calibrated_az0_deg": compare["planar_calibrated_az0"]["mean_abs_tilt_error_deg"],
+        "median_end_face_ratio_near_arm_plane": _nanmedian(kappa[near_plane]),
+        "median_end_face_ratio_off_arm_plane": _nanmedian(kappa[~near_plane]),
         "failures": {f: int(sum(t["failure"] == f for t in trials)) for f in FAILURES if f != "none"},
         "mean_trial_sim_time_s": float(np.mean([t["sim_time_s"] for t in trials])),
     }
     _plot_tilt(trials, g, ctx)
     _plot_position(trials, lat_err, pos_err, g, ctx)
-    _plot_estimators(trials, compare, ctx)
+    _plot_estimators(trials, compare, kappa, az_latched, mu_true, ctx)
     from leafsystems.contact_model import plot_closed_form_error
 
     save_figure(plot_closed_form_error(g, [0.0, mu_fit, mu_true, 0.3]), ctx, "closed_form_error.png")
     return {"summary": summary, "calibration": {"trials": cal, "wrenches": W_cal.tolist(),
                                                 "alphas_deg": np.degrees(a_cal).tolist()},
-            "estimators": compare, "trials": trials}
+            "estimators": compare, "end_face_ratio": kappa.tolist(), "trials": trials}
+
+
+def _nanmedian(x) -> float:
+    x = np.asarray(x, float)
+    return float(np.nanmedian(x)) if np.isfinite(x).any() else float("nan")
 
 
 def _nanmean(x) -> float:
@@ -452,23 +526,35 @@ def _plot_position(trials, lat_err, pos_err, g: PegHole, ctx) -> None:
     save_figure(fig, ctx, "position.png")
 
 
-def _plot_estimators(trials, compare, ctx) -> None:
-    """Tilt error of each estimator on the same trials' recorded wrenches."""
+def _plot_estimators(trials, compare, kappa, az_kappa, mu, ctx) -> None:
+    """Tilt error of each estimator on the same trials' recorded wrenches, over the tilt and the hole azimuth; and
+    the end-face force ratio κ (``end_face_ratio``) over the azimuth."""
     import matplotlib.pyplot as plt
 
     a = np.array([t["alpha_true_deg"] for t in trials])
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for name, marker in (("planar_true_mu", "o"), ("planar_calibrated", "s"), ("rim3d_true_mu", "^"),
-                         ("rim3d_calibrated", "v")):
+    az = np.array([t["azimuth_deg"] for t in trials])
+    fig, axes = plt.subplots(1, 3, figsize=(15.0, 4.4))
+    axes[2].plot(az_kappa, kappa, "ko", mfc="none")
+    axes[2].axhline(mu, color="C0", label=f"planar model: κ = μ = {mu:g}")
+    axes[2].set_ylim(0.0, 1.0)
+    axes[2].set_xlabel("hole azimuth (deg, world)")
+    axes[2].set_ylabel("end-face lateral/axial force ratio κ at the true tilt")
+    axes[2].legend(fontsize=7)
+    axes[2].grid(alpha=0.3)
+    axes = axes[:2]
+    for name, marker in (("planar_true_mu", "o"), ("planar_calibrated", "s"), ("planar_calibrated_az0", "D"),
+                         ("rim3d_true_mu", "^"), ("rim3d_calibrated", "v")):
         c = compare[name]
-        ax.plot(a, c["tilt_error_deg"], marker, mfc="none",
-                label=f"{name} (μ = {c['mu']:.3f}): mean |err| {c['mean_abs_tilt_error_deg']:.2f}°")
-    ax.axhline(0, color="k", lw=0.8)
-    ax.set_xlabel("actual tilt α (deg)")
-    ax.set_ylabel("α̂ − α (deg)")
-    ax.set_title("Planar vs calibrated vs rim3d on the same trials")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
+        label = f"{name} (μ = {c['mu']:.3f}): mean |err| {c['mean_abs_tilt_error_deg']:.2f}°"
+        for ax, x in zip(axes, (a, az)):
+            ax.plot(x, c["tilt_error_deg"], marker, mfc="none", label=label)
+    for ax, xlabel in zip(axes, ("actual tilt α (deg)", "hole azimuth (deg, world)")):
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_xlabel(xlabel)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("α̂ − α (deg)")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Estimators on the same trials' recorded wrenches (calibrated: 4 azimuths; _az0: all at 0°)")
     save_figure(fig, ctx, "estimators.png")
 
 

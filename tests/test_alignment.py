@@ -133,6 +133,10 @@ def test_pose_servo_and_tilt_hold_converge_when_integrated():
 def test_reaim_wraps_and_rejects_bad_input():
     assert reaim_azimuth(np.pi - 0.01, -0.1, 0.5) == pytest.approx(-np.pi + 0.04)
     assert reaim_azimuth(0.2, 0.1, 0.5) == pytest.approx(0.15)
+    # bounded about the press azimuth, across the ±π seam too
+    assert reaim_azimuth(0.0, -1.0, 0.5, psi_center=0.0, max_offset=0.1) == pytest.approx(0.1)
+    assert reaim_azimuth(np.pi - 0.05, -0.5, 0.5, np.pi - 0.05, 0.1) == pytest.approx(-np.pi + 0.05)
+    assert reaim_azimuth(0.3, 0.2, 0.5, psi_center=0.25, max_offset=0.1) == pytest.approx(0.2)
     with pytest.raises(ValueError, match="press_error"):
         reaim_azimuth(0.0, np.nan, 0.5)
     with pytest.raises(ValueError, match="psi"):
