@@ -55,7 +55,7 @@ __all__ = [
     "estimate_tilt_flagged", "rim_contact_normals", "rim3d_moment", "hole_offset_in_peg", "fit_friction",
     "chamfer_capture", "three_point_possible", "position_error_bound", "tilt_error_bound", "errors_within_bounds",
     "planar_wrench_from_tcp", "press_azimuth_error", "hole_pose_in_tcp", "misalignment_from_tcp_wrench",
-    "closed_form_error",
+    "closed_form_error", "end_face_force_ratio",
     "plot_closed_form_error",
 ]
 
@@ -512,6 +512,44 @@ def _rim3d_root(Fx, Fz, My, g, mu, elevation=None):
         hi = np.where(above, mid, hi)
         lo = np.where(above, lo, mid)
     return np.where(found, 0.5 * (lo + hi), np.nan).reshape(shape)
+
+
+def end_face_force_ratio(F_x, F_z, M_y, alpha, g: PegHole, mu):
+    """κ = X_e / Z_e, the lateral-to-axial ratio of the end-face contact forces that a wrench implies at a known tilt.
+
+    The one quantity the planar model fixes: κ = μ (normal along z^P, friction along +x^P, Eq. 2.6).  Generalised
+    statics, Eqs. (2.6)–(2.8) with X_e and Z_e, the x^P and z^P sums of the forces at P_e1 and P_e2, left free::
+
+        F_x = F_c + X_e,   F_z = μF_c + Z_e,   M_y = F_c (h + μr) + Z_e r sinβ
+
+    (X_e acts at z^P = 0 and has no moment about O_P), so F_c = (M_y − F_z r sinβ) / (h + μr − μ r sinβ) and
+    κ = (F_x − F_c) / (F_z − μF_c), with h, β of (2.23)–(2.24).  A rim contact whose normal lies in the bore rim's
+    normal plane (which contains z^H = [sinα, 0, cosα]_P; its radial parts cancel between P_e1 and P_e2) has
+    n_x/n_z ≈ tanα, and friction along +x^P adds to that: such contacts give κ between ≈ tanα and tan(α + atan μ).
+
+    Parameters
+    ----------
+    F_x, F_z, M_y : array_like, shape (...)
+        Resultant on the peg at O_P in P (N, N, N·m).
+    alpha : array_like, shape (...)
+        True tilt in rad, in (acos(r/R), π/2).
+    g : PegHole
+    mu : array_like, shape (...)
+        Friction coefficient at the side contact P_c (fully mobilised there), in [0, 1).
+
+    Returns
+    -------
+    kappa : ndarray, shape (...)
+        NaN where F_z − μF_c = 0.
+    """
+    Fx, Fz, My = _finite("F_x", F_x), _finite("F_z", F_z), _finite("M_y", M_y)
+    m = _check_mu(mu)
+    h, beta = three_point_geometry(alpha, g)
+    S = g.peg_radius * np.sin(beta)
+    F_c = (My - Fz * S) / (h + m * g.peg_radius - m * S)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = (Fx - F_c) / (Fz - m * F_c)
+    return np.where(np.isfinite(kappa), kappa, np.nan)
 
 
 def hole_offset_in_peg(alpha, g: PegHole) -> np.ndarray:

@@ -325,41 +325,6 @@ def _offline_errors(trials, g: PegHole, mu: float, method: str):
     return np.array(tilt_err), np.array(pos_err)
 
 
-def end_face_ratio(wrench, alpha, g: PegHole, mu):
-    """κ = X_e / Z_e, the lateral-to-axial ratio of the end-face contact forces, that a measured wrench implies at the
-    true tilt — the one quantity the planar model fixes (κ = μ: friction along +x^P on a normal along z^P).
-
-    Generalised statics (Eqs. 2.6–2.8 with the end-face forces' x^P and z^P sums X_e, Z_e left free)::
-
-        F_x = F_c + X_e,   F_z = μF_c + Z_e,   M_y = F_c (h + μr) + Z_e r sinβ
-
-    so F_c = (M_y − F_z r sinβ) / (h + μr − μ r sinβ) and κ = (F_x − F_c) / (F_z − μF_c), with h, β of (2.23)–(2.24)
-    at the true α.  A rim normal in the bore rim's normal plane (which contains z^H) has n_x/n_z ≈ tanα, and friction
-    along +x^P adds to it: κ lies between ≈ tanα and tan(α + atan μ) for such contacts.
-
-    Parameters
-    ----------
-    wrench : array_like, shape (..., 3)
-        [F_x, F_z, M_y] in P (N, N, N·m).
-    alpha : array_like, shape (...)
-        True tilt, rad.
-    g : PegHole
-    mu : float
-        Friction coefficient at the side contact (fully mobilised there in simulation).
-
-    Returns
-    -------
-    kappa : ndarray, shape (...)
-    """
-    from leafsystems.contact_model import three_point_geometry
-
-    W = np.asarray(wrench, float)
-    h, beta = three_point_geometry(alpha, g)
-    S = g.peg_radius * np.sin(beta)
-    F_c = (W[..., 2] - W[..., 1] * S) / (h + mu * g.peg_radius - mu * S)
-    return (W[..., 0] - F_c) / (W[..., 1] - mu * F_c)
-
-
 def _lateral_error_mm(tr) -> float:
     """Error of the estimated O_H across the true hole axis (the dissertation's L_PH error, Fig. 2.9), mm."""
     d = np.asarray(tr["p_WH_hat"]) - np.asarray(tr["p_WH_true"])
@@ -431,9 +396,12 @@ def summarise(config: PegAlignmentConfig, cal, W_cal, a_cal, mu_fit, mu_fit_rim3
                          "mean_tilt_error_deg": _nanmean(te), "mean_abs_position_error_mm": _nanmean(pe),
                          "tilt_error_deg": te.tolist()}
     # the cause of the azimuth-dependent bias: the end-face forces' lateral share κ (planar model: κ = μ)
+    from leafsystems.contact_model import end_face_force_ratio
+
     latched = [t for t in trials if np.all(np.isfinite(t["window_wrench"]))]
-    kappa = end_face_ratio(_planar([t["window_wrench"] for t in latched]),
-                           np.radians([t["alpha_true_deg"] for t in latched]), g, mu_true) if latched else np.array([])
+    kappa = (end_face_force_ratio(*_planar([t["window_wrench"] for t in latched]).T,
+                                  np.radians([t["alpha_true_deg"] for t in latched]), g, mu_true)
+             if latched else np.array([]))
     az_latched = np.array([t["azimuth_deg"] for t in latched])
     near_plane = np.abs(np.sin(np.radians(az_latched))) < 0.5  # lean within ±30° of the arm's x–z plane
     penetration = max(t["max_penetration_mm"] for t in cal + trials)
@@ -528,7 +496,7 @@ def _plot_position(trials, lat_err, pos_err, g: PegHole, ctx) -> None:
 
 def _plot_estimators(trials, compare, kappa, az_kappa, mu, ctx) -> None:
     """Tilt error of each estimator on the same trials' recorded wrenches, over the tilt and the hole azimuth; and
-    the end-face force ratio κ (``end_face_ratio``) over the azimuth."""
+    the end-face force ratio κ (``contact_model.end_face_force_ratio``) over the azimuth."""
     import matplotlib.pyplot as plt
 
     a = np.array([t["alpha_true_deg"] for t in trials])

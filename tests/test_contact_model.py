@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from leafsystems.contact_model import (
-    PegHole, chamfer_capture, closed_form_error, contact_forces, errors_within_bounds, estimate_tilt,
+    PegHole, chamfer_capture, closed_form_error, contact_forces, end_face_force_ratio, errors_within_bounds,
+    estimate_tilt,
     estimate_tilt_flagged, fit_friction, hole_offset_in_peg, hole_pose_in_tcp, misalignment_from_tcp_wrench,
     planar_wrench_from_tcp, plot_closed_form_error, position_error_bound, three_point_geometry, three_point_possible,
     three_point_wrench, tilt_error_bound,
@@ -91,6 +92,29 @@ def test_wrench_equals_the_sum_of_the_contact_forces_and_moments():
         np.testing.assert_allclose([f[0], f[2], m[1]], [Fx[i], Fz[i], My[i]], rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose([f[1], m[0], m[2]], 0, atol=1e-12)
     np.testing.assert_allclose(contact_forces(Fx, Fz, mu), (F_c, F_e), rtol=1e-10)
+
+
+def test_end_face_force_ratio_recovers_the_lateral_share_of_explicit_contact_forces():
+    """Contact forces placed by hand (P_c with friction μ along +z^P, the two P_e with x^P/z^P ratio κ and opposite
+    y^P parts), summed with cross products: the ratio comes back; the planar model's own wrench gives κ = μ."""
+    rng = np.random.default_rng(11)
+    alpha, mu, F_c, F_e = _random_contacts(rng, 30)
+    np.testing.assert_allclose(end_face_force_ratio(*three_point_wrench(alpha, G, mu, F_c, F_e), alpha, G, mu), mu,
+                               atol=1e-9)
+    kappa = rng.uniform(0.0, 1.0, alpha.size)
+    h, beta = three_point_geometry(alpha, G)
+    r = G.peg_radius
+    for i in range(alpha.size):
+        y = rng.uniform(0.0, 5.0)  # radial squeeze of the rims, cancels between P_e1 and P_e2
+        points = [np.array([-r, 0, h[i]]), np.array([-r * np.sin(beta[i]), -r * np.cos(beta[i]), 0]),
+                  np.array([-r * np.sin(beta[i]), r * np.cos(beta[i]), 0])]
+        forces = [F_c[i] * np.array([1, 0, mu[i]]), F_e[i] * np.array([kappa[i], y, 1]),
+                  F_e[i] * np.array([kappa[i], -y, 1])]
+        f = sum(forces)
+        m = sum(np.cross(p, q) for p, q in zip(points, forces))
+        assert end_face_force_ratio(f[0], f[2], m[1], alpha[i], G, mu[i]) == pytest.approx(kappa[i], abs=1e-8)
+    with pytest.raises(ValueError, match="M_y"):
+        end_face_force_ratio(30.0, 10.0, np.nan, 0.3, G, 0.25)
 
 
 def test_exact_inverts_the_forward_model_to_1e_6_rad():
