@@ -40,6 +40,19 @@ and, over 8 tilts 8–30° at random azimuths, the planar root with the true μ 
 at μ = 0.25, chamfered), 0.15–0.69° with μ fitted on the four calibration tilts, while rim3d read 2.7–3.6° high with
 the true μ (0.2–0.7° once fitted).  So the planar model stays the default and the press protocol matters more.
 
+Where the planar model's bias comes from (measured in the station: Drake's contact results over the latch window of
+a trial at α = 21.5°, hole azimuth −83°, planar estimate 1.0° low with the true μ): P_c is three point contacts at
+z^P = 4.89 mm (h = 4.89 mm from (2.23)), friction fully mobilised along +z^P, exactly as modelled.  The two end-face
+contacts lie at x^P = −0.06 and −0.40 mm (model −r sinβ = −0.25 mm) with normals 34–37° off z^P, tilted toward
++x^P with n_x/n_z = 0.34–0.36 ≈ tanα = 0.39 — in the bore rim's normal plane, which contains z^H — one slipping
+(|f_t| = μ|f_n|), the other stuck (0.04|f_n|).  Their lateral-to-axial force ratio κ (:func:`end_face_force_ratio`)
+is 0.49 where the planar model has κ = μ = 0.25 (normal z^P, friction +x^P), so it puts 0.6 N too much of F_x on
+F_c and, for the same M_y, needs a shorter h: α̂ low.  The ratio a trial's wrench implies at its true tilt was
+0.28–0.31 in the four calibration presses (hole leaning along world +x, the arm's plane: planar error −0.15…+0.26°
+with the true μ) and 0.38–0.60 in most random-azimuth trials (errors −0.2…−1.0°): the bias is the end-face
+contacts' share of the lateral force, which moves with the azimuth of the lean (whether P_e slip or stick during
+the sweep), not a fixed geometric error — so no single-parameter model fitted at one azimuth removes it.
+
 Everything is vectorised: array arguments broadcast against each other.  Pure functions raise ``ValueError`` on bad
 input or outside three-point contact; :func:`estimate_tilt_flagged` is the variant for vectorised and run-time use that
 returns a validity mask instead of raising.
