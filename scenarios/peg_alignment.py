@@ -375,6 +375,27 @@ def _calibrate(cal, g: PegHole, mu0: float):
     return W, a, fit_friction(W, a, g, mu0=mu0), fit_friction(W, a, g, mu0=mu0, method="rim3d")
 
 
+def summarise_saved(trials_json, out_dir, config: PegAlignmentConfig | None = None) -> dict:
+    """:func:`summarise` from a run's ``trials.json`` (written after every 10 trials), e.g. of a stopped long run.
+
+    ``config`` must be the run's (default: the dataclass defaults); figures go to ``out_dir``.  Returns the same
+    dict as :func:`run`, e.g. ``summarise_saved("out/peg_alignment/trials.json", "out/partial")["summary"]``.
+    """
+    from pathlib import Path
+
+    from leafsystems.io import read_json
+
+    config = config if config is not None else PegAlignmentConfig()
+    saved = read_json(trials_json)
+    g = _geometry(config.station)
+    W_cal, a_cal, mu_fit, mu_fit_rim3d = _calibrate(saved["calibration"], g, config.mu0)
+    mu_fit_az0 = _calibrate(saved["calibration_az0"], g, config.mu0)[2]
+    ctx = ScenarioContext(name="peg_alignment", out_dir=Path(out_dir))
+    ctx.out_dir.mkdir(parents=True, exist_ok=True)
+    return summarise(config, saved["calibration"] + saved["calibration_az0"], W_cal, a_cal, mu_fit, mu_fit_rim3d,
+                     mu_fit_az0, saved["trials"], ctx)
+
+
 def summarise(config: PegAlignmentConfig, cal, W_cal, a_cal, mu_fit, mu_fit_rim3d, mu_fit_az0, trials, ctx) -> dict:
     """The summary, estimator comparison and figures from the calibration and the trials' raw results."""
     g = _geometry(config.station)

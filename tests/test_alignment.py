@@ -164,6 +164,20 @@ def test_quick_scenario_inserts_with_a_finite_estimate(quick_run):
         assert (out / png).stat().st_size > 10_000
 
 
+def test_summary_from_the_saved_trials_equals_the_run_summary(quick_run, tmp_path):
+    """A stopped long run is summarised from its trials.json: the same figures as the run's own summary."""
+    from scenarios.peg_alignment import summarise_saved
+
+    results, out = quick_run
+    again = summarise_saved(out / "trials.json", tmp_path)["summary"]
+    assert again.keys() == results["summary"].keys()
+    for key, value in results["summary"].items():
+        if isinstance(value, float):
+            assert again[key] == pytest.approx(value, nan_ok=True), key
+        else:
+            assert again[key] == value, key
+
+
 def test_peg_never_passes_through_the_wall(quick_run):
     """Deepest point-contact penetration (sampled every 1 ms) over all runs stays below the 30 µm diametral
     clearance (measured: ≤ 12.6 µm over 25 trials at 1e7 N/m); a peg through a wall would show millimetres."""
