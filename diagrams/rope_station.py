@@ -4,8 +4,13 @@ around, an optional fixed rope end, and the overhead depth camera of :mod:`leafs
 
 It is :func:`diagrams.station.make_station` with its ``prefinalize``/``postfinalize`` callbacks; every station
 port is exported unchanged, plus (with ``camera``) ``rope.point_cloud`` (abstract PointCloud, world frame, m) and
-``rope.occluder``.  The plant and controllers step at ``time_step`` (2 ms by default: rope and gripper need no
+``rope.occluder``.  The plant and controllers step at ``time_step`` (4 ms by default: rope and gripper need no
 0.1 ms step, and the arms' implicit PD is stable at any step).
+
+The grasp welds are compliant: SAP regularises a constraint on a body of mass m with a stiffness of order m/dt²,
+and a rope link weighs 3 g.  Measured (``scenarios.rope_tspr``): at dt = 4 ms a weld pulled 1 cm past the rope's
+reach carried ≈ 2.3 N (≈ 230 N/m), so an overstretch shows up as a *grasp gap* long before the link tension
+reaches a break limit of 20 N; the stiffness grows as 1/dt² (use 1 ms where breaks must be resolved).
 
 Fixed end: the rope's end driver (``RopeSpec.driven_end``), three prismatic joints stiffly PD-servoed to a
 constant handle position — a fixed end that yields F / ``driver_stiffness`` (1 mm at 20 N by default;
@@ -27,14 +32,13 @@ from leafsystems.ft_sensor import FtSensorConfig
 from leafsystems.rope_perception import CameraConfig, PerceptionConfig, RopeCloud, add_rope_camera
 from models.rope import RopeHandles, RopeSpec, add_grasp_welds, add_rope, add_table, release_grasp
 
-__all__ = ["RopeStationConfig", "RopeWorld", "make_rope_station"]
+__all__ = ["RopeStationConfig", "RopeWorld", "make_rope_station", "rope_station_arms"]
 
-_DT = 2e-3
-
-
-def _station_default() -> StationConfig:
-    return StationConfig(time_step=_DT, controller_period=_DT, arms=2, tool="gripper", hole=HoleConfig(enabled=False),
-                         cartesian=CartesianConfig(period=_DT), ft=FtSensorConfig(period=_DT), contact_arrows=False)
+def rope_station_arms(time_step: float = 4e-3, arms: int = 2) -> StationConfig:
+    """The arm station for rope work: ``arms`` gripper arms, plant and controllers at ``time_step``, no hole."""
+    return StationConfig(time_step=time_step, controller_period=time_step, arms=arms, tool="gripper",
+                         hole=HoleConfig(enabled=False), cartesian=CartesianConfig(period=time_step),
+                         ft=FtSensorConfig(period=time_step), contact_arrows=False)
 
 
 @dataclass
@@ -49,7 +53,7 @@ class RopeStationConfig:
     centre sits there when held).  ``camera``: add the overhead depth camera and the rope cloud.
     """
 
-    station: StationConfig = field(default_factory=_station_default)
+    station: StationConfig = field(default_factory=rope_station_arms)
     n_links: int = 20
     link_length: float = 0.02
     tension_limit: float = 20.0

@@ -515,6 +515,19 @@ class SprObserver(LeafSystem):
     def params(self) -> ObserverParams:
         return self._params
 
+    def reset(self, context, X0: np.ndarray, sigma2: float = 1e-4) -> None:
+        """Re-initialises the state in this system's ``context`` (e.g. between trials): nodes X0 (N, 3) m, zero
+        velocities, σ² (m²), healthy."""
+        X0 = _points(X0, "X0")
+        if X0.shape != (self._N, 3):
+            raise ValueError(f"X0 must have shape ({self._N}, 3), got {X0.shape}")
+        if not (math.isfinite(sigma2) and sigma2 > 0):
+            raise ValueError(f"sigma2 must be a finite number > 0 (m²), got {sigma2!r}")
+        context.get_mutable_discrete_state(self._nodes).SetFromVector(X0.ravel())
+        context.get_mutable_discrete_state(self._vel).SetFromVector(np.zeros(3 * self._N))
+        context.get_mutable_discrete_state(self._sigma2).SetFromVector([sigma2])
+        context.get_mutable_discrete_state(self._healthy).SetFromVector([1.0])
+
     def _update(self, context, discrete_state):
         xyz = self._cloud.Eval(context).xyzs().T.astype(float)
         Y = xyz[np.all(np.isfinite(xyz), axis=1)]

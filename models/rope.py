@@ -157,15 +157,21 @@ class RopeHandles:
     driver_joints: list = field(default_factory=list)  # [x, y, z] PrismaticJoint, or empty
     handle: object = None
 
+    def _poses(self, plant: MultibodyPlant, plant_context) -> tuple[np.ndarray, np.ndarray]:
+        """(R_WL (N, 3, 3), p_WL (N, 3)) of the links, from one evaluation of the plant's body-poses port."""
+        X = plant.get_body_poses_output_port().Eval(plant_context)
+        Xs = [X[int(b.index())] for b in self.links]
+        return np.array([x.rotation().matrix() for x in Xs]), np.array([x.translation() for x in Xs])
+
     def link_centres(self, plant: MultibodyPlant, plant_context) -> np.ndarray:
         """Link-centre positions p_WLn, (N, 3) in m, world frame: the tracking ground truth."""
-        return np.array([plant.EvalBodyPoseInWorld(plant_context, b).translation() for b in self.links])
+        return self._poses(plant, plant_context)[1]
 
     def link_ends(self, plant: MultibodyPlant, plant_context) -> tuple[np.ndarray, np.ndarray]:
         """(start, end) points of every link in the world frame, each (N, 3)."""
-        h = 0.5 * self.spec.link_length
-        X = [plant.EvalBodyPoseInWorld(plant_context, b) for b in self.links]
-        return (np.array([x.multiply([-h, 0.0, 0.0]) for x in X]), np.array([x.multiply([h, 0.0, 0.0]) for x in X]))
+        R, p = self._poses(plant, plant_context)
+        half = 0.5 * self.spec.link_length * R[:, :, 0]  # the link's x axis in W, half a link long
+        return p - half, p + half
 
     def measure(self, plant: MultibodyPlant, plant_context) -> RopeMeasurement:
         """Tension in each joint (from ``plant.get_reaction_forces_output_port()``), link gaps and the break flag.
@@ -176,14 +182,13 @@ class RopeHandles:
         tension: T = f_W · u, u the unit chord from link n+1's centre to link n's (on a straight rope −f_x).
         """
         F = plant.get_reaction_forces_output_port().Eval(plant_context)
-        start, end = self.link_ends(plant, plant_context)
-        c = 0.5 * (start + end)
+        R, c = self._poses(plant, plant_context)
+        half = 0.5 * self.spec.link_length * R[:, :, 0]
         u = c[:-1] - c[1:]  # chord from link n+1's centre to link n's: a pull along it is tension
         u /= np.linalg.norm(u, axis=1, keepdims=True)
-        tension = np.array([
-            plant.EvalBodyPoseInWorld(plant_context, self.links[n + 1]).rotation().multiply(
-                F[j.index()].translational()) @ u[n] for n, j in enumerate(self.carrier_joints)])
-        gap = np.linalg.norm(start[1:] - end[:-1], axis=1)
+        f_J = np.array([F[j.index()].translational() for j in self.carrier_joints])
+        tension = np.einsum("nij,nj,ni->n", R[1:], f_J, u)
+        gap = np.linalg.norm((c[1:] - half[1:]) - (c[:-1] + half[:-1]), axis=1)
         return RopeMeasurement(tension=tension, gap=gap, broken=bool(np.max(tension) > self.spec.tension_limit))
 
 

@@ -55,8 +55,9 @@ def test_bending_stiffness_restores_a_bent_rope():
     assert np.abs(angles).max() < 0.01 * 0.4
 
 
-def test_hanging_rope_tension_is_the_weight_below():
-    spec = dataclasses.replace(SHORT_ROPE, driven_end=True)
+@pytest.mark.parametrize("limit", [20.0, 0.3])
+def test_hanging_rope_tension_is_the_weight_below(limit):
+    spec = dataclasses.replace(SHORT_ROPE, driven_end=True, tension_limit=limit)
     d, plant, h, ctx, pc = _build(spec, table=False)
     plant.get_desired_state_input_port(h.driver_instance).FixValue(pc, np.r_[0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
     straight_rope_pose(plant, pc, h, [0.0, 0.0, 1.0])
@@ -69,7 +70,7 @@ def test_hanging_rope_tension_is_the_weight_below():
     n_below = np.arange(spec.n_links - 1, 0, -1)  # links carried by joint n -> n+1: n+1 ... N-1
     expected = g * (n_below * link_mass + (n_below - 1) * mid_mass)
     np.testing.assert_allclose(m.tension, expected, rtol=1e-3)
-    assert not m.broken
+    assert m.broken == (expected.max() > limit)  # 0.3 N is below the top joint's 0.6 N: a break
 
 
 def test_bad_spec_raises():
