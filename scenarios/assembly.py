@@ -123,6 +123,8 @@ def assembly_trial(spec: AssemblyTrial, meshcat=None) -> dict:
     aim_error = rng.uniform(-1, 1) * np.radians(acfg.aim_error_deg)
 
     station_cfg = copy.deepcopy(acfg.station)
+    # the F/T low-pass the learned controller is certified behind (gmr_insertion.insertion_station)
+    station_cfg.ft.filter_time_constant = cfg.insertion.insertion_ft_filter_s
     h = station_cfg.hole
     g = peg_alignment._geometry(station_cfg)
     R_hole = peg_alignment._hole_rotation(tilt, azimuth)

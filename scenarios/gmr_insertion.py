@@ -82,6 +82,10 @@ class GmrInsertionConfig:
     K_d: list[float] = field(default_factory=lambda: [1.0] * 6)
     servo_stiffness: list[float] = field(default_factory=lambda: [8e2, 8e2, 8e2, 7e5, 7e5, 7e5])
     baseline_compliance: list[float] = field(default_factory=lambda: [0.15, 0.15, 0.0, 4e-4, 4e-4, 0.0])
+    # The F/T low-pass (s) of the station during the insertions (learned and baseline) and in the loop they are
+    # certified for; the demonstrations keep station.ft.filter_time_constant.  The certified small-gain ball of the
+    # sampled loop grows as it shrinks: a·K_s·T ∈ [0.080, 0.294] at 5 ms, [0.048, 0.394] at 1 ms (sampled_gain_disc).
+    insertion_ft_filter_s: float = 0.005
     gap_mm: float = 0.3
     depth_mm: float = 20.0
     timeout_s: float = 4.0  # evaluation trials
@@ -193,13 +197,21 @@ class InsertionRig:
 _RIGS: dict = {}
 
 
+def insertion_station(config: GmrInsertionConfig) -> StationConfig:
+    """The station of the insertions: ``config.station`` with the F/T low-pass ``insertion_ft_filter_s``."""
+    from dataclasses import replace
+
+    return replace(config.station, ft=replace(config.station.ft, filter_time_constant=config.insertion_ft_filter_s))
+
+
 def _controller(config: GmrInsertionConfig, model: GmrModel) -> GmrAdmittanceController:
-    """The learned (or constant) admittance behind the station's filtered ``ft.wrench_tcp`` (d = 2, τ_s = 5 ms)."""
+    """The learned (or constant) admittance behind the station's filtered ``ft.wrench_tcp`` (d = 2, τ_s of
+    :func:`insertion_station`)."""
     return GmrAdmittanceController(
         model, np.array(config.K_P), np.array(config.K_I), np.array(config.K_d),
         period=config.station.controller_period, filter_time_constant=0.0, feed=FeedRule(),
         servo_stiffness=np.array(config.servo_stiffness), delay_steps=2,
-        sensor_filter_time_constant=config.station.ft.filter_time_constant)
+        sensor_filter_time_constant=config.insertion_ft_filter_s)
 
 
 def constant_admittance(compliance) -> GmrModel:
@@ -218,7 +230,7 @@ def constant_admittance(compliance) -> GmrModel:
 
 def _rig(config: GmrInsertionConfig, key, make_policy):
     if key not in _RIGS:
-        _RIGS[key] = InsertionRig(config.station, make_policy())
+        _RIGS[key] = InsertionRig(insertion_station(config), make_policy())
     return _RIGS[key]
 
 
@@ -292,13 +304,13 @@ def demonstrations(config: GmrInsertionConfig, ctx: ScenarioContext, n: int, fol
 def fit_learned_admittance(W, V, config: GmrInsertionConfig, seed: int = 0) -> GmrModel:
     """:func:`leafsystems.gmr.fit_stable_gmr`: condition "dissipation", standardised least squares, and the
     sampled-data small-gain ball of the station's loop (the loop :func:`_controller` checks: T, d = 2, the F/T
-    sensor's τ_s, no controller filter), so the model is certified by construction.
+    low-pass ``insertion_ft_filter_s``, no controller filter), so the model is certified by construction.
     """
     return fit_stable_gmr(W, V, np.array(config.K_P), np.array(config.K_d), condition="dissipation",
                           n_components=config.n_components, random_state=seed, reg_covar=config.reg_covar,
                           ridge=config.ridge, standardize=True, servo_stiffness=np.array(config.servo_stiffness),
                           period=config.station.controller_period, filter_time_constant=0.0, delay_steps=2,
-                          sensor_filter_time_constant=config.station.ft.filter_time_constant)
+                          sensor_filter_time_constant=config.insertion_ft_filter_s)
 
 
 def _heldout_error(model: GmrModel, synced) -> tuple[float, float]:
