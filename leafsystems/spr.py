@@ -56,6 +56,24 @@ place of (4.4)'s 1/M); ``robust_normalize=True`` re-estimates the target's norma
 of a first registration (a weighted similarity fit, :func:`_robust_target_frame`) and registers again, so uniform
 outliers no longer shift and shrink the target.
 
+Occlusion: the frame and the visibility prior (beyond the dissertation).  Under occlusion two things make the
+error, both on the unseen part of X: (i) the Sec. 4.5 normalisation shifts the occluded target's centroid and
+blows it up to unit variance, an offset and scale error no local term undoes (``robust_normalize`` corrects it
+only as well as the first pass's correspondences allow); ``frame="source"`` normalises both sets with the source's
+statistics instead, for sets given in one frame.  (ii) The smooth field extrapolates the seen part's displacement
+into the unseen part (with β = 2 over the whole shape) and its nodes end up farther from the truth than not moving
+them at all (fish, 50 % occlusion: 0.56 against 0.45).  ``gamma`` adds a prior on the displacement of the nodes
+without correspondences to the objective (4.29)::
+
+    Q̃_γ(W) = Q̃(W) - γ/2 Σ_n h_n |(GW)_n|²,   h_n = (1 - min(1, p_n))³,  p_n = (P1)_n N / N_P
+    ∂/∂W:  ... - γ G d(h) G W   =>   [d(P1 + γσ² h) G + λσ² I + τσ² Φ G] W = P Y - d(P1) X
+
+i.e. the M-step of correction 1 with P1 + γσ²h in place of P1 on the left (the right-hand side is unchanged; the
+low-rank solve likewise).  h is fixed from a first, prior-free EM (h updated inside the EM pulled back nodes that
+had not yet reached their targets and cost up to 2x under strong deformation), and the second EM runs only when
+more than 20 % of X is unsupported (h_n > 0.5), so clean and outlier targets keep the first result.  For rows of
+unseen nodes (P1 ≈ 0) the balance γ v_n + λ w_n + τ (Φ G W)_n = 0 does not depend on σ².
+
 Self-registration and ``debias``.  T = id is a fixed point of the EM only if the M-step's right-hand side
 R = P Y - d(P1) X vanishes at X̄ = X, i.e. if every posterior mean ŷ_n = (P Y)_n / (P1)_n equals x_n.  For Y = X
 that holds at σ → 0 only: at finite σ, ŷ_n - x_n is the mixture's deconvolution bias b_n(σ) (the ML centroids of a
@@ -131,6 +149,7 @@ def _one_blas_thread(fn):
 
 _FRAME_GATE = 0.2  # robust_normalize: a second pass only if the target frame moves by more (log-scale, offset)
 _PASS2_SIGMA2 = 0.03  # ... starting from at least this σ² (normalised units; σ ≈ 0.17)
+_HIDDEN_FRAC = 0.2  # visibility pass: only if more than this fraction of X has (almost) no correspondences
 _W_MIN, _W_MAX = 1e-4, 0.99  # range of the EM-estimated outlier weight (μ = 0 would be absorbing)
 
 
@@ -159,14 +178,24 @@ class SprParams:
     tol : float
         Convergence when the relative change of the objective Q̃ (4.29) between iterations is below ``tol``.
     normalize : bool
-        Normalise X and Y each to zero mean and unit total variance (Sec. 4.5) and map back afterwards.
+        Normalise to zero mean and unit total variance (Sec. 4.5) and map back afterwards; ``frame`` says whose.
+    frame : str
+        ``"own"``: each set with its own mean and scale (Sec. 4.5): a translation or scaling between X and Y is
+        absorbed exactly (other skills rely on it), but an occluded or outlier-ridden target is shifted and
+        rescaled.  ``"source"``: both sets with the source's mean and scale, for sets given in one frame up to a
+        moderate motion (tracking, grasp transfer, the CHUI protocol of the benchmark); not invariant to a large
+        global scaling (a 10x scaled copy is not recovered).
     sigma2_init : float or None
         Initial σ² in the target's units (e.g. the previous frame's ``SprResult.sigma2``); None: from the data.
     estimate_w : bool
         Estimate μ by EM each iteration, never below ``w`` (beyond the dissertation).
     robust_normalize : bool
-        Re-estimate the target's normalisation from the correspondences of a first pass and, if it moved, register
-        again in the new frame (beyond the dissertation; only with ``normalize``; see :func:`_robust_target_frame`).
+        With ``frame="own"``: re-estimate the target's normalisation from the correspondences of a first pass and,
+        if it moved, register again in the new frame (beyond the dissertation; see :func:`_robust_target_frame`).
+    gamma : float
+        Weight γ of the visibility prior (beyond the dissertation, module docstring): if more than 20 % of X has no
+        correspondences after the EM, it runs again with -γ/2 Σ_n h_n |v(x_n)|² added to (4.29), h_n the lack of
+        support of x_n, so the unseen part keeps its shape instead of following the field's extrapolation.  0: off.
     solver : str
         ``"auto"``, ``"dense"`` or ``"lowrank"`` M-step.
     estep : str
@@ -196,9 +225,11 @@ class SprParams:
     max_iter: int = 150
     tol: float = 1e-6
     normalize: bool = True
+    frame: str = "own"
     sigma2_init: float | None = None
     estimate_w: bool = False
     robust_normalize: bool = True
+    gamma: float = 10.0
     solver: str = "auto"
     estep: str = "auto"
     debias: bool = False
@@ -209,8 +240,12 @@ class SprParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SprParams.{name} must be a finite number > 0, got {v!r}")
-        if not (isinstance(self.tau, (int, float)) and math.isfinite(self.tau) and self.tau >= 0):
-            raise ValueError(f"SprParams.tau must be a finite number >= 0, got {self.tau!r}")
+        for name in ("tau", "gamma"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"SprParams.{name} must be a finite number >= 0, got {v!r}")
+        if self.frame not in ("source", "own"):
+            raise ValueError(f"SprParams.frame must be 'source' or 'own', got {self.frame!r}")
         if not (isinstance(self.w, (int, float)) and 0.0 <= self.w < 1.0):
             raise ValueError(f"SprParams.w (outlier weight μ) must be in [0, 1), got {self.w!r}")
         if not (isinstance(self.k, (int, np.integer)) and self.k >= 1):
@@ -691,8 +726,11 @@ def mstep_lowrank(U, lamG, PhiU, P1, R, lam: float, tau: float, sigma2: float) -
     return (R - AU @ np.linalg.solve(inner, U.T @ R)) / c
 
 
-def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
-    """EM on normalised data.  Returns (W, X̄ = T(X), last E-step, σ², Q, iterations, converged, μ)."""
+def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden: np.ndarray | None = None):
+    """EM on normalised data.  Returns (W, X̄ = T(X), last E-step, σ², Q, iterations, converged, μ).
+
+    ``hidden`` (N,) in [0, 1]: the weights h_n of the visibility prior (``SprParams.gamma``), or None.
+    """
     N, D = Xn.shape
     M = Yn.shape[0]
     beta, lam, tau = float(params.beta), float(params.lam), float(params.tau)
@@ -755,18 +793,20 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
             restarted = True
             sigma2 = initial_sigma2(Xw, Yn)
             continue
-        # M-step (4.34) corrected: [d(P1) G + λσ² I + τσ² Φ G] W = P Y - d(P1) X.
+        # M-step (4.34) corrected: [d(P1) G + λσ² I + τσ² Φ G] W = P Y - d(P1) X; the visibility prior
+        # -γ/2 Σ h_n |(GW)_n|² adds γσ² d(h) G to the matrix, i.e. P1 -> P1 + γσ² h on its left (module docstring).
         R = E.PY - E.P1[:, None] * Xn
+        P1m = E.P1 if hidden is None else E.P1 + (params.gamma * sigma2) * hidden
         if params.debias:
             # the self-posterior means x̂ of X̄ against itself; R -= d(P1) (x̂ - X̄)  (module docstring)
             Es = _estep_dense(Xw, Xw, np.einsum("ij,ij->i", Xw, Xw), sigma2,
                               _outlier_constant(sigma2, w, N, u_self, D), single)
             R -= E.P1[:, None] * (Es.PY / np.maximum(Es.P1, 1e-300)[:, None] - Xw)
         if not use_lowrank:
-            W = mstep_dense(G, C, E.P1, R, sigma2)
+            W = mstep_dense(G, C, P1m, R, sigma2)
             GW = G @ W
         else:
-            W = mstep_lowrank(U, lamG, PhiU, E.P1, R, lam, tau, sigma2)
+            W = mstep_lowrank(U, lamG, PhiU, P1m, R, lam, tau, sigma2)
             GW = U @ (lamG[:, None] * (U.T @ W))
         Xw = Xn + GW
         # σ² (4.35) with T(X) = X + GW.
@@ -778,6 +818,8 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float):
         reg = lam * float(np.vdot(W, GW))
         if Phi is not None:
             reg += tau * float(np.vdot(GW, Phi @ GW))
+        if hidden is not None:
+            reg += params.gamma * float(hidden @ np.einsum("ij,ij->i", GW, GW))
         Q = -0.5 * resid / sigma2_new - 0.5 * E.Np * D * math.log(sigma2_new) - 0.5 * reg
         sigma2 = sigma2_new
         if Q_prev is not None and abs(Q - Q_prev) <= params.tol * max(abs(Q_prev), 1.0):
@@ -830,6 +872,15 @@ def _robust_target_frame(Xn, Yn, E: _Estep, y_mean, y_scale, y_rot):
     return new_mean, new_scale, new_rot
 
 
+def _hidden_weights(E: _Estep, N: int) -> np.ndarray:
+    """h_n = (1 - min(1, p_n))³ with p_n = (P1)_n N / N_P the support of x_n relative to the average node.
+
+    0 for a node with its share of target points, 1 for one with none (an occluded part of X).
+    """
+    p = E.P1 * (N / max(E.Np, 1e-300))
+    return np.clip(1.0 - p, 0.0, 1.0) ** 3
+
+
 @_one_blas_thread
 def register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> SprResult:
     """Registers the source ``X`` onto the target ``Y`` by SPR (Sec. 4.4; corrections in the module docstring).
@@ -858,13 +909,15 @@ def _register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> 
     if params.normalize:
         x_mean, x_scale = _normalization(X, "X")
         y_mean, y_scale = _normalization(Y, "Y") if len(Y) > 1 else (Y[0].copy(), x_scale)
+        if params.frame == "source":
+            y_mean, y_scale = x_mean, x_scale
     else:
         _normalization(X, "X")  # still refuse a degenerate source
         x_mean, x_scale = np.zeros(X.shape[1]), 1.0
         y_mean, y_scale = np.zeros(X.shape[1]), 1.0
     Xn = (X - x_mean) / x_scale
     y_rot = np.eye(X.shape[1])
-    passes = 2 if (params.robust_normalize and params.normalize) else 1
+    passes = 2 if (params.robust_normalize and params.normalize and params.frame == "own") else 1
     for p in range(passes):
         Yn = (Y - y_mean) @ y_rot / y_scale
         if params.sigma2_init is not None:
@@ -875,6 +928,7 @@ def _register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> 
             # the frames are aligned now: a data-sized σ² would re-run the coarse phase that squeezes the unmatched
             # part of X onto the target; start from the first pass's σ², at least _PASS2_SIGMA2
             sigma2 = max(sigma2_y / y_scale**2, _PASS2_SIGMA2)
+        sigma2_start = sigma2
         W, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2)
         sigma2_y = sigma2 * y_scale**2
         if p + 1 < passes:
@@ -882,6 +936,10 @@ def _register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> 
             if frame is None:
                 break
             y_mean, y_scale, y_rot = frame
+    if params.gamma > 0:
+        hidden = _hidden_weights(E, Xn.shape[0])
+        if np.mean(hidden > 0.5) > _HIDDEN_FRAC:
+            W, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2_start, hidden)
     return SprResult(
         X_warped=(Xw * y_scale) @ y_rot.T + y_mean, P=E.matrix(), sigma2=float(sigma2 * y_scale**2), Q=float(Q),
         iterations=it, converged=converged, w=float(w), beta=float(params.beta), W=W, X_norm=Xn, x_mean=x_mean,

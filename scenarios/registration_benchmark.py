@@ -11,8 +11,10 @@ Protocol (one trial = one random target; every method registers the same source 
 
 Methods: ``spr`` (``SprParams()``), ``spr_dissertation`` (μ = 0.1, λ = 3, β = 2, K = 5, τ = 10, the Sec. 4.5
 normalisation only), ``spr_tau0`` (the defaults without the local term), ``spr_robust`` (the defaults with the EM
-outlier weight), and ``cpd`` (pycpd 2.0.0, β = 2, λ = 3, μ = 0.1, each set normalised to
-zero mean and unit variance as in Sec. 4.5, then mapped back).
+outlier weight), ``spr_source`` (the defaults with ``frame="source"``: both sets normalised with the source's
+statistics, as X and Y share a frame here), ``cpd`` (pycpd 2.0.0, β = 2, λ = 3, μ = 0.1, each set normalised to
+zero mean and unit variance as in Sec. 4.5, then mapped back; the reference of every ratio) and ``cpd_source``
+(the same CPD with the source's normalisation for both sets: how much of ``spr_source``'s gain is the frame).
 
 Measured (``python -m scenarios.registration_benchmark --jobs 2``, 100 trials per level): see the ``SprParams``
 docstring.
@@ -35,7 +37,9 @@ METHODS = {
     "spr_dissertation": SprParams(w=0.1, lam=3.0, beta=2.0, k=5, tau=10.0, robust_normalize=False),
     "spr_tau0": SprParams(tau=0.0),
     "spr_robust": SprParams(estimate_w=True, robust_normalize=True),
-    "cpd": None,
+    "spr_source": SprParams(frame="source"),
+    "cpd": "own",
+    "cpd_source": "source",
 }
 
 
@@ -61,14 +65,18 @@ def _normalized(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
 
 
 def cpd_register(X: np.ndarray, Y: np.ndarray, beta: float = 2.0, lam: float = 3.0, w: float = 0.1,
-                 max_iter: int = 150, tol: float = 1e-5, normalize: bool = True) -> np.ndarray:
-    """T(X) by pycpd's non-rigid CPD (the peer library), with the Sec. 4.5 normalisation of each set.
+                 max_iter: int = 150, tol: float = 1e-5, normalize: bool = True, frame: str = "own") -> np.ndarray:
+    """T(X) by pycpd's non-rigid CPD (the peer library), with the Sec. 4.5 normalisation of each set
+    (``frame="own"``) or of both with the source's statistics (``frame="source"``).
 
     pycpd names the target X and the moved set Y; its ``alpha`` is λ.  Returns (N, D) in Y's frame.
     """
     from pycpd import DeformableRegistration
 
-    if normalize:
+    if normalize and frame == "source":
+        Xn, my, sy = _normalized(X)
+        Yn = (Y - my) / sy
+    elif normalize:
         Xn, _, _ = _normalized(X)
         Yn, my, sy = _normalized(Y)
     else:
@@ -102,8 +110,8 @@ def _run_trial(job: tuple) -> dict:
     X, Y, truth = make_trial(shape, family, level, base_deformation, seed)
     out = {}
     for name, params in METHODS.items():
-        if params is None:
-            TX = cpd_register(X, Y, max_iter=cpd_max_iter, tol=cpd_tol)
+        if isinstance(params, str):
+            TX = cpd_register(X, Y, max_iter=cpd_max_iter, tol=cpd_tol, frame=params)
         else:
             TX = register(X, Y, params).X_warped
         out[name] = _error(TX, truth)
@@ -116,26 +124,30 @@ def _levels(config: RegistrationBenchmarkConfig, family: str) -> list[float]:
 
 
 def _targets(table: dict) -> dict:
-    """The issue's accuracy targets, checked on each shape (one SprParams for every family)."""
+    """The issue's accuracy targets, checked on each shape for ``spr`` and ``spr_source`` (each one SprParams for
+    every family), as ratios to ``cpd``."""
     checks = {}
     for shape, fam in table.items():
-        def ratio(family, level, method="spr"):
+        def ratio(family, level, method):
             row = fam[family].get(f"{level:g}")
             return None if row is None else row[method] / row["cpd"]
 
-        r30, r50 = ratio("occlusion", 0.3), ratio("occlusion", 0.5)
-        out_ratios = [v["spr"] / v["cpd"] for k, v in fam["outliers"].items() if float(k) > 0]
-        def_ratios = [v["spr"] / v["cpd"] for v in fam["deformation"].values()]
+        checks[shape] = {}
+        for m in ("spr", "spr_source"):
+            r30, r50 = ratio("occlusion", 0.3, m), ratio("occlusion", 0.5, m)
+            out_ratios = [v[m] / v["cpd"] for k, v in fam["outliers"].items() if float(k) > 0]
+            def_ratios = [v[m] / v["cpd"] for v in fam["deformation"].values()]
+            checks[shape].update({
+                f"{m}/occlusion_30_ratio": r30, f"{m}/occlusion_30_met": r30 is not None and r30 <= 0.75,
+                f"{m}/occlusion_50_ratio": r50, f"{m}/occlusion_50_met": r50 is not None and r50 <= 0.6,
+                f"{m}/outliers_max_ratio": max(out_ratios) if out_ratios else None,
+                f"{m}/outliers_met": bool(out_ratios) and max(out_ratios) <= 1.0,
+                f"{m}/deformation_max_ratio": max(def_ratios) if def_ratios else None,
+                f"{m}/deformation_met": bool(def_ratios) and max(def_ratios) <= 1.1,
+            })
         r_rob = ratio("outliers", 2.0, "spr_robust")
-        checks[shape] = {
-            "occlusion_30_ratio": r30, "occlusion_30_met": r30 is not None and r30 <= 0.75,
-            "occlusion_50_ratio": r50, "occlusion_50_met": r50 is not None and r50 <= 0.6,
-            "outliers_max_ratio": max(out_ratios) if out_ratios else None,
-            "outliers_met": bool(out_ratios) and max(out_ratios) <= 1.0,
-            "deformation_max_ratio": max(def_ratios) if def_ratios else None,
-            "deformation_met": bool(def_ratios) and max(def_ratios) <= 1.1,
-            "robust_outliers_2N_ratio": r_rob, "robust_outliers_2N_stretch_met": r_rob is not None and r_rob <= 0.7,
-        }
+        checks[shape].update({"robust_outliers_2N_ratio": r_rob,
+                              "robust_outliers_2N_stretch_met": r_rob is not None and r_rob <= 0.7})
     return checks
 
 

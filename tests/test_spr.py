@@ -54,11 +54,11 @@ def test_rigid_copy_is_recovered(D):
 
 
 def test_matches_pycpd_without_local_term():
-    """With τ = 0 and no normalisation SPR's EM is CPD's; pycpd (target X, source Y) must agree."""
+    """With τ = 0, γ = 0 and no normalisation SPR's EM is CPD's; pycpd (target X, source Y) must agree."""
     rng = np.random.default_rng(7)
     X = _blob(rng, 60, 2)
     Y = _warp(X, rng)[rng.permutation(60)[:50]] + 0.01 * rng.normal(size=(50, 2))
-    params = SprParams(beta=2.0, lam=3.0, tau=0.0, w=0.1, normalize=False, max_iter=40, tol=1e-300)
+    params = SprParams(beta=2.0, lam=3.0, tau=0.0, gamma=0.0, w=0.1, normalize=False, max_iter=40, tol=1e-300)
     res = register(X, Y, params)
     cpd = DeformableRegistration(X=Y, Y=X, alpha=3.0, beta=2.0, w=0.1, max_iterations=40, tolerance=0.0)
     TY, _ = cpd.register()
@@ -97,6 +97,17 @@ def test_corrected_mstep_is_the_maximiser():
         g = (_objective(W + E, X, Y, P, G, Phi, lam, tau, sigma2)
              - _objective(W - E, X, Y, P, G, Phi, lam, tau, sigma2)) / (2 * eps)
         assert abs(g) < 1e-4
+    # with the visibility prior -γ/2 Σ h_n |(GW)_n|² the same solve with P1 + γσ²h on the left maximises Q̃ - prior
+    gamma, h = 10.0, rng.uniform(0, 1, 30) ** 3
+    W_h = spr.mstep_dense(G, tau * Phi @ G + lam * np.eye(30), P1 + gamma * sigma2 * h, R, sigma2)
+
+    def q_h(W):
+        return _objective(W, X, Y, P, G, Phi, lam, tau, sigma2) - gamma / 2 * h @ ((G @ W) ** 2).sum(1)
+
+    for (n, d) in [(0, 0), (7, 1), (19, 0), (29, 1)]:
+        E = np.zeros_like(W)
+        E[n, d] = eps
+        assert abs(q_h(W_h + E) - q_h(W_h - E)) / (2 * eps) < 1e-4
     W_printed = np.linalg.solve(P1[:, None] * G + lam * sigma2 * np.eye(30) + tau * sigma2 * Phi @ G, P @ Y)
     # the printed solution maximises the T(X) = GW model; read as a displacement it is worse
     assert _objective(W, X, Y, P, G, Phi, lam, tau, sigma2) > _objective(W_printed, X, Y, P, G, Phi, lam, tau,
@@ -357,8 +368,9 @@ def test_robust_normalize_recovers_an_occluded_similarity_copy():
     plain, robust = [], []
     for seed in range(3):
         Y = truth[shapes.occlude(truth, np.random.default_rng(seed), 0.3)]
-        plain.append(np.linalg.norm(register(X, Y, SprParams(robust_normalize=False)).X_warped - truth, axis=1).mean())
-        res = register(X, Y, SprParams(robust_normalize=True))
+        plain.append(np.linalg.norm(register(X, Y, SprParams(frame="own", robust_normalize=False)).X_warped - truth,
+                                    axis=1).mean())
+        res = register(X, Y, SprParams(frame="own", robust_normalize=True))
         robust.append(np.linalg.norm(res.X_warped - truth, axis=1).mean())
         np.testing.assert_allclose(res.transform(X), res.X_warped, atol=1e-9)  # the rotated frame maps back
         assert np.abs(res.y_rot - np.eye(2)).max() > 1e-3  # ... and is a rotation here: check J through it
@@ -368,7 +380,30 @@ def test_robust_normalize_recovers_an_occluded_similarity_copy():
     assert np.mean(robust) < 0.5 * np.mean(plain)
     # an unoccluded deformed copy: the frame does not move, the gate keeps the first pass
     Y = _warp(X, np.random.default_rng(5), 0.1)
-    np.testing.assert_allclose(register(X, Y).X_warped, register(X, Y, SprParams(robust_normalize=False)).X_warped)
+    np.testing.assert_allclose(register(X, Y, SprParams(frame="own")).X_warped,
+                               register(X, Y, SprParams(frame="own", robust_normalize=False)).X_warped)
+
+
+def test_shared_frame_and_visibility_prior_under_occlusion():
+    """Half of a deformed fish is missing, in the source's frame (the CHUI protocol).  ``frame="source"`` keeps
+    the target from being shifted and rescaled, and the visibility pass keeps the unseen half from following the
+    field's extrapolation (without it the shared frame alone is worse than the default)."""
+    from leafsystems import shapes
+
+    X = shapes.fish()
+    err = {"own": [], "source_no_prior": [], "source": []}
+    for seed in range(12):
+        rng = np.random.default_rng([19, seed])
+        truth = shapes.deform(X, rng, 2.0)
+        keep = shapes.occlude(truth, rng, 0.5)
+        for name, params in (("own", SprParams()), ("source_no_prior", SprParams(frame="source", gamma=0.0)),
+                             ("source", SprParams(frame="source"))):
+            res = register(X, truth[keep], params)
+            err[name].append(np.linalg.norm(res.X_warped - truth, axis=1).mean())
+            if seed == 0:
+                np.testing.assert_allclose(res.transform(X), res.X_warped, atol=1e-9)
+    m = {k: float(np.mean(v)) for k, v in err.items()}  # measured: own 0.277, no prior 0.416, source 0.200
+    assert m["source"] < 0.8 * m["own"] and m["source"] < 0.6 * m["source_no_prior"], m
 
 
 def test_estimated_outlier_weight_tracks_the_true_fraction():
@@ -400,6 +435,10 @@ def test_estimated_outlier_weight_tracks_the_true_fraction():
         (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(k=0), "SprParams.k"),
         (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(solver="x"), "SprParams.solver"),
         (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(sigma2_init=0.0), "sigma2_init"),
+        (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(frame="target"), "SprParams.frame"),
+        (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(gamma=-1.0), "SprParams.gamma"),
+        (np.random.default_rng(0).normal(size=(10, 3)), np.ones((10, 3)), SprParams(frame="source"),
+         "Y: all points are identical"),
     ],
 )
 def test_bad_input_raises_value_error(X, Y, params, match):
