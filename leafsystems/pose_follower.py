@@ -7,8 +7,8 @@ differential IK at the controller rate; this system supplies the twist that trac
 
 feed-forward (the trajectory's spatial velocity, world frame, turned into T) plus a proportional pose servo
 (:func:`leafsystems.alignment.pose_servo_twist`).  The trajectory is a Drake ``PiecewisePose`` (linear in position,
-slerp in rotation; e.g. ``PoseWarp.piecewise_pose()``) held in abstract state; :meth:`PoseFollower.set_trajectory` replaces it between simulation
-segments, with its start time.  Before the start and after the end the trajectory's end poses are held.
+slerp in rotation; e.g. ``PoseWarp.piecewise_pose()``) held in abstract state;
+:meth:`PoseFollower.set_trajectory` replaces it between simulation segments, with its start time.  Before the start and after the end the trajectory's end poses are held.
 """
 from __future__ import annotations
 

@@ -28,8 +28,9 @@ violation can blow up a chain).  Gripper–rope collisions are filtered, so the 
 
 Tension: the reaction force of the joint that carries link n+1 (:meth:`RopeHandles.measure`), projected onto the
 chord from link n+1's centre to link n's (the rope's direction at the joint; link n+1's axis where it is straight,
-and still the pull between the links at a sharp bend, where the force is across link n+1's own axis).  Revolute joints are exact (minimal coordinates), so the *gap* between link ends is zero up to round-off
-by construction; it is reported anyway, so that a rope made of constraints can be measured the same way.
+and still the pull between the links at a sharp bend, where the force is across link n+1's own axis).  Revolute
+joints are exact (minimal coordinates), so the *gap* between link ends is zero up to round-off by construction; it
+is reported anyway, so that a rope made of constraints can be measured the same way.
 """
 from __future__ import annotations
 

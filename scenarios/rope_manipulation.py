@@ -1,0 +1,611 @@
+"""Dual-arm rope manipulation by analogy (dissertation Sec. 6.3 "Task Planning" / "Motion Planning", Figs. 6.5, 6.6).
+
+Two FANUC arms with parallel-jaw grippers and a 40 cm rope of twenty 2 cm links on a table
+(:mod:`diagrams.rope_station`).  Three tasks, each demonstrated once by a scripted demonstration from a nominal
+initial rope:
+
+* ``line_to_z``: a straight rope → a 'Z' (three strands) in two steps (Fig. 6.5): fold the right third back under
+  (the left arm pins link 5), then fold the left third over (the right arm pins link 14);
+* ``l_to_line``: an L (90° corner at link 10) → a straight line, one step (both ends pulled apart);
+* ``wind_shaft``: a straight rope passing a vertical shaft → wound 90° around it, one step (the left arm holds the
+  left end, the right arm carries the right end along the inextensible wrapping path).
+
+Each task has its own :class:`leafsystems.task_planner.TaskPlanner`; the demonstration records, per step, the
+observer's estimate X_s at the step's start and the dual-arm TCP trajectory.  Then, from randomised initial ropes,
+the loop is (Fig. 6.6): observe X^t (the :class:`leafsystems.spr_observer.SprObserver` running at 10 Hz on the
+overhead depth camera's rope cloud, Algorithm 1) → η of Eq. (6.2) against every stored state → argmax step
+(6.3) → its trajectories warped by the registration X_s → X^t (6.4, 6.5) → :class:`leafsystems.pose_follower.PoseFollower`
+→ the station's differential IK (joint commands).  Below η_thre = 0.8 the state is an unknown failure: a scripted
+recovery demonstration (grasp both ends and pull the rope straight onto the task's nominal line) runs from that
+state and is stored, so that a similar failure later is recovered without help.  A fraction of the trials start
+from such a state on purpose (a strongly bent arc).
+
+Every step trajectory follows one convention: sample 0 above the grasp, sample 1 at the grasp (the jaws close
+there: :func:`models.rope.grasp_nearest_link` welds the link in reach), samples 2 … K−3 the motion, sample K−2 the
+release (jaws open), sample K−1 above it.  An approach from the current TCP pose to sample 0 is added at run time.
+
+Success = no break (peak link tension below the rope's ``tension_limit``) and the final rope (true link centres)
+within ``success_distance`` mean of the goal: the demonstration's final true shape.  For the shaft task the goal is
+compared in the world frame (the shaft fixes where the wrap must be); for the free-table tasks after the best planar
+rigid alignment of the goal onto the final shape (a 'Z' anywhere on the table is a 'Z').
+
+The rope's bending stiffness here is ``world.bending_stiffness`` = 0.005 N·m/rad per joint, not Sec. 6.4's
+0.5: with 0.5 a 2 cm-link rope is an elastic rod (a 20 cm cantilever sags only 3 cm) that springs back straight the
+moment it is released — table friction cannot hold any shape — so no shape task could succeed.
+
+Writes ``results.json`` (``summary.tasks.NAME.{success_rate, failures_detected, recoveries_reused, ...}``),
+``NAME.png`` per task (demonstration states and goal, the first trial's final rope) and ``replay.html`` (the first
+trial of the first task, with the point cloud, the estimate and the true rope).
+"""
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, EventStatus
+
+from diagrams.rope_station import RopeStationConfig, make_rope_station
+from leafsystems.pose_follower import PoseFollower
+from leafsystems.spr import SprParams
+from leafsystems.spr_observer import ObserverParams, SprObserver, VirtualRopeParams
+from leafsystems.task_planner import DualArmTrajectory, TaskPlanner
+from leafsystems.trajectory_warper import PoseWarp
+from models.rope import grasp_nearest_link, release_grasp, straight_rope_pose
+from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
+
+DESCRIPTION = ("Dual-arm rope manipulation (Sec. 6.3, Figs. 6.5/6.6): line->Z, L->line, 90 deg wind; observer in "
+               "the loop, task planner, warped trajectories, recovery demonstrations.")
+
+TASKS = ("line_to_z", "l_to_line", "wind_shaft")
+ARMS = ("fanuc_left", "fanuc_right")
+OPEN, CLOSED = 0.06, 0.012  # jaw widths, m
+
+
+def _world_default() -> RopeStationConfig:
+    return RopeStationConfig(bending_stiffness=0.005)
+
+
+@dataclass
+class RopeManipulationConfig:
+    world: RopeStationConfig = field(default_factory=_world_default)
+    tasks: list[str] = field(default_factory=lambda: list(TASKS))
+    trials: int = 20  # per task
+    quick_trials: int = 2
+    shift: float = 0.02  # m, initial rope offset, uniform ± per axis
+    heading_deg: float = 6.0  # initial rotation, uniform ±
+    bend_std: float = 0.02  # rad, random bend per joint
+    failure_fraction: float = 0.2  # trials started from an arc (an unknown state)
+    arc_deg: float = 150.0  # total bend of that arc (sign random)
+    eta_threshold: float = 0.8
+    success_distance: float = 0.03  # m, mean node distance to the goal
+    speed: float = 0.2  # m/s of the approach and retreat moves
+    path_speed: float = 0.1  # m/s of the grasped links along a step's path
+    lift: float = 0.025  # m, a carried link's height above the table
+    approach_height: float = 0.06  # m above the grasp
+    settle_time: float = 0.4  # s before every observation
+    retreat_xyz: list[float] = field(default_factory=lambda: [0.38, 1.12, -0.22, 0.40])  # x_left, x_right, y, z (m)
+    max_steps: int = 4  # executed plans per trial
+    capture_distance: float = 0.02  # m, the jaws' reach when closing
+    em_iterations: int = 8
+    replay_trial: bool = True
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Rope shapes and scripted demonstrations (plain numpy)
+
+
+def polyline_nodes(p0, headings: np.ndarray, L: float) -> np.ndarray:
+    """Link centres (N, 2) of a planar chain starting at p0 (2,) with link headings (N,) rad and link length L."""
+    d = np.column_stack([np.cos(headings), np.sin(headings)]) * L
+    ends = np.asarray(p0, float) + np.vstack([np.zeros(2), np.cumsum(d, axis=0)])
+    return 0.5 * (ends[1:] + ends[:-1])
+
+
+def gripper_pose(p_W, heading: float) -> np.ndarray:
+    """TCP pose (4, 4) pointing down with its jaws across a link of the given heading (the weld's T.y = link x)."""
+    c, s = np.cos(heading), np.sin(heading)
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([[-s, c, 0.0], [c, s, 0.0], [0.0, 0.0, -1.0]])
+    X[:3, 3] = p_W
+    return X
+
+
+def wind_path(q, u, ell: float, radius: float, side: float, phis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inextensible path of a strand's end wound around a pin (plane): the strand leaves the tangent point q (2,)
+    along u (2,, unit) with free length ell; the pin (centre-line radius ``radius``) lies on the ``side`` (+1 left,
+    −1 right of u).  Returns end points (P, 2) and the rotation side·φ (P,) of the strand at each φ.
+
+    End(φ) = c + Rot(side φ)(q − c) + (ell − radius φ) Rot(side φ) u,  c = q + side · radius · rot90(u).
+    """
+    q, u = np.asarray(q, float), np.asarray(u, float)
+    n = np.array([-u[1], u[0]])
+    c = q + side * radius * n
+    out = []
+    for phi in phis:
+        a = side * phi
+        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        out.append(c + R @ (q - c) + (ell - radius * phi) * (R @ u))
+    return np.array(out), side * np.asarray(phis, float)
+
+
+@dataclass
+class ArmMotion:
+    """One arm's part of a step: planar path (P, 2) of the grasped link centre and its heading (P,), lifted or
+    not (a pinning arm stays on the table)."""
+
+    path: np.ndarray
+    heading: np.ndarray
+    lift: bool = True
+
+
+def step_trajectory(motions: dict, cfg: RopeManipulationConfig, z_grasp: float) -> DualArmTrajectory:
+    """Samples the step convention of the module docstring for both arms (``motions``: arm → ArmMotion), on shared
+    times: 0.7 s descent, 0.5 s to lift, the path at ``cfg.path_speed``, 0.4 s to lower, 0.6 s to rise."""
+    P = max(len(m.path) for m in motions.values())
+    length = max(np.sum(np.linalg.norm(np.diff(m.path, axis=0), axis=1)) for m in motions.values())
+    t_move = max(1.0, length / cfg.path_speed)
+    times = np.r_[0.0, 0.7, 1.2, 1.2 + np.linspace(0.0, t_move, P)[1:], 1.6 + t_move, 2.2 + t_move]
+    X = {}
+    for arm in ARMS:
+        m = motions[arm]
+        idx = np.minimum(np.arange(P), len(m.path) - 1)
+        path, head = m.path[idx], m.heading[idx]
+        up = z_grasp + (cfg.lift if m.lift else 0.0)
+        poses = [gripper_pose([*path[0], z_grasp + cfg.approach_height], head[0]),
+                 gripper_pose([*path[0], z_grasp], head[0])]
+        poses += [gripper_pose([*p, up], h) for p, h in zip(path, head)]
+        poses += [gripper_pose([*path[-1], z_grasp], head[-1]),
+                  gripper_pose([*path[-1], z_grasp + cfg.approach_height], head[-1])]
+        X[arm] = np.array(poses)
+    return DualArmTrajectory(times, X[ARMS[0]], X[ARMS[1]])
+
+
+def pin(node_xy, heading: float, P: int = 2) -> ArmMotion:
+    return ArmMotion(np.tile(node_xy, (P, 1)), np.full(P, heading), lift=False)
+
+
+def nominal_shape(task: str, L: float, N: int, cfg: RopeManipulationConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(p0 (2,), link headings (N,)) of the task's nominal initial rope."""
+    if task == "l_to_line":
+        return np.array([0.58, -0.08]), np.r_[np.zeros(N // 2), np.full(N - N // 2, np.pi / 2)]
+    return np.array([0.55, 0.0]), np.zeros(N)
+
+
+def demonstration(task: str, cfg: RopeManipulationConfig, L: float, N: int, z_grasp: float):
+    """The scripted demonstration's steps: a list of functions X_true (N, 3) → dual-arm trajectory, evaluated on
+    the demonstrator's view of the rope at the start of each step."""
+    phis = np.linspace(0.0, np.pi, 9)
+    w = cfg.world
+
+    def fold_right(X):
+        # fold links 13..19 back under (toward -y) around a virtual pin 2.5 cm wide; the left arm pins link 5
+        q, u = X[12, :2] + 0.5 * (X[13, :2] - X[12, :2]), _unit(X[19, :2] - X[12, :2])
+        ell = np.linalg.norm(X[19, :2] - q)
+        path, rot = wind_path(q, u, ell, 0.025, -1.0, phis)
+        h19 = _heading(X, 19)
+        return step_trajectory({ARMS[0]: pin(X[5, :2], _heading(X, 5)), ARMS[1]: ArmMotion(path, h19 + rot)}, cfg,
+                               z_grasp)
+
+    def fold_left(X):
+        # fold links 0..6 over (toward +y); the right arm pins link 14
+        q, u = X[6, :2] + 0.5 * (X[7, :2] - X[6, :2]), _unit(X[0, :2] - X[7, :2])
+        ell = np.linalg.norm(X[0, :2] - q)
+        path, rot = wind_path(q, u, ell, 0.025, -1.0, phis)
+        return step_trajectory({ARMS[0]: ArmMotion(path, _heading(X, 0) + rot),
+                                ARMS[1]: pin(X[14, :2], _heading(X, 14))}, cfg, z_grasp)
+
+    def straighten(X):
+        return straighten_to(X, line_ends(cfg, L, N), cfg, z_grasp)
+
+    def wind(X):
+        c = np.asarray(w.shaft_xy, float)
+        R = w.shaft_radius + w.rope_spec().radius + 0.001
+        q = c + np.array([0.0, -R])
+        ell = 0.98 * (L * (N - 1) - np.linalg.norm(q - X[0, :2]))
+        path, rot = wind_path(q, np.array([1.0, 0.0]), ell, R, 1.0, np.linspace(0.0, np.pi / 2, 7))
+        return step_trajectory({ARMS[0]: pin(X[0, :2], _heading(X, 0)),
+                                ARMS[1]: ArmMotion(path, _heading(X, N - 1) + rot)}, cfg, z_grasp)
+
+    return {"line_to_z": [("fold_right", fold_right), ("fold_left", fold_left)],
+            "l_to_line": [("straighten", straighten)],
+            "wind_shaft": [("wind", wind)]}[task]
+
+
+def line_ends(cfg: RopeManipulationConfig, L: float, N: int) -> np.ndarray:
+    """(2, 2) planar positions of links 0 and N−1 on the nominal line, 4 % slack."""
+    p0 = np.array([0.55, 0.0])
+    span = 0.96 * L * (N - 1)
+    mid = p0 + [0.5 * L * N, 0.0]
+    return np.array([mid - [span / 2, 0.0], mid + [span / 2, 0.0]])
+
+
+def straighten_to(X: np.ndarray, ends: np.ndarray, cfg: RopeManipulationConfig, z_grasp: float
+                  ) -> DualArmTrajectory:
+    """The recovery demonstration: both end links lifted and carried onto ``ends`` (2, 2), headed along the line."""
+    N = len(X)
+    line = np.arctan2(*(ends[1] - ends[0])[::-1])
+    motions = {}
+    for arm, node, end in ((ARMS[0], 0, ends[0]), (ARMS[1], N - 1, ends[1])):
+        h0 = _heading(X, node)
+        h1 = line + 2 * np.pi * np.round((h0 - line) / (2 * np.pi))
+        s = np.linspace(0.0, 1.0, 6)[:, None]
+        motions[arm] = ArmMotion((1 - s) * X[node, :2] + s * end, ((1 - s) * h0 + s * h1).ravel())
+    return step_trajectory(motions, cfg, z_grasp)
+
+
+def _unit(v):
+    return np.asarray(v, float) / np.linalg.norm(v)
+
+
+def _heading(X: np.ndarray, n: int) -> float:
+    """Heading (rad) of the rope's direction at node n (from its neighbours)."""
+    a, b = X[max(n - 1, 0)], X[min(n + 1, len(X) - 1)]
+    return float(np.arctan2(b[1] - a[1], b[0] - a[0]))
+
+
+def aligned_error(X: np.ndarray, G: np.ndarray) -> float:
+    """Mean node distance (m) after the best planar rigid motion of G (N, 3) onto X (N, 3) (Kabsch in x-y)."""
+    a, b = G[:, :2] - G[:, :2].mean(0), X[:, :2] - X[:, :2].mean(0)
+    U, _, Vt = np.linalg.svd(a.T @ b)
+    D = np.diag([1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = (U @ D @ Vt).T
+    G2 = (a @ R.T) + X[:, :2].mean(0)
+    return float(np.mean(np.linalg.norm(np.column_stack([G2, G[:, 2]]) - X, axis=1)))
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# The simulated cell
+
+
+class RopeCell:
+    """Station + rope + camera + SprObserver + one PoseFollower per arm, and the step executor."""
+
+    def __init__(self, cfg: RopeManipulationConfig, task: str, meshcat=None, observe: bool = True,
+                 rest: bool = True):
+        """``observe``: camera and observer in the loop; ``rest``: the arms wait out of view between steps."""
+        self.cfg = cfg
+        self.rest = rest
+        world_cfg = replace(cfg.world, shaft=task == "wind_shaft", camera=observe)
+        b = DiagramBuilder()
+        station, self.world = make_rope_station(world_cfg, meshcat)
+        self.station = b.AddNamedSystem("station", station)
+        spec = self.world.rope.spec
+        period = world_cfg.station.controller_period
+        self.followers = {}
+        for arm in self.world.arms:
+            f = b.AddNamedSystem(f"{arm}.follower", PoseFollower(period))
+            b.Connect(self.station.GetOutputPort(f"{arm}.X_WTcp"), f.GetInputPort("X_WTcp"))
+            b.Connect(f.GetOutputPort("twist_command"), self.station.GetInputPort(f"{arm}.twist_command"))
+            self.followers[arm] = f
+        self.observer = None
+        if observe:
+            params = ObserverParams(rope=VirtualRopeParams(link_length=spec.link_length,
+                                                           node_mass=self.world.rope.links[0].default_mass(),
+                                                           table_height=world_cfg.table_height, radius=spec.radius))
+            params = replace(params, spr=replace(params.spr, max_iter=cfg.em_iterations))
+            X0 = np.arange(spec.n_links)[:, None] * [spec.link_length, 0.0, 0.0]  # replaced by reset()
+            self.observer = b.AddNamedSystem("observer", SprObserver(X0, params))
+            b.Connect(self.station.GetOutputPort("rope.point_cloud"), self.observer.GetInputPort("point_cloud"))
+        self.diagram = b.Build()
+        self.sim = Simulator(self.diagram)
+        self.root = self.sim.get_mutable_context()
+        self.plant = self.world.plant
+        self.pc = self.plant.GetMyMutableContextFromRoot(self.root)
+        self.z_grasp = world_cfg.table_height + spec.radius + world_cfg.grasp_depth  # TCP height at a grasp
+        self.peak_tension = 0.0
+        self.broken = False
+        self.meshcat = meshcat
+        for arm in self.world.arms:
+            for port, v in (("wrench_command", np.zeros(6)), ("compliance", np.zeros(6)),
+                            ("gripper_width_command", [OPEN])):
+                self.station.GetInputPort(f"{arm}.{port}").FixValue(self.station.GetMyContextFromRoot(self.root), v)
+        self.sim.set_monitor(self._monitor)
+        pc = self.plant.CreateDefaultContext()
+        self.q_home = {arm: self.plant.GetPositions(pc, self.plant.GetModelInstanceByName(arm))
+                       for arm in self.world.arms}
+        self.q_rest = None
+
+    def _monitor(self, root):
+        m = self.world.rope.measure(self.plant, self.plant.GetMyContextFromRoot(root))
+        self.peak_tension = max(self.peak_tension, float(np.max(m.tension)))
+        if m.broken and not self.broken:
+            self.broken = True
+            return EventStatus.ReachedTermination(self.diagram, "rope broke")
+        return EventStatus.DidNothing()
+
+    # -------------------------------------------------------------------------------------------- trial set-up
+
+    def reset(self, p0, headings: np.ndarray) -> None:
+        """Arms at rest out of the camera's view, grasps open, the rope laid out as a planar chain (p0 (2,), link
+        headings (N,)), the observer started at the true link centres (as after an initial registration)."""
+        self.world.reset(self.pc)
+        if not self.rest:
+            self.q_rest = self.q_home
+        if self.q_rest is None:  # the first time: from home to the rest poses, recorded
+            self._place_arms(self.q_home)
+            self._lay_rope(p0, headings)
+            self.retreat()
+            self.q_rest = {a: self.plant.GetPositions(self.pc, self.plant.GetModelInstanceByName(a))
+                           for a in self.world.arms}
+        self._place_arms(self.q_rest)
+        self._lay_rope(p0, headings)
+        if self.observer is not None:
+            self.observer.reset(self.observer.GetMyMutableContextFromRoot(self.root), self.truth())
+        self.peak_tension, self.broken = 0.0, False
+        self.advance(self.cfg.settle_time)
+
+    def _lay_rope(self, p0, headings: np.ndarray) -> None:
+        plant, pc, rope = self.plant, self.pc, self.world.rope
+        z = self.cfg.world.table_height + rope.spec.radius + 0.0005
+        straight_rope_pose(plant, pc, rope, [*p0, z], heading=float(headings[0]))
+        for j, dth in zip(rope.bend_joints[::2], np.diff(headings)):
+            j.set_angle(pc, float(dth))
+        for inst in (rope.instance, rope.driver_instance):
+            if inst is not None:
+                plant.SetVelocities(pc, inst, np.zeros(plant.num_velocities(inst)))
+
+    def _place_arms(self, q: dict) -> None:
+        t = self.root.get_time()
+        for arm in self.world.arms:
+            inst = self.plant.GetModelInstanceByName(arm)
+            self.plant.SetPositions(self.pc, inst, q[arm])
+            self.plant.SetVelocities(self.pc, inst, np.zeros(6))
+            ctrl = self.station.GetSubsystemByName(f"{arm}.controller")
+            ctrl.set_commanded_positions(ctrl.GetMyMutableContextFromRoot(self.root), q[arm])
+            self.followers[arm].set_trajectory(self.followers[arm].GetMyMutableContextFromRoot(self.root), None, t)
+
+    def truth(self) -> np.ndarray:
+        return self.world.rope.link_centres(self.plant, self.pc)
+
+    def estimate(self) -> np.ndarray:
+        octx = self.observer.GetMyContextFromRoot(self.root)
+        return self.observer.GetOutputPort("node_positions").Eval(octx).reshape(-1, 3).copy()
+
+    def cloud(self) -> np.ndarray:
+        pc = self.station.GetOutputPort("rope.point_cloud").Eval(self.station.GetMyContextFromRoot(self.root))
+        return pc.xyzs().T.copy()
+
+    def advance(self, dt: float) -> None:
+        if not self.broken:
+            self.sim.AdvanceTo(self.root.get_time() + dt)
+
+    # -------------------------------------------------------------------------------------------- execution
+
+    def _follow(self, X: dict, times: np.ndarray) -> None:
+        """Tracks the sampled poses X[arm] (K, 4, 4) at ``times`` (K,), starting now; 0.1 s extra to settle."""
+        t0 = self.root.get_time() - times[0]  # the trajectory's time times[0] is now
+        for arm in self.world.arms:
+            f = self.followers[arm]
+            f.set_trajectory(f.GetMyMutableContextFromRoot(self.root), PoseWarp(times, X[arm], None).piecewise_pose(),
+                             t0)
+        self.advance(times[-1] - times[0] + 0.1)
+
+    def _jaws(self, width: float) -> None:
+        sctx = self.station.GetMyContextFromRoot(self.root)
+        for arm in self.world.arms:
+            self.station.GetInputPort(f"{arm}.gripper_width_command").FixValue(sctx, [width])
+
+    def execute(self, trajectory: DualArmTrajectory) -> dict:
+        """Runs one step trajectory (module-docstring convention); returns the grasped links and whether it ran."""
+        X = dict(zip(self.world.arms, (trajectory.X_left, trajectory.X_right)))  # one arm: the left entry
+        t = np.asarray(trajectory.times)
+        now = {a: self.world.tcp[a].CalcPoseInWorld(self.pc).GetAsMatrix4() for a in self.world.arms}
+        dist = max(np.linalg.norm(X[a][0, :3, 3] - now[a][:3, 3]) for a in self.world.arms)
+        T_a = max(0.8, dist / self.cfg.speed)
+        self._follow({a: np.stack([now[a], X[a][0]]) for a in self.world.arms}, np.array([0.0, T_a]))
+        self._follow({a: X[a][:2] for a in self.world.arms}, t[:2])
+        self._jaws(CLOSED)
+        grasped = {a: grasp_nearest_link(self.plant, self.pc, self.world.welds[a], self.cfg.capture_distance)
+                   for a in self.world.arms}
+        self._follow({a: X[a][1:-1] for a in self.world.arms}, t[1:-1])
+        for a in self.world.arms:
+            release_grasp(self.plant, self.pc, self.world.welds[a])
+        self._jaws(OPEN)
+        self._follow({a: X[a][-2:] for a in self.world.arms}, t[-2:])
+        if self.rest:
+            self.retreat()
+        return {"grasped": {a: (None if g is None else int(g)) for a, g in grasped.items()}}
+
+    def retreat(self) -> None:
+        """Both arms out of the camera's view of the rope (``retreat_xyz``), then ``settle_time`` still."""
+        now = {a: self.world.tcp[a].CalcPoseInWorld(self.pc).GetAsMatrix4() for a in self.world.arms}
+        xl, xr, y, z = self.cfg.retreat_xyz
+        goal = dict(zip(self.world.arms, (gripper_pose([xl, y, z], 0.0), gripper_pose([xr, y, z], np.pi))))
+        dist = max(np.linalg.norm(goal[a][:3, 3] - now[a][:3, 3]) for a in self.world.arms)
+        self._follow({a: np.stack([now[a], goal[a]]) for a in self.world.arms},
+                     np.array([0.0, max(0.5, dist / self.cfg.speed)]))
+        self.advance(self.cfg.settle_time)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Tasks
+
+
+def _random_start(task: str, cfg: RopeManipulationConfig, rng: np.random.Generator, L: float, N: int,
+                  arc: bool) -> tuple[np.ndarray, np.ndarray]:
+    p0, head = nominal_shape(task, L, N, cfg)
+    if arc:
+        sign = rng.choice([-1.0, 1.0])
+        head = sign * np.linspace(0.0, np.radians(cfg.arc_deg), N) - sign * np.radians(cfg.arc_deg) / 2
+        p0 = np.array([0.62, -sign * 0.06])
+    dpsi = np.radians(rng.uniform(-cfg.heading_deg, cfg.heading_deg))
+    head = head + dpsi + np.r_[0.0, np.cumsum(rng.normal(0.0, cfg.bend_std, N - 1))]
+    shift = rng.uniform(-cfg.shift, cfg.shift, 2)
+    if task == "wind_shaft":
+        shift[1] = -abs(shift[1])  # keep clear of the shaft
+    return p0 + shift, head
+
+
+def _clear_of_shaft(cfg: RopeManipulationConfig, p0, head, L: float) -> bool:
+    X = polyline_nodes(p0, head, L)
+    d = np.linalg.norm(X - np.asarray(cfg.world.shaft_xy), axis=1)
+    return bool(np.all(d > cfg.world.shaft_radius + cfg.world.rope_spec().radius + 0.002))
+
+
+def teach(cell: RopeCell, task: str, cfg: RopeManipulationConfig) -> dict:
+    """Runs the scripted demonstration from the nominal rope; returns the planner and the demonstration record."""
+    spec = cell.world.rope.spec
+    L, N = spec.link_length, spec.n_links
+    cell.reset(*nominal_shape(task, L, N, cfg))
+    initial = cell.truth()
+
+    def recovery(X_t):
+        return X_t, straighten_to(X_t, line_ends(cfg, L, N), cfg, cell.z_grasp)
+
+    planner = TaskPlanner(SprParams(), cfg.eta_threshold, recovery=recovery)
+    states = []
+    for name, script in demonstration(task, cfg, L, N, cell.z_grasp):
+        X_s = cell.estimate()
+        traj = script(cell.truth())  # the demonstrator sees the rope itself
+        planner.add_step(name, X_s, traj)
+        states.append(X_s)
+        cell.execute(traj)
+    return dict(planner=planner, goal=cell.truth(), initial=initial, states=states, broken=cell.broken,
+                peak_tension=cell.peak_tension, final_steps={len(states) - 1})
+
+
+def run_trial(cell: RopeCell, task: str, cfg: RopeManipulationConfig, demo: dict, rng: np.random.Generator,
+              arc: bool) -> dict:
+    spec = cell.world.rope.spec
+    L, N = spec.link_length, spec.n_links
+    for _ in range(20):
+        p0, head = _random_start(task, cfg, rng, L, N, arc)
+        if task != "wind_shaft" or _clear_of_shaft(cfg, p0, head, L):
+            break
+    cell.reset(p0, head)
+    start = cell.truth()
+    planner: TaskPlanner = demo["planner"]
+    f0, r0 = planner.failures_detected, planner.recoveries_reused
+    final_names = {planner.names[i] for i in demo["final_steps"]}
+    log = []
+    recovery_ends = task == "l_to_line"  # straightening is the goal itself
+    done = False
+    for _ in range(cfg.max_steps):
+        X_t = cell.estimate()
+        plan = planner.plan(X_t)
+        traj = DualArmTrajectory(plan.left.times, plan.left.X, plan.right.X)
+        out = cell.execute(traj)
+        log.append(dict(step=plan.name, eta=plan.eta, failure=plan.failure, recovery=plan.recovery,
+                        warp_ok=bool(plan.left.ok and plan.right.ok), **out))
+        if cell.broken or plan.name in final_names or (plan.recovery and recovery_ends):
+            done = not cell.broken
+            break
+    final = cell.truth()
+    goal = demo["goal"]
+    err_world = float(np.mean(np.linalg.norm(final - goal, axis=1)))
+    err = err_world if task == "wind_shaft" else aligned_error(final, goal)
+    est_err = float(np.mean(np.linalg.norm(cell.estimate() - final, axis=1)))
+    return dict(success=bool(done and not cell.broken and err < cfg.success_distance), error_m=err,
+                error_world_m=err_world, estimate_error_m=est_err, broken=cell.broken,
+                peak_tension_N=cell.peak_tension, arc_start=arc, steps=log,
+                failures_detected=planner.failures_detected - f0, recoveries_reused=planner.recoveries_reused - r0,
+                start=start, final=final)
+
+
+def run_task(args) -> dict:
+    """Teach a task once, then run its trials (in one process: the planner's memory carries over)."""
+    task, cfg, n_trials, seed, meshcat = args
+    t_wall = time.perf_counter()
+    cell = RopeCell(cfg, task, meshcat)
+    demo = teach(cell, task, cfg)
+    rng = np.random.default_rng([seed, TASKS.index(task)])
+    arcs = rng.random(n_trials) < cfg.failure_fraction
+    trials = []
+    for k in range(n_trials):
+        rec = meshcat is not None and k == 0
+        if rec:
+            cell.station.GetSubsystemByName("meshcat_visualizer").StartRecording()
+        trials.append(run_trial(cell, task, cfg, demo, rng, bool(arcs[k])))
+        if rec:
+            _draw_cloud(meshcat, cell)
+            viz = cell.station.GetSubsystemByName("meshcat_visualizer")
+            viz.StopRecording()
+            viz.PublishRecording()
+    sim_time = cell.root.get_time()
+    wall = time.perf_counter() - t_wall
+    return dict(task=task, demo={k: v for k, v in demo.items() if k != "planner"}, trials=trials,
+                pool=demo["planner"].names, rtf=sim_time / wall, wall_s=wall)
+
+
+def _draw_cloud(meshcat, cell: RopeCell) -> None:
+    """The last point cloud, the observer's estimate (blue) and the true link centres (red), as static overlays."""
+    from pydrake.geometry import Rgba
+
+    from leafsystems.rope_perception import to_point_cloud
+
+    meshcat.SetObject("rope/cloud", to_point_cloud(cell.cloud()), 0.004, Rgba(0.1, 0.1, 0.1, 1.0))
+    meshcat.SetLine("rope/estimate", cell.estimate().T, 3.0, Rgba(0.1, 0.3, 1.0, 1.0))
+    meshcat.SetLine("rope/truth", cell.truth().T, 3.0, Rgba(1.0, 0.1, 0.1, 1.0))
+
+
+def _plot(res: dict, ctx: ScenarioContext) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    demo = res["demo"]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharex=True, sharey=True)
+    ax = axes[0]
+    ax.plot(*demo["initial"][:, :2].T, "k.-", label="demo start")
+    for k, X in enumerate(demo["states"][1:], 1):
+        ax.plot(*X[:, :2].T, ".-", alpha=0.6, label=f"step {k + 1} state (estimate)")
+    ax.plot(*demo["goal"][:, :2].T, "g.-", lw=2, label="goal (demo end)")
+    ax.set_title(f"{res['task']}: demonstration")
+    ax = axes[1]
+    for tr in res["trials"][:6]:
+        ax.plot(*tr["final"][:, :2].T, ".-", color="tab:blue" if tr["success"] else "tab:red", alpha=0.7)
+        ax.plot(*tr["start"][:, :2].T, ":", color="0.6")
+    ax.plot(*demo["goal"][:, :2].T, "g-", lw=2)
+    ax.set_title("trials: start (dotted), final (blue ok / red failed), goal (green)")
+    for ax in axes:
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("x (m)")
+    axes[0].set_ylabel("y (m)")
+    axes[0].legend(fontsize=7)
+    save_figure(fig, ctx, f"{res['task']}.png")
+
+
+def run(cfg: RopeManipulationConfig, ctx: ScenarioContext) -> dict:
+    for t in cfg.tasks:
+        if t not in TASKS:
+            raise ValueError(f"tasks: unknown task {t!r}, expected some of {TASKS}")
+    n = ctx.trials_or(cfg.trials, cfg.quick_trials)
+    meshcat = ctx.recording_meshcat()
+    items = [(t, cfg, n, ctx.seed, meshcat if i == 0 else None) for i, t in enumerate(cfg.tasks)]
+    if ctx.jobs > 1:  # a Meshcat does not cross processes
+        items = [(t, c, k, s, None) for t, c, k, s, _ in items]
+        ctx.meshcat = None
+    results = map_trials(run_task, items, ctx.jobs, desc="tasks")
+    summary = {"tasks": {}}
+    for res in results:
+        tr = res["trials"]
+        _plot(res, ctx)
+        summary["tasks"][res["task"]] = {
+            "success_rate": float(np.mean([t["success"] for t in tr])),
+            "failures_detected": int(sum(t["failures_detected"] for t in tr)),
+            "recoveries_reused": int(sum(t["recoveries_reused"] for t in tr)),
+            "trials": len(tr),
+            "arc_starts": int(sum(t["arc_start"] for t in tr)),
+            "breaks": int(sum(t["broken"] for t in tr)),
+            "median_error_m": float(np.median([t["error_m"] for t in tr])),
+            "max_peak_tension_N": float(max(t["peak_tension_N"] for t in tr)),
+            "median_estimate_error_m": float(np.median([t["estimate_error_m"] for t in tr])),
+            "demo_broken": bool(res["demo"]["broken"]),
+            "pool": res["pool"],
+            "rtf": res["rtf"],
+        }
+    summary["target_success_rate"] = 0.9
+    per_task = {r["task"]: [{k: v for k, v in t.items() if k not in ("start", "final")} for t in r["trials"]]
+                for r in results}
+    return {"summary": summary, "trials": per_task}
+
+
+def main(argv=None):
+    return scenario_main("rope_manipulation", RopeManipulationConfig, run, DESCRIPTION, argv)
+
+
+if __name__ == "__main__":
+    main()

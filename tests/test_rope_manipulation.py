@@ -1,0 +1,58 @@
+"""scenarios.rope_manipulation: the scripted-demonstration geometry (numpy) and a --quick smoke run."""
+import json
+
+import numpy as np
+import pytest
+
+from scenarios.rope_manipulation import aligned_error, gripper_pose, main, polyline_nodes, wind_path
+
+
+def test_wind_path_is_the_inextensible_wrap():
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        a = rng.uniform(-np.pi, np.pi)
+        u = np.array([np.cos(a), np.sin(a)])
+        q, ell, R, side = rng.uniform(-1, 1, 2), rng.uniform(0.1, 0.3), rng.uniform(0.01, 0.05), rng.choice([-1, 1])
+        phis = np.linspace(0.0, np.pi / 2, 7)
+        P, rot = wind_path(q, u, ell, R, side, phis)
+        c = q + side * R * np.array([-u[1], u[0]])
+        # second computation: the free strand is tangent to the pin, so |End − c|² = R² + (ell − R φ)²
+        np.testing.assert_allclose(np.linalg.norm(P - c, axis=1), np.hypot(R, ell - R * phis), rtol=1e-12)
+        np.testing.assert_allclose(P[0], q + ell * u, atol=1e-12)
+        np.testing.assert_allclose(rot, side * phis)
+        # the strand's direction at the end is u turned by side·φ, perpendicular to the radius at the tangent point
+        tangent_point = P[-1] - (ell - R * phis[-1]) * np.array([np.cos(a + rot[-1]), np.sin(a + rot[-1])])
+        assert np.linalg.norm(tangent_point - c) == pytest.approx(R, rel=1e-12)
+
+
+def test_gripper_pose_points_down_with_the_jaws_across_the_link():
+    for heading in np.linspace(-3, 3, 7):
+        X = gripper_pose([0.1, 0.2, 0.3], heading)
+        R = X[:3, :3]
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        np.testing.assert_allclose(R[:, 1], [np.cos(heading), np.sin(heading), 0.0], atol=1e-12)  # T.y = link x
+        np.testing.assert_allclose(R[:, 2], [0.0, 0.0, -1.0], atol=1e-12)
+
+
+def test_aligned_error_ignores_a_planar_rigid_motion():
+    rng = np.random.default_rng(1)
+    X = np.column_stack([polyline_nodes([0.0, 0.0], np.cumsum(rng.normal(0, 0.3, 20)), 0.02), np.zeros(20)])
+    a = 0.7
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    moved = X @ R.T + [0.3, -0.2, 0.0]
+    assert aligned_error(moved, X) < 1e-12
+    noisy = moved + [0.0, 0.0, 0.01]  # a height offset is not aligned away
+    assert aligned_error(noisy, X) == pytest.approx(0.01, rel=1e-9)
+
+
+def test_quick_smoke(tmp_path):
+    cfg = tmp_path / "smoke.yaml"
+    cfg.write_text("tasks: [l_to_line]\nfailure_fraction: 0.0\nsettle_time: 0.2\nspeed: 0.35\npath_speed: 0.2\n"
+                   "world: {n_links: 10, link_length: 0.04}\n")
+    main(["--quick", "--trials", "1", "--no-replay", "--out", str(tmp_path), "--config", str(cfg)])
+    res = json.loads((tmp_path / "results.json").read_text())
+    t = res["summary"]["tasks"]["l_to_line"]
+    assert set(t) >= {"success_rate", "failures_detected", "recoveries_reused"}
+    assert 0.0 <= t["success_rate"] <= 1.0 and t["trials"] == 1
+    assert (tmp_path / "l_to_line.png").exists()
