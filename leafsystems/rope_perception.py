@@ -17,7 +17,6 @@ frame in numpy cost ≈ 15 ms (``drake_notes.md``).  :func:`segment_depth` back-
 model as Drake's ``DepthImageToPointCloud`` (tested against it).  The camera sees only the rope's top surface, so
 cloud points sit up to one radius (5 mm) above the centre line that the ground truth uses.
 """
-from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
