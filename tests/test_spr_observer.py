@@ -218,3 +218,18 @@ def test_leafsystem_holds_on_an_empty_cloud():
     X0, X_sys, healthy = _run_system(empty=True, T=0.35)
     np.testing.assert_array_equal(X_sys, X0)
     assert healthy[0] == 0.0
+
+
+def test_reset_restarts_the_state():
+    X0, _, _ = _run_system(empty=True, T=0.0)
+    obs = SprObserver(X0)
+    ctx = obs.CreateDefaultContext()
+    ctx.get_mutable_discrete_state(3).SetFromVector([0.0])  # as after a held frame
+    X1 = X0 + [0.1, -0.2, 0.0]
+    obs.reset(ctx, X1, sigma2=2e-4)
+    np.testing.assert_array_equal(obs.GetOutputPort("node_positions").Eval(ctx).reshape(-1, 3), X1)
+    assert obs.GetOutputPort("healthy").Eval(ctx)[0] == 1.0
+    with pytest.raises(ValueError, match="X0"):
+        obs.reset(ctx, X1[:-1])
+    with pytest.raises(ValueError, match="sigma2"):
+        obs.reset(ctx, X1, sigma2=0.0)
