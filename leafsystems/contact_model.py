@@ -68,7 +68,7 @@ __all__ = [
     "estimate_tilt_flagged", "rim_contact_normals", "rim3d_moment", "hole_offset_in_peg", "fit_friction",
     "chamfer_capture", "three_point_possible", "position_error_bound", "tilt_error_bound", "errors_within_bounds",
     "planar_wrench_from_tcp", "press_azimuth_error", "hole_pose_in_tcp", "misalignment_from_tcp_wrench",
-    "closed_form_error", "end_face_force_ratio",
+    "closed_form_error", "end_face_force_ratio", "estimate_tilt_end_face", "fit_end_face_ratio", "end_face_ratio_at",
     "plot_closed_form_error",
 ]
 
@@ -563,6 +563,81 @@ def end_face_force_ratio(F_x, F_z, M_y, alpha, g: PegHole, mu):
     with np.errstate(divide="ignore", invalid="ignore"):
         kappa = (Fx - F_c) / (Fz - m * F_c)
     return np.where(np.isfinite(kappa), kappa, np.nan)
+
+
+def estimate_tilt_end_face(F_x, F_z, M_y, g: PegHole, mu, end_face_ratio):
+    """Tilt from the wrench with the end-face contacts' lateral share κ given (beyond the dissertation).
+
+    The statics of :func:`end_face_force_ratio` with κ known: F_c = (F_x − κF_z)/(1 − κμ) and
+    Z_e = (F_z − μF_x)/(1 − κμ) do not depend on α, and α̂ is the root of F_c (h(α) + μr) + Z_e r sinβ(α) = M_y on
+    (acos(r/R), π/2) — Eq. (2.28)'s moment with (1 − μ²)F_c and (1 − μ²)Z_e in place of F_x − μF_z and F_z − μF_x,
+    so it is increasing and its root unique.  κ = μ is the exact root of (2.28).
+
+    Parameters
+    ----------
+    F_x, F_z, M_y : array_like, shape (...)
+        Resultant on the peg at O_P in P (N, N, N·m); non-finite entries are invalid.
+    g : PegHole
+    mu : array_like, shape (...)
+        Friction coefficient of the side contact, in [0, 1).
+    end_face_ratio : array_like, shape (...)
+        κ, finite, with κμ < 1 (e.g. :func:`end_face_ratio_at`).
+
+    Returns
+    -------
+    alpha : ndarray, shape (...)
+        rad; NaN where there is no root or F_c, Z_e are not positive.
+    valid : ndarray of bool, shape (...)
+    """
+    m = _check_mu(mu)
+    k = _finite("end_face_ratio", end_face_ratio)
+    if np.any(k * m >= 1):
+        raise ValueError(f"end_face_ratio·mu must be < 1, got end_face_ratio={end_face_ratio!r}, mu={mu!r}")
+    Fx, Fz, My, m, k = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (F_x, F_z, M_y)), m, k)
+    finite = np.isfinite(Fx) & np.isfinite(Fz) & np.isfinite(My)
+    Fx, Fz, My = (np.where(finite, v, 0.0) for v in (Fx, Fz, My))
+    scale = (1.0 - m * m) / (1.0 - k * m)
+    A, B = (Fz - m * Fx) * scale, (Fx - k * Fz) * scale
+    alpha, bracketed = _exact_root(A, B, My, g, m, clip=False)
+    valid = finite & (A > 0) & (B > 0) & bracketed
+    return np.where(valid, alpha, np.nan), valid
+
+
+def end_face_ratio_at(azimuth, coeffs):
+    """κ(φ) = k0 + k2·cos 2φ at the world azimuth φ (rad) of the lean: the model of :func:`fit_end_face_ratio`."""
+    k0, k2 = (float(c) for c in coeffs)
+    return k0 + k2 * np.cos(2.0 * _finite("azimuth", azimuth))
+
+
+def fit_end_face_ratio(wrenches, alphas, azimuths, g: PegHole, mu):
+    """(k0, k2) of κ(φ) = k0 + k2 cos 2φ by least squares on calibration presses (beyond the dissertation).
+
+    Each press at a known tilt gives its κ (:func:`end_face_force_ratio`); φ is the world azimuth toward which the
+    hole axis leans.  Measured in the station, κ is lowest with the lean in the arm's vertical plane (φ = 0°, 180°)
+    and highest across it (±90°), a cos 2φ pattern; four presses at 0°, 90°, 180°, −90° determine both terms.
+
+    Parameters
+    ----------
+    wrenches : array_like, shape (n, 3)
+        [F_x, F_z, M_y] per press, in P.
+    alphas, azimuths : array_like, shape (n,)
+        True tilts and lean azimuths, rad; at least two distinct values of cos 2φ.
+    g : PegHole
+    mu : float
+
+    Returns
+    -------
+    coeffs : ndarray, shape (2,)
+    """
+    W = _finite("wrenches", wrenches)
+    a, phi = _finite("alphas", alphas), _finite("azimuths", azimuths)
+    if W.ndim != 2 or W.shape[1] != 3 or a.shape != (W.shape[0],) or phi.shape != a.shape:
+        raise ValueError(f"wrenches must be (n, 3) and alphas, azimuths (n,), got {W.shape}, {a.shape}, {phi.shape}")
+    X = np.column_stack([np.ones_like(phi), np.cos(2.0 * phi)])
+    if np.linalg.matrix_rank(X) < 2:
+        raise ValueError("azimuths must include at least two distinct values of cos 2φ (e.g. 0° and 90°)")
+    kappa = end_face_force_ratio(W[:, 0], W[:, 1], W[:, 2], a, g, mu)
+    return np.linalg.lstsq(X, kappa, rcond=None)[0]
 
 
 def hole_offset_in_peg(alpha, g: PegHole) -> np.ndarray:

@@ -300,25 +300,37 @@ def _planar(window_wrenches):
     return np.stack([Fx, Fz, My], axis=-1)
 
 
-def _offline_errors(trials, g: PegHole, mu: float, method: str):
-    """Tilt error (deg) and |O_H error| (mm) of one estimator on the trials' recorded windows and TCP poses."""
+def _offline_errors(trials, g: PegHole, mu: float, method: str, end_face_coeffs=None):
+    """Tilt error (deg) and |O_H error| (mm) of one estimator on the trials' recorded windows and TCP poses.
+
+    ``method="end_face"``: :func:`contact_model.estimate_tilt_end_face` with κ = ``end_face_ratio_at(φ̂,
+    end_face_coeffs)``, φ̂ the world azimuth of the estimated x^P (from ψ̂ and the TCP pose at the latch).
+    """
     from pydrake.math import RigidTransform, RotationMatrix
 
     from leafsystems.alignment import hole_in_world
-    from leafsystems.contact_model import misalignment_from_tcp_wrench
+    from leafsystems.contact_model import (end_face_ratio_at, estimate_tilt_end_face, misalignment_from_tcp_wrench,
+                                           planar_wrench_from_tcp)
 
     tilt_err, pos_err = [], []
     for tr in trials:
         w = np.asarray(tr["window_wrench"], float)
         # a trial that failed before the latch has no window (and misalignment_from_tcp_wrench raises on NaN ψ)
         valid = np.all(np.isfinite(w))
-        if valid:
+        R_WT = np.asarray(tr["R_WT_latch"]).reshape(3, 3)
+        if valid and method == "end_face":
+            Fx, Fz, My, psi, _, valid = planar_wrench_from_tcp(w)
+            x_P = R_WT @ [np.cos(psi), np.sin(psi), 0.0]
+            kappa = end_face_ratio_at(np.arctan2(x_P[1], x_P[0]), end_face_coeffs)
+            alpha, ok = estimate_tilt_end_face(Fx, Fz, My, g, mu, kappa)
+            valid = bool(valid and ok)
+        elif valid:
             alpha, psi, _, valid = misalignment_from_tcp_wrench(w, g, mu, method)
         if not valid:
             tilt_err.append(np.nan)
             pos_err.append(np.nan)
             continue
-        X_WT = RigidTransform(RotationMatrix(np.asarray(tr["R_WT_latch"]).reshape(3, 3)), tr["p_WT_latch"])
+        X_WT = RigidTransform(RotationMatrix(R_WT), tr["p_WT_latch"])
         p_WH, _ = hole_in_world(X_WT, float(alpha), float(psi), g)
         tilt_err.append(np.degrees(alpha) - tr["alpha_true_deg"])
         pos_err.append(1e3 * np.linalg.norm(p_WH - np.asarray(tr["p_WH_true"])))
@@ -413,9 +425,19 @@ def summarise(config: PegAlignmentConfig, cal, W_cal, a_cal, mu_fit, mu_fit_rim3
                              ("closed_form_calibrated", mu_fit, "closed_form"), ("rim3d_true_mu", mu_true, "rim3d"),
                              ("rim3d_calibrated", mu_fit_rim3d, "rim3d")):
         te, pe = _offline_errors(trials, g, mu, method)
-        compare[name] = {"mu": mu, "valid": int(np.isfinite(te).sum()), "mean_abs_tilt_error_deg": _nanmean(np.abs(te)),
-                         "mean_tilt_error_deg": _nanmean(te), "mean_abs_position_error_mm": _nanmean(pe),
-                         "tilt_error_deg": te.tolist()}
+        compare[name] = _comparison(mu, te, pe)
+    # the correction: κ(φ) = k0 + k2 cos 2φ fitted on all calibration presses (at the planar μ*), then α̂ with it
+    from leafsystems.contact_model import fit_end_face_ratio
+
+    cal_ok = [c for c in cal if c["final_phase"] == "done" and np.all(np.isfinite(c["window_wrench"]))]
+    phi_cal = np.radians([c["azimuth_deg"] for c in cal_ok])
+    if np.unique(np.round(np.cos(2 * phi_cal), 6)).size >= 2:
+        end_face_coeffs = fit_end_face_ratio(_planar([c["window_wrench"] for c in cal_ok]),
+                                             np.radians([c["alpha_true_deg"] for c in cal_ok]), phi_cal, g, mu_fit)
+        te, pe = _offline_errors(trials, g, mu_fit, "end_face", end_face_coeffs)
+    else:  # the presses that succeeded do not determine the cos 2φ term
+        end_face_coeffs, te, pe = np.full(2, np.nan), np.full(len(trials), np.nan), np.full(len(trials), np.nan)
+    compare["end_face_calibrated"] = {**_comparison(mu_fit, te, pe), "end_face_coeffs": end_face_coeffs.tolist()}
     # the cause of the azimuth-dependent bias: the end-face forces' lateral share κ (planar model: κ = μ)
     from leafsystems.contact_model import end_face_force_ratio
 
@@ -448,6 +470,9 @@ def summarise(config: PegAlignmentConfig, cal, W_cal, a_cal, mu_fit, mu_fit_rim3
         "mean_abs_tilt_error_true_mu_deg": compare["planar_true_mu"]["mean_abs_tilt_error_deg"],
         "mean_abs_tilt_error_rim3d_deg": compare["rim3d_calibrated"]["mean_abs_tilt_error_deg"],
         "mean_abs_tilt_error_calibrated_az0_deg": compare["planar_calibrated_az0"]["mean_abs_tilt_error_deg"],
+        "mean_abs_tilt_error_end_face_deg": compare["end_face_calibrated"]["mean_abs_tilt_error_deg"],
+        "mean_abs_position_error_end_face_mm": compare["end_face_calibrated"]["mean_abs_position_error_mm"],
+        "end_face_coeffs": compare["end_face_calibrated"]["end_face_coeffs"],
         "median_end_face_ratio_near_arm_plane": _nanmedian(kappa[near_plane]),
         "median_end_face_ratio_off_arm_plane": _nanmedian(kappa[~near_plane]),
         "failures": {f: int(sum(t["failure"] == f for t in trials)) for f in FAILURES if f != "none"},
@@ -462,6 +487,12 @@ def summarise(config: PegAlignmentConfig, cal, W_cal, a_cal, mu_fit, mu_fit_rim3
     return {"summary": summary, "calibration": {"trials": cal, "wrenches": W_cal.tolist(),
                                                 "alphas_deg": np.degrees(a_cal).tolist()},
             "estimators": compare, "end_face_ratio": kappa.tolist(), "trials": trials}
+
+
+def _comparison(mu, tilt_err, pos_err) -> dict:
+    return {"mu": mu, "valid": int(np.isfinite(tilt_err).sum()), "mean_abs_tilt_error_deg": _nanmean(np.abs(tilt_err)),
+            "mean_tilt_error_deg": _nanmean(tilt_err), "mean_abs_position_error_mm": _nanmean(pos_err),
+            "tilt_error_deg": tilt_err.tolist()}
 
 
 def _nanmedian(x) -> float:
@@ -532,7 +563,7 @@ def _plot_estimators(trials, compare, kappa, az_kappa, mu, ctx) -> None:
     axes[2].grid(alpha=0.3)
     axes = axes[:2]
     for name, marker in (("planar_true_mu", "o"), ("planar_calibrated", "s"), ("planar_calibrated_az0", "D"),
-                         ("rim3d_true_mu", "^"), ("rim3d_calibrated", "v")):
+                         ("rim3d_true_mu", "^"), ("rim3d_calibrated", "v"), ("end_face_calibrated", "*")):
         c = compare[name]
         label = f"{name} (μ = {c['mu']:.3f}): mean |err| {c['mean_abs_tilt_error_deg']:.2f}°"
         for ax, x in zip(axes, (a, az)):

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from leafsystems.contact_model import (
-    PegHole, chamfer_capture, closed_form_error, contact_forces, end_face_force_ratio, errors_within_bounds,
-    estimate_tilt,
+    PegHole, chamfer_capture, closed_form_error, contact_forces, end_face_force_ratio, end_face_ratio_at,
+    errors_within_bounds, estimate_tilt, estimate_tilt_end_face, fit_end_face_ratio,
     estimate_tilt_flagged, fit_friction, hole_offset_in_peg, hole_pose_in_tcp, misalignment_from_tcp_wrench,
     planar_wrench_from_tcp, plot_closed_form_error, position_error_bound, three_point_geometry, three_point_possible,
     three_point_wrench, tilt_error_bound,
@@ -94,27 +94,62 @@ def test_wrench_equals_the_sum_of_the_contact_forces_and_moments():
     np.testing.assert_allclose(contact_forces(Fx, Fz, mu), (F_c, F_e), rtol=1e-10)
 
 
+def _explicit_wrench(alpha, mu, F_c, F_e, kappa, y=1.0):
+    """[F_x, F_z, M_y] summed from hand-placed contact forces: P_c with friction μ along +z^P, P_e1/P_e2 with
+    x^P/z^P ratio κ and opposite y^P parts (the rims' radial squeeze)."""
+    h, beta = three_point_geometry(alpha, G)
+    r = G.peg_radius
+    points = [np.array([-r, 0, h]), np.array([-r * np.sin(beta), -r * np.cos(beta), 0]),
+              np.array([-r * np.sin(beta), r * np.cos(beta), 0])]
+    forces = [F_c * np.array([1, 0, mu]), F_e * np.array([kappa, y, 1]), F_e * np.array([kappa, -y, 1])]
+    f = sum(forces)
+    m = sum(np.cross(p, q) for p, q in zip(points, forces))
+    return f[0], f[2], m[1]
+
+
 def test_end_face_force_ratio_recovers_the_lateral_share_of_explicit_contact_forces():
-    """Contact forces placed by hand (P_c with friction μ along +z^P, the two P_e with x^P/z^P ratio κ and opposite
-    y^P parts), summed with cross products: the ratio comes back; the planar model's own wrench gives κ = μ."""
+    """From hand-placed contact forces (``_explicit_wrench``) the ratio comes back; the planar model's own wrench
+    gives κ = μ."""
     rng = np.random.default_rng(11)
     alpha, mu, F_c, F_e = _random_contacts(rng, 30)
     np.testing.assert_allclose(end_face_force_ratio(*three_point_wrench(alpha, G, mu, F_c, F_e), alpha, G, mu), mu,
                                atol=1e-9)
     kappa = rng.uniform(0.0, 1.0, alpha.size)
-    h, beta = three_point_geometry(alpha, G)
-    r = G.peg_radius
     for i in range(alpha.size):
-        y = rng.uniform(0.0, 5.0)  # radial squeeze of the rims, cancels between P_e1 and P_e2
-        points = [np.array([-r, 0, h[i]]), np.array([-r * np.sin(beta[i]), -r * np.cos(beta[i]), 0]),
-                  np.array([-r * np.sin(beta[i]), r * np.cos(beta[i]), 0])]
-        forces = [F_c[i] * np.array([1, 0, mu[i]]), F_e[i] * np.array([kappa[i], y, 1]),
-                  F_e[i] * np.array([kappa[i], -y, 1])]
-        f = sum(forces)
-        m = sum(np.cross(p, q) for p, q in zip(points, forces))
-        assert end_face_force_ratio(f[0], f[2], m[1], alpha[i], G, mu[i]) == pytest.approx(kappa[i], abs=1e-8)
+        W = _explicit_wrench(alpha[i], mu[i], F_c[i], F_e[i], kappa[i], rng.uniform(0.0, 5.0))
+        assert end_face_force_ratio(*W, alpha[i], G, mu[i]) == pytest.approx(kappa[i], abs=1e-8)
     with pytest.raises(ValueError, match="M_y"):
         end_face_force_ratio(30.0, 10.0, np.nan, 0.3, G, 0.25)
+
+
+def test_end_face_estimate_inverts_hand_placed_forces_and_is_the_exact_root_at_kappa_mu():
+    rng = np.random.default_rng(12)
+    alpha, mu, F_c, F_e = _random_contacts(rng, 30)
+    kappa = rng.uniform(0.0, 0.9, alpha.size)
+    for i in range(alpha.size):
+        W = _explicit_wrench(alpha[i], mu[i], F_c[i], F_e[i], kappa[i], rng.uniform(0, 5))
+        a, valid = estimate_tilt_end_face(*W, G, mu[i], kappa[i])
+        assert valid and a == pytest.approx(alpha[i], abs=1e-6)
+    W = three_point_wrench(alpha, G, mu, F_c, F_e)
+    np.testing.assert_allclose(estimate_tilt_end_face(*W, G, mu, mu)[0], estimate_tilt_flagged(*W, G, mu)[0],
+                               atol=1e-12)
+    a, valid = estimate_tilt_end_face([30.0, np.nan, 30.0], [10.0, 10.0, 5.0], [0.2, 0.2, 0.2], G, 0.25, 0.3)
+    assert list(valid) == [True, False, False] and np.isnan(a[1:]).all()  # NaN input; F_z − μF_x < 0
+    with pytest.raises(ValueError, match="end_face_ratio"):
+        estimate_tilt_end_face(30.0, 10.0, 0.2, G, 0.5, 2.0)
+
+
+def test_fit_end_face_ratio_recovers_the_cos_2phi_pattern():
+    rng = np.random.default_rng(13)
+    coeffs = np.array([0.3, -0.2])
+    phi = np.radians([0.0, 90.0, 180.0, -90.0, 0.0, 0.0, 45.0, 30.0])
+    alpha = rng.uniform(np.radians(8), np.radians(30), phi.size)
+    kappa = end_face_ratio_at(phi, coeffs)
+    np.testing.assert_allclose(kappa[:4], [0.1, 0.5, 0.1, 0.5])
+    W = np.array([_explicit_wrench(a, 0.25, rng.uniform(20, 30), rng.uniform(1, 2), k) for a, k in zip(alpha, kappa)])
+    np.testing.assert_allclose(fit_end_face_ratio(W, alpha, phi, G, 0.25), coeffs, atol=1e-9)
+    with pytest.raises(ValueError, match="cos 2φ"):
+        fit_end_face_ratio(W[:2], alpha[:2], np.radians([0.0, 180.0]), G, 0.25)
 
 
 def test_exact_inverts_the_forward_model_to_1e_6_rad():
