@@ -85,6 +85,7 @@ class RopeManipulationConfig:
     approach_height: float = 0.06  # m above the grasp
     settle_time: float = 0.4  # s before every observation
     retreat_xyz: list[float] = field(default_factory=lambda: [0.38, 1.12, -0.22, 0.40])  # x_left, x_right, y, z (m)
+    rest: bool = True  # the arms wait at retreat_xyz (out of the camera's view) before every observation
     max_steps: int = 4  # executed plans per trial
     capture_distance: float = 0.02  # m, the jaws' reach when closing
     em_iterations: int = 8
@@ -507,7 +508,7 @@ def run_task(args) -> dict:
     """Teach a task once, then run its trials (in one process: the planner's memory carries over)."""
     task, cfg, n_trials, seed, meshcat = args
     t_wall = time.perf_counter()
-    cell = RopeCell(cfg, task, meshcat)
+    cell = RopeCell(cfg, task, meshcat, rest=cfg.rest)
     demo = teach(cell, task, cfg)
     rng = np.random.default_rng([seed, TASKS.index(task)])
     arcs = rng.random(n_trials) < cfg.failure_fraction

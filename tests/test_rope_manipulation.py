@@ -48,8 +48,8 @@ def test_aligned_error_ignores_a_planar_rigid_motion():
 
 def test_quick_smoke(tmp_path):
     cfg = tmp_path / "smoke.yaml"
-    cfg.write_text("tasks: [l_to_line]\nfailure_fraction: 0.0\nsettle_time: 0.2\nspeed: 0.35\npath_speed: 0.2\n"
-                   "world: {n_links: 10, link_length: 0.04}\n")
+    cfg.write_text("tasks: [l_to_line]\nfailure_fraction: 0.0\nsettle_time: 0.2\nspeed: 0.4\npath_speed: 0.25\n"
+                   "rest: false\nworld: {n_links: 10, link_length: 0.04}\n")
     main(["--quick", "--trials", "1", "--no-replay", "--out", str(tmp_path), "--config", str(cfg)])
     res = json.loads((tmp_path / "results.json").read_text())
     t = res["summary"]["tasks"]["l_to_line"]
