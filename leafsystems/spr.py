@@ -976,7 +976,9 @@ def _median_spacing(A: np.ndarray) -> float:
 def similarity(X_s: np.ndarray, X_t: np.ndarray, params: SprParams | None = None) -> float:
     """Similarity η of Eq. (6.2): η = Q_t^t / Q_s^t, 1.0 for identical sets, dropping with deformation.
 
-    Registers X_s → X_t with ``params`` and evaluates :func:`similarity_from_result`.
+    Registers X_s → X_t with ``params`` and evaluates :func:`similarity_from_result`.  η(X, X) = 1 exactly when the
+    self-registration is the identity: always with ``debias=True``; without it open curves slide along themselves
+    and score a little less (a straight line of 40 points: 0.986; module docstring).
 
     Parameters
     ----------
