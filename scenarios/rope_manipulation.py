@@ -18,7 +18,7 @@ overhead depth camera's rope cloud, Algorithm 1) → η of Eq. (6.2) against eve
 → the station's differential IK (joint commands).  Below η_thre = 0.8 the state is an unknown failure: a scripted
 recovery demonstration (grasp both ends and pull the rope straight onto the task's nominal line) runs from that
 state and is stored, so that a similar failure later is recovered without help.  A fraction of the trials start
-from such a state on purpose (a strongly bent arc).
+from such a state on purpose (a 'Π'; a 150° arc is not one: η(line, arc) = 0.93 ≥ η_thre).
 
 Every step trajectory follows one convention: sample 0 above the grasp, sample 1 at the grasp (the jaws close
 there: :func:`models.rope.grasp_nearest_link` welds the link in reach), samples 2 … K−3 the motion, sample K−2 the
@@ -75,8 +75,7 @@ class RopeManipulationConfig:
     shift: float = 0.02  # m, initial rope offset, uniform ± per axis
     heading_deg: float = 6.0  # initial rotation, uniform ±
     bend_std: float = 0.02  # rad, random bend per joint
-    failure_fraction: float = 0.2  # trials started from an arc (an unknown state)
-    arc_deg: float = 150.0  # total bend of that arc (sign random)
+    failure_fraction: float = 0.25  # trials started from a 'Π'-shaped rope (an unknown state)
     eta_threshold: float = 0.8
     success_distance: float = 0.03  # m, mean node distance to the goal
     speed: float = 0.2  # m/s of the approach and retreat moves
@@ -424,12 +423,15 @@ class RopeCell:
 
 
 def _random_start(task: str, cfg: RopeManipulationConfig, rng: np.random.Generator, L: float, N: int,
-                  arc: bool) -> tuple[np.ndarray, np.ndarray]:
+                  unknown: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A randomised initial rope (p0 (2,), link headings (N,)): the task's nominal shape, or with ``unknown`` a
+    'Π' (a quarter up, half across, a quarter down; η ≈ 0.65 against the line and 0.58 against the L), then a
+    random offset, rotation and per-joint bend."""
     p0, head = nominal_shape(task, L, N, cfg)
-    if arc:
-        sign = rng.choice([-1.0, 1.0])
-        head = sign * np.linspace(0.0, np.radians(cfg.arc_deg), N) - sign * np.radians(cfg.arc_deg) / 2
-        p0 = np.array([0.62, -sign * 0.06])
+    if unknown:
+        q = N // 4
+        head = np.r_[np.full(q, np.pi / 2), np.zeros(N - 2 * q), np.full(q, -np.pi / 2)]
+        p0 = np.array([0.65, -0.16])
     dpsi = np.radians(rng.uniform(-cfg.heading_deg, cfg.heading_deg))
     head = head + dpsi + np.r_[0.0, np.cumsum(rng.normal(0.0, cfg.bend_std, N - 1))]
     shift = rng.uniform(-cfg.shift, cfg.shift, 2)
@@ -467,11 +469,11 @@ def teach(cell: RopeCell, task: str, cfg: RopeManipulationConfig) -> dict:
 
 
 def run_trial(cell: RopeCell, task: str, cfg: RopeManipulationConfig, demo: dict, rng: np.random.Generator,
-              arc: bool) -> dict:
+              unknown: bool) -> dict:
     spec = cell.world.rope.spec
     L, N = spec.link_length, spec.n_links
     for _ in range(20):
-        p0, head = _random_start(task, cfg, rng, L, N, arc)
+        p0, head = _random_start(task, cfg, rng, L, N, unknown)
         if task != "wind_shaft" or _clear_of_shaft(cfg, p0, head, L):
             break
     cell.reset(p0, head)
@@ -499,7 +501,7 @@ def run_trial(cell: RopeCell, task: str, cfg: RopeManipulationConfig, demo: dict
     est_err = float(np.mean(np.linalg.norm(cell.estimate() - final, axis=1)))
     return dict(success=bool(done and not cell.broken and err < cfg.success_distance), error_m=err,
                 error_world_m=err_world, estimate_error_m=est_err, broken=cell.broken,
-                peak_tension_N=cell.peak_tension, arc_start=arc, steps=log,
+                peak_tension_N=cell.peak_tension, unknown_start=unknown, steps=log,
                 failures_detected=planner.failures_detected - f0, recoveries_reused=planner.recoveries_reused - r0,
                 start=start, final=final)
 
@@ -511,13 +513,13 @@ def run_task(args) -> dict:
     cell = RopeCell(cfg, task, meshcat, rest=cfg.rest)
     demo = teach(cell, task, cfg)
     rng = np.random.default_rng([seed, TASKS.index(task)])
-    arcs = rng.random(n_trials) < cfg.failure_fraction
+    unknown = rng.random(n_trials) < cfg.failure_fraction
     trials = []
     for k in range(n_trials):
         rec = meshcat is not None and k == 0
         if rec:
             cell.station.GetSubsystemByName("meshcat_visualizer").StartRecording()
-        trials.append(run_trial(cell, task, cfg, demo, rng, bool(arcs[k])))
+        trials.append(run_trial(cell, task, cfg, demo, rng, bool(unknown[k])))
         if rec:
             _draw_cloud(meshcat, cell)
             viz = cell.station.GetSubsystemByName("meshcat_visualizer")
@@ -589,7 +591,7 @@ def run(cfg: RopeManipulationConfig, ctx: ScenarioContext) -> dict:
             "failures_detected": int(sum(t["failures_detected"] for t in tr)),
             "recoveries_reused": int(sum(t["recoveries_reused"] for t in tr)),
             "trials": len(tr),
-            "arc_starts": int(sum(t["arc_start"] for t in tr)),
+            "unknown_starts": int(sum(t["unknown_start"] for t in tr)),
             "breaks": int(sum(t["broken"] for t in tr)),
             "median_error_m": float(np.median([t["error_m"] for t in tr])),
             "max_peak_tension_N": float(max(t["peak_tension_N"] for t in tr)),
