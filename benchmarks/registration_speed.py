@@ -116,6 +116,8 @@ def bench_tracking(repeats: int, k: int = 3) -> dict:
         "spr_tol3e-3_median_ms": 1e3 * med["loose"], "spr_tol3e-3_ratio": med["loose"] / med["cpd"],
         "spr_tol3e-3_iterations_median": its["loose"], "spr_tol3e-3_error_mm": err["loose"],
         "target_median_met": bool(med["spr"] <= 2e-3 and med["spr"] <= 0.5 * med["cpd"]),
+        "target_median_met_tol3e-3": bool(med["loose"] <= 2e-3 and med["loose"] <= 0.5 * med["cpd"]
+                                          and err["loose"] <= err["cpd"]),
         "target_per_iteration_met": bool(per_it <= 120e-6),
     }
 

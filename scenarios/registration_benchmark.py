@@ -56,6 +56,7 @@ class RegistrationBenchmarkConfig:
     quick_trials: int = 4
     cpd_max_iter: int = 150
     cpd_tol: float = 1e-5
+    methods: list[str] = field(default_factory=lambda: list(METHODS))  # a subset of METHODS ("cpd" required)
 
 
 def _normalized(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -106,10 +107,11 @@ def _error(TX: np.ndarray, truth: np.ndarray) -> float:
 
 
 def _run_trial(job: tuple) -> dict:
-    shape, family, level, base_deformation, seed, cpd_max_iter, cpd_tol = job
+    shape, family, level, base_deformation, seed, cpd_max_iter, cpd_tol, methods = job
     X, Y, truth = make_trial(shape, family, level, base_deformation, seed)
     out = {}
-    for name, params in METHODS.items():
+    for name in methods:
+        params = METHODS[name]
         if isinstance(params, str):
             TX = cpd_register(X, Y, max_iter=cpd_max_iter, tol=cpd_tol, frame=params)
         else:
@@ -123,7 +125,7 @@ def _levels(config: RegistrationBenchmarkConfig, family: str) -> list[float]:
             "outliers": config.outlier_levels}[family]
 
 
-def _targets(table: dict) -> dict:
+def _targets(table: dict, methods: list[str]) -> dict:
     """The issue's accuracy targets, checked on each shape for ``spr`` and ``spr_source`` (each one SprParams for
     every family), as ratios to ``cpd``."""
     checks = {}
@@ -133,7 +135,7 @@ def _targets(table: dict) -> dict:
             return None if row is None else row[method] / row["cpd"]
 
         checks[shape] = {}
-        for m in ("spr", "spr_source"):
+        for m in [m for m in ("spr", "spr_source") if m in methods]:
             r30, r50 = ratio("occlusion", 0.3, m), ratio("occlusion", 0.5, m)
             out_ratios = [v[m] / v["cpd"] for k, v in fam["outliers"].items() if float(k) > 0]
             def_ratios = [v[m] / v["cpd"] for v in fam["deformation"].values()]
@@ -145,7 +147,7 @@ def _targets(table: dict) -> dict:
                 f"{m}/deformation_max_ratio": max(def_ratios) if def_ratios else None,
                 f"{m}/deformation_met": bool(def_ratios) and max(def_ratios) <= 1.1,
             })
-        r_rob = ratio("outliers", 2.0, "spr_robust")
+        r_rob = ratio("outliers", 2.0, "spr_robust") if "spr_robust" in methods else None
         checks[shape].update({"robust_outliers_2N_ratio": r_rob,
                               "robust_outliers_2N_stretch_met": r_rob is not None and r_rob <= 0.7})
     return checks
@@ -159,7 +161,7 @@ def _plot_errors(table: dict, config, ctx: ScenarioContext) -> None:
         for c, family in enumerate(FAMILIES):
             ax = axes[r, c]
             levels = _levels(config, family)
-            for name in METHODS:
+            for name in config.methods:
                 ax.plot(levels, [fam[family][f"{lv:g}"][name] for lv in levels], "o-", label=name)
             ax.set_title(f"{shape}: {family}  (Fig. {4.12 + 0.01 * c:.2f})")
             ax.set_xlabel({"deformation": "deformation level", "occlusion": "occluded fraction",
@@ -197,6 +199,9 @@ def run(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> dict:
     for s in config.shapes:
         if s not in ("fish", "character"):
             raise ValueError(f"shapes: unknown shape {s!r} (use 'fish' or 'character')")
+    bad = [m for m in config.methods if m not in METHODS]
+    if bad or "cpd" not in config.methods:
+        raise ValueError(f"methods: {bad or config.methods} invalid; choose from {list(METHODS)}, including 'cpd'")
     n_trials = ctx.trials_or(config.trials, config.quick_trials)
     jobs, keys = [], []
     for si, shape in enumerate(config.shapes):
@@ -204,7 +209,7 @@ def run(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> dict:
             for li, lv in enumerate(_levels(config, family)):
                 for t in range(n_trials):
                     jobs.append((shape, family, float(lv), config.base_deformation, [ctx.seed, si, fi, li, t],
-                                 config.cpd_max_iter, config.cpd_tol))
+                                 config.cpd_max_iter, config.cpd_tol, list(config.methods)))
                     keys.append((shape, family, f"{lv:g}"))
     results = map_trials(_run_trial, jobs, jobs=ctx.jobs, desc="registrations")
     table: dict = {s: {f: {} for f in FAMILIES} for s in config.shapes}
@@ -212,11 +217,12 @@ def run(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> dict:
     for key in dict.fromkeys(keys):
         errs = [res for k, res in zip(keys, results) if k == key]
         shape, family, lv = key
-        table[shape][family][lv] = {m: float(np.mean([e[m] for e in errs])) for m in METHODS}
-        sem[shape][family][lv] = {m: float(np.std([e[m] for e in errs]) / math.sqrt(len(errs))) for m in METHODS}
+        table[shape][family][lv] = {m: float(np.mean([e[m] for e in errs])) for m in config.methods}
+        sem[shape][family][lv] = {m: float(np.std([e[m] for e in errs]) / math.sqrt(len(errs)))
+                                  for m in config.methods}
     _plot_errors(table, config, ctx)
     _plot_gallery(config, ctx)
-    checks = _targets(table)
+    checks = _targets(table, config.methods)
     summary = {"trials_per_level": n_trials}
     for shape in config.shapes:
         for family in FAMILIES:
