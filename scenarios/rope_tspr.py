@@ -19,7 +19,8 @@ training's final shape scaled to the test rope).  The dissertation's claim: SPR 
 in the winding task; T-SPR never does.
 
 The training/test frames live in a local plane (vertex 0 at the origin, the rope along local +x); the world places
-them at ``anchor_xy`` turned by ``plane_deg`` about z, inside the arm's reach.  There is no physical shaft here:
+them at ``anchor_xy`` turned by ``plane_deg`` about z, inside the arm's reach (with the local x along −y, as first
+tried, test ropes curving toward the arm put the end 0.15–0.2 m from its base, out of reach: the grasp failed).  There is no physical shaft here:
 the winding path of ``bend_90`` goes around where the shaft would be (a test rope that starts curved would cut
 through a shaft fixed for the training rope).
 
@@ -48,7 +49,8 @@ METHODS = ("spr", "tspr")
 
 def _world_default() -> RopeStationConfig:
     # 1 ms: the grasp weld's stiffness ~ m/dt² must let an overstretch of ~1 cm reach the break limit
-    return RopeStationConfig(station=rope_station_arms(1e-3, arms=1), bending_stiffness=0.005, fixed_end=True)
+    return RopeStationConfig(station=rope_station_arms(1e-3, arms=1), bending_stiffness=0.005, fixed_end=True,
+                             table_xy=[0.65, 0.0], table_size=[0.8, 0.8])
 
 
 @dataclass
@@ -58,8 +60,8 @@ class RopeTsprConfig:
     cases: list[str] = field(default_factory=lambda: list(CASES))
     trials: int = 6  # per case (each runs both methods)
     quick_trials: int = 1
-    anchor_xy: list[float] = field(default_factory=lambda: [0.45, 0.22])  # world position of the fixed end, m
-    plane_deg: float = -90.0  # the local +x axis turned by this about world z
+    anchor_xy: list[float] = field(default_factory=lambda: [0.33, 0.0])  # world position of the fixed end, m
+    plane_deg: float = 0.0  # the local +x axis turned by this about world z
     path_speed: float = 0.05  # m/s along the grasp path
     manipulation: RopeManipulationConfig = field(default_factory=lambda: RopeManipulationConfig(lift=0.0))
 
