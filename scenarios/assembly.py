@@ -19,7 +19,8 @@ in ±``alignment.hole_offset_mm``).  Then:
 
 Success: the end face 20 mm below the *true* top face along the true axis within the time budget.  Cycle time: from
 the lead-through start to 20 mm (the whole assembly; the alignment's and the insertion's parts beside it).  Contact
-force: the station's filtered F/T reading (``ft.wrench_tcp``, 5 ms low-pass), mean ‖f‖ from the first contact after
+force: the station's filtered F/T reading (``ft.wrench_tcp``, ``insertion.insertion_ft_filter_s`` low-pass, 5 ms by
+default), mean ‖f‖ from the first contact after
 the hand-over to the end (the alignment's press commands 31.6 N by design, so it is reported separately as a peak).
 Writes ``results.json`` (``summary``: ``success_rate``, ``mean_cycle_time_s``, ``mean_contact_force_N``, …),
 ``assembly_force.png`` (F/T force and depth over one trial, phases shaded) and ``replay.html`` (Meshcat replay of the
@@ -52,7 +53,10 @@ DESCRIPTION = ("The whole assembly: a rough lead-through into three-point contac
 @dataclass
 class AssemblyConfig:
     alignment: peg_alignment.PegAlignmentConfig = field(default_factory=peg_alignment.PegAlignmentConfig)
-    insertion: gmr_insertion.GmrInsertionConfig = field(default_factory=gmr_insertion.GmrInsertionConfig)
+    # The learned insertion behind the station's 5 ms F/T low-pass, the one the alignment skill was tuned with (with
+    # 1 ms the one --quick trial stopped at 19.3 mm with a 166 N filtered peak; with 5 ms it inserted, 36 N peak).
+    insertion: gmr_insertion.GmrInsertionConfig = field(
+        default_factory=lambda: gmr_insertion.GmrInsertionConfig(insertion_ft_filter_s=0.005))
     # Where the demonstrations of the GMR are cached (shared with python -m scenarios.gmr_insertion).
     demos_dir: str = "out/gmr_insertion/demos"
     model: str = ""  # a saved GmrModel (.npz) to use instead of learning one ("": learn it)
@@ -288,7 +292,8 @@ def run(config: AssemblyConfig, ctx: ScenarioContext) -> dict:
         else float("nan"),
         "mu_estimator": mu, "certified_stable": bool(check.stable),
         "heldout_error_mm_s": heldout, "model": config.model or "learned",
-        "depth_mm": icfg.depth_mm, "force_reading": "filtered F/T (ft.wrench_tcp, 5 ms low-pass)",
+        "depth_mm": icfg.depth_mm,
+        "force_reading": f"filtered F/T (ft.wrench_tcp, {icfg.insertion_ft_filter_s * 1e3:g} ms low-pass)",
     }
     _plot(first, ctx)
     trials_out = [{k: v for k, v in t.items() if k != "trace"} for t in trials]

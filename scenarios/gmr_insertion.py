@@ -85,7 +85,7 @@ class GmrInsertionConfig:
     # The F/T low-pass (s) of the station during the insertions (learned and baseline) and in the loop they are
     # certified for; the demonstrations keep station.ft.filter_time_constant.  The certified small-gain ball of the
     # sampled loop grows as it shrinks: a·K_s·T ∈ [0.080, 0.294] at 5 ms, [0.048, 0.394] at 1 ms (sampled_gain_disc).
-    insertion_ft_filter_s: float = 0.005
+    insertion_ft_filter_s: float = 0.001
     gap_mm: float = 0.3
     depth_mm: float = 20.0
     timeout_s: float = 4.0  # evaluation trials

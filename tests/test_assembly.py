@@ -2,8 +2,6 @@
 import json
 
 import numpy as np
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource
 from pydrake.systems.analysis import Simulator
 
 from leafsystems.alignment import FAILED, FEED, PRESS

@@ -99,15 +99,18 @@ def test_demonstrator_inserts_a_tilted_peg_and_the_recording_is_consistent():
 
 
 def test_quick_scenario_smoke(tmp_path):
+    """6 demonstrations (the --quick cap; 5 fitted), one 2 mm trial per group and policy: the learned model is certified
+    (by construction: every damper in the sampled loop's small-gain ball) and inserts at least once.  With 4
+    demonstrations (3 fitted) the certified model stopped at 1.0–1.15 mm in all four groups (the chamfer–bore
+    junction): too few demonstrations, not too little luck."""
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text("demonstrations: 4\ndepth_mm: 2.0\ntimeout_s: 1.2\n")
+    cfg.write_text("demonstrations: 6\ndepth_mm: 2.0\ntimeout_s: 1.2\n")
     out = tmp_path / "out"
     main(["--quick", "--trials", "1", "--no-replay", "--out", str(out), "--config", str(cfg)])
     res = json.loads((out / "results.json").read_text())
     s = res["summary"]
-    assert isinstance(s["certified_stable"], bool)
+    assert s["certified_stable"] is True and s["sampled_small_gain_margin"] > 0
     assert np.isfinite(s["heldout_error_mm_s"]) and s["heldout_error_mm_s"] > 0
-    successes = 0
     for block in (s["groups"], s["baseline"]["groups"]):
         assert set(block) == {"a", "b", "c", "d"}
         for g in block.values():
@@ -115,8 +118,9 @@ def test_quick_scenario_smoke(tmp_path):
                 assert np.isfinite(g[k]) and g[k] >= 0
             if g["success_rate"] > 0:
                 assert 0 < g["mean_cycle_time_s"] <= 1.2 and np.isfinite(g["mean_contact_force_N"])
-            successes += g["success_rate"] * g["trials"]
-    assert s["demonstrations_inserted"] >= 1 and successes >= 1
+    learned = sum(g["success_rate"] * g["trials"] for g in s["groups"].values())
+    depths = [t["final_depth_mm"] for g in res["trials"]["learned"].values() for t in g]
+    assert s["demonstrations_inserted"] >= 1 and learned >= 1, depths
     for png in ("fig3_10_demonstrations.png", "fig3_11_gmr_heldout.png", "fig3_13_force.png", "fig3_14_torque.png"):
         assert (out / png).stat().st_size > 1000
     assert (out / "demos" / "demo_00.csv").exists()
