@@ -13,7 +13,8 @@ gripper arm grasps the last link (weld constraint), drags it along the path *on 
 would itself stretch the rope by lift²/2ℓ) and releases it.  The plant steps at 1 ms (the grasp weld's stiffness
 grows as 1/dt², see :mod:`diagrams.rope_station`); the task is known (no camera: the transfer needs only the test
 rope's initial shape, as in the dissertation).  Measured per trial: the peak link tension
-(every 4 ms plant step), a break (tension above the rope's ``tension_limit``, 20 N: the run stops there), and the
+(every plant step, outside the 0.5 s switch-on transient of the grasp weld, reported separately), a break
+(tension above the rope's ``tension_limit``, 20 N: the run stops there), and the
 final-shape error (RMS, :func:`scenarios.tangent_replanning.final_shape_error`, the final true rope against the
 training's final shape scaled to the test rope).  The dissertation's claim: SPR overstretches and breaks the rope
 in the winding task; T-SPR never does.
@@ -132,7 +133,7 @@ def run_trial(args) -> dict:
         start, end = cell.world.rope.link_ends(cell.plant, cell.pc)
         final = to_local(np.vstack([start[:1], end])[:, :2], cfg)
         out[method] = dict(
-            broken=cell.broken, peak_tension_N=cell.peak_tension,
+            broken=cell.broken, peak_tension_N=cell.peak_tension, grasp_peak_tension_N=cell.grasp_peak,
             final_shape_error_m=final_shape_error(final, train[-1], test),
             max_stretch=max_stretch(to_local(motion.path, cfg), test[0], length - 0.5 * length / n),
             grasped=res["grasped"], path=paths[method][:, -1], final=final)
