@@ -22,9 +22,9 @@ offset of uniformly random direction and magnitude uniform in the group's ``offs
 chamfer's capture range (1.015 mm; no search phase: a start outside it lands on the flat top face, where a wrench
 carries no direction); tilt about the TCP, per axis uniform in ±``tilt_deg`` (x_H and y_H independently).
 Success: the TCP 20 mm below the top face within ``timeout_s``.  Cycle time: from the start (peg in free space) to
-20 mm.  Forces and torques: the station's filtered F/T reading (5 ms low-pass, ``ft.wrench_tcp``, at the TCP), per
-trial the mean of ‖f‖ and ‖τ‖ from first contact (‖f‖ > 0.2 N) to the end of the trial; raw point-contact peaks are
-2–5× higher.  Group figures: cycle time, force and torque averaged over the successful trials (``*_all_*`` over all).
+20 mm.  Forces and torques: the station's filtered F/T reading (``ft.wrench_tcp``, at the TCP; the insertions run
+behind a 1 ms low-pass, ``insertion_ft_filter_s``, the demonstrations behind the station's 5 ms), per trial the mean
+of ‖f‖ and ‖τ‖ from first contact (‖f‖ > 0.2 N) to the end of the trial; raw point-contact peaks are 2–5× higher.  Group figures: cycle time, force and torque averaged over the successful trials (``*_all_*`` over all).
 """
 
 from dataclasses import dataclass, field
