@@ -208,12 +208,16 @@ class SprParams:
     L = K - 1 on curves) replaces its τ = 10, which only ties CPD.  In ``scenarios/registration_benchmark`` occlusion
     errors fall with τ (fish, 30 % occlusion, paired trials: 0.89× CPD at τ = 100, 0.79× at 150, 0.73× at K = 8 and
     τ = 100), but the strongest deformations rise above CPD's + 10 % from τ ≈ 150 on (character, level 4: 1.09× at
-    τ = 100, 1.12× at 150, 1.25× at K = 8 and τ = 100); stiffer or softer β, λ trade the same way.  The larger gain
-    under occlusion comes from ``robust_normalize`` (on by default): the Sec. 4.5 normalisation blows an occluded
-    target up to unit variance, and the squeezed, unmatched part of X is what the error is made of.  Measured with
-    these defaults (100 trials per level, ratio to CPD, fish / character): 30 % occlusion 0.78 / 0.77, 50 % 0.83 /
-    0.79, outliers 0.99-1.00 / 0.96-1.015, deformation at most 1.107 (fish, level 5) / 1.099; without
-    ``robust_normalize`` 0.91 / 0.86, 0.995 / 0.91 and at most 1.058 / 1.094.
+    τ = 100, 1.12× at 150, 1.25× at K = 8 and τ = 100); stiffer or softer β, λ trade the same way.  Under occlusion
+    the error is made by the unseen part of X (module docstring): ``robust_normalize`` (on) and the visibility prior
+    ``gamma = 10`` (on; γ = 30 and 100 raised the error of the seen part) address it in the default ``frame="own"``;
+    ``frame="source"`` removes the target's shift and rescaling altogether, but it is not the default because other
+    skills rely on the own frame absorbing a translation exactly.  Measured (``scenarios/registration_benchmark``,
+    ``--trials 30 --jobs 2``, ratio to CPD, fish / character):
+    defaults: 30 % occlusion 0.745 / 0.69, 50 % 0.77 / 0.76, outliers 0.99 / 0.96-1.00, deformation (levels 3-5)
+    at most 1.16 / 1.13; ``frame="source"``: 0.61 / 0.62, 0.46 / 0.53, 0.95-0.98 / 0.81-0.83 and at most
+    0.99 / 1.05.  Slower σ² annealing and estimating a similarity jointly with W (rigid CPD inside the EM, or as a
+    first pass) were tried and lost (the latter up to 1.5-2x, rotating the character).
     """
 
     beta: float = 2.0
