@@ -53,8 +53,10 @@ DESCRIPTION = ("The whole assembly: a rough lead-through into three-point contac
 @dataclass
 class AssemblyConfig:
     alignment: peg_alignment.PegAlignmentConfig = field(default_factory=peg_alignment.PegAlignmentConfig)
-    # The learned insertion behind the station's 5 ms F/T low-pass, the one the alignment skill was tuned with (with
-    # 1 ms the one --quick trial stopped at 19.3 mm with a 166 N filtered peak; with 5 ms it inserted, 36 N peak).
+    # The learned insertion behind the station's 5 ms F/T low-pass, the one the alignment skill is tuned with.  The
+    # --quick trial (seed 500, 19.5° hole, residual axis error 1.15° after the alignment), measured: 5 ms stopped at
+    # 3.8 mm (it inserted, 36 N peak, with the alignment code of an hour earlier: 1.01° residual); 1 ms reached
+    # 19.3 mm within insert_timeout_s with a 166 N filtered peak.
     insertion: gmr_insertion.GmrInsertionConfig = field(
         default_factory=lambda: gmr_insertion.GmrInsertionConfig(insertion_ft_filter_s=0.005))
     # Where the demonstrations of the GMR are cached (shared with python -m scenarios.gmr_insertion).
