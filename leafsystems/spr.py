@@ -214,8 +214,8 @@ class SprParams:
     ``frame="source"`` removes the target's shift and rescaling altogether, but it is not the default because other
     skills rely on the own frame absorbing a translation exactly.  Measured (``scenarios/registration_benchmark``,
     ``--trials 30 --jobs 2``, ratio to CPD, fish / character):
-    defaults: 30 % occlusion 0.745 / 0.69, 50 % 0.77 / 0.76, outliers 0.99 / 0.96-1.00, deformation (levels 3-5)
-    at most 1.16 / 1.13; ``frame="source"``: 0.61 / 0.62, 0.46 / 0.53, 0.95-0.98 / 0.81-0.83 and at most
+    defaults: 30 % occlusion 0.745 / 0.69, 50 % 0.77 / 0.76, outliers at most 0.997 / 1.010, deformation
+    at most 1.157 / 1.132; ``frame="source"``: 0.61 / 0.62, 0.46 / 0.53, at most 0.977 / 0.834 and at most
     0.99 / 1.05.  Slower σ² annealing and estimating a similarity jointly with W (rigid CPD inside the EM, or as a
     first pass) were tried and lost (the latter up to 1.5-2x, rotating the character).
     """
