@@ -34,6 +34,11 @@ The rope's bending stiffness here is ``world.bending_stiffness`` = 0.005 N·m/ra
 0.5: with 0.5 a 2 cm-link rope is an elastic rod (a 20 cm cantilever sags only 3 cm) that springs back straight the
 moment it is released — table friction cannot hold any shape — so no shape task could succeed.
 
+Measured (``python -m scenarios.rope_manipulation --trials 5 --jobs 3``, 5 trials per task, 30 min on 2 loaded
+cores): success line_to_z 2/5, l_to_line 5/5, wind_shaft 4/5 (target ≥ 90 % per task: met for l_to_line only);
+failures detected 1/1/1, recoveries reused 1/0/2; one break (30 N, line_to_z fold); three misses by 0.2–0.9 cm over
+the 3 cm bound; median estimate error after the arms retreat 2.6–2.9 mm.  RTF ≈ 0.3 on an idle core.
+
 Writes ``results.json`` (``summary.tasks.NAME.{success_rate, failures_detected, recoveries_reused, ...}``),
 ``NAME.png`` per task (demonstration states and goal, the first trial's final rope) and ``replay.html`` (the first
 trial of the first task, with the point cloud, the estimate and the true rope).

@@ -25,6 +25,11 @@ tried, test ropes curving toward the arm put the end 0.15–0.2 m from its base,
 the winding path of ``bend_90`` goes around where the shaft would be (a test rope that starts curved would cut
 through a shaft fixed for the training rope).
 
+Measured: ``bend_90`` nominal test rope (first version, local x along world −y): SPR's path asks for 1.029× the
+rope and broke it (20.05 N during the wind), T-SPR peaked at 0.3 N; ``L_to_horizontal`` nominal
+(``--quick``, this version): no break either way — SPR's path 0.26 N but its off-rope grasp snapped 56 N (the
+transient that is now kept out of the break test) and its final shape is 101 mm off; T-SPR 1.3 N, 4.2 mm.
+
 Writes ``results.json`` (``summary``: per case and method ``break_rate``, ``median_peak_tension_N``,
 ``median_final_shape_error_m``, ``max_stretch``), ``CASE.png`` (paths and final ropes of the first trial) and
 ``replay.html`` (the first trial).
