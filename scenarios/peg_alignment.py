@@ -16,6 +16,12 @@ azimuths (0°, 90°, 180°, −90°: the μ the skill uses) and once all at 0° 
 dissertation's): the effective μ depends on the world azimuth of the lean (``summarise``), and the summary compares
 both on the same trials.
 
+Measured (``--trials 100 --jobs 2 --no-replay``, seed 0, 92 min): 96/100 inserted; mean |tilt error| 0.88° and
+|O_H error| 0.074 mm over all 100 (0.39° and 0.039 mm without the two 5° holes); μ* 0.2479 (4 azimuths) and 0.2555
+(all at 0°) against the simulated 0.25.  Failures: the two holes tilted ≈ 5° wedged during the sweep (M_y rose with
+the hold torque while the peg did not turn; estimates 28° and 34°, insertion timed out), and two at 28° reached the
+45 N force limit where the chamfer meets the bore (estimates 1.0° low).
+
 Writes ``results.json`` (``summary``: ``success_rate``, ``mean_abs_tilt_error_deg``, ``mean_abs_position_error_mm``,
 ``mu_fitted``, ``mu_true``, ``trials``, ``clearance_mm``, ``time_step_s`` and more), ``tilt.png`` (Fig. 2.8),
 ``position.png`` (Fig. 2.9), ``closed_form_error.png`` and ``estimators.png`` (planar with the true μ, planar with the
