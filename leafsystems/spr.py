@@ -37,6 +37,27 @@ Corrections to the printed equations (each checked by a test or the benchmark):
                          = 1/c [I - (1/c) A U (Λ⁻¹ + (1/c) Uᵀ A U)⁻¹ Uᵀ]
 
    (4.37) as printed lacks the factor 1/c = 1/(λσ²) in front of the inner inverse.
+4. **Unpenalised translation** (beyond the dissertation; ``SprParams.translation``).  T(X) = X + G W + 1 tᵀ with
+   t (D,) free: Φ 1 = 0 (every row of every S^(l) sums to zero with its -1), so E_Local does not see t, and neither
+   does Tr(WᵀGW).  The normal equations of Q̃(W, t) (the data term of item 1 with X + GW + 1tᵀ, the prior
+   -γ/2 Σ h_n |(GW)_n|² on the non-rigid part only) are the joint (N + 1) system::
+
+       ∂/∂W:  A W + P1 tᵀ = R,            A = d(P1 + γσ² h) G + λσ² I + τσ² Φ G,   R = P Y - d(P1) X
+       ∂/∂t:  (G P1)ᵀ W + N_P tᵀ = 1ᵀ R
+
+   With Z = A⁻¹ R, z = A⁻¹ P1 (one factorisation, D + 1 right-hand sides) the Schur complement gives
+   tᵀ = (1ᵀR - (G P1)ᵀ Z) / (N_P - (G P1)ᵀ z) and W = Z - z tᵀ.  Both differences cancel badly as λσ² → 0; summing
+   the rows of A Z = R and A z = P1 (1ᵀΦ = 0) gives 1ᵀR - P1ᵀ G Z = σ² (λ 1ᵀZ + γ hᵀ G Z), and likewise for z, so
+
+       t = (λ 1ᵀZ + γ (G h)ᵀ Z) / (λ 1ᵀz + γ (G h)ᵀ z),
+
+   the form :func:`mstep_translation` uses (equivalently, the optimum has λ 1ᵀW + γ hᵀ G W = 0: without the
+   prior the kernel weights carry no net translation).  With the prior on the whole displacement of the unseen
+   nodes (source frame, below) P1 becomes P1 + γσ² h in both equations and t = 1ᵀZ / 1ᵀz.  The denominator is
+   σ⁻² times the Schur complement of the joint Hessian, which is positive definite (G is), so it is > 0.  The
+   low-rank path solves A with the same right-hand sides by Woodbury.  The EM starts with the centroids aligned
+   (t₀ = mean Ŷ - mean X̂, σ² from the aligned sets), so that it is translation-equivariant: Y + 1cᵀ gives T + c
+   exactly (tested).  The result folds t into its output offset (``SprResult.y_mean``).
 
 Acceleration (Sec. 4.4, chosen automatically by size; each path is tested against the dense one):
 
@@ -73,6 +94,17 @@ low-rank solve likewise).  h is fixed from a first, prior-free EM (h updated ins
 had not yet reached their targets and cost up to 2x under strong deformation), and the second EM runs only when
 more than 20 % of X is unsupported (h_n > 0.5), so clean and outlier targets keep the first result.  For rows of
 unseen nodes (P1 ≈ 0) the balance γ v_n + λ w_n + τ (Φ G W)_n = 0 does not depend on σ².
+
+With the translation (item 4) the EM is translation-equivariant (Y + 1t₀ᵀ gives the same W and t + t₀, also with
+the initial σ² taken from the centred sets), so ``frame`` only decides the scale; that is what lets the default
+``frame="source"`` absorb a rigid shift exactly.  A free t, however, follows the occluded target's centroid in the
+coarse phase (fish, 50 % occlusion, 20 trials: 0.82× CPD against 0.38× without t).  So in the source frame the
+prior holds the *whole* displacement of unseen nodes, -γ/2 Σ_n h_n |(GW)_n + t|² (sets in one frame: what is not
+seen stays put), which puts P1 + γσ²h in the translation's equations too and gives t = 1ᵀZ / 1ᵀz; in the own
+frame it stays on GW.  The visibility pass is kept only if its final σ² is at most 2× the first pass's: a larger
+σ² means the prior fought the seen part (one character trial went from 0.22 to 0.62 without this gate; gates of
+1.5 / 2 / 3 / none gave 0.63 / 0.66 / 0.64 / 0.72× CPD on the fish and 0.77 / 0.77 / 0.80 / 0.98× on the
+character at 30 % occlusion, 0.58 / 0.48 / 0.45 / 0.35× and 0.41 / 0.36 / 0.36 / 0.38× at 50 %, 20 trials).
 
 Self-registration and ``debias``.  T = id is a fixed point of the EM only if the M-step's right-hand side
 R = P Y - d(P1) X vanishes at X̄ = X, i.e. if every posterior mean ŷ_n = (P Y)_n / (P1)_n equals x_n.  For Y = X
@@ -117,6 +149,7 @@ __all__ = [
     "initial_sigma2",
     "mstep_dense",
     "mstep_lowrank",
+    "mstep_translation",
 ]
 
 _EXP_CLAMP = -700.0  # exp(-700) ~ 1e-304 is still a normal double
@@ -150,6 +183,7 @@ def _one_blas_thread(fn):
 _FRAME_GATE = 0.2  # robust_normalize: a second pass only if the target frame moves by more (log-scale, offset)
 _PASS2_SIGMA2 = 0.03  # ... starting from at least this σ² (normalised units; σ ≈ 0.17)
 _HIDDEN_FRAC = 0.2  # visibility pass: only if more than this fraction of X has (almost) no correspondences
+_VIS_SIGMA2_GATE = 2.0  # ... and its result only if its final σ² is at most this multiple of the first pass's
 _W_MIN, _W_MAX = 1e-4, 0.99  # range of the EM-estimated outlier weight (μ = 0 would be absorbing)
 
 
@@ -180,17 +214,18 @@ class SprParams:
     normalize : bool
         Normalise to zero mean and unit total variance (Sec. 4.5) and map back afterwards; ``frame`` says whose.
     frame : str
-        ``"own"``: each set with its own mean and scale (Sec. 4.5): a translation or scaling between X and Y is
-        absorbed exactly (other skills rely on it), but an occluded or outlier-ridden target is shifted and
-        rescaled.  ``"source"``: both sets with the source's mean and scale, for sets given in one frame up to a
-        moderate motion (tracking, grasp transfer, the CHUI protocol of the benchmark); not invariant to a large
-        global scaling (a 10x scaled copy is not recovered).
+        ``"source"`` (default): both sets with the source's mean and scale, for sets given in one frame up to a
+        moderate motion and scaling (tracking, grasp transfer, the CHUI protocol of the benchmark); with
+        ``translation`` a rigid shift is still absorbed exactly, but a large global scaling is not (a 10x scaled
+        copy is not recovered; 0.7-1.5x rotated copies are, with large β).  ``"own"``: each set with its own mean
+        and scale (Sec. 4.5): a scaling is absorbed exactly, but an occluded or outlier-ridden target is shifted
+        and rescaled.
     sigma2_init : float or None
         Initial σ² in the target's units (e.g. the previous frame's ``SprResult.sigma2``); None: from the data.
     estimate_w : bool
         Estimate μ by EM each iteration, never below ``w`` (beyond the dissertation).
     robust_normalize : bool
-        With ``frame="own"``: re-estimate the target's normalisation from the correspondences of a first pass and,
+        Only with ``frame="own"``: re-estimate the target's normalisation from the correspondences of a first pass and,
         if it moved, register again in the new frame (beyond the dissertation; see :func:`_robust_target_frame`).
     gamma : float
         Weight γ of the visibility prior (beyond the dissertation, module docstring): if more than 20 % of X has no
@@ -203,21 +238,27 @@ class SprParams:
     debias : bool
         Subtract the mixture's own deconvolution bias from each M-step (module docstring): T = id exactly when
         Y = X, also for open curves; one extra (N, N) E-step per iteration (dense).  Off by default (outliers).
+    translation : bool
+        Add an unpenalised translation t to the field, T(x) = x + G(x) W + t (module docstring, item 4), so that
+        a rigid shift costs nothing in either frame (beyond the dissertation; False: the EM of (4.34) alone).
 
     Defaults: β = 2, λ = 3, K = 5, μ = 0.1 are the dissertation's (Sec. 4.5).  τ = 100 (with ρ = 0.5, which makes
     L = K - 1 on curves) replaces its τ = 10, which only ties CPD.  In ``scenarios/registration_benchmark`` occlusion
     errors fall with τ (fish, 30 % occlusion, paired trials: 0.89× CPD at τ = 100, 0.79× at 150, 0.73× at K = 8 and
     τ = 100), but the strongest deformations rise above CPD's + 10 % from τ ≈ 150 on (character, level 4: 1.09× at
     τ = 100, 1.12× at 150, 1.25× at K = 8 and τ = 100); stiffer or softer β, λ trade the same way.  Under occlusion
-    the error is made by the unseen part of X (module docstring): ``robust_normalize`` (on) and the visibility prior
-    ``gamma = 10`` (on; γ = 30 and 100 raised the error of the seen part) address it in the default ``frame="own"``;
-    ``frame="source"`` removes the target's shift and rescaling altogether, but it is not the default because other
-    skills rely on the own frame absorbing a translation exactly.  Measured (``scenarios/registration_benchmark``,
-    ``--trials 30 --jobs 2``, ratio to CPD, fish / character):
-    defaults: 30 % occlusion 0.745 / 0.69, 50 % 0.77 / 0.76, outliers at most 0.997 / 1.010, deformation
-    at most 1.157 / 1.132; ``frame="source"``: 0.61 / 0.62, 0.46 / 0.53, at most 0.977 / 0.834 and at most
-    0.99 / 1.05.  Slower σ² annealing and estimating a similarity jointly with W (rigid CPD inside the EM, or as a
-    first pass) were tried and lost (the latter up to 1.5-2x, rotating the character).
+    the error is made by the unseen part of X (module docstring): ``frame="source"`` removes the target's shift
+    and rescaling, the visibility prior ``gamma = 10`` (γ = 30 and 100 raised the error of the seen part) holds
+    the unseen part in place, and ``translation`` keeps a rigid shift exact (other skills rely on that; without
+    it the source frame was not the default).  ``frame="own"`` with ``robust_normalize`` is the alternative for
+    sets in unrelated frames or scales.  Measured (``scenarios/registration_benchmark --trials 20 --jobs 1``,
+    ratio to CPD, fish / character): defaults: 30 % occlusion 0.63 / 0.57, 50 % 0.39 / 0.53, outliers at most
+    0.98 / 0.86, deformation at most 1.04 / 1.10; ``frame="own"``: 0.78 / 0.70, 0.65 / 0.77, 1.00 / 1.01, 1.01 /
+    1.18; ``estimate_w`` at 2×N outliers 0.31 / 0.23.  Before the translation (100 trials): own frame 0.76 / 0.74,
+    0.81 / 0.77, 1.00 / 1.02, 1.11 / 1.10; source frame 0.70 / 0.79, 0.47 / 0.56, 0.98 / 0.84, 0.98 / 1.04.
+    Slower σ² annealing and estimating a similarity jointly with W (rigid CPD inside the EM, or as a first pass)
+    were tried and lost (the latter up to 1.5-2x, rotating the character); so did a free translation with the
+    visibility prior on GW only (fish, 50 % occlusion: 0.82× against 0.49× with it on GW + t, 20 trials).
     """
 
     beta: float = 2.0
@@ -229,7 +270,7 @@ class SprParams:
     max_iter: int = 150
     tol: float = 1e-6
     normalize: bool = True
-    frame: str = "own"
+    frame: str = "source"
     sigma2_init: float | None = None
     estimate_w: bool = False
     robust_normalize: bool = True
@@ -237,6 +278,7 @@ class SprParams:
     solver: str = "auto"
     estep: str = "auto"
     debias: bool = False
+    translation: bool = True
 
     def validate(self) -> None:
         """Raises ``ValueError`` naming the first invalid field."""
@@ -260,6 +302,9 @@ class SprParams:
             raise ValueError(f"SprParams.max_iter must be an integer >= 1, got {self.max_iter!r}")
         if self.sigma2_init is not None and not (math.isfinite(self.sigma2_init) and self.sigma2_init > 0):
             raise ValueError(f"SprParams.sigma2_init must be None or a finite number > 0, got {self.sigma2_init!r}")
+        for name in ("normalize", "estimate_w", "robust_normalize", "debias", "translation"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"SprParams.{name} must be a bool, got {getattr(self, name)!r}")
         if self.solver not in ("auto", "dense", "lowrank"):
             raise ValueError(f"SprParams.solver must be 'auto', 'dense' or 'lowrank', got {self.solver!r}")
         if self.estep not in ("auto", "dense", "truncated"):
@@ -300,7 +345,7 @@ class SprResult:
     X_norm: np.ndarray = field(repr=False)  # (N, D) normalised source
     x_mean: np.ndarray = field(repr=False)
     x_scale: float = field(repr=False)
-    y_mean: np.ndarray = field(repr=False)
+    y_mean: np.ndarray = field(repr=False)  # (D,) output offset: the target frame's mean plus the M-step's t
     y_scale: float = field(repr=False)
     y_rot: np.ndarray = field(repr=False)  # (D, D): normalised target ŷ = (y - y_mean) @ y_rot / y_scale
 
@@ -730,10 +775,41 @@ def mstep_lowrank(U, lamG, PhiU, P1, R, lam: float, tau: float, sigma2: float) -
     return (R - AU @ np.linalg.solve(inner, U.T @ R)) / c
 
 
-def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden: np.ndarray | None = None):
-    """EM on normalised data.  Returns (W, X̄ = T(X), last E-step, σ², Q, iterations, converged, μ).
+def mstep_translation(Z: np.ndarray, z: np.ndarray, lam: float, gamma: float = 0.0,
+                      Gh: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """W and t of the M-step with an unpenalised translation, T(X) = X + G W + 1 tᵀ (module docstring, item 4).
+
+    Given the solutions Z = A⁻¹ R and z = A⁻¹ (P1) of the corrected (4.34) matrix A (dense or Woodbury), the
+    Schur complement of the joint (N + 1) system gives
+
+        t = (λ 1ᵀZ + γ (G h)ᵀ Z) / (λ 1ᵀz + γ (G h)ᵀ z),   W = Z - z tᵀ,
+
+    which has no cancellation (the textbook form (1ᵀR - (G P1)ᵀ Z) / (N_P - (G P1)ᵀ z) subtracts numbers that
+    agree to O(λσ²)).
+
+    Parameters
+    ----------
+    Z : (N, D), z : (N,), lam : λ, gamma : γ of the visibility prior (0 without it), Gh : (N,) = G h or None.
+
+    Returns
+    -------
+    W : (N, D) ndarray, t : (D,) ndarray (zero if the denominator is not positive, e.g. no correspondences).
+    """
+    num = lam * Z.sum(axis=0)
+    den = lam * float(z.sum())
+    if gamma > 0 and Gh is not None:
+        num += gamma * (Gh @ Z)
+        den += gamma * float(Gh @ z)
+    t = num / den if den > 0 else np.zeros(Z.shape[1])
+    return Z - np.outer(z, t), t
+
+
+def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden: np.ndarray | None = None,
+        t0: np.ndarray | None = None):
+    """EM on normalised data.  Returns (W, t, X̄ = T(X), last E-step, σ², Q, iterations, converged, μ).
 
     ``hidden`` (N,) in [0, 1]: the weights h_n of the visibility prior (``SprParams.gamma``), or None.
+    ``t0`` (D,): the translation of the first E-step (with ``SprParams.translation``), or None (zero).
     """
     N, D = Xn.shape
     M = Yn.shape[0]
@@ -771,7 +847,12 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
     single = N * M >= _SINGLE_MIN
     # try the truncated E-step once the cut radius is below eight target spacings
     trunc_sigma2 = (8.0 * _median_spacing(Yn)) ** 2 / (2.0 * _TRUNC_CUT) if trunc_ok else 0.0
-    Xw = Xn.copy()
+    anchor = hidden is not None and params.frame == "source"
+    Gh = None  # G h for the translation's equation with the visibility prior (module docstring, item 4)
+    if hidden is not None and params.translation and not anchor:
+        Gh = G @ hidden if not use_lowrank else U @ (lamG * (U.T @ hidden))
+    t = np.zeros(D) if t0 is None else np.array(t0, dtype=float)
+    Xw = Xn + t
     GW = np.zeros_like(Xn)
     W = np.zeros_like(Xn)
     Q_prev = None
@@ -806,13 +887,17 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
             Es = _estep_dense(Xw, Xw, np.einsum("ij,ij->i", Xw, Xw), sigma2,
                               _outlier_constant(sigma2, w, N, u_self, D), single)
             R -= E.P1[:, None] * (Es.PY / np.maximum(Es.P1, 1e-300)[:, None] - Xw)
+        # [R, P1]: the Schur solve of item 4; in the source frame the visibility prior holds the whole displacement
+        # of unseen nodes, P1 -> P1 + γσ² h in the translation's equations too
+        rhs = np.column_stack([R, P1m if anchor else E.P1]) if params.translation else R
         if not use_lowrank:
-            W = mstep_dense(G, C, P1m, R, sigma2)
-            GW = G @ W
+            W = mstep_dense(G, C, P1m, rhs, sigma2)
         else:
-            W = mstep_lowrank(U, lamG, PhiU, P1m, R, lam, tau, sigma2)
-            GW = U @ (lamG[:, None] * (U.T @ W))
-        Xw = Xn + GW
+            W = mstep_lowrank(U, lamG, PhiU, P1m, rhs, lam, tau, sigma2)
+        if params.translation:
+            W, t = mstep_translation(W[:, :D], W[:, D], lam, params.gamma if Gh is not None else 0.0, Gh)
+        GW = G @ W if not use_lowrank else U @ (lamG[:, None] * (U.T @ W))
+        Xw = Xn + GW + t
         # σ² (4.35) with T(X) = X + GW.
         resid = float(E.Pt1 @ yy - 2.0 * np.vdot(Xw, E.PY) + E.P1 @ np.einsum("ij,ij->i", Xw, Xw))
         sigma2_new = max(resid / (E.Np * D), _SIGMA2_MIN)
@@ -823,7 +908,8 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
         if Phi is not None:
             reg += tau * float(np.vdot(GW, Phi @ GW))
         if hidden is not None:
-            reg += params.gamma * float(hidden @ np.einsum("ij,ij->i", GW, GW))
+            V = GW + t if anchor else GW
+            reg += params.gamma * float(hidden @ np.einsum("ij,ij->i", V, V))
         Q = -0.5 * resid / sigma2_new - 0.5 * E.Np * D * math.log(sigma2_new) - 0.5 * reg
         sigma2 = sigma2_new
         if Q_prev is not None and abs(Q - Q_prev) <= params.tol * max(abs(Q_prev), 1.0):
@@ -835,7 +921,7 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
         Q_prev = Q
     if use_lowrank:
         W = U @ (U.T @ W)  # Nyström-consistent weights: the exact kernel then reproduces X̄ at X
-    return W, Xw, E, sigma2, Q, it, converged, w
+    return W, t, Xw, E, sigma2, Q, it, converged, w
 
 
 def _robust_target_frame(Xn, Yn, E: _Estep, y_mean, y_scale, y_rot):
@@ -924,16 +1010,20 @@ def _register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> 
     passes = 2 if (params.robust_normalize and params.normalize and params.frame == "own") else 1
     for p in range(passes):
         Yn = (Y - y_mean) @ y_rot / y_scale
+        # With the translation the EM starts from the centroids aligned, t0 = mean(Ŷ) - mean(X̂): then Y + c gives
+        # exactly T + c (translation-equivariance, module docstring item 4), in either frame.  The second pass's
+        # frame is aligned by the correspondences already (an occluded target's centroid is off on purpose): t0 = 0.
+        t0 = Yn.mean(axis=0) - Xn.mean(axis=0) if (params.translation and p == 0) else np.zeros(X.shape[1])
         if params.sigma2_init is not None:
             sigma2 = params.sigma2_init / y_scale**2
         elif p == 0:
-            sigma2 = initial_sigma2(Xn, Yn)
+            sigma2 = initial_sigma2(Xn + t0, Yn)
         else:
             # the frames are aligned now: a data-sized σ² would re-run the coarse phase that squeezes the unmatched
             # part of X onto the target; start from the first pass's σ², at least _PASS2_SIGMA2
             sigma2 = max(sigma2_y / y_scale**2, _PASS2_SIGMA2)
         sigma2_start = sigma2
-        W, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2)
+        W, t, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2, t0=t0)
         sigma2_y = sigma2 * y_scale**2
         if p + 1 < passes:
             frame = _robust_target_frame(Xn, Yn, E, y_mean, y_scale, y_rot)
@@ -943,11 +1033,18 @@ def _register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> 
     if params.gamma > 0:
         hidden = _hidden_weights(E, Xn.shape[0])
         if np.mean(hidden > 0.5) > _HIDDEN_FRAC:
-            W, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2_start, hidden)
+            second = _em(Xn, Yn, params, sigma2_start, hidden, t0)
+            if second[4] <= _VIS_SIGMA2_GATE * sigma2:  # else the prior fought the seen part: keep the first pass
+                W, t, Xw, E, sigma2, Q, it, converged, w = second
+    # T(z) = z̃ + G(z̃) W + t in the normalised target frame; t is folded into the output offset, i.e. the result's
+    # normalised target frame is the EM's shifted by t (P and σ² do not change under a common shift).
+    X_warped = (Xw * y_scale) @ y_rot.T + y_mean
+    y_mean = y_mean + y_scale * (t @ y_rot.T)
     return SprResult(
-        X_warped=(Xw * y_scale) @ y_rot.T + y_mean, P=E.matrix(), sigma2=float(sigma2 * y_scale**2), Q=float(Q),
-        iterations=it, converged=converged, w=float(w), beta=float(params.beta), W=W, X_norm=Xn, x_mean=x_mean,
-        x_scale=float(x_scale), y_mean=y_mean, y_scale=float(y_scale), y_rot=y_rot,
+        X_warped=X_warped, P=E.matrix(),
+        sigma2=float(sigma2 * y_scale**2), Q=float(Q), iterations=it, converged=converged, w=float(w),
+        beta=float(params.beta), W=W, X_norm=Xn, x_mean=x_mean, x_scale=float(x_scale), y_mean=y_mean,
+        y_scale=float(y_scale), y_rot=y_rot,
     )
 
 

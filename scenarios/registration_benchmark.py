@@ -9,12 +9,13 @@ Protocol (one trial = one random target; every method registers the same source 
 * outlier family: Y = X* (level ``base_deformation``) plus ratio × N uniform points in its bounding box (+20 %);
 * error: mean |T(x_n) - x*_n| divided by the total-variance scale of X* ("unit-variance units"), averaged over trials.
 
-Methods: ``spr`` (``SprParams()``), ``spr_dissertation`` (μ = 0.1, λ = 3, β = 2, K = 5, τ = 10, the Sec. 4.5
-normalisation only), ``spr_tau0`` (the defaults without the local term), ``spr_robust`` (the defaults with the EM
-outlier weight), ``spr_source`` (the defaults with ``frame="source"``: both sets normalised with the source's
-statistics, as X and Y share a frame here), ``cpd`` (pycpd 2.0.0, β = 2, λ = 3, μ = 0.1, each set normalised to
+Methods: ``spr`` (``SprParams()``: the source's scale for both sets, an unpenalised translation), ``spr_dissertation``
+(μ = 0.1, λ = 3, β = 2, K = 5, τ = 10, the Sec. 4.5 normalisation of each set, no translation, no visibility
+prior), ``spr_tau0`` (the defaults without the local term), ``spr_robust`` (the defaults with the EM outlier
+weight), ``spr_own`` (the defaults with ``frame="own"``: each set normalised with its own statistics, Sec. 4.5,
+with the correspondence-based second pass), ``cpd`` (pycpd 2.0.0, β = 2, λ = 3, μ = 0.1, each set normalised to
 zero mean and unit variance as in Sec. 4.5, then mapped back; the reference of every ratio) and ``cpd_source``
-(the same CPD with the source's normalisation for both sets: how much of ``spr_source``'s gain is the frame).
+(the same CPD with the source's normalisation for both sets: how much of the gain is the frame).
 
 Measured (``python -m scenarios.registration_benchmark --jobs 2``, 100 trials per level): see the ``SprParams``
 docstring.
@@ -34,10 +35,11 @@ DESCRIPTION = "Registration benchmark of Ch. 4: SPR vs CPD (pycpd) under deforma
 FAMILIES = ("deformation", "occlusion", "outliers")
 METHODS = {
     "spr": SprParams(),
-    "spr_dissertation": SprParams(w=0.1, lam=3.0, beta=2.0, k=5, tau=10.0, robust_normalize=False),
+    "spr_dissertation": SprParams(w=0.1, lam=3.0, beta=2.0, k=5, tau=10.0, frame="own", robust_normalize=False,
+                                  gamma=0.0, translation=False),
     "spr_tau0": SprParams(tau=0.0),
-    "spr_robust": SprParams(estimate_w=True, robust_normalize=True),
-    "spr_source": SprParams(frame="source"),
+    "spr_robust": SprParams(estimate_w=True),
+    "spr_own": SprParams(frame="own"),
     "cpd": "own",
     "cpd_source": "source",
 }
@@ -126,7 +128,7 @@ def _levels(config: RegistrationBenchmarkConfig, family: str) -> list[float]:
 
 
 def _targets(table: dict, methods: list[str]) -> dict:
-    """The issue's accuracy targets, checked on each shape for ``spr`` and ``spr_source`` (each one SprParams for
+    """The issue's accuracy targets, checked on each shape for ``spr`` and ``spr_own`` (each one SprParams for
     every family), as ratios to ``cpd``."""
     checks = {}
     for shape, fam in table.items():
@@ -135,7 +137,7 @@ def _targets(table: dict, methods: list[str]) -> dict:
             return None if row is None else row[method] / row["cpd"]
 
         checks[shape] = {}
-        for m in [m for m in ("spr", "spr_source") if m in methods]:
+        for m in [m for m in ("spr", "spr_own") if m in methods]:
             r30, r50 = ratio("occlusion", 0.3, m), ratio("occlusion", 0.5, m)
             out_ratios = [v[m] / v["cpd"] for k, v in fam["outliers"].items() if float(k) > 0]
             def_ratios = [v[m] / v["cpd"] for v in fam["deformation"].values()]

@@ -54,11 +54,13 @@ def test_rigid_copy_is_recovered(D):
 
 
 def test_matches_pycpd_without_local_term():
-    """With τ = 0, γ = 0 and no normalisation SPR's EM is CPD's; pycpd (target X, source Y) must agree."""
+    """With τ = 0, γ = 0, no translation and no normalisation SPR's EM is CPD's; pycpd (target X, source Y) must
+    agree."""
     rng = np.random.default_rng(7)
     X = _blob(rng, 60, 2)
     Y = _warp(X, rng)[rng.permutation(60)[:50]] + 0.01 * rng.normal(size=(50, 2))
-    params = SprParams(beta=2.0, lam=3.0, tau=0.0, gamma=0.0, w=0.1, normalize=False, max_iter=40, tol=1e-300)
+    params = SprParams(beta=2.0, lam=3.0, tau=0.0, gamma=0.0, w=0.1, normalize=False, max_iter=40, tol=1e-300,
+                       translation=False)
     res = register(X, Y, params)
     cpd = DeformableRegistration(X=Y, Y=X, alpha=3.0, beta=2.0, w=0.1, max_iterations=40, tolerance=0.0)
     TY, _ = cpd.register()
@@ -132,6 +134,74 @@ def test_woodbury_equals_dense_solve():
     AU = P1[:, None] * U + tau * sigma2 * (Phi @ U)
     W_printed = (R - AU @ np.linalg.solve(np.diag(1 / lamG) + U.T @ AU / c, U.T @ R)) / c
     assert np.abs(W_printed - W_dense).max() > 1e-2 * np.abs(W_dense).max()
+
+
+def _objective_t(W, t, Xn, Yn, P, G, Phi, lam, tau, sigma2, gamma, h, anchor):
+    """Q̃(W, t) with T(X) = X + GW + 1tᵀ and the visibility prior on GW (or on GW + t with ``anchor``)."""
+    V = G @ W
+    T = Xn + V + t
+    d2 = ((Yn[None, :, :] - T[:, None, :]) ** 2).sum(-1)
+    Vh = V + t if anchor else V
+    return (-np.sum(P * d2) / (2 * sigma2) - lam / 2 * np.sum(W * V) - tau / 2 * np.sum(V * (Phi @ V))
+            - gamma / 2 * h @ (Vh**2).sum(1))
+
+
+@pytest.mark.parametrize("anchor", [False, True])
+def test_translation_mstep_equals_the_joint_dense_solve(anchor):
+    """W, t of the Schur form (module docstring item 4) solve the joint (N + 1) normal equations, zero the gradient
+    of Q̃(W, t) (finite differences), through the dense and the Woodbury solve of A; and Φ 1 = 0."""
+    rng = np.random.default_rng(21)
+    N = 30
+    X = _blob(rng, N, 2)
+    Y = _warp(X, rng) + [0.4, -0.3]
+    P = rng.uniform(0, 1, (N, N)) ** 4
+    P /= P.sum(0, keepdims=True) * 1.1
+    beta, lam, tau, sigma2, gamma = 2.0, 3.0, 50.0, 0.05, 10.0
+    h = rng.uniform(0, 1, N) ** 3
+    G = spr.gaussian_kernel(X, X, beta)
+    Phi = spr.local_structure_matrix(X, 5).toarray()
+    np.testing.assert_allclose(Phi @ np.ones(N), 0.0, atol=1e-12)
+    P1 = P.sum(1)
+    R = P @ Y - P1[:, None] * X
+    P1m = P1 + gamma * sigma2 * h
+    A = P1m[:, None] * G + sigma2 * (tau * Phi @ G + lam * np.eye(N))
+    p = P1m if anchor else P1  # the translation's weights: with the anchored prior P1 + γσ²h
+    J = np.block([[A, p[:, None]], [(G @ p)[None, :], np.array([[p.sum()]])]])
+    sol = np.linalg.solve(J, np.vstack([R, R.sum(0)]))
+    lamG, U = np.linalg.eigh(G)
+    for Zz in (spr.mstep_dense(G, tau * Phi @ G + lam * np.eye(N), P1m, np.c_[R, p], sigma2),
+               spr.mstep_lowrank(U, lamG, Phi @ U, P1m, np.c_[R, p], lam, tau, sigma2)):
+        W, t = spr.mstep_translation(Zz[:, :2], Zz[:, 2], lam, 0.0 if anchor else gamma,
+                                     None if anchor else G @ h)
+        np.testing.assert_allclose(W, sol[:N], rtol=1e-6, atol=1e-8 * np.abs(sol[:N]).max())
+        np.testing.assert_allclose(t, sol[N], rtol=1e-6, atol=1e-10)
+    eps = 1e-6
+    args = (X, Y, P, G, Phi, lam, tau, sigma2, gamma, h, anchor)
+    for d in range(2):
+        e = np.eye(2)[d] * eps
+        assert abs(_objective_t(W, t + e, *args) - _objective_t(W, t - e, *args)) / (2 * eps) < 1e-4
+    for (n, d) in [(0, 0), (11, 1), (29, 0)]:
+        E = np.zeros_like(W)
+        E[n, d] = eps
+        assert abs(_objective_t(W + E, t, *args) - _objective_t(W - E, t, *args)) / (2 * eps) < 1e-4
+
+
+def test_translation_is_absorbed_exactly():
+    """With the translation the EM is translation-equivariant: Y + c gives T + c, in both frames; J_T unchanged."""
+    rng = np.random.default_rng(22)
+    X = _blob(rng, 70, 2)
+    Y = _warp(X, rng, 0.2)
+    for params in (SprParams(), SprParams(frame="own")):
+        ref = register(X, Y, params)
+        for c in ([3.0, -2.0], [-40.0, 15.0]):
+            res = register(X, Y + c, params)
+            np.testing.assert_allclose(res.X_warped, ref.X_warped + c, atol=1e-9 * (1 + np.abs(c).max()))
+            Z = X[:5] + 0.1
+            np.testing.assert_allclose(res.transform(Z), ref.transform(Z) + c, atol=1e-9 * (1 + np.abs(c).max()))
+            np.testing.assert_allclose(res.jacobian(Z), ref.jacobian(Z), atol=1e-9)
+    # without it (the EM of (4.34) alone) the source frame leaves most of a large shift to the kernel field
+    res = register(X, Y + [3.0, -2.0], SprParams(translation=False))
+    assert np.abs(res.X_warped - Y - [3.0, -2.0]).max() > 1e-2
 
 
 def test_jacobian_matches_finite_differences_and_transform_matches_warped():
@@ -342,18 +412,24 @@ def test_sigma2_init_and_units():
     rng = np.random.default_rng(13)
     X = _blob(rng, 60, 2)
     Y = 10.0 * _warp(X, rng, 0.1)
-    res = register(X, Y)
+    own = SprParams(frame="own")  # Y is a 10x scaled copy: the own frame absorbs the scaling
+    res = register(X, Y, own)
     # σ² is reported in Y's units: the P-weighted mean squared residual of (4.35)
     d2 = ((Y[None] - res.X_warped[:, None]) ** 2).sum(-1)
     assert res.sigma2 == pytest.approx(np.sum(res.P * d2) / (res.P.sum() * 2), rel=0.05)
-    # sigma2_init in Y's units: the data's own initial σ² reproduces the default run
+    # sigma2_init in Y's units: the data's own initial σ² (of the centred sets, as the EM starts with the
+    # centroids aligned) reproduces the run
     mx, sx = X.mean(0), np.sqrt(((X - X.mean(0)) ** 2).sum(1).mean())
     my, sy = Y.mean(0), np.sqrt(((Y - Y.mean(0)) ** 2).sum(1).mean())
     s2 = spr.initial_sigma2((X - mx) / sx, (Y - my) / sy) * sy**2
-    res2 = register(X, Y, SprParams(sigma2_init=s2))
+    res2 = register(X, Y, SprParams(frame="own", sigma2_init=s2))
     np.testing.assert_allclose(res2.X_warped, res.X_warped, atol=1e-9)
+    # the same in the source frame (both sets scaled by the source's s_x)
+    s2 = spr.initial_sigma2((X - mx) / sx, (Y - my) / (10 * sx)) * sx**2
+    np.testing.assert_allclose(register(X, Y / 10, SprParams(sigma2_init=s2)).X_warped,
+                               register(X, Y / 10).X_warped, atol=1e-9)
     # a warm start far below the residuals (every point an outlier) restarts σ² from the data instead of stalling
-    res3 = register(X + 0.5, Y, SprParams(sigma2_init=1e-12))
+    res3 = register(X + 0.5, Y, SprParams(frame="own", sigma2_init=1e-12))
     assert res3.converged and np.abs(res3.X_warped - res.X_warped).max() < 1e-2 * np.abs(Y).max()
 
 
@@ -396,13 +472,13 @@ def test_shared_frame_and_visibility_prior_under_occlusion():
         rng = np.random.default_rng([19, seed])
         truth = shapes.deform(X, rng, 2.0)
         keep = shapes.occlude(truth, rng, 0.5)
-        for name, params in (("own", SprParams()), ("source_no_prior", SprParams(frame="source", gamma=0.0)),
-                             ("source", SprParams(frame="source"))):
+        for name, params in (("own", SprParams(frame="own")), ("source_no_prior", SprParams(gamma=0.0)),
+                             ("source", SprParams())):
             res = register(X, truth[keep], params)
             err[name].append(np.linalg.norm(res.X_warped - truth, axis=1).mean())
             if seed == 0:
                 np.testing.assert_allclose(res.transform(X), res.X_warped, atol=1e-9)
-    m = {k: float(np.mean(v)) for k, v in err.items()}  # measured: own 0.277, no prior 0.416, source 0.200
+    m = {k: float(np.mean(v)) for k, v in err.items()}  # measured: own 0.268, no prior 0.427, source 0.179
     assert m["source"] < 0.8 * m["own"] and m["source"] < 0.6 * m["source_no_prior"], m
 
 
