@@ -6,6 +6,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.common.value import AbstractValue
 
+from leafsystems.spr import SprParams
 from leafsystems.spr_observer import (
     ObserverParams, ObserverState, SprObserver, VirtualRopeParams, end_anchored_resample, observer_step,
     project_onto_chain, refine,
@@ -56,8 +57,10 @@ def test_tracks_a_sliding_rope_where_plain_registration_drifts():
     assert err.mean() < 0.015
     seg = np.linalg.norm(np.diff(st.X, axis=0), axis=1)
     np.testing.assert_allclose(seg, L, rtol=0.02)
-    # the plain frame-to-frame observer (Algorithm 1 without the end prior) falls behind the slide
-    err_plain, _ = _track(ObserverParams(end_prior=False, rope=VirtualRopeParams(table_height=0.0)), noise=0.002)
+    # the plain frame-to-frame observer (Algorithm 1 without the end prior, with the dissertation's SPR: no
+    # translation term) falls behind the slide; SprParams' translation alone cut its error from 100 mm to 8 mm
+    err_plain, _ = _track(ObserverParams(spr=SprParams(max_iter=8, tol=1e-12, translation=False), end_prior=False,
+                                         rope=VirtualRopeParams(table_height=0.0)), noise=0.002)
     assert err_plain.mean() > 3.0 * err.mean()
     # the CPD-registered observer with the same warm start, end prior and refinement tracks as well
     err_cpd, _ = _track(ObserverParams(method="cpd", rope=VirtualRopeParams(table_height=0.0)), frames=15, noise=0.002)
