@@ -130,6 +130,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg.blas import daxpy as _daxpy
 from scipy.linalg.lapack import dgesv as _dgesv
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
@@ -466,6 +467,10 @@ def _knn(X: np.ndarray, k: int) -> np.ndarray:
     Brute force up to N = 200 (faster there), a KD-tree beyond, where self may not come first among duplicates.
     """
     N = len(X)
+    if N <= 64:  # one stable sort of each row is cheaper than partitioning first
+        d2 = _sqdist(X, X)
+        d2.flat[:: N + 1] = np.inf
+        return np.argsort(d2, axis=1, kind="stable")[:, :k]
     if N <= 200:
         d2 = _sqdist(X, X)
         d2.flat[:: N + 1] = np.inf
@@ -477,6 +482,28 @@ def _knn(X: np.ndarray, k: int) -> np.ndarray:
     is_self = idx == np.arange(N)[:, None]
     order = np.argsort(is_self, axis=1, kind="stable")  # non-self first, in distance order
     return np.take_along_axis(idx, order, axis=1)[:, :k]
+
+
+def _mlle_args(X, k, rho: float) -> np.ndarray:
+    """Validates the arguments of :func:`mlle_weights`; returns X as a float (N, D) array."""
+    X = as_points(X, "X")
+    N = X.shape[0]
+    if not (isinstance(k, (int, np.integer)) and k >= 1):
+        raise ValueError(f"k must be an integer >= 1, got {k!r}")
+    if N < k + 1:
+        raise ValueError(f"X must have at least k + 1 = {k + 1} points for k = {k} neighbours, got N = {N}")
+    if not 0.0 < rho <= 1.0:
+        raise ValueError(f"rho must be in (0, 1], got {rho!r}")
+    return X
+
+
+def _singular_masks(sv: np.ndarray, rho: float) -> tuple[np.ndarray, np.ndarray]:
+    """Masks (N, r) of the singular values sv (N, r) of each D_n that count for its exact rank (> 1e-6 × the
+    largest) and that are large (≥ ``rho`` × the largest: the local dimension d_n); all False if D_n = 0."""
+    smax = sv[:, -1:]
+    nonzero = smax > 0
+    smax = np.maximum(smax, 1e-300)
+    return (sv > _RANK_RTOL * smax) & nonzero, (sv >= max(rho, _RANK_RTOL) * smax) & nonzero
 
 
 @_one_blas_thread
@@ -508,24 +535,15 @@ def mlle_weights(X: np.ndarray, k: int, rho: float = _SMALL_SV) -> tuple[np.ndar
     S : (N, Lmax, K) ndarray, S[n, l] = S_n^(l) (rows l ≥ L_n are zero).
     L : (N,) int ndarray, L_n.
     """
-    X = as_points(X, "X")
-    N, D = X.shape
-    if not (isinstance(k, (int, np.integer)) and k >= 1):
-        raise ValueError(f"k must be an integer >= 1, got {k!r}")
-    if N < k + 1:
-        raise ValueError(f"X must have at least k + 1 = {k + 1} points for k = {k} neighbours, got N = {N}")
-    if not 0.0 < rho <= 1.0:
-        raise ValueError(f"rho must be in (0, 1], got {rho!r}")
+    X = _mlle_args(X, k, rho)
     idx = _knn(X, k)
     Dn = X[idx] - X[:, None, :]  # (N, K, D) = D_nᵀ
     # Right singular vectors and singular values of D_n from the K×K Gram D_nᵀ D_n (ascending: smallest first).
     ev, V = np.linalg.eigh(Dn @ np.transpose(Dn, (0, 2, 1)))
     sv = np.sqrt(np.maximum(ev, 0.0))  # (N, K) ascending
-    smax = sv[:, -1:]
-    nonzero = smax[:, 0] > 0
-    rank = np.sum(sv > _RANK_RTOL * np.maximum(smax, 1e-300), axis=1) * nonzero  # exact rank: null(D_n) for S*
-    large = np.sum(sv >= max(rho, _RANK_RTOL) * np.maximum(smax, 1e-300), axis=1) * nonzero  # local dimension d_n
-    L = np.maximum(k - large, 1)
+    is_rank, is_large = _singular_masks(sv, rho)
+    rank = is_rank.sum(axis=1)  # exact rank: null(D_n) for S*
+    L = np.maximum(k - is_large.sum(axis=1), 1)  # K - d_n, d_n the local dimension
     Lmax = int(L.max())
     cols = np.arange(k)
     # S* (4.15): y_0 = V_0 V_0ᵀ 1 (V_0: the K - rank null-space columns), else the pseudo-inverse branch.
@@ -553,14 +571,75 @@ def mlle_weights(X: np.ndarray, k: int, rho: float = _SMALL_SV) -> tuple[np.ndar
     return idx, S, L
 
 
+def _phi_blocks(X: np.ndarray, k: int, rho: float):
+    """Each point's block of Φ (4.33) in closed form, without the individual S^(l) (:func:`local_structure_matrix`).
+
+    Row n of S^(l) is s̃_l = [-1, (1 - α) S* + u_l] over J_n = [n, I_n] with u_l = V H e_l (V the L small right
+    singular directions, :func:`mlle_weights`).  H is orthogonal and maps α 1_L to Vᵀ1, so Σ_l u_l u_lᵀ = V Vᵀ =
+    P_s (the projector on the small directions) and Σ_l u_l = V H 1_L = P_s 1 / α; with a = (1 - α) S*::
+
+        Σ_l s̃_l s̃_lᵀ = [[L, -bᵀ], [-b, L a aᵀ + a uᵀ + u aᵀ + P_s]],   u = P_s 1 / α,  b = L a + u,
+
+    where α = |P_s 1| / √L.  P_s = I - V_d V_dᵀ and the null-space projector of S* need only the d_n ≤ D large
+    (resp. rank) right singular vectors V_r = D_nᵀ U / s from the D×D eigenproblem of D_n D_nᵀ, not the K×K one.
+    Returns (J (N, K+1), blocks (N, K+1, K+1)), or None when the closed form does not apply: K ≤ D (L = 1 may
+    then hold a large direction), or some α_n = 0 (Σ_l u_l then depends on the basis of V).
+    """
+    X = _mlle_args(X, k, rho)
+    N, D = X.shape
+    if k <= D:
+        return None
+    idx = _knn(X, k)
+    Dn = X[idx] - X[:, None, :]  # (N, K, D) = D_nᵀ
+    ev, U = np.linalg.eigh(np.transpose(Dn, (0, 2, 1)) @ Dn)  # D_n D_nᵀ: the nonzero spectrum of D_nᵀ D_n
+    sv = np.sqrt(np.maximum(ev, 0.0))  # (N, D) ascending
+    is_rank, is_large = _singular_masks(sv, rho)
+    L = k - is_large.sum(axis=1)
+    Vr = (Dn @ U) / np.where(is_rank, sv, np.inf)[:, None, :]  # (N, K, D) right singular vectors, 0 beyond rank
+    c = Vr.sum(axis=1)  # (N, D) = V_rᵀ 1
+    y0 = 1.0 - np.einsum("nkd,nd->nk", Vr, c)  # (I - V_r V_rᵀ) 1: 1 projected on null(D_n), (4.15)
+    y0sum = y0.sum(axis=1)
+    ok = y0sum > 1e-10 * k
+    Sstar = y0 / np.where(ok, y0sum, 1.0)[:, None]
+    if not np.all(ok):  # (D_nᵀ D_n)⁺ 1 = V_r d(1/s²) V_rᵀ 1
+        z = np.einsum("nkd,nd->nk", Vr, c / np.where(is_rank, ev, np.inf))
+        Sstar = np.where(ok[:, None], Sstar, z / np.where(ok, 1.0, z.sum(axis=1))[:, None])
+    Vd = Vr * is_large[:, None, :]
+    ps1 = 1.0 - np.einsum("nkd,nd->nk", Vd, c)  # P_s 1
+    alpha = np.sqrt(np.einsum("nk,nk->n", ps1, ps1) / L)
+    if not np.all(alpha > 1e-12):
+        return None
+    a = (1.0 - alpha)[:, None] * Sstar
+    u = ps1 / alpha[:, None]
+    au = a[:, :, None] * u[:, None, :]
+    blk = np.empty((N, k + 1, k + 1))
+    blk[:, 0, 0] = L
+    blk[:, 0, 1:] = blk[:, 1:, 0] = -(L[:, None] * a + u)
+    blk[:, 1:, 1:] = L[:, None, None] * (a[:, :, None] * a[:, None, :]) + au + np.transpose(au, (0, 2, 1))
+    blk[:, 1:, 1:] -= Vd @ np.transpose(Vr, (0, 2, 1))  # P_s = I - V_d V_dᵀ (V_d ⊂ V_r, orthonormal)
+    blk[:, 1:, 1:] += np.eye(k)
+    return np.concatenate([np.arange(N)[:, None], idx], axis=1), blk
+
+
 @_one_blas_thread
 def local_structure_matrix(X: np.ndarray, k: int, rho: float = _SMALL_SV, dense: bool = False):
     """Φ = Σ_l S^(l)ᵀ S^(l), Eq. (4.33), as a sparse (N, N) matrix.
 
     S^(l) (N, N) has row n equal to -1 at column n and S_n^(l) at the neighbours I_n (Eq. 4.18's convention), so
-    E_Local(V) = Σ_nl |Σ_i S_ni^(l) v_i|² = Tr(Vᵀ Φ V).  Returns a ``scipy.sparse.csr_array``, or with ``dense``
-    an ndarray (faster for small N).
+    E_Local(V) = Σ_nl |Σ_i S_ni^(l) v_i|² = Tr(Vᵀ Φ V).  Each point's (K+1)² block comes in closed form from the
+    D×D eigenproblem of D_n (:func:`_phi_blocks`); where that does not apply, from the explicit S^(l) of
+    :func:`mlle_weights` (tested equal).  Returns a ``scipy.sparse.csr_array``, or with ``dense`` an ndarray
+    (faster for small N).
     """
+    blocks = _phi_blocks(X, k, rho)
+    if blocks is not None:
+        J, blk = blocks
+        N = len(J)
+        rows = np.broadcast_to(J[:, :, None], blk.shape).ravel()
+        cols = np.broadcast_to(J[:, None, :], blk.shape).ravel()
+        if dense:
+            return np.bincount(rows * N + cols, weights=blk.ravel(), minlength=N * N).reshape(N, N)
+        return sp.coo_array((blk.ravel(), (rows, cols)), shape=(N, N)).tocsr()  # duplicates are summed
     idx, S, L = mlle_weights.__wrapped__(X, k, rho)
     N, Lmax, _ = S.shape
     # B (N Lmax, N) stacks the rows of every S^(l); padded rows (l ≥ L_n) are zero.
@@ -648,43 +727,59 @@ class _Estep:
     def matrix(self):
         """P (N, M): an ndarray for the dense E-step, a ``scipy.sparse.csr_array`` for the truncated one."""
         if self.inv_den is not None:
-            return self.kernel.astype(np.float64) * self.inv_den
+            return self.kernel.astype(np.float64, copy=False) * self.inv_den
         return sp.csr_array(self.kernel.T)
 
 
-def _estep_dense(Xw, Y, yy, sigma2, c, single: bool = False) -> _Estep:
+class _DenseTarget:
+    """The target's part of the dense E-step, formed once per EM: B = [Yᵀ; -½ 1ᵀ; -½ |y|²ᵀ] (D+2, M) and
+    [Y, 1] (M, D+1), in the E-step's precision."""
+
+    __slots__ = ("B", "Y1", "ymax", "dt", "clamp", "a")
+
+    def __init__(self, Y: np.ndarray, yy: np.ndarray, single: bool = False):
+        M, D = Y.shape
+        self.dt = np.float32 if single else np.float64
+        self.clamp = _EXP_CLAMP_SINGLE if single else _EXP_CLAMP
+        self.B = np.empty((D + 2, M), dtype=self.dt)
+        self.B[:D] = Y.T
+        self.B[D] = -0.5
+        self.B[D + 1] = -0.5 * yy
+        self.Y1 = np.empty((M, D + 1), dtype=self.dt)
+        self.Y1[:, :D] = Y
+        self.Y1[:, D] = 1.0
+        self.ymax = math.sqrt(float(yy.max()))
+        self.a = None  # (N, D+2) buffer [X̄, |x̄|², 1] of the last E-step
+
+
+def _estep_dense(Xw, Y, yy, sigma2, c, single: bool = False, target: _DenseTarget | None = None) -> _Estep:
     """Eq. (4.8): P_nm = e_nm / (Σ_n e_nm + c), e_nm = exp(-|y_m - x̄_n|²/(2σ²)).
 
     The exponent -(|x̄|² - 2 x̄ᵀy + |y|²)/(2σ²) comes from one (N, D+2) @ (D+2, M) product, and P Y, P 1 from one
     product of the unnormalised kernel with [Y, 1] scaled by 1/den, so P itself is never formed in the EM loop.
     With ``single`` the (N, M) work runs in float32 (about 2× faster; used for N M ≥ ``_SINGLE_MIN``): on the
     normalised data the exponent then carries an absolute error of about 3e-7 / σ², i.e. relative errors of the
-    posteriors of 3e-4 at σ² = 1e-3 (the accelerated-path test bounds the effect on T(X)).
+    posteriors of 3e-4 at σ² = 1e-3 (the accelerated-path test bounds the effect on T(X)).  ``target``: the
+    :class:`_DenseTarget` of (Y, yy, single), formed here if None.
     """
+    tg = _DenseTarget(Y, yy, single) if target is None else target
     N, D = Xw.shape
-    M = len(Y)
-    dt = np.float32 if single else np.float64
-    clamp = _EXP_CLAMP_SINGLE if single else _EXP_CLAMP
     xx = np.einsum("ij,ij->i", Xw, Xw)
-    a = np.empty((N, D + 2), dtype=dt)
+    a = tg.a
+    if a is None or a.shape[0] != N:
+        a = tg.a = np.ones((N, D + 2), dtype=tg.dt)
     a[:, :D] = Xw
     a[:, D] = xx
-    a[:, D + 1] = 1.0
-    b = np.empty((D + 2, M), dtype=dt)
-    b[:D] = Y.T * (1.0 / sigma2)
-    b[D] = -0.5 / sigma2
-    b[D + 1] = yy * (-0.5 / sigma2)
-    A = a @ b
-    if (math.sqrt(xx.max()) + math.sqrt(yy.max())) ** 2 * (0.5 / sigma2) > -clamp:
-        np.maximum(A, clamp, out=A)  # only when some exponent can reach the subnormal range
+    A = (a * (1.0 / sigma2)) @ tg.B
+    if (math.sqrt(xx.max()) + tg.ymax) ** 2 * (0.5 / sigma2) > -tg.clamp:
+        np.maximum(A, tg.clamp, out=A)  # only when some exponent can reach the subnormal range
     np.exp(A, out=A)
     den = A.sum(axis=0, dtype=np.float64)
     den += c
     inv = 1.0 / den
-    Yaug = np.empty((M, D + 1), dtype=dt)
-    Yaug[:, :D] = Y * inv[:, None]
-    Yaug[:, D] = inv
-    S = (A @ Yaug).astype(np.float64)
+    S = A @ (tg.Y1 * inv.astype(tg.dt, copy=False)[:, None])
+    if tg.dt is not np.float64:
+        S = S.astype(np.float64)
     P1 = S[:, D]
     return _Estep(P1, 1.0 - c * inv, S[:, :D], float(P1.sum()), A, inv)
 
@@ -737,16 +832,22 @@ def mstep_dense(G: np.ndarray, C: np.ndarray, P1: np.ndarray, R: np.ndarray, sig
 
     Parameters
     ----------
-    G : (N, N) kernel matrix, C : (N, N) = τ Φ G + λ I, P1 : (N,) = P 1, R : (N, D) = P Y - d(P1) X,
-    sigma2 : σ².
+    G : (N, N) kernel matrix, C : (N, N) = τ Φ G + λ I, P1 : (N,) = P 1, R : (N, D) = P Y - d(P1) X (or any
+    number of right-hand-side columns), sigma2 : σ².
 
     Returns
     -------
     W : (N, D) ndarray.
     """
-    A = P1[:, None] * G
-    A += sigma2 * C
-    lu, piv, W, info = _dgesv(A, R, overwrite_a=True)
+    return _mstep_dense_t(G, np.ascontiguousarray(C.T), P1, R, sigma2)
+
+
+def _mstep_dense_t(G: np.ndarray, CT: np.ndarray, P1: np.ndarray, R: np.ndarray, sigma2: float) -> np.ndarray:
+    """:func:`mstep_dense` from CT = Cᵀ (C-contiguous): the matrix is built transposed, Aᵀ = G d(P1) + σ² Cᵀ (G
+    symmetric), in C order, i.e. A itself in the Fortran order LAPACK factorises in place (no copy)."""
+    AT = G * P1
+    _daxpy(CT.ravel(), AT.ravel(), a=sigma2)  # AT += σ² CT in place (both C-contiguous)
+    lu, piv, W, info = _dgesv(AT.T, R, overwrite_a=True)
     if info != 0:
         raise np.linalg.LinAlgError(f"M-step matrix (4.34) is singular (LAPACK dgesv info = {info})")
     return W
@@ -775,12 +876,12 @@ def mstep_lowrank(U, lamG, PhiU, P1, R, lam: float, tau: float, sigma2: float) -
     return (R - AU @ np.linalg.solve(inner, U.T @ R)) / c
 
 
-def mstep_translation(Z: np.ndarray, z: np.ndarray, lam: float, gamma: float = 0.0,
+def mstep_translation(Zz: np.ndarray, lam: float, gamma: float = 0.0,
                       Gh: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """W and t of the M-step with an unpenalised translation, T(X) = X + G W + 1 tᵀ (module docstring, item 4).
 
-    Given the solutions Z = A⁻¹ R and z = A⁻¹ (P1) of the corrected (4.34) matrix A (dense or Woodbury), the
-    Schur complement of the joint (N + 1) system gives
+    Given Zz = [Z, z] = A⁻¹ [R, P1] from the corrected (4.34) matrix A (dense or Woodbury, one factorisation),
+    the Schur complement of the joint (N + 1) system gives
 
         t = (λ 1ᵀZ + γ (G h)ᵀ Z) / (λ 1ᵀz + γ (G h)ᵀ z),   W = Z - z tᵀ,
 
@@ -789,19 +890,19 @@ def mstep_translation(Z: np.ndarray, z: np.ndarray, lam: float, gamma: float = 0
 
     Parameters
     ----------
-    Z : (N, D), z : (N,), lam : λ, gamma : γ of the visibility prior (0 without it), Gh : (N,) = G h or None.
+    Zz : (N, D + 1), lam : λ, gamma : γ of the visibility prior (0 without it), Gh : (N,) = G h or None.
 
     Returns
     -------
     W : (N, D) ndarray, t : (D,) ndarray (zero if the denominator is not positive, e.g. no correspondences).
     """
-    num = lam * Z.sum(axis=0)
-    den = lam * float(z.sum())
+    D = Zz.shape[1] - 1
+    num = Zz.sum(axis=0)  # [1ᵀZ, 1ᵀz]
     if gamma > 0 and Gh is not None:
-        num += gamma * (Gh @ Z)
-        den += gamma * float(Gh @ z)
-    t = num / den if den > 0 else np.zeros(Z.shape[1])
-    return Z - np.outer(z, t), t
+        num = lam * num + gamma * (Gh @ Zz)
+    den = float(num[D])
+    t = num[:D] / den if den > 0 else np.zeros(D)
+    return Zz[:, :D] - Zz[:, D:] * t, t
 
 
 def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden: np.ndarray | None = None,
@@ -829,9 +930,10 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
     Phi = None
     if tau > 0:
         Phi = local_structure_matrix.__wrapped__(Xn, params.k, params.rho, dense=N <= _DENSE_PHI_MAX)
-    C = PhiU = None
+    CT = PhiU = None
     if not use_lowrank:
-        C = lam * np.eye(N) if Phi is None else tau * (Phi @ G) + lam * np.eye(N)  # (4.34): d(P1) G + σ² C
+        # (4.34): d(P1) G + σ² C with C = τ Φ G + λ I, kept as Cᵀ = τ G Φ + λ I for the in-place LU
+        CT = lam * np.eye(N) if Phi is None else tau * (G @ Phi) + lam * np.eye(N)
     elif Phi is not None:
         PhiU = Phi @ U  # (N, k)
     yy = np.einsum("ij,ij->i", Yn, Yn)
@@ -845,6 +947,9 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
     u_self = u if params.estimate_w else 1.0 / N  # the self-E-step's uniform density (debias)
     trunc_ok = params.estep == "truncated" or (params.estep == "auto" and N * M >= _TRUNC_MIN)
     single = N * M >= _SINGLE_MIN
+    target = _DenseTarget(Yn, yy, single)
+    rhs = np.empty((N, D + 1 if params.translation else D))  # [R, P1] (item 4) or R
+    R = rhs[:, :D]
     # try the truncated E-step once the cut radius is below eight target spacings
     trunc_sigma2 = (8.0 * _median_spacing(Yn)) ** 2 / (2.0 * _TRUNC_CUT) if trunc_ok else 0.0
     anchor = hidden is not None and params.frame == "source"
@@ -868,7 +973,7 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
             if E is None:
                 trunc_sigma2 = sigma2 / 2.0  # too many neighbours in reach: retry once σ² has halved
         if E is None:
-            E = _estep_dense(Xw, Yn, yy, sigma2, c, single)
+            E = _estep_dense(Xw, Yn, yy, sigma2, c, single, target)
         if E.Np <= 1e-9 * M:
             # Every target point is explained as an outlier: σ² (e.g. a warm start) is far below the residuals.
             # Restart σ² from the data instead of stalling; a second collapse means the sets do not overlap.
@@ -880,24 +985,27 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
             continue
         # M-step (4.34) corrected: [d(P1) G + λσ² I + τσ² Φ G] W = P Y - d(P1) X; the visibility prior
         # -γ/2 Σ h_n |(GW)_n|² adds γσ² d(h) G to the matrix, i.e. P1 -> P1 + γσ² h on its left (module docstring).
-        R = E.PY - E.P1[:, None] * Xn
+        np.multiply(E.P1[:, None], Xn, out=R)
+        np.subtract(E.PY, R, out=R)
         P1m = E.P1 if hidden is None else E.P1 + (params.gamma * sigma2) * hidden
         if params.debias:
             # the self-posterior means x̂ of X̄ against itself; R -= d(P1) (x̂ - X̄)  (module docstring)
             Es = _estep_dense(Xw, Xw, np.einsum("ij,ij->i", Xw, Xw), sigma2,
                               _outlier_constant(sigma2, w, N, u_self, D), single)
             R -= E.P1[:, None] * (Es.PY / np.maximum(Es.P1, 1e-300)[:, None] - Xw)
-        # [R, P1]: the Schur solve of item 4; in the source frame the visibility prior holds the whole displacement
-        # of unseen nodes, P1 -> P1 + γσ² h in the translation's equations too
-        rhs = np.column_stack([R, P1m if anchor else E.P1]) if params.translation else R
+        if params.translation:
+            # [R, P1]: the Schur solve of item 4; in the source frame the visibility prior holds the whole
+            # displacement of unseen nodes, P1 -> P1 + γσ² h in the translation's equations too
+            rhs[:, D] = P1m if anchor else E.P1
         if not use_lowrank:
-            W = mstep_dense(G, C, P1m, rhs, sigma2)
+            W = _mstep_dense_t(G, CT, P1m, rhs, sigma2)
         else:
             W = mstep_lowrank(U, lamG, PhiU, P1m, rhs, lam, tau, sigma2)
         if params.translation:
-            W, t = mstep_translation(W[:, :D], W[:, D], lam, params.gamma if Gh is not None else 0.0, Gh)
+            W, t = mstep_translation(W, lam, params.gamma if Gh is not None else 0.0, Gh)
         GW = G @ W if not use_lowrank else U @ (lamG[:, None] * (U.T @ W))
-        Xw = Xn + GW + t
+        np.add(Xn, GW, out=Xw)
+        Xw += t
         # σ² (4.35) with T(X) = X + GW.
         resid = float(E.Pt1 @ yy - 2.0 * np.vdot(Xw, E.PY) + E.P1 @ np.einsum("ij,ij->i", Xw, Xw))
         sigma2_new = max(resid / (E.Np * D), _SIGMA2_MIN)

@@ -171,8 +171,7 @@ def test_translation_mstep_equals_the_joint_dense_solve(anchor):
     lamG, U = np.linalg.eigh(G)
     for Zz in (spr.mstep_dense(G, tau * Phi @ G + lam * np.eye(N), P1m, np.c_[R, p], sigma2),
                spr.mstep_lowrank(U, lamG, Phi @ U, P1m, np.c_[R, p], lam, tau, sigma2)):
-        W, t = spr.mstep_translation(Zz[:, :2], Zz[:, 2], lam, 0.0 if anchor else gamma,
-                                     None if anchor else G @ h)
+        W, t = spr.mstep_translation(Zz, lam, 0.0 if anchor else gamma, None if anchor else G @ h)
         np.testing.assert_allclose(W, sol[:N], rtol=1e-6, atol=1e-8 * np.abs(sol[:N]).max())
         np.testing.assert_allclose(t, sol[N], rtol=1e-6, atol=1e-10)
     eps = 1e-6
