@@ -276,6 +276,36 @@ def test_mlle_handles_duplicates_and_collinear_points():
     assert np.all(np.isfinite(res.X_warped))
 
 
+def test_closed_form_phi_equals_the_sum_over_explicit_weight_vectors():
+    """Φ (4.33) from the per-point closed form (D×D eigenproblem) equals Σ_l S^(l)ᵀ S^(l) built row by row from
+    :func:`mlle_weights`, dense and sparse, on curves, clouds, a plane, duplicates and collinear points; K ≤ D
+    takes the explicit route."""
+    rng = np.random.default_rng(23)
+    s = np.linspace(0, 1, 40)
+    sets = [np.c_[np.cos(5 * s), np.sin(3 * s), s], np.c_[np.cos(5 * s), np.sin(3 * s)], rng.normal(size=(60, 3)),
+            np.c_[rng.normal(size=(50, 2)), np.zeros(50)], np.c_[s, 2 * s, 0 * s],
+            np.repeat(rng.normal(size=(15, 2)), 3, axis=0), np.repeat(np.c_[s, s], 2, axis=0)]
+    for X in sets:
+        for k, rho in ((4, 0.5), (5, 0.5), (8, 1e-7)):
+            assert spr._phi_blocks(X, k, rho) is not None
+            idx, S, L = spr.mlle_weights(X, k, rho)
+            N = len(X)
+            ref = np.zeros((N, N))
+            for n in range(N):
+                for l in range(L[n]):
+                    row = np.zeros(N)
+                    row[n] = -1.0
+                    row[idx[n]] += S[n, l]
+                    ref += np.outer(row, row)
+            tol = 1e-7 * np.abs(ref).max()
+            np.testing.assert_allclose(spr.local_structure_matrix(X, k, rho, dense=True), ref, atol=tol)
+            np.testing.assert_allclose(spr.local_structure_matrix(X, k, rho).toarray(), ref, atol=tol)
+    X3 = rng.normal(size=(20, 3))
+    assert spr._phi_blocks(X3, 3, 0.5) is None
+    Phi = spr.local_structure_matrix(X3, 3, dense=True)
+    np.testing.assert_allclose(Phi @ np.ones(20), 0.0, atol=1e-12)
+
+
 def _estep_reference(X, Y, sigma2, w):
     d2 = ((Y[None] - X[:, None]) ** 2).sum(-1)
     e = np.exp(-d2 / (2 * sigma2))
