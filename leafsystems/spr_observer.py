@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -56,7 +56,7 @@ from leafsystems.spr import SprParams, as_points, register
 
 __all__ = [
     "VirtualRopeParams", "ObserverParams", "ObserverState", "StepInfo", "register_nodes", "project_onto_chain",
-    "end_anchored_resample", "project_lengths", "refine", "observer_step", "SprObserver",
+    "end_anchored_resample", "project_lengths", "refine", "observer_step", "SprObserver", "pinned_spr_params",
 ]
 
 
@@ -115,8 +115,22 @@ class VirtualRopeParams:
             raise ValueError(f"VirtualRopeParams.iterations must be an integer >= 1, got {self.iterations!r}")
 
 
+# The registration settings the rope skills were measured with, every field that changes the result given
+# explicitly: leafsystems.spr's owner changes its defaults (an unpenalised translation, the normalisation frame).
+_PINNED_SPR = dict(beta=2.0, lam=3.0, tau=100.0, k=5, w=0.1, normalize=True, frame="own", estimate_w=False,
+                   robust_normalize=True, gamma=10.0, debias=False, translation=False)
+
+
+def pinned_spr_params(**overrides) -> SprParams:
+    """SprParams with the pinned fields above, updated by ``overrides``.  A field that this version of
+    :class:`leafsystems.spr.SprParams` does not have is left out (an option newer than it, whose off state is
+    the older behaviour)."""
+    names = {f.name for f in fields(SprParams)}
+    return SprParams(**{k: v for k, v in {**_PINNED_SPR, **overrides}.items() if k in names})
+
+
 def _default_spr() -> SprParams:
-    return SprParams(max_iter=8, tol=1e-12)
+    return pinned_spr_params(max_iter=8, tol=1e-12)
 
 
 @dataclass

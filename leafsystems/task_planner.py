@@ -9,7 +9,12 @@ the dual-arm end-effector trajectory demonstrated for it.  For an observed state
 * s* = argmax_s η_s^t, Eq. (6.3);
 * the step's training trajectories are warped by the registration T: X_s → X^t, positions p ↦ T(p) (6.4),
   orientations R ↦ orth(J_T(p) R) (6.5), timing unchanged (:func:`leafsystems.trajectory_warper.warp_pose_trajectory`,
-  which also runs the Theorem 2 homeomorphism check);
+  which also runs the Theorem 2 homeomorphism check); with ``planar`` (a rope on a horizontal table, world z up)
+  T is the 2-D registration of the states' x-y projections, applied to the poses' x-y, each pose keeps its
+  demonstrated height and turns only about z (R ↦ blkdiag(orth(J_T(p_xy)), 1) R).  A 3-D registration of two
+  almost planar ropes leaves the field's z component undetermined: on the table rope (``scenarios.rope_manipulation``)
+  it moved a pinning gripper's grasp point 2 cm below the table top, pressing the welded link into the table
+  (measured tensions 20-30 N, a break);
 * if max_s η_s^t < η_thre (0.8) an unknown failure is reported, the recovery-demonstration callback is called and its
   (state, trajectory) is added to the scenario pool, so that the same failure is recognised and recovered without
   help next time (Fig. 6.6).
@@ -27,9 +32,9 @@ from typing import Callable
 
 import numpy as np
 
-from leafsystems.analogy import Action, AnalogyMemory
+from leafsystems.analogy import Action, AnalogyMemory, transfer_poses
 from leafsystems.spr import SprParams, SprResult, register, similarity, similarity_from_result
-from leafsystems.trajectory_warper import PoseWarp, warp_pose_trajectory
+from leafsystems.trajectory_warper import PoseWarp, check_homeomorphism, warp_pose_trajectory
 
 __all__ = ["DualArmTrajectory", "StepPlan", "TaskPlanner"]
 
@@ -86,7 +91,7 @@ class StepPlan:
     recovery : bool
         True if the chosen entry is a recovery (taught now on a failure, or reused from an earlier failure).
     result : SprResult or None
-        The registration X_s* → X^t that warped the trajectories.
+        The registration X_s* → X^t that warped the trajectories (of the x-y projections with ``planar``).
     left, right : PoseWarp or None
         The step's trajectories warped by (6.4)-(6.5), same times; None after a failure with no recovery callback.
     """
@@ -115,6 +120,7 @@ class TaskPlanner:
     recovery : optional callback ``recovery(X_t) -> (X_r, trajectory)``: the human recovery demonstration for the
         failure state X_t (N, 3); X_r (N', 3) is the state it was taught from (usually X_t itself) and
         ``trajectory`` a :class:`DualArmTrajectory`.  Both are stored as a new pool entry.
+    planar : warp in the horizontal plane only (module docstring); η (6.2) is computed in 3-D either way.
 
     Attributes
     ----------
@@ -124,14 +130,17 @@ class TaskPlanner:
     """
 
     def __init__(self, params: SprParams | None = None, threshold: float = 0.8,
-                 recovery: RecoveryCallback | None = None):
-        self._init(AnalogyMemory(params, threshold), recovery)
+                 recovery: RecoveryCallback | None = None, planar: bool = False):
+        self._init(AnalogyMemory(params, threshold), recovery, planar)
 
-    def _init(self, memory: AnalogyMemory, recovery: RecoveryCallback | None) -> None:
+    def _init(self, memory: AnalogyMemory, recovery: RecoveryCallback | None, planar: bool) -> None:
         if recovery is not None and not callable(recovery):
             raise ValueError(f"recovery must be callable or None, got {type(recovery).__name__}")
+        if not isinstance(planar, bool):
+            raise ValueError(f"planar must be a bool, got {planar!r}")
         self.memory = memory
         self.recovery = recovery
+        self.planar = planar
         self.failures_detected = 0
         self.recoveries_reused = 0
 
@@ -192,10 +201,19 @@ class TaskPlanner:
             results.append(res)
         return np.array(etas), results
 
+    def _register_for_warp(self, step: int, X_t: np.ndarray, result: SprResult) -> SprResult:
+        """The registration that warps step ``step``'s trajectories: ``result`` (3-D), or with ``planar`` the
+        registration of the x-y projections."""
+        if not self.planar:
+            return result
+        return register(self.memory.entries[step].scene[:, :2], X_t[:, :2], self.memory.params)
+
     def _warp(self, step: int, result: SprResult) -> tuple[PoseWarp, PoseWarp]:
         traj = self.trajectory(step)
-        return (warp_pose_trajectory(result, traj.times, traj.X_left),
-                warp_pose_trajectory(result, traj.times, traj.X_right))
+        if not self.planar:
+            return (warp_pose_trajectory(result, traj.times, traj.X_left),
+                    warp_pose_trajectory(result, traj.times, traj.X_right))
+        return _planar_warp(result, traj.times, traj.X_left), _planar_warp(result, traj.times, traj.X_right)
 
     def plan(self, X_t: np.ndarray) -> StepPlan:
         """Recognises the step of the observed state X^t (N, 3) and warps its trajectories (see module docstring).
@@ -212,8 +230,8 @@ class TaskPlanner:
         if eta >= self.threshold:
             is_recovery = self.memory.entries[best].metadata["kind"] == "recovery"
             self.recoveries_reused += int(is_recovery)
-            return StepPlan(best, self.names[best], eta, etas, False, is_recovery, results[best],
-                            *self._warp(best, results[best]))
+            result = self._register_for_warp(best, X_t, results[best])
+            return StepPlan(best, self.names[best], eta, etas, False, is_recovery, result, *self._warp(best, result))
         self.failures_detected += 1
         if self.recovery is None:
             return StepPlan(best, self.names[best], eta, etas, True, False, None, None, None)
@@ -224,7 +242,8 @@ class TaskPlanner:
             index = self.add_step(f"recovery_{len(self.memory)}", taught[0], taught[1], kind="recovery")
         except ValueError as e:
             raise ValueError(f"recovery returned a bad demonstration: {e}") from e
-        result = register(self.memory.entries[index].scene, X_t, self.memory.params)
+        result = self._register_for_warp(index, X_t, register(self.memory.entries[index].scene, X_t,
+                                                              self.memory.params))
         return StepPlan(index, self.names[index], eta, etas, True, True, result, *self._warp(index, result))
 
     # ------------------------------------------------------------------------------------------------ persistence
@@ -234,8 +253,10 @@ class TaskPlanner:
         self.memory.save(folder)
 
     @classmethod
-    def load(cls, folder: str | Path, recovery: RecoveryCallback | None = None) -> "TaskPlanner":
-        """Reads a pool written by :meth:`save`; ``ValueError`` if an entry is not a task-planner step."""
+    def load(cls, folder: str | Path, recovery: RecoveryCallback | None = None, planar: bool = False
+             ) -> "TaskPlanner":
+        """Reads a pool written by :meth:`save` (``planar`` as in the constructor); ``ValueError`` if an entry is
+        not a task-planner step."""
         memory = AnalogyMemory.load(folder)
         for i, e in enumerate(memory.entries):
             md = e.metadata
@@ -245,5 +266,18 @@ class TaskPlanner:
             DualArmTrajectory(np.asarray(md.get("times", []), dtype=float), e.action.poses["left"],
                               e.action.poses["right"]).validated(f"entry {i}")
         planner = cls.__new__(cls)
-        planner._init(memory, recovery)
+        planner._init(memory, recovery, planar)
         return planner
+
+
+def _planar_warp(result: SprResult, times: np.ndarray, X_poses: np.ndarray) -> PoseWarp:
+    """Warps (K, 4, 4) world poses by a 2-D registration ``result`` of x-y projections (module docstring):
+    p_xy ↦ T(p_xy), z kept, R ↦ blkdiag(orth(J_T(p_xy)), 1) R — Eqs. (6.4), (6.5) in the table plane."""
+    X_poses = np.asarray(X_poses, dtype=float)
+    P2 = np.tile(np.eye(3), (len(X_poses), 1, 1))
+    P2[:, :2, 2] = X_poses[:, :2, 3]
+    W2 = transfer_poses(result, P2)  # translation T(p_xy), rotation orth(J_T(p_xy))
+    out = X_poses.copy()
+    out[:, :2, 3] = W2[:, :2, 2]
+    out[:, :2, :3] = W2[:, :2, :2] @ X_poses[:, :2, :3]
+    return PoseWarp(times=np.asarray(times, dtype=float), X=out, check=check_homeomorphism(result, P2[:, :2, 2]))

@@ -17,6 +17,18 @@ independent of the rope's (all zeros: the straight rope).
 
 Ground truth for tracking is :meth:`RopeHandles.link_centres` (the coloured markers of Fig. 6.11).
 
+Bending stiffness.  Sec. 6.4's "joint stiffness (0.5 Nm/rad)" is the per-joint spring of the *virtual* rope in the
+state estimator's Bullet simulation (fifty capsules on the 1 m rope: 2 cm links), not a measured property of the
+manipulated rope.  A chain of links of length ℓ with a joint spring k is a discretised rod of flexural rigidity
+EI = k ℓ, i.e. k = EI / ℓ: the same rope needs k ∝ 1/ℓ when the discretisation changes.  ``RopeSpec``'s default
+0.5 N·m/rad at ℓ = 2 cm is exactly Sec. 6.4's rod, EI = 0.01 N·m² (E ≈ 20 MPa for r = 5 mm, a rubber rod): its
+bending length (EI / w)^(1/3) is 0.21 m (w = ρ π r² g = 1.16 N/m), a 20 cm cantilever sags only w ℓ⁴ / 8EI ≈
+2.3 cm, and a bend of 0.5 rad at one joint pulls with 0.25 N·m against a table friction of μ m g ≈ 9 mN per 3 g
+link, so a released rope springs back straight.  The manipulation scenarios (``scenarios.rope_manipulation``,
+``scenarios.rope_tspr``) therefore use 0.005 N·m/rad (EI = 1e-4 N·m², bending length 4 cm): a limp rope that keeps
+the shape it is laid in, which is what their tasks need; the tracking scenario keeps 0.5 (Sec. 6.4's value).  The
+default is kept: it is not wrong, it is the dissertation's virtual rope.
+
 Grasping (:func:`add_grasp_welds`, :func:`grasp_nearest_link`, :func:`release_grasp`): by *weld constraints*, not
 by finger contact.  Before ``Finalize()`` two welds per (gripper, link) pair are added (the link's axis along the
 jaws' ±y, so that one of the two matches the rope's direction) and all are switched off in the context; when the
@@ -68,7 +80,8 @@ class RopeSpec:
     density : float
         kg/m³ (1.5 g/cm³, Sec. 6.4).
     bending_stiffness : float
-        Implicit-PD proportional gain of every bending joint, N·m/rad (0.5, Sec. 6.4).
+        Implicit-PD proportional gain k of every bending joint, N·m/rad (0.5, Sec. 6.4); the rod's flexural
+        rigidity is EI = k · link_length (module docstring).
     bending_damping : float
         Implicit-PD derivative gain, N·m·s/rad.
     mu : float

@@ -53,8 +53,7 @@ from pydrake.systems.framework import DiagramBuilder, EventStatus
 
 from diagrams.rope_station import RopeStationConfig, make_rope_station
 from leafsystems.pose_follower import PoseFollower
-from leafsystems.spr import SprParams
-from leafsystems.spr_observer import ObserverParams, SprObserver, VirtualRopeParams
+from leafsystems.spr_observer import ObserverParams, SprObserver, VirtualRopeParams, pinned_spr_params
 from leafsystems.task_planner import DualArmTrajectory, TaskPlanner
 from leafsystems.trajectory_warper import PoseWarp
 from models.rope import grasp_nearest_link, release_grasp, straight_rope_pose
@@ -86,7 +85,9 @@ class RopeManipulationConfig:
     success_distance: float = 0.03  # m, mean node distance to the goal
     speed: float = 0.2  # m/s of the approach and retreat moves
     path_speed: float = 0.1  # m/s of the grasped links along a step's path
-    lift: float = 0.025  # m, a carried link's height above the table
+    # m, a carried link's height above the table; at 2.5 cm a fold lifted its strand up to the fold point, and
+    # the straight strand pivoted about the pin instead of folding (20 N breaks in line_to_z)
+    lift: float = 0.01
     approach_height: float = 0.06  # m above the grasp
     settle_time: float = 0.4  # s before every observation
     retreat_xyz: list[float] = field(default_factory=lambda: [0.38, 1.12, -0.22, 0.40])  # x_left, x_right, y, z (m)
@@ -95,6 +96,10 @@ class RopeManipulationConfig:
     capture_distance: float = 0.02  # m, the jaws' reach when closing
     em_iterations: int = 8
     replay_trial: bool = True
+
+
+# The task planner's registrations (each set in its own frame, the Sec. 4.5 parameters, tau = 100), pinned
+PLANNER_SPR = pinned_spr_params(max_iter=150, tol=1e-6)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -138,11 +143,12 @@ def wind_path(q, u, ell: float, radius: float, side: float, phis: np.ndarray) ->
 @dataclass
 class ArmMotion:
     """One arm's part of a step: planar path (P, 2) of the grasped link centre and its heading (P,), lifted or
-    not (a pinning arm stays on the table)."""
+    not (a pinning arm stays on the table); ``drop``: a lifted link is released where it is, not lowered first."""
 
     path: np.ndarray
     heading: np.ndarray
     lift: bool = True
+    drop: bool = False
 
 
 def step_trajectory(motions: dict, cfg: RopeManipulationConfig, z_grasp: float) -> DualArmTrajectory:
@@ -161,7 +167,7 @@ def step_trajectory(motions: dict, cfg: RopeManipulationConfig, z_grasp: float) 
         poses = [gripper_pose([*path[0], z_grasp + cfg.approach_height], head[0]),
                  gripper_pose([*path[0], z_grasp], head[0])]
         poses += [gripper_pose([*p, up], h) for p, h in zip(path, head)]
-        poses += [gripper_pose([*path[-1], z_grasp], head[-1]),
+        poses += [gripper_pose([*path[-1], up if m.drop else z_grasp], head[-1]),
                   gripper_pose([*path[-1], z_grasp + cfg.approach_height], head[-1])]
         X[arm] = np.array(poses)
     return DualArmTrajectory(times, X[ARMS[0]], X[ARMS[1]])
@@ -190,15 +196,17 @@ def demonstration(task: str, cfg: RopeManipulationConfig, L: float, N: int, z_gr
         ell = np.linalg.norm(X[19, :2] - q)
         path, rot = wind_path(q, u, ell, 0.025, -1.0, phis)
         h19 = _heading(X, 19)
-        return step_trajectory({ARMS[0]: pin(X[5, :2], _heading(X, 5)), ARMS[1]: ArmMotion(path, h19 + rot)}, cfg,
-                               z_grasp)
+        # the carried end is dropped from its lift: lowering it with both grasps welded pushed the strand back
+        # through the loop into the pinned link (4-12 N at the pin's joint in the demonstration, 20-30 N breaks)
+        return step_trajectory({ARMS[0]: pin(X[5, :2], _heading(X, 5)),
+                                ARMS[1]: ArmMotion(path, h19 + rot, drop=True)}, cfg, z_grasp)
 
     def fold_left(X):
         # fold links 0..6 over (toward +y); the right arm pins link 14
         q, u = X[6, :2] + 0.5 * (X[7, :2] - X[6, :2]), _unit(X[0, :2] - X[7, :2])
         ell = np.linalg.norm(X[0, :2] - q)
         path, rot = wind_path(q, u, ell, 0.025, -1.0, phis)
-        return step_trajectory({ARMS[0]: ArmMotion(path, _heading(X, 0) + rot),
+        return step_trajectory({ARMS[0]: ArmMotion(path, _heading(X, 0) + rot, drop=True),
                                 ARMS[1]: pin(X[14, :2], _heading(X, 14))}, cfg, z_grasp)
 
     def straighten(X):
@@ -471,7 +479,7 @@ def teach(cell: RopeCell, task: str, cfg: RopeManipulationConfig) -> dict:
     def recovery(X_t):
         return X_t, straighten_to(X_t, line_ends(cfg, L, N), cfg, cell.z_grasp)
 
-    planner = TaskPlanner(SprParams(), cfg.eta_threshold, recovery=recovery)
+    planner = TaskPlanner(PLANNER_SPR, cfg.eta_threshold, recovery=recovery, planar=True)
     states = []
     for name, script in demonstration(task, cfg, L, N, cell.z_grasp):
         X_s = cell.estimate()

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from diagrams.rope_station import RopeStationConfig, rope_station_arms
+from leafsystems.spr_observer import pinned_spr_params
 from leafsystems.tangent_space import max_stretch, spr_transfer, tspr_transfer
 from leafsystems.task_planner import DualArmTrajectory
 from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
@@ -117,8 +118,9 @@ def run_trial(args) -> dict:
     n = tcfg.segments
     grasp = n
     length = float(np.sum(np.linalg.norm(np.diff(test, axis=0), axis=1)))
-    spr_frames, _, spr_path, _ = spr_transfer(train, test, grasp)
-    tr = tspr_transfer(train, test, grasp, angle_scale=tcfg.angle_scale)
+    params = pinned_spr_params()  # the registrations' settings pinned (leafsystems.spr's defaults may change)
+    spr_frames, _, spr_path, _ = spr_transfer(train, test, grasp, params)
+    tr = tspr_transfer(train, test, grasp, angle_scale=tcfg.angle_scale, params=params)
     paths = {"spr": spr_frames, "tspr": tr.curves}
     world_cfg = replace(cfg.world, n_links=n, link_length=length / n, fixed_end_xy=list(to_world(test[0], cfg)))
     mcfg = replace(cfg.manipulation, world=world_cfg)

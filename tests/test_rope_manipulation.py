@@ -48,11 +48,18 @@ def test_aligned_error_ignores_a_planar_rigid_motion():
 
 def test_quick_smoke(tmp_path):
     cfg = tmp_path / "smoke.yaml"
+    # the scenario's own 20 x 2 cm rope (a 10 x 4 cm rope broke: the warped line asked for 2.4 cm more than its
+    # 4 % slack of 1.4 cm), fast moves, the arms not retreating between steps: ~25 s
     cfg.write_text("tasks: [l_to_line]\nfailure_fraction: 0.0\nsettle_time: 0.2\nspeed: 0.4\npath_speed: 0.25\n"
-                   "rest: false\nworld: {n_links: 10, link_length: 0.04}\n")
+                   "rest: false\n")
     main(["--quick", "--trials", "1", "--no-replay", "--out", str(tmp_path), "--config", str(cfg)])
     res = json.loads((tmp_path / "results.json").read_text())
     t = res["summary"]["tasks"]["l_to_line"]
     assert set(t) >= {"success_rate", "failures_detected", "recoveries_reused"}
-    assert 0.0 <= t["success_rate"] <= 1.0 and t["trials"] == 1
+    assert t["trials"] == 1 and not t["demo_broken"]
+    # the demonstration's straightening, warped onto a randomised L, straightens it: within 3 cm, unbroken
+    assert t["success_rate"] == 1.0 and t["breaks"] == 0 and t["failures_detected"] == 0
+    trial = res["trials"]["l_to_line"][0]
+    assert trial["steps"][0]["step"] == "straighten" and trial["steps"][0]["warp_ok"]
+    assert trial["error_m"] < 0.03 and not trial["broken"]
     assert (tmp_path / "l_to_line.png").exists()

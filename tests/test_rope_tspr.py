@@ -32,8 +32,9 @@ def test_quick_smoke(tmp_path):
                    "ft: {period: 0.004}}}\n")
     main(["--quick", "--no-replay", "--out", str(tmp_path), "--config", str(cfg)])
     s = json.loads((tmp_path / "results.json").read_text())["summary"]
-    for m in ("spr", "tspr"):
-        assert 0.0 <= s[f"bend_90.{m}.break_rate"] <= 1.0
-        assert s[f"bend_90.{m}.median_peak_tension_N"] >= 0.0
     assert s["bend_90.tspr.max_stretch"] <= 1.0 + 1e-9  # Theorem 5: the T-SPR path never asks for more rope
+    assert s["bend_90.spr.max_stretch"] > 1.0  # the SPR-warped winding path asks for more rope than there is
+    # ... and on the physical rope that shows: T-SPR winds it without a break and with less peak tension
+    assert s["bend_90.tspr.break_rate"] == 0.0
+    assert s["bend_90.tspr.median_peak_tension_N"] < s["bend_90.spr.median_peak_tension_N"]
     assert (tmp_path / "bend_90.png").exists()

@@ -86,6 +86,36 @@ def test_translated_step_warps_its_trajectory_by_the_same_translation():
             np.testing.assert_allclose(warped[:, :3, :3], X[:, :3, :3], atol=1e-9)
 
 
+def test_planar_warp_keeps_heights_and_turns_only_about_z():
+    # A table rope: the target is a planar translation of a recorded state plus height noise (a camera's z is the
+    # rope's top surface, a few mm off).  The planar warp sees only x-y, so in closed form p_xy -> p_xy + t,
+    # z unchanged, R unchanged; with a rotation about z added, heights stay exact and R' R^T is a rotation about z.
+    rng = np.random.default_rng(7)
+    tp = TaskPlanner(planar=True)
+    for name, X in STEPS.items():
+        tp.add_step(name, X, _trajectory(X, rng))
+    for s, name in enumerate(["z", "u"], start=1):
+        t = np.r_[rng.normal(size=2) * 0.1, 0.0]
+        n = len(STEPS[name])
+        X_t = STEPS[name] + t + np.column_stack([np.zeros((n, 2)), rng.normal(0.0, 0.004, n)])
+        plan = tp.plan(X_t)
+        assert plan.step == s and plan.left.ok and plan.right.ok
+        assert plan.result.X_warped.shape[1] == 2
+        rec = tp.trajectory(s)
+        for warped, X in ((plan.left.X, rec.X_left), (plan.right.X, rec.X_right)):
+            np.testing.assert_allclose(warped[:, :3, 3], X[:, :3, 3] + t, atol=1e-9)
+            np.testing.assert_allclose(warped[:, :3, :3], X[:, :3, :3], atol=1e-9)
+        a = rng.uniform(-0.4, 0.4)
+        Rz = Rotation.from_rotvec([0.0, 0.0, a]).as_matrix()
+        plan = tp.plan(X_t @ Rz.T)
+        assert plan.step == s
+        for warped, X in ((plan.left.X, rec.X_left), (plan.right.X, rec.X_right)):
+            np.testing.assert_array_equal(warped[:, 2, 3], X[:, 2, 3])
+            dR = warped[:, :3, :3] @ np.transpose(X[:, :3, :3], (0, 2, 1))
+            np.testing.assert_allclose(dR[:, 2, :], np.tile([0.0, 0.0, 1.0], (len(X), 1)), atol=1e-12)
+            np.testing.assert_allclose(np.linalg.det(warped[:, :3, :3]), 1.0, atol=1e-12)
+
+
 def test_identity_scene_returns_the_recorded_trajectory():
     # The exactly straight line is left out: SPR's self-registration of an evenly sampled straight line slides the
     # nodes along it by up to one spacing (a flat direction of the likelihood), so T is not the identity there.
