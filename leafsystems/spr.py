@@ -718,11 +718,23 @@ class _Estep:
     """Sufficient statistics of one E-step (Eq. 4.8); the (N, M) posterior itself is built only on demand."""
 
     P1: np.ndarray  # (N,) = P 1
-    Pt1: np.ndarray  # (M,) = Pᵀ 1
+    pt1: np.ndarray | None  # (M,) = Pᵀ 1 (truncated E-step), None for the dense one: 1 - c / den
     PY: np.ndarray  # (N, D) = P Y
     Np: float
     kernel: object  # dense (N, M) unnormalised e_nm, or the (M, N) sparse normalised posterior transposed
     inv_den: np.ndarray | None  # (M,) 1 / (Σ_n e_nm + c) for the dense kernel
+    c: float = 0.0  # the outlier term c of the dense denominators
+
+    @property
+    def Pt1(self) -> np.ndarray:
+        """(M,) = Pᵀ 1."""
+        return self.pt1 if self.pt1 is not None else 1.0 - self.c * self.inv_den
+
+    def pt1_dot(self, v: np.ndarray, v_sum: float) -> float:
+        """(Pᵀ 1) · v, given v_sum = Σ v (for the dense E-step: Σ v - c (1/den) · v, without forming Pᵀ 1)."""
+        if self.pt1 is not None:
+            return float(self.pt1 @ v)
+        return v_sum - self.c * float(self.inv_den @ v)
 
     def matrix(self):
         """P (N, M): an ndarray for the dense E-step, a ``scipy.sparse.csr_array`` for the truncated one."""
@@ -752,7 +764,8 @@ class _DenseTarget:
         self.a = None  # (N, D+2) buffer [X̄, |x̄|², 1] of the last E-step
 
 
-def _estep_dense(Xw, Y, yy, sigma2, c, single: bool = False, target: _DenseTarget | None = None) -> _Estep:
+def _estep_dense(Xw, Y, yy, sigma2, c, single: bool = False, target: _DenseTarget | None = None,
+                 xx: np.ndarray | None = None) -> _Estep:
     """Eq. (4.8): P_nm = e_nm / (Σ_n e_nm + c), e_nm = exp(-|y_m - x̄_n|²/(2σ²)).
 
     The exponent -(|x̄|² - 2 x̄ᵀy + |y|²)/(2σ²) comes from one (N, D+2) @ (D+2, M) product, and P Y, P 1 from one
@@ -760,11 +773,12 @@ def _estep_dense(Xw, Y, yy, sigma2, c, single: bool = False, target: _DenseTarge
     With ``single`` the (N, M) work runs in float32 (about 2× faster; used for N M ≥ ``_SINGLE_MIN``): on the
     normalised data the exponent then carries an absolute error of about 3e-7 / σ², i.e. relative errors of the
     posteriors of 3e-4 at σ² = 1e-3 (the accelerated-path test bounds the effect on T(X)).  ``target``: the
-    :class:`_DenseTarget` of (Y, yy, single), formed here if None.
+    :class:`_DenseTarget` of (Y, yy, single), formed here if None; ``xx`` (N,): |x̄_n|² if known.
     """
     tg = _DenseTarget(Y, yy, single) if target is None else target
     N, D = Xw.shape
-    xx = np.einsum("ij,ij->i", Xw, Xw)
+    if xx is None:
+        xx = np.einsum("ij,ij->i", Xw, Xw)
     a = tg.a
     if a is None or a.shape[0] != N:
         a = tg.a = np.ones((N, D + 2), dtype=tg.dt)
@@ -781,7 +795,7 @@ def _estep_dense(Xw, Y, yy, sigma2, c, single: bool = False, target: _DenseTarge
     if tg.dt is not np.float64:
         S = S.astype(np.float64)
     P1 = S[:, D]
-    return _Estep(P1, 1.0 - c * inv, S[:, :D], float(P1.sum()), A, inv)
+    return _Estep(P1, None, S[:, :D], float(P1.sum()), A, inv, c)
 
 
 def _estep_truncated(Xw, Y, sigma2, c, kk: int = _TRUNC_K) -> _Estep | None:
@@ -937,6 +951,7 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
     elif Phi is not None:
         PhiU = Phi @ U  # (N, k)
     yy = np.einsum("ij,ij->i", Yn, Yn)
+    yy_sum = float(yy.sum())
     if params.estimate_w:
         ext = Yn.max(axis=0) - Yn.min(axis=0)
         u = 1.0 / float(np.prod(np.maximum(ext, 1e-3 * ext.max())))
@@ -958,6 +973,7 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
         Gh = G @ hidden if not use_lowrank else U @ (lamG * (U.T @ hidden))
     t = np.zeros(D) if t0 is None else np.array(t0, dtype=float)
     Xw = Xn + t
+    xx = None  # |x̄_n|², carried from the σ² update to the next E-step
     GW = np.zeros_like(Xn)
     W = np.zeros_like(Xn)
     Q_prev = None
@@ -973,7 +989,7 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
             if E is None:
                 trunc_sigma2 = sigma2 / 2.0  # too many neighbours in reach: retry once σ² has halved
         if E is None:
-            E = _estep_dense(Xw, Yn, yy, sigma2, c, single, target)
+            E = _estep_dense(Xw, Yn, yy, sigma2, c, single, target, xx)
         if E.Np <= 1e-9 * M:
             # Every target point is explained as an outlier: σ² (e.g. a warm start) is far below the residuals.
             # Restart σ² from the data instead of stalling; a second collapse means the sets do not overlap.
@@ -1007,7 +1023,8 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
         np.add(Xn, GW, out=Xw)
         Xw += t
         # σ² (4.35) with T(X) = X + GW.
-        resid = float(E.Pt1 @ yy - 2.0 * np.vdot(Xw, E.PY) + E.P1 @ np.einsum("ij,ij->i", Xw, Xw))
+        xx = np.einsum("ij,ij->i", Xw, Xw)  # also the next dense E-step's |x̄|²
+        resid = E.pt1_dot(yy, yy_sum) - 2.0 * float(np.vdot(Xw, E.PY)) + float(E.P1 @ xx)
         sigma2_new = max(resid / (E.Np * D), _SIGMA2_MIN)
         if params.estimate_w:
             w = min(max(1.0 - E.Np / M, w_floor), _W_MAX)  # M-step of the mixing weight of (4.2)-(4.3)
