@@ -65,7 +65,8 @@ def grasp_problem(rng: np.random.Generator, n: int = 900):
 
 
 def cpd(X, Y, lam, max_iter, tol, normalize=True):
-    """pycpd with the same normalisation SPR applies; returns (T(X), iterations)."""
+    """pycpd with each set normalised by its own statistics (Sec. 4.5; SPR's default frame uses the source's for
+    both, which changes no cost); returns (T(X), iterations)."""
     def norm(A):
         m = A.mean(0)
         s = np.sqrt(((A - m) ** 2).sum(1).mean())

@@ -583,9 +583,9 @@ def _phi_blocks(X: np.ndarray, k: int, rho: float):
     where α = |P_s 1| / √L.  P_s = I - V_d V_dᵀ and the null-space projector of S* need only the d_n ≤ D large
     (resp. rank) right singular vectors V_r = D_nᵀ U / s from the D×D eigenproblem of D_n D_nᵀ, not the K×K one.
     Returns (J (N, K+1), blocks (N, K+1, K+1)), or None when the closed form does not apply: K ≤ D (L = 1 may
-    then hold a large direction), or some α_n = 0 (Σ_l u_l then depends on the basis of V).
+    then hold a large direction), or some α_n = 0 (Σ_l u_l then depends on the basis of V).  X, k, rho as
+    validated by :func:`_mlle_args`.
     """
-    X = _mlle_args(X, k, rho)
     N, D = X.shape
     if k <= D:
         return None
@@ -596,7 +596,7 @@ def _phi_blocks(X: np.ndarray, k: int, rho: float):
     is_rank, is_large = _singular_masks(sv, rho)
     L = k - is_large.sum(axis=1)
     Vr = (Dn @ U) / np.where(is_rank, sv, np.inf)[:, None, :]  # (N, K, D) right singular vectors, 0 beyond rank
-    c = Vr.sum(axis=1)  # (N, D) = V_rᵀ 1
+    c = np.einsum("nkd->nd", Vr)  # (N, D) = V_rᵀ 1
     y0 = 1.0 - np.einsum("nkd,nd->nk", Vr, c)  # (I - V_r V_rᵀ) 1: 1 projected on null(D_n), (4.15)
     y0sum = y0.sum(axis=1)
     ok = y0sum > 1e-10 * k
@@ -611,13 +611,16 @@ def _phi_blocks(X: np.ndarray, k: int, rho: float):
         return None
     a = (1.0 - alpha)[:, None] * Sstar
     u = ps1 / alpha[:, None]
-    au = a[:, :, None] * u[:, None, :]
+    b = L[:, None] * a + u
     blk = np.empty((N, k + 1, k + 1))
     blk[:, 0, 0] = L
-    blk[:, 0, 1:] = blk[:, 1:, 0] = -(L[:, None] * a + u)
-    blk[:, 1:, 1:] = L[:, None, None] * (a[:, :, None] * a[:, None, :]) + au + np.transpose(au, (0, 2, 1))
-    blk[:, 1:, 1:] -= Vd @ np.transpose(Vr, (0, 2, 1))  # P_s = I - V_d V_dᵀ (V_d ⊂ V_r, orthonormal)
-    blk[:, 1:, 1:] += np.eye(k)
+    blk[:, 0, 1:] = blk[:, 1:, 0] = -b
+    inner = blk[:, 1:, 1:]
+    np.multiply(a[:, :, None], b[:, None, :], out=inner)  # L a aᵀ + a uᵀ = a bᵀ
+    inner += u[:, :, None] * a[:, None, :]
+    inner -= Vd @ np.transpose(Vr, (0, 2, 1))  # P_s = I - V_d V_dᵀ (V_d ⊂ V_r, orthonormal)
+    diag = np.arange(1, k + 1)
+    blk[:, diag, diag] += 1.0
     return np.concatenate([np.arange(N)[:, None], idx], axis=1), blk
 
 
@@ -631,14 +634,20 @@ def local_structure_matrix(X: np.ndarray, k: int, rho: float = _SMALL_SV, dense:
     :func:`mlle_weights` (tested equal).  Returns a ``scipy.sparse.csr_array``, or with ``dense`` an ndarray
     (faster for small N).
     """
+    return _local_structure(_mlle_args(X, k, rho), k, rho, dense)
+
+
+def _local_structure(X: np.ndarray, k: int, rho: float, dense: bool):
+    """:func:`local_structure_matrix` of a validated X."""
     blocks = _phi_blocks(X, k, rho)
     if blocks is not None:
         J, blk = blocks
         N = len(J)
+        if dense:
+            flat = (J[:, :, None] * N + J[:, None, :]).ravel()
+            return np.bincount(flat, weights=blk.ravel(), minlength=N * N).reshape(N, N)
         rows = np.broadcast_to(J[:, :, None], blk.shape).ravel()
         cols = np.broadcast_to(J[:, None, :], blk.shape).ravel()
-        if dense:
-            return np.bincount(rows * N + cols, weights=blk.ravel(), minlength=N * N).reshape(N, N)
         return sp.coo_array((blk.ravel(), (rows, cols)), shape=(N, N)).tocsr()  # duplicates are summed
     idx, S, L = mlle_weights.__wrapped__(X, k, rho)
     N, Lmax, _ = S.shape
@@ -943,7 +952,7 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
         G = gaussian_kernel(Xn, Xn, beta)
     Phi = None
     if tau > 0:
-        Phi = local_structure_matrix.__wrapped__(Xn, params.k, params.rho, dense=N <= _DENSE_PHI_MAX)
+        Phi = _local_structure(Xn, params.k, params.rho, dense=N <= _DENSE_PHI_MAX)  # Xn validated (register)
     CT = PhiU = None
     if not use_lowrank:
         # (4.34): d(P1) G + σ² C with C = τ Φ G + λ I, kept as Cᵀ = τ G Φ + λ I for the in-place LU
