@@ -168,16 +168,26 @@ _SMALL_SV = 0.5  # a singular value of D_n below 0.5 × the largest counts as "s
 _EIG_RTOL = 1e-9  # low-rank G keeps eigenvalues >= _EIG_RTOL * λ_max
 # SPR's matrices are small (N ≤ a few thousand, D ≤ 3): multi-threaded OpenBLAS only spins on them, and on a loaded
 # 2-core machine it made registrations 5-20× slower (kernel_eigs at N = 300: 4.9 s against 0.04 s).  Every public
-# entry point runs with one BLAS thread (a 7 µs switch).
-_BLAS = ThreadpoolController()
+# entry point runs with one BLAS thread (reading the thread counts costs ~1 µs; threadpoolctl's ``limit`` context
+# cost 7-9 µs per call, 0.4 % of a tracking registration).
+_BLAS_LIBS = ThreadpoolController().select(user_api="blas").lib_controllers
 
 
 def _one_blas_thread(fn):
-    """Runs ``fn`` with one BLAS thread; internal hot paths call ``fn.__wrapped__`` to skip the 7 µs switch."""
+    """Runs ``fn`` with one BLAS thread (switching only if some BLAS runs more); internal hot paths call
+    ``fn.__wrapped__``."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        with _BLAS.limit(limits=1, user_api="blas"):
+        old = [lib.num_threads for lib in _BLAS_LIBS]
+        if all(n == 1 for n in old):
             return fn(*args, **kwargs)
+        for lib in _BLAS_LIBS:
+            lib.set_num_threads(1)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            for lib, n in zip(_BLAS_LIBS, old):
+                lib.set_num_threads(n)
 
     return wrapper
 
@@ -252,11 +262,13 @@ class SprParams:
     and rescaling, the visibility prior ``gamma = 10`` (γ = 30 and 100 raised the error of the seen part) holds
     the unseen part in place, and ``translation`` keeps a rigid shift exact (other skills rely on that; without
     it the source frame was not the default).  ``frame="own"`` with ``robust_normalize`` is the alternative for
-    sets in unrelated frames or scales.  Measured (``scenarios/registration_benchmark --trials 20 --jobs 1``,
-    ratio to CPD, fish / character): defaults: 30 % occlusion 0.63 / 0.57, 50 % 0.39 / 0.53, outliers at most
-    0.98 / 0.86, deformation at most 1.04 / 1.10; ``frame="own"``: 0.78 / 0.70, 0.65 / 0.77, 1.00 / 1.01, 1.01 /
-    1.18; ``estimate_w`` at 2×N outliers 0.31 / 0.23.  Before the translation (100 trials): own frame 0.76 / 0.74,
-    0.81 / 0.77, 1.00 / 1.02, 1.11 / 1.10; source frame 0.70 / 0.79, 0.47 / 0.56, 0.98 / 0.84, 0.98 / 1.04.
+    sets in unrelated frames or scales.  Measured (``scenarios/registration_benchmark --jobs 1`` with ``methods:
+    [spr, spr_own, spr_robust, cpd]``, 100 trials per level, ratio to CPD, fish / character): defaults: 30 %
+    occlusion 0.672 / 0.644 (target ≤ 0.75), 50 % 0.462 / 0.545 (≤ 0.6), outliers at most 0.978 / 0.852 (≤ 1),
+    deformation at most 0.987 / 1.067 (≤ 1.10): every target met; ``frame="own"``: 0.765 / 0.729, 0.770 / 0.716,
+    0.994 / 1.014, 1.088 / 1.057; ``estimate_w`` at 2×N outliers 0.329 / 0.202 (stretch ≤ 0.7).  Before the
+    translation: own frame 0.76 / 0.74, 0.81 / 0.77, 1.00 / 1.02, 1.11 / 1.10; source frame 0.70 / 0.79,
+    0.47 / 0.56, 0.98 / 0.84, 0.98 / 1.04.
     Slower σ² annealing and estimating a similarity jointly with W (rigid CPD inside the EM, or as a first pass)
     were tried and lost (the latter up to 1.5-2x, rotating the character); so did a free translation with the
     visibility prior on GW only (fish, 50 % occlusion: 0.82× against 0.49× with it on GW + t, 20 trials).
@@ -467,10 +479,10 @@ def _knn(X: np.ndarray, k: int) -> np.ndarray:
     Brute force up to N = 200 (faster there), a KD-tree beyond, where self may not come first among duplicates.
     """
     N = len(X)
-    if N <= 64:  # one stable sort of each row is cheaper than partitioning first
+    if N <= 64:  # one sort of each row is cheaper than partitioning first (ties in any order)
         d2 = _sqdist(X, X)
         d2.flat[:: N + 1] = np.inf
-        return np.argsort(d2, axis=1, kind="stable")[:, :k]
+        return np.argsort(d2, axis=1)[:, :k]
     if N <= 200:
         d2 = _sqdist(X, X)
         d2.flat[:: N + 1] = np.inf
