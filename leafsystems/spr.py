@@ -70,6 +70,15 @@ Acceleration (Sec. 4.4, chosen automatically by size; each path is tested agains
   target point, doubled up to N/8 as needed); otherwise the dense E-step runs.  P is then sparse.
 * Dense E-steps with N M ≥ 250 000 run in float32 (see :func:`_estep_dense` for the error).
 * Exponents are clamped at -700 (float32: -87) before ``np.exp`` (numpy's exp is 10-20× slower for subnormals).
+* Small problems (the tracking regime, N = 50, M = 200) are bound by numpy's per-call overhead: Φ is assembled
+  from closed-form per-point blocks (:func:`_phi_blocks`: a D×D instead of a K×K eigenproblem per point, no
+  explicit S^(l)), the target's part of the E-step is formed once per EM, the M-step matrix is built transposed so
+  that LAPACK factorises it in place, and |x̄|² and Pᵀ1 are not recomputed.  Measured
+  (``python -m benchmarks.registration_speed --repeats 40``, one BLAS thread, load ≈ 2-3.5 on 2 cores):
+  tracking 1.78 ms median against pycpd's 3.75 ms (0.47×; over six runs 1.78-1.98 ms and 0.47-0.52×, i.e. the
+  0.5× target met in three), 106 µs per iteration with 30 forced (106-117), 13 EM iterations against pycpd's 7.5
+  at tol 1e-3, error 12.7 mm against 14.2 mm; grasp (N = M = 900) 112 ms against 1.85 s (0.06×), error 3.10 mm
+  against 3.25 mm.  Before this: 2.98 ms (0.68×) and 170 µs per iteration in the same kind of run.
 
 Beyond the dissertation: ``estimate_w=True`` estimates the outlier weight μ by EM (μ ← 1 - N_P/M, the M-step of the
 mixing weight of (4.2)-(4.3), never below ``w``, with a proper uniform density 1/V of the target's bounding box in
