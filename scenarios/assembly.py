@@ -54,9 +54,9 @@ DESCRIPTION = ("The whole assembly: a rough lead-through into three-point contac
 class AssemblyConfig:
     alignment: peg_alignment.PegAlignmentConfig = field(default_factory=peg_alignment.PegAlignmentConfig)
     # The learned insertion behind the station's 5 ms F/T low-pass, the one the alignment skill is tuned with.  The
-    # --quick trial (seed 500, 19.5° hole, residual axis error 1.15° after the alignment), measured: 5 ms stopped at
-    # 3.8 mm (it inserted, 36 N peak, with the alignment code of an hour earlier: 1.01° residual); 1 ms reached
-    # 19.3 mm within insert_timeout_s with a 166 N filtered peak.
+    # --quick trial (seed 500, 19.2° hole, residual axis error 1.15° after the alignment), measured with the model
+    # of 6 demonstrations: 5 ms stopped at 3.8 mm, 1 ms reached 19.3 mm with a 166 N filtered peak; with the model of
+    # the 50 cached demonstrations (what --quick now uses) 5 ms inserted 20 mm, 2.92 s after the hand-over, 4.5 N.
     insertion: gmr_insertion.GmrInsertionConfig = field(
         default_factory=lambda: gmr_insertion.GmrInsertionConfig(insertion_ft_filter_s=0.005))
     # Where the demonstrations of the GMR are cached (shared with python -m scenarios.gmr_insertion).
@@ -264,8 +264,11 @@ def run(config: AssemblyConfig, ctx: ScenarioContext) -> dict:
     if config.model:
         model = GmrModel.load(config.model)
     else:
-        n_demos = icfg.demonstrations if not ctx.quick else min(icfg.demonstrations, 6)
-        n_held = min(icfg.heldout, n_demos // 3) if not ctx.quick else 1
+        # --quick: the demonstrations python -m scenarios.gmr_insertion cached in demos_dir if there are any (the
+        # same model as its full run; 6 demonstrations gave a model that jammed), else 6 new ones.
+        stored = gmr_insertion.stored_demonstrations(icfg, ctx.seed, config.demos_dir)
+        n_demos = icfg.demonstrations if not ctx.quick else min(icfg.demonstrations, max(6, stored))
+        n_held = 1 if ctx.quick and n_demos <= 6 else min(icfg.heldout, n_demos // 3)
         model, _, held = gmr_insertion.learn(icfg, ctx, n_demos, n_held, Path(config.demos_dir))
         heldout = gmr_insertion._heldout_error(model, held)[0]
     model_path = ctx.out_dir / "gmr_model.npz"

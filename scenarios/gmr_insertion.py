@@ -15,7 +15,24 @@
    check K_s = diag(800 N·m/rad ×3, 7e5 N/m ×3) (an estimate, see the config).
 3. Evaluation: four groups of starts, 20 mm insertion with :class:`leafsystems.gmr_controller.GmrAdmittanceController`
    (GMR laterally and in tilt, the feed rule v_z = max{0, 0.01(1 − F_z/20)} axially, ω_z = 0), and on the same
-   starts a hand-tuned constant (diagonal) admittance with the same feed.
+   starts a hand-tuned constant (diagonal) admittance with the same feed; optionally (``policies``) the uncertified
+   GMR and the demonstrator itself.
+
+Where the learned insertion loses (measured, 5 trials per group, seed 0, timeout 3.2 s, ``--jobs 1``, config
+``policies: [learned, unverified, demonstrator]``; success a/b/c/d, mean force of the successes):
+
+- the demonstrator (nominal style, 5 ms station): 100/100/100/60 %, cycle 2.53/2.68/2.71/2.88 s, 2.3/3.5/3.9/4.5 N —
+  the upper bound of imitation misses the force target itself: it waits 0.3–0.5 s at the chamfer–bore junction at
+  the feed's stall force (≈ 20–30 N) while it straightens;
+- the certified GMR: 80/60/60/20 %, 5.3–7.2 N;  the unverified GMR (fit_gmr, same gates; sampled loop ρ = 1.13):
+  40/40/0/40 % with 60–310 N mean forces over all trials — the certificate costs nothing, it is what keeps the
+  learned loop from chattering; the loss is the imitation (the GMR recovers only ≈ 65 % of the demonstrated ω_xy,
+  regression slope on the training data, because the demonstrator's bore-phase pivot is not a function of the
+  wrench alone).
+- Tried: copies of the training pairs rotated about the peg axis (4 copies: ω slope 0.36, worse; dropped);
+  45 components (fit only: ω slope 0.75, held-out 0.265 mm/s); demonstrations recorded to 20 mm (``demo_depth_mm: 20``,
+  held-out 0.162 mm/s but 40/20/40/40 %, jams at the chamfer with > 100 N: the deep free-sliding samples take over
+  gates).
 
 Starts: the lowest point of the peg's end face ``gap_mm`` above the top face; the TCP offset laterally by a radial
 offset of uniformly random direction and magnitude uniform in the group's ``offset_mm`` range, all within the 1 mm
@@ -42,7 +59,7 @@ from leafsystems.demonstration import (Demonstration, load_demonstration_csv, pr
                                        training_data)
 from leafsystems.demonstrator import MotionCapture, OperatorStyle, ScriptedDemonstrator, sample_operator, solve_tcp_ik
 from leafsystems.ft_sensor import FtSensorConfig
-from leafsystems.gmr import FeedRule, GmrModel, fit_stable_gmr
+from leafsystems.gmr import FeedRule, GmrModel, fit_gmr, fit_stable_gmr
 from leafsystems.gmr_controller import GmrAdmittanceController
 from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
 
@@ -50,6 +67,7 @@ DESCRIPTION = ("Learned compliant insertion (Table 3.1): 50 scripted demonstrati
                "four misalignment groups vs a constant-admittance baseline (Figs. 3.11, 3.13, 3.14).")
 
 GROUPS = {"a": ((0.0, 0.5), 1.0), "b": ((0.5, 1.0), 1.0), "c": ((0.0, 0.5), 3.0), "d": ((0.5, 1.0), 3.0)}
+POLICIES = ("learned", "baseline", "unverified", "demonstrator")
 
 
 def _station_default() -> StationConfig:
@@ -89,7 +107,13 @@ class GmrInsertionConfig:
     gap_mm: float = 0.3
     depth_mm: float = 20.0
     timeout_s: float = 4.0  # evaluation trials
-    demo_timeout_s: float = 4.0  # demonstrations (recorded to 5 mm depth)
+    demo_timeout_s: float = 4.0  # demonstrations
+    demo_depth_mm: float = 5.0  # a demonstration is recorded until the peg is this deep
+    # The blocks evaluated on the same starts: "learned" (the certified GMR, always run: the summary's groups),
+    # "baseline" (the constant admittance), "unverified" (fit_gmr without the certificate, allow_unverified: what
+    # the certified fit costs), "demonstrator" (the nominal scripted expert on the demonstrations' station, 5 ms
+    # F/T low-pass: the upper bound of imitation).
+    policies: list[str] = field(default_factory=lambda: ["learned", "baseline"])
 
 
 # ------------------------------------------------------------------------------------------------------------------
@@ -204,14 +228,15 @@ def insertion_station(config: GmrInsertionConfig) -> StationConfig:
     return replace(config.station, ft=replace(config.station.ft, filter_time_constant=config.insertion_ft_filter_s))
 
 
-def _controller(config: GmrInsertionConfig, model: GmrModel) -> GmrAdmittanceController:
+def _controller(config: GmrInsertionConfig, model: GmrModel, allow_unverified: bool = False
+                ) -> GmrAdmittanceController:
     """The learned (or constant) admittance behind the station's filtered ``ft.wrench_tcp`` (d = 2, τ_s of
     :func:`insertion_station`)."""
     return GmrAdmittanceController(
         model, np.array(config.K_P), np.array(config.K_I), np.array(config.K_d),
         period=config.station.controller_period, filter_time_constant=0.0, feed=FeedRule(),
         servo_stiffness=np.array(config.servo_stiffness), delay_steps=2,
-        sensor_filter_time_constant=config.insertion_ft_filter_s)
+        sensor_filter_time_constant=config.insertion_ft_filter_s, allow_unverified=allow_unverified)
 
 
 def constant_admittance(compliance) -> GmrModel:
@@ -235,10 +260,10 @@ def _rig(config: GmrInsertionConfig, key, make_policy):
 
 
 def demonstration_trial(item) -> Demonstration:
-    """One demonstration: ``item = (config, k, start, style)``; recorded until 5 mm depth (contact is over by then)."""
+    """One demonstration: ``item = (config, k, start, style)``; recorded until ``demo_depth_mm`` deep."""
     config, k, start, style = item
     rig = InsertionRig(config.station, ("demonstrator", style, 1000 + k), config.mocap_noise, seed=2000 + k)
-    r = rig.run(start, config.gap_mm * 1e-3, 5e-3, config.demo_timeout_s)
+    r = rig.run(start, config.gap_mm * 1e-3, config.demo_depth_mm * 1e-3, config.demo_timeout_s)
     meta = {"index": k, "offset_m": start.offset.tolist(), "tilt_rad": start.tilt.tolist(), "success": r["success"],
             "final_depth_m": float(-r["pose"][-1, 2]),
             "speed": style.speed, "lateral_compliance": style.lateral_compliance,
@@ -247,9 +272,17 @@ def demonstration_trial(item) -> Demonstration:
 
 
 def evaluation_trial(item) -> dict:
-    """One 20 mm insertion: ``item = (config, policy, model_path, start)``; returns the trial's figures and traces."""
-    config, policy, model_path, start = item
-    rig = _rig(config, (policy, str(model_path)), lambda: ("gmr", _controller(config, GmrModel.load(model_path))))
+    """One 20 mm insertion: ``item = (config, policy, model_path, start, k)``; returns the trial's figures and traces.
+
+    ``policy`` is one of :data:`POLICIES`; "demonstrator" runs the nominal expert (seed 5000 + k, no model) on the
+    demonstrations' station, the others the model at ``model_path`` behind :func:`insertion_station`.
+    """
+    config, policy, model_path, start, k = item
+    if policy == "demonstrator":
+        rig = InsertionRig(config.station, ("demonstrator", config.operator, 5000 + k))
+    else:
+        rig = _rig(config, (policy, str(model_path)), lambda: (
+            "gmr", _controller(config, GmrModel.load(model_path), allow_unverified=(policy == "unverified"))))
     r = rig.run(start, config.gap_mm * 1e-3, config.depth_mm * 1e-3, config.timeout_s)
     w = r["wrench_tcp"]
     f, tau = np.linalg.norm(w[:, 3:], axis=1), np.linalg.norm(w[:, :3], axis=1)
@@ -272,24 +305,35 @@ def _demo_key(config: GmrInsertionConfig, seed: int) -> dict:
     return {"seed": seed, "station": dataclasses.asdict(config.station),
             "operator": dataclasses.asdict(config.operator), "spread": config.operator_spread,
             "offset_mm": list(config.demo_offset_mm), "tilt_deg": config.demo_tilt_deg,
-            "mocap_noise": list(config.mocap_noise), "gap_mm": config.gap_mm, "timeout_s": config.demo_timeout_s}
+            "mocap_noise": list(config.mocap_noise), "gap_mm": config.gap_mm, "timeout_s": config.demo_timeout_s,
+            # absent at the default 5 mm: the key of the demonstrations cached before the option existed
+            **({"depth_mm": config.demo_depth_mm} if config.demo_depth_mm != 5.0 else {})}
+
+
+def stored_demonstrations(config: GmrInsertionConfig, seed: int, folder) -> int:
+    """How many demonstrations ``folder`` holds that were recorded with these settings and seed (0: none)."""
+    from leafsystems.io import read_json
+
+    folder = Path(folder)
+    try:
+        stored = read_json(folder / "key.json")
+        n = int(stored.pop("n"))
+    except (OSError, ValueError, KeyError):
+        return 0
+    return n if stored == _demo_key(config, seed) and all((folder / f"demo_{k:02d}.csv").exists()
+                                                           for k in range(n)) else 0
 
 
 def demonstrations(config: GmrInsertionConfig, ctx: ScenarioContext, n: int, folder: Path | None = None
                    ) -> list[Demonstration]:
     """The ``n`` demonstrations (Fig. 3.10), from ``folder`` (default ``OUT/demos``) if at least ``n`` were recorded
     there with the same settings (demonstration k does not depend on n: the starts are drawn in order)."""
-    from leafsystems.io import atomic_write_json, read_json
+    from leafsystems.io import atomic_write_json
 
     folder = ctx.out_dir / "demos" if folder is None else Path(folder)
-    key = _demo_key(config, ctx.seed)
     paths = [folder / f"demo_{k:02d}.csv" for k in range(n)]
-    try:
-        stored = read_json(folder / "key.json")
-        if stored.pop("n") >= n and stored == key and all(p.exists() for p in paths):
-            return [load_demonstration_csv(p) for p in paths]
-    except (OSError, ValueError, KeyError):
-        pass
+    if stored_demonstrations(config, ctx.seed, folder) >= n:
+        return [load_demonstration_csv(p) for p in paths]
     rng = np.random.default_rng([ctx.seed, 1])
     items = [(config, k, sample_start(rng, config.demo_offset_mm, config.demo_tilt_deg),
               sample_operator(rng, config.operator, config.operator_spread)) for k in range(n)]
@@ -297,7 +341,7 @@ def demonstrations(config: GmrInsertionConfig, ctx: ScenarioContext, n: int, fol
     folder.mkdir(parents=True, exist_ok=True)
     for p, d in zip(paths, demos):
         save_demonstration_csv(p, d)
-    atomic_write_json(folder / "key.json", {"n": n, **key})
+    atomic_write_json(folder / "key.json", {"n": n, **_demo_key(config, ctx.seed)})
     return demos
 
 
@@ -343,9 +387,14 @@ def learn(config: GmrInsertionConfig, ctx: ScenarioContext, n_demos: int, n_held
     demos = demonstrations(config, ctx, n_demos, demos_dir)
     synced = [process(d, window_s=config.smoothing_window_s) for d in demos]
     train, held = synced[:n_demos - n_held], synced[n_demos - n_held:]
-    W, V = training_data(train)
-    touch = np.linalg.norm(W[:, 3:], axis=1) > config.min_training_force  # contact samples only (see config)
-    return fit_learned_admittance(W[touch], V[touch], config, ctx.seed), demos, held
+    return fit_learned_admittance(*contact_samples(config, train), config, ctx.seed), demos, held
+
+
+def contact_samples(config: GmrInsertionConfig, synced) -> tuple[np.ndarray, np.ndarray]:
+    """W (n, 6), V (n, 4) of the processed demonstrations ``synced`` with ‖f‖ > ``min_training_force`` (see config)."""
+    W, V = training_data(synced)
+    touch = np.linalg.norm(W[:, 3:], axis=1) > config.min_training_force
+    return W[touch], V[touch]
 
 
 def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
@@ -354,23 +403,34 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
         from dataclasses import replace
 
         config = replace(config, depth_mm=min(config.depth_mm, 5.0), timeout_s=min(config.timeout_s, 1.5),
-                         demo_timeout_s=min(config.demo_timeout_s, 2.0))
+                         demo_timeout_s=min(config.demo_timeout_s, 2.0), demo_depth_mm=min(config.demo_depth_mm, 5.0))
     n_held = min(config.heldout, n_demos // 3) if not ctx.quick else 1
+    unknown = sorted(set(config.policies) - set(POLICIES))
+    if unknown or not config.policies:
+        raise ValueError(f"policies must be a non-empty subset of {POLICIES}, got {config.policies}")
+    policies = ["learned"] + [p for p in POLICIES[1:] if p in config.policies]
     model, demos, held = learn(config, ctx, n_demos, n_held)
-    model_path, base_path = ctx.out_dir / "gmr_model.npz", ctx.out_dir / "baseline_model.npz"
-    model.save(model_path)
-    constant_admittance(config.baseline_compliance).save(base_path)
-    # The trials run only certified models: the controller refuses any other (ValueError naming the condition).
+    paths = {"learned": ctx.out_dir / "gmr_model.npz", "baseline": ctx.out_dir / "baseline_model.npz",
+             "unverified": ctx.out_dir / "unverified_model.npz", "demonstrator": None}
+    model.save(paths["learned"])
+    constant_admittance(config.baseline_compliance).save(paths["baseline"])
+    # The trials run only certified models: the controller refuses any other (ValueError naming the condition) —
+    # except the "unverified" block, which is there to measure what the certificate costs.
     learned_check = _controller(config, model).report
-    base_check = _controller(config, GmrModel.load(base_path)).report
+    base_check = _controller(config, GmrModel.load(paths["baseline"])).report
     err_v, err_w = _heldout_error(model, held)
+    if "unverified" in policies:
+        train = [process(d, window_s=config.smoothing_window_s) for d in demos[:n_demos - n_held]]
+        free = fit_gmr(*contact_samples(config, train), config.n_components, ctx.seed, reg_covar=config.reg_covar)
+        free.save(paths["unverified"])
+        free_check = _controller(config, free, allow_unverified=True).report
 
     n = ctx.trials_or(25, 2)
     rng = np.random.default_rng([ctx.seed, 2])
     starts = {g: [sample_start(rng, off, tilt) for _ in range(n)] for g, (off, tilt) in GROUPS.items()}
     rows = {}
-    for policy, path in (("learned", model_path), ("baseline", base_path)):
-        items = [(config, policy, path, s) for g in GROUPS for s in starts[g]]
+    for policy in policies:
+        items = [(config, policy, paths[policy], s, k) for g in GROUPS for k, s in enumerate(starts[g])]
         res = map_trials(evaluation_trial, items, ctx.jobs, desc=policy)
         rows[policy] = {g: res[i * n:(i + 1) * n] for i, g in enumerate(GROUPS)}
     summary = {
@@ -384,9 +444,18 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
         "demonstrations": n_demos, "demonstrations_inserted": int(sum(d.metadata["success"] for d in demos)),
         "heldout_demonstrations": n_held, "trials_per_group": n, "depth_mm": config.depth_mm,
         "groups": {g: _group_summary(rows["learned"][g]) for g in GROUPS},
-        "baseline": {"certified_stable": bool(base_check.stable),
-                     "groups": {g: _group_summary(rows["baseline"][g]) for g in GROUPS}},
     }
+    if "baseline" in rows:
+        summary["baseline"] = {"certified_stable": bool(base_check.stable),
+                               "groups": {g: _group_summary(rows["baseline"][g]) for g in GROUPS}}
+    if "unverified" in rows:
+        e_v, e_w = _heldout_error(free, held)
+        summary["unverified"] = {"certified_stable": bool(free_check.stable), "failing_conditions": free_check.failing(),
+                                 "heldout_error_mm_s": e_v, "heldout_error_deg_s": e_w,
+                                 "groups": {g: _group_summary(rows["unverified"][g]) for g in GROUPS}}
+    if "demonstrator" in rows:
+        summary["demonstrator"] = {"ft_filter_s": config.station.ft.filter_time_constant,
+                                   "groups": {g: _group_summary(rows["demonstrator"][g]) for g in GROUPS}}
     _plots(ctx, demos, model, held, rows)
     trials = {p: {g: [{k: v for k, v in r.items() if not isinstance(v, np.ndarray)} for r in rows[p][g]]
                   for g in GROUPS} for p in rows}
@@ -452,9 +521,10 @@ def _plots(ctx: ScenarioContext, demos, model: GmrModel, held, rows) -> None:
     # Success per group, learned vs baseline.
     fig, ax = plt.subplots(figsize=(6, 3.5))
     x = np.arange(len(GROUPS))
-    for k, p in enumerate(("learned", "baseline")):
-        ax.bar(x + 0.35 * k, [100 * _group_summary(rows[p][g])["success_rate"] for g in GROUPS], 0.35, label=p)
-    ax.set_xticks(x + 0.175, [f"({g})" for g in GROUPS])
+    width = 0.8 / len(rows)
+    for k, p in enumerate(rows):
+        ax.bar(x + width * k, [100 * _group_summary(rows[p][g])["success_rate"] for g in GROUPS], width, label=p)
+    ax.set_xticks(x + 0.4 - width / 2, [f"({g})" for g in GROUPS])
     ax.set(ylabel="success [%]", title="Table 3.1: success per group")
     ax.legend(fontsize=8)
     save_figure(fig, ctx, "table3_1_success.png")

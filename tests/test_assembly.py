@@ -1,12 +1,14 @@
 """The whole assembly (scenarios/assembly.py): the skill hand-over and a one-trial smoke run."""
 import json
+from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from leafsystems.alignment import FAILED, FEED, PRESS
 from scenarios.assembly import SkillHandover, main
-from scenarios.gmr_insertion import GmrInsertionConfig, constant_admittance
+
+DATA = Path(__file__).resolve().parent / "data"
 
 
 def _handover_run(phases):
@@ -46,17 +48,15 @@ def test_handover_latches_at_the_feed_phase_and_never_after_a_failure():
 
 
 def test_assembly_smoke_one_trial(tmp_path):
-    """Lead-through, alignment and hand-over on one random hole, then 0.6 s of a certified admittance.
+    """Lead-through, alignment, hand-over and the learned insertion to 20 mm on the --quick hole (seed 500, 19.2°).
 
-    To keep this fast: the model is gmr_insertion's certified constant-admittance baseline (it does not insert a
-    tight fit — the learned model's full run is ``python -m scenarios.assembly``), μ is the nominal one (no
-    calibration), and the insertion is cut at 0.6 s: enough for the feed to take the peg from the pre-approach
-    height (4 mm above the top face) past the chamfer.
+    The model is ``tests/data/assembly_gmr_model.npz``: the certified GMR that ``python -m scenarios.assembly
+    --quick`` learns from the 50 cached demonstrations of ``python -m scenarios.gmr_insertion`` (behind the 5 ms
+    F/T low-pass).  μ is the nominal one (no calibration) to keep this fast.  With 6 demonstrations (the old
+    --quick model) this insertion jammed at 3.8 mm.
     """
-    model = tmp_path / "model.npz"
-    constant_admittance(GmrInsertionConfig().baseline_compliance).save(model)
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text(f"model: {model}\nmu_estimator: 0.25\ninsert_timeout_s: 0.6\n")
+    cfg.write_text(f"model: {DATA / 'assembly_gmr_model.npz'}\nmu_estimator: 0.25\ninsert_timeout_s: 3.5\n")
     out = tmp_path / "out"
     main(["--quick", "--no-replay", "--out", str(out), "--config", str(cfg)])
     res = json.loads((out / "results.json").read_text())
@@ -64,6 +64,6 @@ def test_assembly_smoke_one_trial(tmp_path):
     assert s["trials"] == 1 and s["certified_stable"] is True
     assert s["aligned_rate"] == 1.0  # the alignment reached its hand-over
     assert s["mean_abs_tilt_error_deg"] < 3.0 and s["mean_hole_position_error_mm"] < 1.0
-    assert trial["final_depth_mm"] > 1.0  # under the GMR controller's feed, below the 1 mm chamfer
-    assert np.isfinite(trial["peak_insertion_force_N"])
+    assert trial["success"] and trial["final_depth_mm"] >= 20.0, trial  # the learned admittance inserted it
+    assert np.isfinite(trial["peak_insertion_force_N"]) and trial["mean_contact_force_N"] > 0
     assert (out / "assembly_force.png").stat().st_size > 1000

@@ -124,3 +124,10 @@ def test_quick_scenario_smoke(tmp_path):
     for png in ("fig3_10_demonstrations.png", "fig3_11_gmr_heldout.png", "fig3_13_force.png", "fig3_14_torque.png"):
         assert (out / png).stat().st_size > 1000
     assert (out / "demos" / "demo_00.csv").exists()
+
+
+def test_unknown_policy_is_refused_before_any_simulation(tmp_path):
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text("policies: [learned, expert]\n")
+    with pytest.raises(ValueError, match="policies"):
+        main(["--quick", "--no-replay", "--out", str(tmp_path / "out"), "--config", str(cfg)])
