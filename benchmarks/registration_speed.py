@@ -35,8 +35,11 @@ from leafsystems import shapes  # noqa: E402
 from leafsystems.spr import SprParams, register  # noqa: E402
 
 # The EM alone (one pass, like pycpd): robust_normalize's second pass is an accuracy option, not part of the timing.
-TRACKING = SprParams(max_iter=30, tol=1e-3, robust_normalize=False)
-TRACKING_LOOSE = SprParams(max_iter=30, tol=3e-3, robust_normalize=False)  # beside: fewer iterations, still < pycpd
+# Tracking compares like with like: SPR stops by pycpd's own test, |Δσ²| <= tol in normalised units
+# (SprParams.converge = "sigma2"), at pycpd's tol and iteration cap; beside it, SPR's default test (relative change
+# of Q̃ <= tol), which runs 11-13 iterations where pycpd's stops after 7-8 (SprParams docstring).
+TRACKING = SprParams(max_iter=30, tol=1e-3, robust_normalize=False, converge="sigma2")
+TRACKING_Q = SprParams(max_iter=30, tol=1e-3, robust_normalize=False)
 GRASP = SprParams(lam=50.0, max_iter=30, tol=1e-4, robust_normalize=False)
 
 
@@ -94,10 +97,10 @@ def bench_tracking(repeats: int, k: int = 3) -> dict:
     rng = np.random.default_rng(0)
     problems = [tracking_problem(rng) for _ in range(repeats)]
     register(*problems[0][:2], TRACKING)  # warm-up (imports, caches)
-    rows = {"spr": [], "loose": [], "forced": [], "cpd": []}
+    rows = {"spr": [], "spr_q": [], "forced": [], "cpd": []}
     forced = SprParams(max_iter=30, tol=1e-300, robust_normalize=False)
     for X, Y, truth in problems:
-        for name, fn in (("spr", lambda: register(X, Y, TRACKING)), ("loose", lambda: register(X, Y, TRACKING_LOOSE)),
+        for name, fn in (("spr", lambda: register(X, Y, TRACKING)), ("spr_q", lambda: register(X, Y, TRACKING_Q)),
                          ("forced", lambda: register(X, Y, forced)), ("cpd", lambda: cpd(X, Y, 3.0, 30, 1e-3))):
             t, out = _best(fn, k)
             if name == "cpd":
@@ -114,11 +117,9 @@ def bench_tracking(repeats: int, k: int = 3) -> dict:
         "spr_iterations_median": its["spr"], "pycpd_iterations_median": its["cpd"],
         "spr_forced30_us_per_iteration_median": 1e6 * per_it,
         "spr_error_mm": err["spr"], "pycpd_error_mm": err["cpd"],
-        "spr_tol3e-3_median_ms": 1e3 * med["loose"], "spr_tol3e-3_ratio": med["loose"] / med["cpd"],
-        "spr_tol3e-3_iterations_median": its["loose"], "spr_tol3e-3_error_mm": err["loose"],
+        "spr_relative_q_test_median_ms": 1e3 * med["spr_q"], "spr_relative_q_test_ratio": med["spr_q"] / med["cpd"],
+        "spr_relative_q_test_iterations_median": its["spr_q"], "spr_relative_q_test_error_mm": err["spr_q"],
         "target_median_met": bool(med["spr"] <= 2e-3 and med["spr"] <= 0.5 * med["cpd"]),
-        "target_median_met_tol3e-3": bool(med["loose"] <= 2e-3 and med["loose"] <= 0.5 * med["cpd"]
-                                          and err["loose"] <= err["cpd"]),
         "target_per_iteration_met": bool(per_it <= 120e-6),
     }
 

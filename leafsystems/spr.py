@@ -230,7 +230,15 @@ class SprParams:
     max_iter : int
         Maximum EM iterations.
     tol : float
-        Convergence when the relative change of the objective Q̃ (4.29) between iterations is below ``tol``.
+        Convergence threshold of the test chosen by ``converge``.
+    converge : str
+        ``"q"`` (default): converged when the relative change of the objective Q̃ (4.29) between iterations is at
+        most ``tol``.  ``"sigma2"``: when the absolute change of σ² (normalised units) is at most ``tol``, the test
+        of pycpd's ``DeformableRegistration`` (``|σ²_k - σ²_(k-1)| <= tolerance``), for comparing like with like.
+        The two differ a lot: near convergence Q̃ ≈ -N_P D/2 (1 + log σ²) - reg/2, so a relative change ``tol``
+        of Q̃ is a relative change of σ² of about 2 tol |Q̃| / (N_P D) (≈ 1 % at tol = 1e-3 in the tracking
+        regime, |Q̃| ≈ 2e3), while the σ² test at tol = 1e-3 stops as soon as σ² falls by less than 1e-3, i.e.
+        once σ² itself is of that order (tracking: 7-8 iterations against 11-13).
     normalize : bool
         Normalise to zero mean and unit total variance (Sec. 4.5) and map back afterwards; ``frame`` says whose.
     frame : str
@@ -293,6 +301,7 @@ class SprParams:
     tol: float = 1e-6
     normalize: bool = True
     frame: str = "source"
+    converge: str = "q"
     sigma2_init: float | None = None
     estimate_w: bool = False
     robust_normalize: bool = True
@@ -327,6 +336,8 @@ class SprParams:
         for name in ("normalize", "estimate_w", "robust_normalize", "debias", "translation"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"SprParams.{name} must be a bool, got {getattr(self, name)!r}")
+        if self.converge not in ("q", "sigma2"):
+            raise ValueError(f"SprParams.converge must be 'q' or 'sigma2', got {self.converge!r}")
         if self.solver not in ("auto", "dense", "lowrank"):
             raise ValueError(f"SprParams.solver must be 'auto', 'dense' or 'lowrank', got {self.solver!r}")
         if self.estep not in ("auto", "dense", "truncated"):
@@ -350,7 +361,7 @@ class SprResult:
     iterations : int
         EM iterations run.
     converged : bool
-        True if the relative change of Q̃ fell below ``tol`` (or σ² reached its floor) within ``max_iter``.
+        True if the convergence test of ``SprParams.converge`` passed (or σ² reached its floor) within ``max_iter``.
     w : float
         Outlier weight μ at the end (differs from ``params.w`` only with ``estimate_w``).
     """
@@ -1008,6 +1019,19 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
     W = np.zeros_like(Xn)
     Q_prev = None
     Q = -np.inf
+    resid = None
+    by_q = params.converge == "q"
+
+    def objective() -> float:
+        """Q̃ of (4.29), displacement form, at the last M-step; the data term equals -N_P D/2 at its σ²."""
+        reg = lam * float(np.vdot(W, GW))
+        if Phi is not None:
+            reg += tau * float(np.vdot(GW, Phi @ GW))
+        if hidden is not None:
+            V = GW + t if anchor else GW
+            reg += params.gamma * float(hidden @ np.einsum("ij,ij->i", V, V))
+        return -0.5 * resid / sigma2 - 0.5 * E.Np * D * math.log(sigma2) - 0.5 * reg
+
     converged = False
     restarted = False
     it = 0
@@ -1028,6 +1052,7 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
                                  "outliers); lower SprParams.w or check that X and Y overlap")
             restarted = True
             sigma2 = initial_sigma2(Xw, Yn)
+            resid = None  # no M-step at this σ² (yet)
             continue
         # M-step (4.34) corrected: [d(P1) G + λσ² I + τσ² Φ G] W = P Y - d(P1) X; the visibility prior
         # -γ/2 Σ h_n |(GW)_n|² adds γσ² d(h) G to the matrix, i.e. P1 -> P1 + γσ² h on its left (module docstring).
@@ -1058,22 +1083,19 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
         sigma2_new = max(resid / (E.Np * D), _SIGMA2_MIN)
         if params.estimate_w:
             w = min(max(1.0 - E.Np / M, w_floor), _W_MAX)  # M-step of the mixing weight of (4.2)-(4.3)
-        # Objective (4.29), displacement form; the data term equals -N_P D/2 at the σ² just computed.
-        reg = lam * float(np.vdot(W, GW))
-        if Phi is not None:
-            reg += tau * float(np.vdot(GW, Phi @ GW))
-        if hidden is not None:
-            V = GW + t if anchor else GW
-            reg += params.gamma * float(hidden @ np.einsum("ij,ij->i", V, V))
-        Q = -0.5 * resid / sigma2_new - 0.5 * E.Np * D * math.log(sigma2_new) - 0.5 * reg
+        step = abs(sigma2_new - sigma2)
         sigma2 = sigma2_new
-        if Q_prev is not None and abs(Q - Q_prev) <= params.tol * max(abs(Q_prev), 1.0):
+        if by_q:
+            Q = objective()
+            done = Q_prev is not None and abs(Q - Q_prev) <= params.tol * max(abs(Q_prev), 1.0)
+            Q_prev = Q
+        else:
+            done = step <= params.tol  # pycpd's DeformableRegistration test, |Δσ²| in normalised units
+        if done or sigma2 <= _SIGMA2_MIN:
             converged = True
             break
-        if sigma2 <= _SIGMA2_MIN:
-            converged = True
-            break
-        Q_prev = Q
+    if not by_q and resid is not None:
+        Q = objective()
     if use_lowrank:
         W = U @ (U.T @ W)  # Nyström-consistent weights: the exact kernel then reproduces X̄ at X
     return W, t, Xw, E, sigma2, Q, it, converged, w

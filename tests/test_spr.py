@@ -70,6 +70,25 @@ def test_matches_pycpd_without_local_term():
     np.testing.assert_allclose(res.P, cpd.P, atol=1e-8)
 
 
+def test_sigma2_convergence_test_is_pycpds():
+    """``converge="sigma2"`` stops where pycpd's |Δσ²| <= tolerance does, at the same iteration and state."""
+    rng = np.random.default_rng(8)
+    for tol in (1e-2, 1e-3, 1e-4):
+        X = _blob(rng, 60, 2)
+        Y = _warp(X, rng)[rng.permutation(60)[:50]] + 0.01 * rng.normal(size=(50, 2))
+        params = SprParams(beta=2.0, lam=3.0, tau=0.0, gamma=0.0, w=0.1, normalize=False, max_iter=100, tol=tol,
+                           translation=False, converge="sigma2")
+        res = register(X, Y, params)
+        cpd = DeformableRegistration(X=Y, Y=X, alpha=3.0, beta=2.0, w=0.1, max_iterations=100, tolerance=tol)
+        TY, _ = cpd.register()
+        assert res.converged and 1 < res.iterations == cpd.iteration < 100
+        np.testing.assert_allclose(res.X_warped, TY, atol=1e-7)
+        # Q̃ evaluated once after the EM equals the per-iteration value of the relative-Q test's run
+        forced = register(X, Y, SprParams(**{**params.__dict__, "tol": 1e-300, "max_iter": res.iterations,
+                                             "converge": "q"}))
+        np.testing.assert_allclose(res.Q, forced.Q, rtol=1e-12)
+
+
 def _objective(W, Xn, Yn, P, G, Phi, lam, tau, sigma2):
     """Q̃(W) of (4.29) in the displacement form, from the sums of (4.21) directly."""
     T = Xn + G @ W
@@ -539,6 +558,7 @@ def test_estimated_outlier_weight_tracks_the_true_fraction():
         (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(beta=-1), "SprParams.beta"),
         (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(k=0), "SprParams.k"),
         (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(solver="x"), "SprParams.solver"),
+        (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(converge="sigma"), "SprParams.converge"),
         (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(sigma2_init=0.0), "sigma2_init"),
         (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(frame="target"), "SprParams.frame"),
         (np.random.default_rng(0).normal(size=(10, 2)),) * 2 + (SprParams(gamma=-1.0), "SprParams.gamma"),
