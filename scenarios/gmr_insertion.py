@@ -44,7 +44,7 @@ behind a 1 ms low-pass, ``insertion_ft_filter_s``, the demonstrations behind the
 of ‖f‖ and ‖τ‖ from first contact (‖f‖ > 0.2 N) to the end of the trial; raw point-contact peaks are 2–5× higher.  Group figures: cycle time, force and torque averaged over the successful trials (``*_all_*`` over all).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -218,13 +218,8 @@ class InsertionRig:
 # ------------------------------------------------------------------------------------------------------------------
 # Trials (module-level so that map_trials can send them to worker processes)
 # ------------------------------------------------------------------------------------------------------------------
-_RIGS: dict = {}
-
-
 def insertion_station(config: GmrInsertionConfig) -> StationConfig:
     """The station of the insertions: ``config.station`` with the F/T low-pass ``insertion_ft_filter_s``."""
-    from dataclasses import replace
-
     return replace(config.station, ft=replace(config.station.ft, filter_time_constant=config.insertion_ft_filter_s))
 
 
@@ -253,12 +248,6 @@ def constant_admittance(compliance) -> GmrModel:
     return GmrModel.from_dampers(np.ones(1), np.zeros((1, 6)), np.eye(6)[None], A)
 
 
-def _rig(config: GmrInsertionConfig, key, make_policy):
-    if key not in _RIGS:
-        _RIGS[key] = InsertionRig(insertion_station(config), make_policy())
-    return _RIGS[key]
-
-
 def demonstration_trial(item) -> Demonstration:
     """One demonstration: ``item = (config, k, start, style)``; recorded until ``demo_depth_mm`` deep."""
     config, k, start, style = item
@@ -275,14 +264,19 @@ def evaluation_trial(item) -> dict:
     """One 20 mm insertion: ``item = (config, policy, model_path, start, k)``; returns the trial's figures and traces.
 
     ``policy`` is one of :data:`POLICIES`; "demonstrator" runs the nominal expert (seed 5000 + k, no model) on the
-    demonstrations' station, the others the model at ``model_path`` behind :func:`insertion_station`.
+    demonstrations' station, the others the model at ``model_path`` behind :func:`insertion_station`.  Each trial
+    builds its own rig with F/T noise seed 3000 + k (k: the trial's index over all groups), so a trial's outcome does
+    not depend on which trials a worker ran before it (``--jobs``), and every policy meets the same noise.
     """
     config, policy, model_path, start, k = item
     if policy == "demonstrator":
-        rig = InsertionRig(config.station, ("demonstrator", config.operator, 5000 + k))
+        station = replace(config.station, ft=replace(config.station.ft, seed=3000 + k))
+        rig = InsertionRig(station, ("demonstrator", config.operator, 5000 + k))
     else:
-        rig = _rig(config, (policy, str(model_path)), lambda: (
-            "gmr", _controller(config, GmrModel.load(model_path), allow_unverified=(policy == "unverified"))))
+        station = insertion_station(config)
+        station = replace(station, ft=replace(station.ft, seed=3000 + k))
+        rig = InsertionRig(station, ("gmr", _controller(config, GmrModel.load(model_path),
+                                                        allow_unverified=(policy == "unverified"))))
     r = rig.run(start, config.gap_mm * 1e-3, config.depth_mm * 1e-3, config.timeout_s)
     w = r["wrench_tcp"]
     f, tau = np.linalg.norm(w[:, 3:], axis=1), np.linalg.norm(w[:, :3], axis=1)
@@ -400,8 +394,6 @@ def contact_samples(config: GmrInsertionConfig, synced) -> tuple[np.ndarray, np.
 def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
     n_demos = config.demonstrations if not ctx.quick else min(config.demonstrations, 6)
     if ctx.quick:  # a smoke run: short insertions, short timeout
-        from dataclasses import replace
-
         config = replace(config, depth_mm=min(config.depth_mm, 5.0), timeout_s=min(config.timeout_s, 1.5),
                          demo_timeout_s=min(config.demo_timeout_s, 2.0), demo_depth_mm=min(config.demo_depth_mm, 5.0))
     n_held = min(config.heldout, n_demos // 3) if not ctx.quick else 1
@@ -430,7 +422,8 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
     starts = {g: [sample_start(rng, off, tilt) for _ in range(n)] for g, (off, tilt) in GROUPS.items()}
     rows = {}
     for policy in policies:
-        items = [(config, policy, paths[policy], s, k) for g in GROUPS for k, s in enumerate(starts[g])]
+        items = [(config, policy, paths[policy], s, i * n + k) for i, g in enumerate(GROUPS)
+                 for k, s in enumerate(starts[g])]
         res = map_trials(evaluation_trial, items, ctx.jobs, desc=policy)
         rows[policy] = {g: res[i * n:(i + 1) * n] for i, g in enumerate(GROUPS)}
     summary = {

@@ -104,7 +104,7 @@ def test_quick_scenario_smoke(tmp_path):
     demonstrations (3 fitted) the certified model stopped at 1.0–1.15 mm in all four groups (the chamfer–bore
     junction): too few demonstrations, not too little luck."""
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text("demonstrations: 6\ndepth_mm: 2.0\ntimeout_s: 1.2\n")
+    cfg.write_text("demonstrations: 6\ndepth_mm: 2.0\ntimeout_s: 1.2\npolicies: [learned, baseline]\n")
     out = tmp_path / "out"
     main(["--quick", "--trials", "1", "--no-replay", "--out", str(out), "--config", str(cfg)])
     res = json.loads((out / "results.json").read_text())
