@@ -117,6 +117,8 @@ class VirtualRopeParams:
 
 # The registration settings the rope skills were measured with, every field that changes the result given
 # explicitly: leafsystems.spr's owner changes its defaults (an unpenalised translation, the normalisation frame).
+# Measured with the translation on (a work-in-progress default): after line_to_z's second fold the observer's
+# estimate was 140-180 mm off the true rope in 4 of 5 trials (2-3 mm with it off).
 _PINNED_SPR = dict(beta=2.0, lam=3.0, tau=100.0, k=5, w=0.1, normalize=True, frame="own", estimate_w=False,
                    robust_normalize=True, gamma=10.0, debias=False, translation=False)
 

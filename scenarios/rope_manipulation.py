@@ -31,13 +31,19 @@ compared in the world frame (the shaft fixes where the wrap must be); for the fr
 rigid alignment of the goal onto the final shape (a 'Z' anywhere on the table is a 'Z').
 
 The rope's bending stiffness here is ``world.bending_stiffness`` = 0.005 N·m/rad per joint, not Sec. 6.4's
-0.5: with 0.5 a 2 cm-link rope is an elastic rod (a 20 cm cantilever sags only 3 cm) that springs back straight the
-moment it is released — table friction cannot hold any shape — so no shape task could succeed.
+0.5: with 0.5 a 2 cm-link rope is an elastic rod (a 20 cm cantilever sags only 2.3 cm) that springs back straight the
+moment it is released — table friction cannot hold any shape — so no shape task could succeed (``models.rope``:
+Sec. 6.4's 0.5 is the estimator's virtual rope, k = EI / ℓ).
 
-Measured (``python -m scenarios.rope_manipulation --trials 5 --jobs 3``, 5 trials per task, 30 min on 2 loaded
-cores): success line_to_z 2/5, l_to_line 5/5, wind_shaft 4/5 (target ≥ 90 % per task: met for l_to_line only);
-failures detected 1/1/1, recoveries reused 1/0/2; one break (30 N, line_to_z fold); three misses by 0.2–0.9 cm over
-the 3 cm bound; median estimate error after the arms retreat 2.6–2.9 mm.  RTF ≈ 0.3 on an idle core.
+Why line_to_z failed (``--trials 5``: 2/5, one break at 30 N, misses by 0.2-0.9 cm), found by tracing the link
+tensions and grasp points of the failing trials: (1) the warp was the 3-D registration of two almost planar ropes,
+whose z field is undetermined: it put a pinning grasp up to 2 cm below the table top, pressing the welded link into
+it (20-30 N); the planner now warps in the table plane (``TaskPlanner(planar=True)``).  (2) A fold lowered its
+carried end onto the table with both grasps welded, which pushed the strand back through the fold into the pinned
+link (4-12 N already in the demonstration): the end is dropped from its lift now (``ArmMotion.drop``).  (3) With a
+2.5 cm lift the second fold lifted its strand off the table up to the fold point, and the straight strand pivoted
+about the pin instead of folding (20 N): the lift is 1 cm.  The observer was never the cause (estimate error 2-3 mm
+before every step).
 
 Writes ``results.json`` (``summary.tasks.NAME.{success_rate, failures_detected, recoveries_reused, ...}``),
 ``NAME.png`` per task (demonstration states and goal, the first trial's final rope) and ``replay.html`` (the first

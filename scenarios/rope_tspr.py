@@ -25,10 +25,13 @@ tried, test ropes curving toward the arm put the end 0.15–0.2 m from its base,
 the winding path of ``bend_90`` goes around where the shaft would be (a test rope that starts curved would cut
 through a shaft fixed for the training rope).
 
-Measured: ``bend_90`` nominal test rope (first version, local x along world −y): SPR's path asks for 1.029× the
-rope and broke it (20.05 N during the wind), T-SPR peaked at 0.3 N; ``L_to_horizontal`` nominal
-(``--quick``, this version): no break either way — SPR's path 0.26 N but its off-rope grasp snapped 56 N (the
-transient that is now kept out of the break test) and its final shape is 101 mm off; T-SPR 1.3 N, 4.2 mm.
+Measured (``python -m scenarios.rope_tspr --jobs 1``, 6 trials per case, 18 min): the dissertation's claim holds —
+``bend_90`` (winding): SPR broke the rope in 2 of 6 trials (exactly the two whose warped path asks for more rope than
+there is, max_stretch 1.029 and 1.013: 20 N), T-SPR in none (peak 0.2-0.5 N, max_stretch ≤ 0.999).  But where SPR
+did not break, its final winding was closer to the training's (median final-shape error SPR 35 mm, T-SPR 57 mm over
+all six).  ``L_to_horizontal``: no break either way (SPR's path asks for only 0.83-0.86 of the rope, peak 0.3-0.4 N,
+T-SPR 1.3-1.9 N), but SPR's grasp lands off the rope (its weld snaps on with 56-146 N, the transient kept out of the
+break test) and its final shape is 55-101 mm off; T-SPR 3.4-4.2 mm.
 
 Writes ``results.json`` (``summary``: per case and method ``break_rate``, ``median_peak_tension_N``,
 ``median_final_shape_error_m``, ``max_stretch``), ``CASE.png`` (paths and final ropes of the first trial) and
