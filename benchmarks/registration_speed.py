@@ -3,7 +3,9 @@
 Regimes (the issue's targets in brackets)::
 
     tracking  N = 50 nodes on a 1 m 3-D curve, M = 200 cloud points, <= 30 iterations with the convergence test
-              [median <= 2 ms and <= 0.5x pycpd; <= 120 us per iteration with 30 iterations forced]
+              [median <= 2 ms and <= 0.5x pycpd; <= 120 us per iteration with 30 iterations forced]; SPR stops by
+              pycpd's test (|Δσ²| <= 1e-3, SprParams.converge = "sigma2"); its default relative-Q test is reported
+              beside ("spr_relative_q_test_*": stricter, 13 iterations against 7.5)
     grasp     N = M = 900 3-D surface points, lambda = 50 (Sec. 5.4), <= 30 iterations
               [median <= 150 ms and <= 0.1x pycpd, error no worse than CPD's]
     scaling   N = M in {50, 200, 1000, 5000}: a full registration (time, peak memory), and one E-step (dense vs

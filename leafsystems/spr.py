@@ -73,12 +73,20 @@ Acceleration (Sec. 4.4, chosen automatically by size; each path is tested agains
 * Small problems (the tracking regime, N = 50, M = 200) are bound by numpy's per-call overhead: Φ is assembled
   from closed-form per-point blocks (:func:`_phi_blocks`: a D×D instead of a K×K eigenproblem per point, no
   explicit S^(l)), the target's part of the E-step is formed once per EM, the M-step matrix is built transposed so
-  that LAPACK factorises it in place, and |x̄|² and Pᵀ1 are not recomputed.  Measured
-  (``python -m benchmarks.registration_speed --repeats 40``, one BLAS thread, load ≈ 2-3.5 on 2 cores):
-  tracking 1.78 ms median against pycpd's 3.75 ms (0.47×; over six runs 1.78-1.98 ms and 0.47-0.52×, i.e. the
-  0.5× target met in three), 106 µs per iteration with 30 forced (106-117), 13 EM iterations against pycpd's 7.5
-  at tol 1e-3, error 12.7 mm against 14.2 mm; grasp (N = M = 900) 112 ms against 1.85 s (0.06×), error 3.10 mm
-  against 3.25 mm.  Before this: 2.98 ms (0.68×) and 170 µs per iteration in the same kind of run.
+  that LAPACK factorises it in place, |x̄|² and Pᵀ1 are not recomputed, and the E-step's column sums are one
+  gemv.  What is left per iteration (≈ 85-105 µs): the E-step ≈ 40 µs (half of it ``np.exp`` of the 10⁴
+  entries), the M-step ≈ 25 µs (OpenBLAS's LU of a 50×50 matrix; a Cholesky form is barely faster), the rest ≈ 20
+  small numpy calls; the setup before the first E-step is ≈ 470 µs, Φ ≈ 200 µs of it.  The iteration count is
+  the larger lever: SPR's default test (relative change of Q̃, ``SprParams.converge``) ran 13 iterations where
+  pycpd's |Δσ²| test stops after 7.5 at the same tol, with near-identical σ² trajectories, so the benchmark
+  compares like with like (``converge="sigma2"``, pycpd's test, tested to stop at pycpd's iteration).  Measured
+  (``python -m benchmarks.registration_speed --repeats 40 --only tracking``, one BLAS thread, twelve runs at load
+  2-6 on 2 cores): tracking 1.17-1.77 ms median against pycpd's 3.57-5.00 ms, ratio 0.320-0.356 (target ≤ 0.5),
+  7 EM iterations against pycpd's 7.5, error 13.5 mm against 14.2 mm; with the default relative-Q test at tol
+  1e-3: 1.68-2.53 ms, 0.468-0.520×, 13 iterations, error 12.7 mm; 103-150 µs per iteration with 30 forced
+  (103-109 in nine runs, 137-150 in three runs preempted by other jobs); grasp (N = M = 900) 112 ms against 1.85 s
+  (0.06×), error 3.10 mm against 3.25 mm.  Before the closed-form Φ and in-place M-step: 2.98 ms (0.68×) and
+  170 µs per iteration.
 
 Beyond the dissertation: ``estimate_w=True`` estimates the outlier weight μ by EM (μ ← 1 - N_P/M, the M-step of the
 mixing weight of (4.2)-(4.3), never below ``w``, with a proper uniform density 1/V of the target's bounding box in
