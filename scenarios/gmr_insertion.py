@@ -18,6 +18,15 @@
    starts a hand-tuned constant (diagonal) admittance with the same feed; optionally (``policies``) the uncertified
    GMR and the demonstrator itself.
 
+Measured, ``python -m scenarios.gmr_insertion --trials 10 --no-replay --jobs 2`` (29 min; seed 0, timeout 3.2 s;
+success a/b/c/d; cycle, force, torque over the successes; target 100/100/96/96 %, ≤ 2.2/2.3/2.8/2.8 s, ≤ 2.2 N,
+≤ 0.032 N·m):
+
+- learned (certified, ρ = 0.944, held-out 0.259 mm/s): 90/70/40/40 %, 2.53/2.49/2.68/2.84 s, 5.4/5.0/7.4/8.0 N,
+  0.038/0.042/0.053/0.058 N·m;
+- baseline: 20/30/10/10 % (the learned beats it in (c), (d));
+- demonstrator: 100/100/100/50 %, 2.53/2.61/2.77/2.80 s, 2.3/3.0/4.2/4.3 N, 0.017/0.027/0.023/0.033 N·m.
+
 Where the learned insertion loses (measured, 5 trials per group, seed 0, timeout 3.2 s, ``--jobs 1``, config
 ``policies: [learned, unverified, demonstrator]``; success a/b/c/d, mean force of the successes):
 
