@@ -29,10 +29,16 @@ chain; without a bend limit the chain also folded into zig-zags that swallowed l
 :func:`end_anchored_resample` re-places the nodes at spacing L along their own curve, anchored at the ends of
 the material that the cloud shows — a length/geodesic prior in the spirit of CDCPD2 and TrackDLO.  On a rope
 sliding along its own sinusoidal path (``tests/test_spr_observer.py``) it keeps the mean error under 15 mm where
-plain registration is more than 3× worse.  In ``python -m scenarios.rope_tracking`` (a simulated rope and camera,
-mean error over 180 frames): SPR alone 35.6 mm, SPR + refinement (Algorithm 1) 63.8 mm, with the end prior 3.9 mm
-clean, 4.4 (3 mm noise), 5.9 (50 % outliers); under 30 % occlusion the prior needs the camera's blind set
-(``hidden``, CDCPD2's visibility reasoning): 113 mm without, 16.8 mm with it.
+plain registration is more than 3× worse.  On the lift sequence of ``scenarios.rope_tracking`` (``--config
+scenarios/rope_tracking_lift.yaml``: the stiff rope, its end lifted 25 cm; a simulated camera, mean error over 180
+frames): SPR alone 35.6 mm, SPR + refinement (Algorithm 1) 63.8 mm, with the end prior 3.9 mm clean, 4.4 (3 mm
+noise), 6.0 (50 % outliers); under 30 % occlusion the prior needs the camera's blind set (``hidden``, CDCPD2's
+visibility reasoning): 113 mm without, 15.0 mm with it (16.8 with an earlier SPR).  What remains there is one
+event: the lifted end is lowered *through* the occluder and re-emerges on its far side, 25 cm from where the
+estimate's end still hangs above the occluder (node 0 off by 340 mm at the end of the run, the mean error 2-6 mm
+until t = 11 s and 40-47 mm after): points that far from the chain are beyond the end prior's ``max_distance`` and
+are outliers to the warm-started registration, so the re-emerged strand is never re-acquired.  A fix would grow the
+chain into unexplained cloud points that form a strand beyond a hidden end (not done).
 
 Tried and dropped: scaling a node's K_P by its data support s_n = min(1, P1_n / median(P1)) (a visibility
 weight, so that occluded nodes follow the chain rather than the field's extrapolation) made 30 % occlusion on the
@@ -120,7 +126,7 @@ class VirtualRopeParams:
 # Measured with the translation on (a work-in-progress default): after line_to_z's second fold the observer's
 # estimate was 140-180 mm off the true rope in 4 of 5 trials (2-3 mm with it off).
 _PINNED_SPR = dict(beta=2.0, lam=3.0, tau=100.0, k=5, w=0.1, normalize=True, frame="own", estimate_w=False,
-                   robust_normalize=True, gamma=10.0, debias=False, translation=False)
+                   robust_normalize=True, gamma=10.0, debias=False, translation=False, converge="q")
 
 
 def pinned_spr_params(**overrides) -> SprParams:

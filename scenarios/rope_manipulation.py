@@ -45,6 +45,14 @@ link (4-12 N already in the demonstration): the end is dropped from its lift now
 about the pin instead of folding (20 N): the lift is 1 cm.  The observer was never the cause (estimate error 2-3 mm
 before every step).
 
+Measured (``python -m scenarios.rope_manipulation --jobs 2``, 20 trials per task, 25 min wall on 2 shared
+cores): success line_to_z 18/20 (0.90), l_to_line 20/20 (1.00), wind_shaft 17/20 (0.85: target ≥ 0.9 missed);
+failures detected 1/1/1, recoveries reused 4/7/5.  line_to_z: two breaks (20.1 N in the first fold after a
+recovery, 20.8 N in the second fold; a third trial peaked at 20.0 N unbroken), every other trial within 9 mm
+(median 2.2 mm).  wind_shaft: no break (peak ≤ 4.7 N), three misses by 1.7-7.3 mm over the 3 cm bound; its goal is
+compared in the world frame, which keeps the pinned end's random start offset (up to 2 cm per axis) in the error
+(median 20 mm).  l_to_line median 18 mm, peak ≤ 9 N.  Median estimate error after the arms retreat 2.2-2.6 mm.
+
 Writes ``results.json`` (``summary.tasks.NAME.{success_rate, failures_detected, recoveries_reused, ...}``),
 ``NAME.png`` per task (demonstration states and goal, the first trial's final rope) and ``replay.html`` (the first
 trial of the first task, with the point cloud, the estimate and the true rope).

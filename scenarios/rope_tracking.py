@@ -1,11 +1,18 @@
 """Rope tracking from a simulated depth camera (dissertation Sec. 6.4, Figs. 6.7, 6.11, 6.12, Tables 6.1, 6.2).
 
 A 1 m rope of 50 capsules (:mod:`models.rope`) lies on a table; its end is pulled by a PD-driven handle along a
-path of straight segments: sideways (a bend), forward (a hook), lifted 25 cm (a hanging, 3-D rope) and carried over
-the rope's own body, lowered and dragged (a loop whose end comes within 2 cm of its body; the intended
-self-crossing did not happen: the lifted part drags the body along).  A depth camera 1 m above the table (VTK,
-640×480, 45° vertical field of view, 10 Hz) sees it; :mod:`leafsystems.rope_perception` segments the rope by the
-label image and down-samples it (12 mm voxels, ~170 points).  Ground truth: the link centres (Fig. 6.11's markers).
+path of straight segments: sideways (a bend), forward (a hook), lifted 6 cm, carried across the rope's own body and
+lowered onto its far side — a self-crossing, the end strand lying on the body from t ≈ 9 s to the end (16 s) — and
+dragged along it.  A depth camera 1 m above the table (VTK, 640×480, 45° vertical field of view, 10 Hz) sees it;
+:mod:`leafsystems.rope_perception` segments the rope by the label image and down-samples it (12 mm voxels, ~170
+points).  Ground truth: the link centres (Fig. 6.11's markers).  :func:`self_crossings` finds the frames in which
+the true rope crosses itself seen from above; ``summary`` splits the ``spr`` observer's error over them.
+
+The rope is the limp one of the manipulation scenarios, 0.005 N·m/rad per joint (EI = 1e-4 N·m²), not Sec. 6.4's
+0.5 (``models.rope``: that is the estimator's virtual rope, a springy rod with a 21 cm bending length).  With 0.5 no
+crossing formed: the lifted part (≈ 47 cm off the table at an 8 cm lift) dragged the whole body along, at 8 cm and
+at 25 cm lifts.  The earlier sequence (0.5, the end lifted 25 cm, carried over the body and dragged; no crossing) is
+``scenarios/rope_tracking_lift.yaml``.
 
 The simulation runs once, with the SPR observer (:class:`leafsystems.spr_observer.SprObserver`) in the diagram on
 the clean cloud; every frame's segmented full-resolution points and the ground truth are kept.  Every observer
@@ -24,6 +31,14 @@ sees the top surface (≈ 3-4 mm above the centre line); the virtual rope's weig
 Timing: SPR vs CPD registration (8 EM iterations, warm-started, one BLAS thread) for 50 nodes and 100/200/500/1000
 points drawn from one frame's segmented pixels (Table 6.1); each observer component and the perception stages
 (Table 6.2).  ``summary.mean_tracking_error_mm`` is the ``spr`` observer's.
+
+Measured (``python -m scenarios.rope_tracking``, 160 frames, 4 min): ``spr`` 4.41 / 4.42 / 6.17 / 4.83 mm (clean /
+noise / outliers / occlusion; target ≤ 15 mm met), over the 76 frames with the self-crossing 4.69 / 4.72 / 5.28 /
+5.42, over the 84 without 4.17 / 4.15 / 6.98 / 4.29; ``cpd`` (same end prior and refinement) the same to 0.1 mm;
+without the end prior (``spr_refine``, Algorithm 1) 38-100 mm, frame-to-frame SPR alone 24-32 mm.  Registration
+0.92 / 1.09 / 1.39 / 1.79 ms for 100 / 200 / 500 / 1000 points (CPD 2.8-10× slower), an observer step 4.1 ms.  The
+lift sequence (``--config scenarios/rope_tracking_lift.yaml``, no crossing): 3.86 / 4.39 / 5.95 / 15.02 mm, the
+occlusion miss explained in :mod:`leafsystems.spr_observer`.
 """
 
 import math
@@ -52,16 +67,19 @@ class RopeTrackingConfig:
     """The experiment.  ``waypoint_*``: the handle's path (s, m, world); ``quick_duration`` (s) cuts it under
     ``--quick``."""
 
-    # the handle's path (linear between waypoints): 0-3 s sideways (a bend), 3-6 s forward (a hook), 6-7.5 s lift
-    # the end 25 cm, 7.5-10 s above the rope's own body, 10-13 s lower while passing it (meant to lay the end
-    # across the body), 13-16 s drag, 16-18 s rest
-    waypoint_t: list[float] = field(default_factory=lambda: [0.0, 3.0, 6.0, 7.5, 10.0, 13.0, 16.0, 18.0])
-    waypoint_x: list[float] = field(default_factory=lambda: [-0.50, -0.40, -0.10, -0.10, 0.10, 0.20, 0.00, 0.00])
-    waypoint_y: list[float] = field(default_factory=lambda: [0.00, 0.18, 0.20, 0.20, 0.02, -0.15, -0.25, -0.25])
-    waypoint_z: list[float] = field(default_factory=lambda: [0.006, 0.006, 0.006, 0.25, 0.25, 0.006, 0.006, 0.006])
+    # the handle's path (linear between waypoints): 0-3 s sideways (a bend), 3-6 s forward (a hook), 6-7 s lift the
+    # end 6 cm, 7-9.5 s across the rope's own body, 9.5-11 s lower it onto the far side (a self-crossing: the end
+    # strand lies on the body from t = 9 s on), 11-14 s drag it along, 14-16 s rest
+    waypoint_t: list[float] = field(default_factory=lambda: [0.0, 3.0, 6.0, 7.0, 9.5, 11.0, 14.0, 16.0])
+    waypoint_x: list[float] = field(default_factory=lambda: [-0.50, -0.40, -0.10, -0.10, -0.05, -0.05, 0.05, 0.05])
+    waypoint_y: list[float] = field(default_factory=lambda: [0.00, 0.18, 0.20, 0.20, -0.15, -0.15, -0.20, -0.20])
+    waypoint_z: list[float] = field(default_factory=lambda: [0.006, 0.006, 0.006, 0.06, 0.06, 0.006, 0.006, 0.006])
     quick_duration: float = 4.0
     time_step: float = 1e-3
     n_links: int = 50
+    # N·m/rad per joint: the limp rope of the manipulation scenarios (module docstring; Sec. 6.4's 0.5 is a rod
+    # that did not cross itself)
+    bending_stiffness: float = 0.005
     noise_std: float = 0.003
     outlier_ratio: float = 0.5
     occlusion_fraction: float = 0.3
@@ -85,6 +103,30 @@ def _observers(cfg: RopeTrackingConfig, table_height: float) -> dict[str, tuple[
     out["spr_blind"] = (base, False)
     out["spr_end"] = (replace(base, refine=False), True)
     return out
+
+
+def self_crossings(X: np.ndarray) -> np.ndarray:
+    """Pairs (i, j), j ≥ i + 2, of chain segments [x_i, x_i+1], [x_j, x_j+1] whose x-y projections cross.
+
+    Parameters
+    ----------
+    X : (N, 3) link centres, m.
+
+    Returns
+    -------
+    (K, 2) int array (K = 0: the rope does not cross itself seen from above).
+    """
+    P = np.asarray(X, dtype=float)[:, :2]
+    a, d = P[:-1], np.diff(P, axis=0)  # segment starts and directions, (N - 1, 2)
+
+    def side(o, u, q):  # sign of the cross product u × (q - o), broadcast over segment pairs
+        return np.sign(u[..., 0] * (q[..., 1] - o[..., 1]) - u[..., 1] * (q[..., 0] - o[..., 0]))
+
+    A, U = a[:, None], d[:, None]
+    B, V = a[None, :], d[None, :]
+    cross = ((side(A, U, B) * side(A, U, B + V) < 0) & (side(B, V, A) * side(B, V, A + U) < 0))
+    i, j = np.nonzero(np.triu(cross, k=2))
+    return np.column_stack([i, j])
 
 
 def _corruption(cfg: RopeTrackingConfig, condition: str, seed: int) -> CloudCorruption:
@@ -120,7 +162,8 @@ def simulate(cfg: RopeTrackingConfig, duration: float, seed: int, meshcat=None) 
     plant, sg = AddMultibodyPlant(MultibodyPlantConfig(time_step=cfg.time_step, discrete_contact_approximation="sap"),
                                   b)
     add_table(plant, size=(1.6, 1.2))
-    rope = add_rope(plant, RopeSpec(n_links=cfg.n_links, driven_end=True), scene_graph=sg)
+    rope = add_rope(plant, RopeSpec(n_links=cfg.n_links, driven_end=True, bending_stiffness=cfg.bending_stiffness),
+                    scene_graph=sg)
     plant.Finalize()
     traj = PiecewisePolynomial.FirstOrderHold(W[:, 0], W[:, 1:].T)
     handle = b.AddSystem(TrajectorySource(traj, output_derivative_order=1))
@@ -308,8 +351,19 @@ def run(cfg: RopeTrackingConfig, ctx: ScenarioContext) -> dict:
         meshcat.SetLine("/estimate", X_all["spr"]["clean"][-1].T, 3.0)
     points = [len(cl[0]) for cl in clouds["clean"]]
     step = timing["spr"]
+    crossing = np.array([len(self_crossings(T)) > 0 for T in truth])  # frames where the rope crosses itself
+
+    def split_error(mask):
+        if not np.any(mask):
+            return None
+        return {c: round(1e3 * float(np.linalg.norm(X_all["spr"][c][mask] - truth[mask], axis=2).mean()), 2)
+                for c in CONDITIONS}
+
     summary = {
         "mean_tracking_error_mm": {c: round(errors["spr"][c], 2) for c in CONDITIONS},
+        "crossing_frames": int(crossing.sum()),
+        "mean_tracking_error_mm_crossing": split_error(crossing),
+        "mean_tracking_error_mm_no_crossing": split_error(~crossing),
         "registration_ms": {k: round(v["spr"], 3) for k, v in reg_timing.items()},
         "observer_step_ms": round(step["step_ms"], 3),
         "targets_met": {

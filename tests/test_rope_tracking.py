@@ -123,3 +123,33 @@ def test_quick_scenario_runs(tmp_path):
     assert all(np.isfinite(v) for v in s["mean_tracking_error_mm"].values())
     assert r["simulation"]["frames"] == 10
     assert (tmp_path / "tracking_error.png").exists()
+
+
+def _crossings_brute_force(X):
+    """Second computation of self_crossings: solve a + s u = b + t v for every segment pair, 0 < s, t < 1."""
+    out = []
+    for i in range(len(X) - 1):
+        for j in range(i + 2, len(X) - 1):
+            u, v = X[i + 1, :2] - X[i, :2], X[j + 1, :2] - X[j, :2]
+            M = np.column_stack([u, -v])
+            if abs(np.linalg.det(M)) < 1e-14:
+                continue
+            s, t = np.linalg.solve(M, X[j, :2] - X[i, :2])
+            if 0 < s < 1 and 0 < t < 1:
+                out.append((i, j))
+    return out
+
+
+def test_self_crossings_match_a_brute_force_segment_intersection():
+    from scenarios.rope_tracking import self_crossings
+
+    rng = np.random.default_rng(5)
+    straight = np.column_stack([np.linspace(0, 1, 50), np.zeros(50), np.zeros(50)])
+    assert self_crossings(straight).shape == (0, 2)
+    found = 0
+    for _ in range(20):  # random walks in the plane: some cross themselves, some do not
+        X = np.column_stack([np.cumsum(rng.normal(size=(10, 2)) * 0.02, axis=0), rng.uniform(0, 0.01, 10)])
+        got = [tuple(p) for p in self_crossings(X)]
+        assert got == _crossings_brute_force(X)
+        found += bool(got)
+    assert 0 < found < 20
