@@ -26,8 +26,10 @@ bending length (EI / w)^(1/3) is 0.21 m (w = ρ π r² g = 1.16 N/m), a 20 cm ca
 2.3 cm, and a bend of 0.5 rad at one joint pulls with 0.25 N·m against a table friction of μ m g ≈ 9 mN per 3 g
 link, so a released rope springs back straight.  The manipulation scenarios (``scenarios.rope_manipulation``,
 ``scenarios.rope_tspr``) therefore use 0.005 N·m/rad (EI = 1e-4 N·m², bending length 4 cm): a limp rope that keeps
-the shape it is laid in, which is what their tasks need; the tracking scenario keeps 0.5 (Sec. 6.4's value).  The
-default is kept: it is not wrong, it is the dissertation's virtual rope.
+the shape it is laid in, which is what their tasks need.  ``scenarios.rope_tracking``'s default sequence uses 0.005 as
+well, because it must self-cross and the 0.5 rod never crossed (lifts of 8 and 25 cm dragged the whole body along); its
+lift sequence (``scenarios/rope_tracking_lift.yaml``) keeps Sec. 6.4's 0.5.  The default is kept: it is not wrong, it
+is the dissertation's virtual rope.
 
 Grasping (:func:`add_grasp_welds`, :func:`grasp_nearest_link`, :func:`release_grasp`): by *weld constraints*, not
 by finger contact.  Before ``Finalize()`` two welds per (gripper, link) pair are added (the link's axis along the
