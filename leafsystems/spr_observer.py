@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -122,19 +122,16 @@ class VirtualRopeParams:
 
 
 # The registration settings the rope skills were measured with, every field that changes the result given
-# explicitly: leafsystems.spr's owner changes its defaults (an unpenalised translation, the normalisation frame).
-# Measured with the translation on (a work-in-progress default): after line_to_z's second fold the observer's
-# estimate was 140-180 mm off the true rope in 4 of 5 trials (2-3 mm with it off).
+# explicitly, so that a change of leafsystems.spr's defaults cannot move them.  SprParams() now registers in the
+# source's frame with an unpenalised translation; measured with that translation on, after line_to_z's second fold
+# the observer's estimate was 140-180 mm off the true rope in 4 of 5 trials (2-3 mm with it off).
 _PINNED_SPR = dict(beta=2.0, lam=3.0, tau=100.0, k=5, w=0.1, normalize=True, frame="own", estimate_w=False,
                    robust_normalize=True, gamma=10.0, debias=False, translation=False, converge="q")
 
 
 def pinned_spr_params(**overrides) -> SprParams:
-    """SprParams with the pinned fields above, updated by ``overrides``.  A field that this version of
-    :class:`leafsystems.spr.SprParams` does not have is left out (an option newer than it, whose off state is
-    the older behaviour)."""
-    names = {f.name for f in fields(SprParams)}
-    return SprParams(**{k: v for k, v in {**_PINNED_SPR, **overrides}.items() if k in names})
+    """SprParams with the pinned fields above, updated by ``overrides``."""
+    return SprParams(**{**_PINNED_SPR, **overrides})
 
 
 def _default_spr() -> SprParams:
