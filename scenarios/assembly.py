@@ -56,6 +56,12 @@ DESCRIPTION = ("The whole assembly: a rough lead-through into three-point contac
                "hole, the Ch. 2 alignment, then the learned, certified GMR admittance inserts 20 mm.")
 
 
+# The certified GMR that this scenario learns from the 50 demonstrations python -m scenarios.gmr_insertion caches
+# (seed 0, behind the 5 ms F/T low-pass): what --quick uses when that cache is absent.  Regenerate: run
+# python -m scenarios.gmr_insertion, then python -m scenarios.assembly --quick, and copy out/assembly/gmr_model.npz.
+SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "models" / "insertion_gmr.npz"
+
+
 @dataclass
 class AssemblyConfig:
     alignment: peg_alignment.PegAlignmentConfig = field(default_factory=peg_alignment.PegAlignmentConfig)
@@ -267,15 +273,20 @@ def calibrate_mu(config: AssemblyConfig, ctx: ScenarioContext) -> float:
 def run(config: AssemblyConfig, ctx: ScenarioContext) -> dict:
     icfg = config.insertion
     heldout = float("nan")
+    stored = gmr_insertion.stored_demonstrations(icfg, ctx.seed, config.demos_dir)
+    model_source = config.model or "learned"
     if config.model:
         model = GmrModel.load(config.model)
+    elif ctx.quick and stored < icfg.demonstrations:
+        # --quick without the 50 demonstrations python -m scenarios.gmr_insertion caches in demos_dir (a clean
+        # clone): the shipped model those 50 give (6 new demonstrations gave a model that jammed at 3.8 mm).
+        model_source = str(SHIPPED_MODEL)
+        print(f"assembly --quick: {config.demos_dir} does not hold the {icfg.demonstrations} demonstrations; using "
+              f"the shipped model {SHIPPED_MODEL} (run python -m scenarios.gmr_insertion to learn it here)")
+        model = GmrModel.load(SHIPPED_MODEL)
     else:
-        # --quick: the demonstrations python -m scenarios.gmr_insertion cached in demos_dir if there are any (the
-        # same model as its full run; 6 demonstrations gave a model that jammed), else 6 new ones.
-        stored = gmr_insertion.stored_demonstrations(icfg, ctx.seed, config.demos_dir)
-        n_demos = icfg.demonstrations if not ctx.quick else min(icfg.demonstrations, max(6, stored))
-        n_held = 1 if ctx.quick and n_demos <= 6 else min(icfg.heldout, n_demos // 3)
-        model, _, held = gmr_insertion.learn(icfg, ctx, n_demos, n_held, Path(config.demos_dir))
+        n_held = min(icfg.heldout, icfg.demonstrations // 3)
+        model, _, held = gmr_insertion.learn(icfg, ctx, icfg.demonstrations, n_held, Path(config.demos_dir))
         heldout = gmr_insertion._heldout_error(model, held)[0]
     model_path = ctx.out_dir / "gmr_model.npz"
     model.save(model_path)
@@ -302,7 +313,7 @@ def run(config: AssemblyConfig, ctx: ScenarioContext) -> dict:
         "peak_insertion_force_N": float(np.nanmax([t["peak_insertion_force_N"] for t in aligned])) if aligned
         else float("nan"),
         "mu_estimator": mu, "certified_stable": bool(check.stable),
-        "heldout_error_mm_s": heldout, "model": config.model or "learned",
+        "heldout_error_mm_s": heldout, "model": model_source,
         "depth_mm": icfg.depth_mm,
         "force_reading": f"filtered F/T (ft.wrench_tcp, {icfg.insertion_ft_filter_s * 1e3:g} ms low-pass)",
     }

@@ -1,14 +1,11 @@
 """The whole assembly (scenarios/assembly.py): the skill hand-over and a one-trial smoke run."""
 import json
-from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from leafsystems.alignment import FAILED, FEED, PRESS
-from scenarios.assembly import SkillHandover, main
-
-DATA = Path(__file__).resolve().parent / "data"
+from scenarios.assembly import SHIPPED_MODEL, SkillHandover, main
 
 
 def _handover_run(phases):
@@ -50,13 +47,13 @@ def test_handover_latches_at_the_feed_phase_and_never_after_a_failure():
 def test_assembly_smoke_one_trial(tmp_path):
     """Lead-through, alignment, hand-over and the learned insertion to 20 mm on the --quick hole (seed 500, 19.2°).
 
-    The model is ``tests/data/assembly_gmr_model.npz``: the certified GMR that ``python -m scenarios.assembly
+    The model is ``models/insertion_gmr.npz`` (``SHIPPED_MODEL``): the certified GMR that ``python -m scenarios.assembly
     --quick`` learns from the 50 cached demonstrations of ``python -m scenarios.gmr_insertion`` (behind the 5 ms
     F/T low-pass).  μ is the nominal one (no calibration) to keep this fast.  With 6 demonstrations (the old
     --quick model) this insertion jammed at 3.8 mm.
     """
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text(f"model: {DATA / 'assembly_gmr_model.npz'}\nmu_estimator: 0.25\ninsert_timeout_s: 3.5\n")
+    cfg.write_text(f"model: {SHIPPED_MODEL}\nmu_estimator: 0.25\ninsert_timeout_s: 3.5\n")
     out = tmp_path / "out"
     main(["--quick", "--no-replay", "--out", str(out), "--config", str(cfg)])
     res = json.loads((out / "results.json").read_text())
