@@ -46,12 +46,19 @@ about the pin instead of folding (20 N): the lift is 1 cm.  The observer was nev
 before every step).
 
 Measured (``python -m scenarios.rope_manipulation --jobs 2``, 20 trials per task, 25 min wall on 2 shared
-cores): success line_to_z 18/20 (0.90), l_to_line 20/20 (1.00), wind_shaft 17/20 (0.85: target ≥ 0.9 missed);
-failures detected 1/1/1, recoveries reused 4/7/5.  line_to_z: two breaks (20.1 N in the first fold after a
+cores): success line_to_z 18/20 (0.90), l_to_line 20/20 (1.00), wind_shaft 17/20 (0.85, before the shaft anchor
+below); failures detected 1/1/1, recoveries reused 4/7/5.  line_to_z: two breaks (20.1 N in the first fold after a
 recovery, 20.8 N in the second fold; a third trial peaked at 20.0 N unbroken), every other trial within 9 mm
-(median 2.2 mm).  wind_shaft: no break (peak ≤ 4.7 N), three misses by 1.7-7.3 mm over the 3 cm bound; its goal is
-compared in the world frame, which keeps the pinned end's random start offset (up to 2 cm per axis) in the error
-(median 20 mm).  l_to_line median 18 mm, peak ≤ 9 N.  Median estimate error after the arms retreat 2.2-2.6 mm.
+(median 2.2 mm).  l_to_line median 18 mm, peak ≤ 9 N.  Median estimate error after the arms retreat 2.2-2.6 mm.
+
+Why wind_shaft missed (3/20 by 1.7-7.3 mm over the 3 cm bound, median 20 mm; error vs |start offset| correlation
+0.60 over the 14 nominal starts): the map T of Eq. (6.4) is registered on the rope alone, so the warped wrap moved
+with the rope's random start offset (up to 2 cm per axis) while the shaft, and the world-frame goal, did not; the
+pin stayed at the offset start.  The fix is in the skill (``anchor_to_shaft``, :func:`anchor_blend`): the warped
+trajectories are used for the grasp and blended into the demonstrated world-frame ones by the end of the motion, so
+the left arm drags its end to where the goal needs it.  Measured (``--jobs 2 --no-replay`` with ``tasks:
+[wind_shaft]``, seed 0, the same 20 starts, 7.3 min): wind_shaft 20/20 (1.00), median 8.8 mm, max 12.4 mm (the
+three former misses 12.4/11.3/10.8 mm), no break, peak 2.3 N.
 
 Writes ``results.json`` (``summary.tasks.NAME.{success_rate, failures_detected, recoveries_reused, ...}``),
 ``NAME.png`` per task (demonstration states and goal, the first trial's final rope) and ``replay.html`` (the first
@@ -110,6 +117,9 @@ class RopeManipulationConfig:
     capture_distance: float = 0.02  # m, the jaws' reach when closing
     em_iterations: int = 8
     replay_trial: bool = True
+    # wind_shaft: after the grasp, the warped trajectories are blended into the demonstrated (world-frame) ones,
+    # which are anchored to the shaft (see anchor_blend); False: the plain warp of Eqs. (6.4), (6.5)
+    anchor_to_shaft: bool = True
 
 
 # The task planner's registrations (each set in its own frame, the Sec. 4.5 parameters, tau = 100), pinned
@@ -270,6 +280,37 @@ def _heading(X: np.ndarray, n: int) -> float:
     """Heading (rad) of the rope's direction at node n (from its neighbours)."""
     a, b = X[max(n - 1, 0)], X[min(n + 1, len(X) - 1)]
     return float(np.arctan2(b[1] - a[1], b[0] - a[0]))
+
+
+def anchor_blend(times: np.ndarray, X_warped: np.ndarray, X_demo: np.ndarray) -> np.ndarray:
+    """Poses (K, 4, 4) that follow the warped step ``X_warped`` (K, 4, 4) up to the lift (samples 0-2 of the step
+    convention: the grasp is where the rope is) and the demonstrated ``X_demo`` (K, 4, 4) from the end of the
+    motion on (sample K−3: the world-fixed shaft is where the wrap must end), blended linearly in ``times`` (K,)
+    in between: position (1−w) p_warped + w p_demo, orientation the yaw-slerp R_z(w θ) R_warped with
+    R_z(θ) = R_demo R_warpedᵀ.
+
+    Why: the map T of Eq. (6.4) is registered on the rope alone, so a warped wrap moves with the rope's random start
+    offset, while the shaft does not (the dissertation's tasks had no such anchor).  Both inputs must point the
+    TCP down (rotations about world z of each other, as the planar warp of Eq. (6.5) leaves them).
+    """
+    times, Xw, Xd = (np.asarray(a, float) for a in (times, X_warped, X_demo))
+    K = len(times)
+    if K < 6 or times.shape != (K,) or Xw.shape != (K, 4, 4) or Xd.shape != (K, 4, 4):
+        raise ValueError(f"anchor_blend: times (K,), X_warped and X_demo (K, 4, 4) with K >= 6, got "
+                         f"{times.shape}, {Xw.shape}, {Xd.shape}")
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(Xw)) and np.all(np.isfinite(Xd))):
+        raise ValueError("anchor_blend: times, X_warped, X_demo must be finite")
+    rel = Xd[:, :3, :3] @ np.transpose(Xw[:, :3, :3], (0, 2, 1))
+    if not np.allclose(rel[:, 2], [0.0, 0.0, 1.0], atol=1e-6):
+        raise ValueError("anchor_blend: X_warped and X_demo must differ by rotations about world z")
+    w = np.clip((times - times[2]) / (times[K - 3] - times[2]), 0.0, 1.0)
+    a = w * np.arctan2(rel[:, 1, 0], rel[:, 0, 0])
+    Rz = np.zeros((K, 3, 3))
+    Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = np.cos(a), -np.sin(a), np.sin(a), np.cos(a), 1
+    out = Xw.copy()
+    out[:, :3, :3] = Rz @ Xw[:, :3, :3]
+    out[:, :3, 3] = (1 - w)[:, None] * Xw[:, :3, 3] + w[:, None] * Xd[:, :3, 3]
+    return out
 
 
 def aligned_error(X: np.ndarray, G: np.ndarray) -> float:
@@ -525,6 +566,10 @@ def run_trial(cell: RopeCell, task: str, cfg: RopeManipulationConfig, demo: dict
         X_t = cell.estimate()
         plan = planner.plan(X_t)
         traj = DualArmTrajectory(plan.left.times, plan.left.X, plan.right.X)
+        if task == "wind_shaft" and cfg.anchor_to_shaft and not plan.recovery:
+            demo_traj = planner.trajectory(plan.step)
+            traj = DualArmTrajectory(traj.times, anchor_blend(traj.times, traj.X_left, demo_traj.X_left),
+                                     anchor_blend(traj.times, traj.X_right, demo_traj.X_right))
         out = cell.execute(traj)
         log.append(dict(step=plan.name, eta=plan.eta, failure=plan.failure, recovery=plan.recovery,
                         warp_ok=bool(plan.left.ok and plan.right.ok), **out))

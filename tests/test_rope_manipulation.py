@@ -4,7 +4,10 @@ import json
 import numpy as np
 import pytest
 
-from scenarios.rope_manipulation import aligned_error, gripper_pose, main, polyline_nodes, wind_path
+from scipy.spatial.transform import Rotation, Slerp
+
+from scenarios.rope_manipulation import (aligned_error, anchor_blend, gripper_pose, main, polyline_nodes,
+                                        wind_path)
 
 
 def test_wind_path_is_the_inextensible_wrap():
@@ -44,6 +47,36 @@ def test_aligned_error_ignores_a_planar_rigid_motion():
     assert aligned_error(moved, X) < 1e-12
     noisy = moved + [0.0, 0.0, 0.01]  # a height offset is not aligned away
     assert aligned_error(noisy, X) == pytest.approx(0.01, rel=1e-9)
+
+
+def test_anchor_blend_goes_from_the_warp_at_the_grasp_to_the_demonstration():
+    rng = np.random.default_rng(2)
+    K = 9
+    times = np.r_[0.0, 0.7, 1.2, 1.2 + np.sort(rng.uniform(0.1, 2.0, K - 5)), 3.6, 4.2]
+    Xd = np.array([gripper_pose(rng.uniform(-0.5, 0.5, 3), h) for h in rng.uniform(-3, 3, K)])
+    # a planar warp: a rotation about z and a shift of every pose (what Eq. (6.5) in the table plane leaves)
+    Xw = Xd.copy()
+    a = rng.uniform(-0.3, 0.3, K)
+    for k in range(K):
+        Xw[k, :3, :3] = Rotation.from_rotvec([0.0, 0.0, a[k]]).as_matrix() @ Xd[k, :3, :3]
+    Xw[:, :2, 3] += rng.uniform(-0.02, 0.02, (K, 2))
+    B = anchor_blend(times, Xw, Xd)
+    np.testing.assert_allclose(B[:3], Xw[:3], atol=1e-12)  # approach, grasp and lift where the rope is
+    np.testing.assert_allclose(B[-3:], Xd[-3:], atol=1e-12)  # the end of the motion and the release: the demo
+    w = (times - times[2]) / (times[-3] - times[2])
+    for k in range(3, K - 3):
+        np.testing.assert_allclose(B[k, :3, 3], (1 - w[k]) * Xw[k, :3, 3] + w[k] * Xd[k, :3, 3], atol=1e-12)
+        # second computation of the orientation: scipy's slerp between the two rotations
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix([Xw[k, :3, :3], Xd[k, :3, :3]]))
+        np.testing.assert_allclose(B[k, :3, :3], slerp([w[k]]).as_matrix()[0], atol=1e-9)
+    tilted = Xd.copy()
+    tilted[4, :3, :3] = Rotation.from_rotvec([0.2, 0.0, 0.0]).as_matrix() @ Xd[4, :3, :3]
+    with pytest.raises(ValueError, match="about world z"):
+        anchor_blend(times, Xw, tilted)
+    with pytest.raises(ValueError, match="finite"):
+        anchor_blend(np.r_[times[:-1], np.nan], Xw, Xd)
+    with pytest.raises(ValueError, match="X_demo"):
+        anchor_blend(times, Xw, Xd[:-1])
 
 
 def test_quick_smoke(tmp_path):
