@@ -58,7 +58,10 @@ pin stayed at the offset start.  The fix is in the skill (``anchor_to_shaft``, :
 trajectories are used for the grasp and blended into the demonstrated world-frame ones by the end of the motion, so
 the left arm drags its end to where the goal needs it.  Measured (``--jobs 2 --no-replay`` with ``tasks:
 [wind_shaft]``, seed 0, the same 20 starts, 7.3 min): wind_shaft 20/20 (1.00), median 8.8 mm, max 12.4 mm (the
-three former misses 12.4/11.3/10.8 mm), no break, peak 2.3 N.
+three former misses 12.4/11.3/10.8 mm), no break, peak 2.3 N.  ``--seed 1``: 19/20 (0.95), median 5.0 mm; the
+one failure is a break (20.1 N) after the first-time recovery, whose end grasp took link 18 instead of 19 (2 cm
+short of the 0.8 cm slack); the plain warp (``anchor_to_shaft: false``) on the same seed-1 starts: 19/20, the same
+break, median 18.9 mm, max 28.5 mm.
 
 Writes ``results.json`` (``summary.tasks.NAME.{success_rate, failures_detected, recoveries_reused, ...}``),
 ``NAME.png`` per task (demonstration states and goal, the first trial's final rope) and ``replay.html`` (the first
