@@ -286,7 +286,7 @@ def run(config: AssemblyConfig, ctx: ScenarioContext) -> dict:
         model = GmrModel.load(SHIPPED_MODEL)
     else:
         n_held = min(icfg.heldout, icfg.demonstrations // 3)
-        model, _, held = gmr_insertion.learn(icfg, ctx, icfg.demonstrations, n_held, Path(config.demos_dir))
+        model, _, held, _ = gmr_insertion.learn(icfg, ctx, icfg.demonstrations, n_held, Path(config.demos_dir))
         heldout = gmr_insertion._heldout_error(model, held)[0]
     model_path = ctx.out_dir / "gmr_model.npz"
     model.save(model_path)

@@ -385,12 +385,14 @@ def _group_summary(rows: list[dict]) -> dict:
 def learn(config: GmrInsertionConfig, ctx: ScenarioContext, n_demos: int, n_held: int, demos_dir=None):
     """Demonstrations → Sec. 3.2 processing → contact samples → the certified fit (:func:`fit_learned_admittance`).
 
-    Returns (model, demonstrations, the last ``n_held`` processed demonstrations, held out of the fit).
+    Returns (model, demonstrations, the last ``n_held`` processed demonstrations, held out of the fit, the training
+    samples ``(W, V)`` it was fitted to).
     """
     demos = demonstrations(config, ctx, n_demos, demos_dir)
     synced = [process(d, window_s=config.smoothing_window_s) for d in demos]
     train, held = synced[:n_demos - n_held], synced[n_demos - n_held:]
-    return fit_learned_admittance(*contact_samples(config, train), config, ctx.seed), demos, held
+    samples = contact_samples(config, train)
+    return fit_learned_admittance(*samples, config, ctx.seed), demos, held, samples
 
 
 def contact_samples(config: GmrInsertionConfig, synced) -> tuple[np.ndarray, np.ndarray]:
@@ -410,7 +412,7 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
     if unknown or not config.policies:
         raise ValueError(f"policies must be a non-empty subset of {POLICIES}, got {config.policies}")
     policies = ["learned"] + [p for p in POLICIES[1:] if p in config.policies]
-    model, demos, held = learn(config, ctx, n_demos, n_held)
+    model, demos, held, samples = learn(config, ctx, n_demos, n_held)
     paths = {"learned": ctx.out_dir / "gmr_model.npz", "baseline": ctx.out_dir / "baseline_model.npz",
              "unverified": ctx.out_dir / "unverified_model.npz", "demonstrator": None}
     model.save(paths["learned"])
@@ -421,8 +423,7 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
     base_check = _controller(config, GmrModel.load(paths["baseline"])).report
     err_v, err_w = _heldout_error(model, held)
     if "unverified" in policies:
-        train = [process(d, window_s=config.smoothing_window_s) for d in demos[:n_demos - n_held]]
-        free = fit_gmr(*contact_samples(config, train), config.n_components, ctx.seed, reg_covar=config.reg_covar)
+        free = fit_gmr(*samples, config.n_components, ctx.seed, reg_covar=config.reg_covar)
         free.save(paths["unverified"])
         free_check = _controller(config, free, allow_unverified=True).report
 
