@@ -864,7 +864,8 @@ def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | 
                    n_components: int = 15, random_state: int = 0, reg_covar: float = 1e-6,
                    ridge: float = 1e-8, standardize: bool = False, servo_stiffness=None, period: float = 1e-3,
                    filter_time_constant: float = 5e-3, delay_steps: int = 1,
-                   sensor_filter_time_constant: float = 0.0, sampled_margin: float = 0.1) -> GmrModel:
+                   sensor_filter_time_constant: float = 0.0, sampled_margin: float = 0.1,
+                   zero_inputs=()) -> GmrModel:
     """A GMR whose every damper satisfies 3.15 and an LMI by construction (SEDS-like, Khansari-Zadeh & Billard).
 
     Fits :func:`fit_gmr`, keeps its gates (α^i, μ^i_w, Σ^i_w, hence h(w)), and re-solves all admittances jointly:
@@ -897,7 +898,15 @@ def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | 
         ``filter_time_constant``, ``delay_steps``, ``sensor_filter_time_constant`` as in :func:`lyapunov_check`;
         None: no sampled-data constraint.  sampled_margin : in [0, 1), the fraction of r kept in reserve (the disc
         comes from a frequency grid).
+    zero_inputs : names of :data:`WRENCH_NAMES` that no admittance reacts to: their columns of every A^i are held at
+        zero (a structural constraint of the fit, e.g. ``("tau_z",)`` when ω_z = 0 and nothing should answer the
+        twisting moment; the gates still see every channel).
     """
+    zero_cols = []
+    for name in zero_inputs:
+        if name not in WRENCH_NAMES:
+            raise ValueError(f"zero_inputs must name wrench channels of {WRENCH_NAMES}, got {name!r}")
+        zero_cols.append(WRENCH_NAMES.index(name))
     if condition not in ("3.16", "dissipation"):
         raise ValueError(f"condition must be '3.16' or 'dissipation', got {condition!r}")
     K_P, K_d = _gain(K_P, "K_P"), _gain(K_d, "K_d")
@@ -954,6 +963,8 @@ def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | 
         prog.AddLorentzConeConstraint(np.r_[s, resid])
         prog.AddLinearCost(s)
         for i in range(N):
+            for col in zero_cols:
+                prog.AddBoundingBoxConstraint(0.0, 0.0, theta_t[i * dw + col, :])
             A6 = (E * th_s) @ theta_t[i * dw:(i + 1) * dw, :].T / sw  # E A^i in SI
             for a in verts:
                 Fz = np.zeros((6, 6))

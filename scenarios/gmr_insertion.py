@@ -101,6 +101,8 @@ class GmrInsertionConfig:
     min_training_force: float = 0.5
     reg_covar: float = 0.1  # covariance floor and ridge of the fit, relative to unit-variance wrench channels
     ridge: float = 0.1
+    # Wrench channels no learned admittance may react to (fit_stable_gmr's zero_inputs): [] or e.g. [tau_z].
+    zero_inputs: list[str] = field(default_factory=list)
     # Abstract gains of Theorem 1 (diagonal, twist order [ω; v]) the certificate is for, and the servo stiffness of
     # the sampled-data check (N·m/rad, N/m): an estimate, not a measurement — the arm's Cartesian servo (≈ 8e5 N/m)
     # in series with the 1e7 N/m point contact; in rotation the end face on the rim, k r²/2 ≈ 800 N·m/rad.
@@ -291,7 +293,13 @@ def evaluation_trial(item) -> dict:
     f, tau = np.linalg.norm(w[:, 3:], axis=1), np.linalg.norm(w[:, :3], axis=1)
     touch = np.flatnonzero(f > 0.2)
     window = slice(touch[0], None) if touch.size else slice(0, 0)
+    # The stall: samples above half the feed's stop force (the feed has all but stopped: the peg is held up, in the
+    # data at the chamfer–bore junction while it straightens), and its share of ∫‖f‖dt from first contact.
+    f_in = f[window]
+    stall = f_in > 0.5 * FeedRule().stop_force
     return {"success": r["success"], "cycle_time_s": r["cycle_time"],
+            "stall_time_s": float(stall.sum() * np.median(np.diff(r["t_wrench_tcp"]))),
+            "stall_force_share": float(f_in[stall].sum() / f_in.sum()) if f_in.sum() > 0 else 0.0,
             "mean_contact_force_N": float(f[window].mean()) if touch.size else 0.0,
             "mean_contact_torque_Nm": float(tau[window].mean()) if touch.size else 0.0,
             "peak_contact_force_N": float(f.max()), "peak_contact_torque_Nm": float(tau.max()),
@@ -357,7 +365,8 @@ def fit_learned_admittance(W, V, config: GmrInsertionConfig, seed: int = 0) -> G
                           n_components=config.n_components, random_state=seed, reg_covar=config.reg_covar,
                           ridge=config.ridge, standardize=True, servo_stiffness=np.array(config.servo_stiffness),
                           period=config.station.controller_period, filter_time_constant=0.0, delay_steps=2,
-                          sensor_filter_time_constant=config.insertion_ft_filter_s)
+                          sensor_filter_time_constant=config.insertion_ft_filter_s,
+                          zero_inputs=tuple(config.zero_inputs))
 
 
 def _heldout_error(model: GmrModel, synced) -> tuple[float, float]:
@@ -370,12 +379,14 @@ def _heldout_error(model: GmrModel, synced) -> tuple[float, float]:
 
 
 def _group_summary(rows: list[dict]) -> dict:
-    """Success rate; cycle time, mean force and torque over the successful trials (``*_all``: over every trial)."""
+    """Success rate; cycle time, mean force and torque, stall time and the stall's share of the force over the
+    successful trials (:func:`evaluation_trial`; ``*_all``: over every trial)."""
     ok = [r for r in rows if r["success"]]
     mean = (lambda k, rs: float(np.mean([r[k] for r in rs])) if rs else float("nan"))
     return {"success_rate": len(ok) / len(rows), "mean_cycle_time_s": mean("cycle_time_s", ok),
             "mean_contact_force_N": mean("mean_contact_force_N", ok),
             "mean_contact_torque_Nm": mean("mean_contact_torque_Nm", ok), "trials": len(rows),
+            "mean_stall_time_s": mean("stall_time_s", ok), "stall_force_share": mean("stall_force_share", ok),
             "mean_contact_force_all_N": mean("mean_contact_force_N", rows),
             "mean_contact_torque_all_Nm": mean("mean_contact_torque_Nm", rows),
             "peak_contact_force_N": float(max(r["peak_contact_force_N"] for r in rows)),

@@ -150,6 +150,20 @@ def test_stable_fit_is_certified_and_equals_least_squares_when_unconstrained():
     np.testing.assert_allclose(m.predict(Wtr), pred_ls, atol=2e-6 * np.abs(Vtr).max())
 
 
+def test_stable_fit_holds_the_zero_inputs_columns_at_zero():
+    rng = np.random.default_rng(7)
+    W, V = synthetic_demo(rng, 800)
+    m = fit_stable_gmr(W, V, K_P, K_D, condition="dissipation", n_components=4, zero_inputs=("tau_z", "f_x"))
+    free = fit_stable_gmr(W, V, K_P, K_D, condition="dissipation", n_components=4)
+    scale = np.abs(m.admittances).max()
+    # (exact zeros in the solve; the model stores Σ_ẋw = A Σ_w and recomputes A = Σ_ẋw Σ_w⁻¹: round-off only)
+    assert np.abs(m.admittances[:, :, [2, 3]]).max() <= 1e-7 * scale < np.abs(free.admittances[:, :, [2, 3]]).max()
+    np.testing.assert_allclose(m.weights(W), free.weights(W), atol=1e-12)  # the gates are kept
+    assert lyapunov_check(m, K_P, K_I, K_D).stable
+    with pytest.raises(ValueError, match="zero_inputs"):
+        fit_stable_gmr(W, V, K_P, K_D, condition="dissipation", n_components=4, zero_inputs=("f_w",))
+
+
 def _planted(rng, n=3):
     """A certified 4-output model (3.16 holds): Â = K_P⁻¹ X K_d⁻¹ with sym(X) ⪰ 0 on the active axes."""
     act = [0, 1, 3, 4]
