@@ -18,14 +18,22 @@
    starts a hand-tuned constant (diagonal) admittance with the same feed; optionally (``policies``) the uncertified
    GMR and the demonstrator itself.
 
-Measured, ``python -m scenarios.gmr_insertion --trials 10 --no-replay --jobs 2`` (29 min; seed 0, timeout 3.2 s;
-success a/b/c/d; cycle, force, torque over the successes; target 100/100/96/96 %, ≤ 2.2/2.3/2.8/2.8 s, ≤ 2.2 N,
-≤ 0.032 N·m):
+Measured, ``python -m scenarios.gmr_insertion --no-replay --jobs 2`` (the default 25 trials per group, 35 min; seed
+0, timeout 3.2 s; success a/b/c/d; cycle, force, torque over the successes; target 100/100/96/96 %,
+≤ 2.2/2.3/2.8/2.8 s, ≤ 2.2 N, ≤ 0.032 N·m):
 
-- learned (certified, ρ = 0.944, held-out 0.259 mm/s): 90/70/40/40 %, 2.53/2.49/2.68/2.84 s, 5.4/5.0/7.4/8.0 N,
-  0.038/0.042/0.053/0.058 N·m;
-- baseline: 20/30/10/10 % (the learned beats it in (c), (d));
-- demonstrator: 100/100/100/50 %, 2.53/2.61/2.77/2.80 s, 2.3/3.0/4.2/4.3 N, 0.017/0.027/0.023/0.033 N·m.
+- learned (certified, ρ = 0.944, held-out 0.259 mm/s): 88/48/48/28 %, 2.45/2.53/2.78/2.804 s, 4.5/5.7/11.7/8.7 N,
+  0.033/0.045/0.123/0.064 N·m;
+- baseline: 32/24/0/4 % (the learned beats it in (c), (d));
+- demonstrator: 100/100/100/76 %, 2.49/2.63/2.78/2.93 s, 2.0/3.1/4.0/5.1 N, 0.016/0.028/0.025/0.038 N·m.
+
+The expert itself meets the force target in (a) only (2.0 N; 3.1–5.1 N in b–d), and the stall is why: with the feed of Sec. 3.4 a tilted peg
+is held at the chamfer–bore junction at the feed's stop force (20 N) until it has straightened, and the straightening
+rate is bounded by the rotational gain the sampled loop tolerates (a·K_s·T ≲ 0.4, ``drake_notes``).  Per trial
+``stall_time_s`` (‖f‖ above 10 N) and ``stall_force_share`` (its share of ∫‖f‖dt): the demonstrator stalls
+0.20/0.42/0.46/0.69 s, which carries 73/91/78/95 % of its mean force; the learned 0.30/0.42/0.67/0.59 s (59–79 %).
+Of the 47 learned failures in that run 15 stopped at the junction (0.9–1.0 mm deep), 8 on the chamfer above it, and
+24 crawled, still tilted, deeper into the bore until the timeout.
 
 Where the learned insertion loses (measured, 5 trials per group, seed 0, timeout 3.2 s, ``--jobs 1``, config
 ``policies: [learned, unverified, demonstrator]``; success a/b/c/d, mean force of the successes):
@@ -33,7 +41,7 @@ Where the learned insertion loses (measured, 5 trials per group, seed 0, timeout
 - the demonstrator (nominal style, 5 ms station): 100/100/100/60 %, cycle 2.53/2.68/2.71/2.88 s, 2.3/3.5/3.9/4.5 N —
   the upper bound of imitation misses the force target itself: it waits 0.3–0.5 s at the chamfer–bore junction at
   the feed's stall force (≈ 20–30 N) while it straightens;
-- the certified GMR: 80/60/60/20 %, 5.3–7.2 N;  the unverified GMR (fit_gmr, same gates; sampled loop ρ = 1.13):
+- the certified GMR: 80/60/60/20 %, 5.3–7.2 N (80/60/60/40 % with ``policies: [learned]`` and the present code);  the unverified GMR (fit_gmr, same gates; sampled loop ρ = 1.13):
   40/40/0/40 % with 60–310 N mean forces over all trials — the certificate costs nothing, it is what keeps the
   learned loop from chattering; the loss is the imitation (the GMR recovers only ≈ 65 % of the demonstrated ω_xy,
   regression slope on the training data, because the demonstrator's bore-phase pivot is not a function of the
@@ -41,7 +49,24 @@ Where the learned insertion loses (measured, 5 trials per group, seed 0, timeout
 - Tried: copies of the training pairs rotated about the peg axis (4 copies: ω slope 0.36, worse; dropped);
   45 components (fit only: ω slope 0.75, held-out 0.265 mm/s); demonstrations recorded to 20 mm (``demo_depth_mm: 20``,
   held-out 0.162 mm/s but 40/20/40/40 %, jams at the chamfer with > 100 N: the deep free-sliding samples take over
-  gates).
+  gates).  With ``policies: [learned]`` and one change each (the default model on the same starts, re-measured with
+  this code: 80/60/60/40 % at 5 per group, 90/70/40/30 % at 10): ``n_components: 30`` 60/40/40/20 %; ``insertion_ft_filter_s: 0.005``
+  60/40/40/20 %; ``zero_inputs: [tau_z]`` 80/40/40/20 % (5 per group); ``min_training_force: 2.0`` 80/60/40/30 %,
+  ``reg_covar: 0.03`` 70/80/20/20 % (10 per group); demonstrations by a stiffer-turning expert
+  (``operator: {rotational_compliance: 0.45}``): the GMR of them 60/0/60/60 % — the expert itself reaches
+  100/100/100/100 % at 1.7/2.8/2.9/4.5 N on those starts (5 per group).
+- Tried and not kept (code reverted): a wrench-only pivot for the expert, the rim point towards the centre of
+  pressure of the axial force (in the wedge it agrees with the pose-based high-rim pivot: cos 0.99 over 1,700
+  samples of two demonstrations) — as its only bore-phase pivot 0/0/0/0 %, in the wedge only (TCP pivot deeper)
+  80/60/20/0 %: it crawls in the bore; DAgger (2 rounds of 25 rollouts of the learner, labelled with the expert's
+  commanded twist at the learner's states): 20/40/0/20 % — the expert's pivot, right on its own path, labels the
+  learner's tilted states in the bore badly.
+- Why imitation stops there (offline analyses): a 20-nearest-neighbour regressor on the standardised wrench,
+  cross-validated by demonstration (5 folds), predicts ω_xy no better than the GMR (correlation 0.33–0.85 vs
+  0.37–0.85), so the demonstrated tilt velocity is no more a function of the wrench than the GMR already captures;
+  along the expert's own wedge states the GMR's ω agrees (cos 0.88–0.93, slope 0.86), but in closed loop its wedge
+  response is dominated by the f_z column (the q × f term of the pivot, which in the expert cancels most of τ) whose
+  sign flips as the gates switch, and the learner's F_z climbs to 35–45 N where the expert's stays at the feed's 20 N.
 
 Starts: the lowest point of the peg's end face ``gap_mm`` above the top face; the TCP offset laterally by a radial
 offset of uniformly random direction and magnitude uniform in the group's ``offset_mm`` range, all within the 1 mm
