@@ -27,11 +27,12 @@ Measured, ``python -m scenarios.gmr_insertion --no-replay --jobs 2`` (the defaul
 - baseline: 32/24/0/4 % (the learned beats it in (c), (d));
 - demonstrator: 100/100/100/76 %, 2.49/2.63/2.78/2.93 s, 2.0/3.1/4.0/5.1 N, 0.016/0.028/0.025/0.038 N·m.
 
-The expert itself meets the force target in (a) only (2.0 N; 3.1–5.1 N in b–d), and the stall is why: with the feed of Sec. 3.4 a tilted peg
-is held at the chamfer–bore junction at the feed's stop force (20 N) until it has straightened, and the straightening
-rate is bounded by the rotational gain the sampled loop tolerates (a·K_s·T ≲ 0.4, ``drake_notes``).  Per trial
-``stall_time_s`` (‖f‖ above 10 N) and ``stall_force_share`` (its share of ∫‖f‖dt): the demonstrator stalls
-0.20/0.42/0.46/0.69 s, which carries 73/91/78/95 % of its mean force; the learned 0.30/0.42/0.67/0.59 s (59–79 %).
+The expert itself meets the force target in (a) only (2.0 N; 3.1–5.1 N in b–d), and the stall is why: with the feed
+of Sec. 3.4 a tilted peg is held at the chamfer–bore junction at the feed's stop force (20 N) until it has
+straightened, and the straightening rate is bounded by the rotational gain the sampled loop tolerates
+(a·K_s·T ≲ 0.4, ``drake_notes``).  Per trial ``stall_time_s`` (‖f‖ above 10 N) and ``stall_force_share`` (its
+share of ∫‖f‖dt): the demonstrator stalls 0.20/0.42/0.46/0.69 s, which carries 73/91/78/95 % of its mean force; the
+learned 0.30/0.42/0.67/0.59 s (59–79 %).
 Of the 47 learned failures in that run 15 stopped at the junction (0.9–1.0 mm deep), 8 on the chamfer above it, and
 24 crawled, still tilted, deeper into the bore until the timeout.
 
@@ -41,19 +42,19 @@ Where the learned insertion loses (measured, 5 trials per group, seed 0, timeout
 - the demonstrator (nominal style, 5 ms station): 100/100/100/60 %, cycle 2.53/2.68/2.71/2.88 s, 2.3/3.5/3.9/4.5 N —
   the upper bound of imitation misses the force target itself: it waits 0.3–0.5 s at the chamfer–bore junction at
   the feed's stall force (≈ 20–30 N) while it straightens;
-- the certified GMR: 80/60/60/20 %, 5.3–7.2 N (80/60/60/40 % with ``policies: [learned]`` and the present code);  the unverified GMR (fit_gmr, same gates; sampled loop ρ = 1.13):
-  40/40/0/40 % with 60–310 N mean forces over all trials — the certificate costs nothing, it is what keeps the
-  learned loop from chattering; the loss is the imitation (the GMR recovers only ≈ 65 % of the demonstrated ω_xy,
-  regression slope on the training data, because the demonstrator's bore-phase pivot is not a function of the
-  wrench alone).
+- the certified GMR: 80/60/60/20 %, 5.3–7.2 N (80/60/60/40 % with ``policies: [learned]`` and the present code);
+  the unverified GMR (fit_gmr, same gates; sampled loop ρ = 1.13): 40/40/0/40 % with 60–310 N mean forces over all
+  trials — the certificate costs nothing, it is what keeps the learned loop from chattering; the loss is the
+  imitation (the GMR recovers only ≈ 65 % of the demonstrated ω_xy, regression slope on the training data, because
+  the demonstrator's bore-phase pivot is not a function of the wrench alone).
 - Tried: copies of the training pairs rotated about the peg axis (4 copies: ω slope 0.36, worse; dropped);
   45 components (fit only: ω slope 0.75, held-out 0.265 mm/s); demonstrations recorded to 20 mm (``demo_depth_mm: 20``,
   held-out 0.162 mm/s but 40/20/40/40 %, jams at the chamfer with > 100 N: the deep free-sliding samples take over
   gates).  With ``policies: [learned]`` and one change each (the default model on the same starts, re-measured with
-  this code: 80/60/60/40 % at 5 per group, 90/70/40/30 % at 10): ``n_components: 30`` 60/40/40/20 %; ``insertion_ft_filter_s: 0.005``
-  60/40/40/20 %; ``zero_inputs: [tau_z]`` 80/40/40/20 % (5 per group); ``min_training_force: 2.0`` 80/60/40/30 %,
-  ``reg_covar: 0.03`` 70/80/20/20 % (10 per group); demonstrations by a stiffer-turning expert
-  (``operator: {rotational_compliance: 0.45}``): the GMR of them 60/0/60/60 % — the expert itself reaches
+  this code: 80/60/60/40 % at 5 per group, 90/70/40/30 % at 10): ``n_components: 30`` 60/40/40/20 %;
+  ``insertion_ft_filter_s: 0.005`` 60/40/40/20 %; ``zero_inputs: [tau_z]`` 80/40/40/20 % (5 per group);
+  ``min_training_force: 2.0`` 80/60/40/30 %, ``reg_covar: 0.03`` 70/80/20/20 % (10 per group); demonstrations by
+  a stiffer-turning expert (``operator: {rotational_compliance: 0.45}``): the GMR of them 60/0/60/60 % — the expert itself reaches
   100/100/100/100 % at 1.7/2.8/2.9/4.5 N on those starts (5 per group).
 - Tried and not kept (code reverted): a wrench-only pivot for the expert, the rim point towards the centre of
   pressure of the axial force (in the wedge it agrees with the pose-based high-rim pivot: cos 0.99 over 1,700
