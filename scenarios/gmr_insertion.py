@@ -54,8 +54,8 @@ Where the learned insertion loses (measured, 5 trials per group, seed 0, timeout
   this code: 80/60/60/40 % at 5 per group, 90/70/40/30 % at 10): ``n_components: 30`` 60/40/40/20 %;
   ``insertion_ft_filter_s: 0.005`` 60/40/40/20 %; ``zero_inputs: [tau_z]`` 80/40/40/20 % (5 per group);
   ``min_training_force: 2.0`` 80/60/40/30 %, ``reg_covar: 0.03`` 70/80/20/20 % (10 per group); demonstrations by
-  a stiffer-turning expert (``operator: {rotational_compliance: 0.45}``): the GMR of them 60/0/60/60 % — the expert itself reaches
-  100/100/100/100 % at 1.7/2.8/2.9/4.5 N on those starts (5 per group).
+  a stiffer-turning expert (``operator: {rotational_compliance: 0.45}``): the GMR of them 60/0/60/60 % — the expert
+  itself reaches 100/100/100/100 % at 1.7/2.8/2.9/4.5 N on those starts (5 per group).
 - Tried and not kept (code reverted): a wrench-only pivot for the expert, the rim point towards the centre of
   pressure of the axial force (in the wedge it agrees with the pose-based high-rim pivot: cos 0.99 over 1,700
   samples of two demonstrations) — as its only bore-phase pivot 0/0/0/0 %, in the wedge only (TCP pivot deeper)
