@@ -22,8 +22,10 @@ the lead-through start to 20 mm (the whole assembly; the alignment's and the ins
 force: the station's filtered F/T reading (``ft.wrench_tcp``, ``insertion.insertion_ft_filter_s`` low-pass, 5 ms by
 default), mean ‖f‖ from the first contact after
 the hand-over to the end (the alignment's press commands 31.6 N by design, so it is reported separately as a peak).
-Measured (``python -m scenarios.assembly --trials 10 --jobs 1``, seed 0, the model of the 50 cached
-demonstrations): 8/10 inserted, cycle 4.54 s (alignment 1.74 s + insertion 2.80 s), mean force 3.26 N, residual
+Measured (``python -m scenarios.assembly --jobs 1``, the default 25 trials, seed 0, the model of the 50 cached
+demonstrations, 13 min): 17/25 inserted — aligned 24/25 (residual axis error 0.78°, position 0.053 mm), the learned
+insertion after the alignment 17/24 — cycle 4.47 s (alignment 1.74 s + insertion 2.73 s), mean force 2.99 N.
+With ``--trials 10``: 8/10 inserted, cycle 4.54 s (alignment 1.74 s + insertion 2.80 s), mean force 3.26 N, residual
 axis error after the alignment 0.84° mean (0.22–1.71°), 0.06 mm; both failures aligned (0.68°, 1.16°) and then
 the learned insertion stalled at 4.8 and 1.3 mm at 18–21 N — the insertion's losses of
 :mod:`scenarios.gmr_insertion`, not the alignment's.  ``--quick`` (the first of these trials) inserts.

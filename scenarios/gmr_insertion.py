@@ -54,8 +54,10 @@ Where the learned insertion loses (measured, 5 trials per group, seed 0, timeout
   this code: 80/60/60/40 % at 5 per group, 90/70/40/30 % at 10): ``n_components: 30`` 60/40/40/20 %;
   ``insertion_ft_filter_s: 0.005`` 60/40/40/20 %; ``zero_inputs: [tau_z]`` 80/40/40/20 % (5 per group);
   ``min_training_force: 2.0`` 80/60/40/30 %, ``reg_covar: 0.03`` 70/80/20/20 % (10 per group); demonstrations by
-  a stiffer-turning expert (``operator: {rotational_compliance: 0.45}``): the GMR of them 60/0/60/60 % — the expert
-  itself reaches 100/100/100/100 % at 1.7/2.8/2.9/4.5 N on those starts (5 per group).
+  a stiffer-turning expert (``operator: {rotational_compliance: 0.45}``, ``policies: [learned, demonstrator]``):
+  the GMR of them 80/0/40/60 % (60/0/60/60 % in the run that recorded them; this is the re-run on the cached
+  demonstrations) — the expert itself reaches 100/100/100/100 % at 1.7/2.8/2.9/4.5 N on those starts (5 per
+  group).
 - Tried and not kept (code reverted): a wrench-only pivot for the expert, the rim point towards the centre of
   pressure of the axial force (in the wedge it agrees with the pose-based high-rim pivot: cos 0.99 over 1,700
   samples of two demonstrations) — as its only bore-phase pivot 0/0/0/0 %, in the wedge only (TCP pivot deeper)
@@ -326,7 +328,7 @@ def evaluation_trial(item) -> dict:
     return {"success": r["success"], "cycle_time_s": r["cycle_time"],
             "stall_time_s": float(stall.sum() * np.median(np.diff(r["t_wrench_tcp"]))),
             "stall_force_share": float(f_in[stall].sum() / f_in.sum()) if f_in.sum() > 0 else 0.0,
-            "mean_contact_force_N": float(f[window].mean()) if touch.size else 0.0,
+            "mean_contact_force_N": float(f_in.mean()) if touch.size else 0.0,
             "mean_contact_torque_Nm": float(tau[window].mean()) if touch.size else 0.0,
             "peak_contact_force_N": float(f.max()), "peak_contact_torque_Nm": float(tau.max()),
             "final_depth_mm": float(-r["pose"][-1, 2] * 1e3),
