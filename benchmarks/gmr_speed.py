@@ -1,6 +1,6 @@
 """Cost of one GMR prediction (Eq. 3.6) against the ``gmr`` library, run on demand: ``python -m benchmarks.gmr_speed``.
 
-A 15-component model is fitted (:func:`leafsystems.gmr.fit_gmr`) to seeded synthetic 6-wrench → 4-velocity data; then
+A 15-component model is fitted (:func:`leafsystems.admittance.gmr.fit_gmr`) to seeded synthetic 6-wrench → 4-velocity data; then
 both implementations predict the same wrenches, one wrench per call (the 1 kHz controller's case) and as one batch.
 The figure that matters is the *ratio* measured in the same run (the machine is shared, absolute times are noisy);
 the target is ≤ 30 µs per single-wrench call.  Single BLAS thread.
@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 from gmr import GMM  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from leafsystems.gmr import fit_gmr  # noqa: E402
+from leafsystems.admittance.gmr import fit_gmr  # noqa: E402
 
 
 def _per_call_us(fn, inputs, repeats: int) -> float:
@@ -62,11 +62,11 @@ def main(argv=None) -> dict:
     single = np.array([m.predict(x) for x in Q])
     out = {
         "components": m.n_components,
-        "single_us": {"leafsystems.gmr": ours, "gmr.GMM.predict": theirs},
+        "single_us": {"leafsystems.admittance.gmr": ours, "gmr.GMM.predict": theirs},
         "single_ratio_gmr_over_ours": theirs / ours,
         "single_target_us": 30.0,
         "single_target_met": bool(ours <= 30.0),
-        "batch_us_per_wrench": {"leafsystems.gmr": t_batch_ours / len(Q) * 1e6,
+        "batch_us_per_wrench": {"leafsystems.admittance.gmr": t_batch_ours / len(Q) * 1e6,
                                 "gmr.GMM.predict": t_batch_ref / len(Q) * 1e6},
         "max_abs_difference": float(max(np.abs(batch_ours - batch_ref).max(), np.abs(single - batch_ref).max())),
     }

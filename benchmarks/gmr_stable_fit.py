@@ -25,7 +25,9 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from leafsystems.gmr import fit_gmr, fit_stable_gmr, lyapunov_check  # noqa: E402
+from leafsystems.admittance.gmr import fit_gmr
+from leafsystems.admittance.stable_fit import fit_stable_gmr
+from leafsystems.admittance.stability import lyapunov_check
 
 
 def synthetic_demonstrations(rng, n_demos: int = 50, per_demo: int = 300):

@@ -1,4 +1,4 @@
-"""Registration speed: SPR (leafsystems.spr) against pycpd in the same run, one BLAS thread.
+"""Registration speed: SPR (leafsystems.registration.spr) against pycpd in the same run, one BLAS thread.
 
 Regimes (the issue's targets in brackets)::
 
@@ -33,8 +33,9 @@ import numpy as np  # noqa: E402
 from pycpd import DeformableRegistration  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from leafsystems import shapes  # noqa: E402
-from leafsystems.spr import SprParams, register  # noqa: E402
+from leafsystems.registration import shapes  # noqa: E402
+from leafsystems.registration.params import SprParams
+from leafsystems.registration.spr import register
 
 # The EM alone (one pass, like pycpd): robust_normalize's second pass is an accuracy option, not part of the timing.
 # Tracking compares like with like: SPR stops by pycpd's own test, |Δσ²| <= tol in normalised units
@@ -154,7 +155,7 @@ def bench_grasp(repeats: int, k: int = 2) -> dict:
 def bench_scaling(sizes=(50, 200, 1000, 5000)) -> list:
     """Per size N = M: a full registration (<= 60 iterations: total time, peak memory, which paths ran), and the
     cost of one E-step (dense vs KD-tree truncated) and one M-step (dense LU vs low-rank Woodbury) at its final σ²."""
-    from leafsystems import spr
+    from leafsystems.registration import estep, kernel, local_structure, mstep
 
     rows = []
     rng = np.random.default_rng(2)
@@ -170,30 +171,30 @@ def bench_scaling(sizes=(50, 200, 1000, 5000)) -> list:
         Xn, Yn = res.X_norm, res.to_normalized_target(Y)
         Xw = res.to_normalized_target(res.X_warped)
         s2 = res.sigma2 / res.y_scale**2
-        c = spr._outlier_constant(s2, 0.1, n, 1.0 / n, 3)
+        c = estep._outlier_constant(s2, 0.1, n, 1.0 / n, 3)
         yy = np.einsum("ij,ij->i", Yn, Yn)
-        t_dense = _best(lambda: spr._estep_dense(Xw, Yn, yy, s2, c, n * n >= spr._SINGLE_MIN), 3)[0]
-        t_tr, E = _best(lambda: spr._estep_truncated(Xw, Yn, s2, c), 3)
+        t_dense = _best(lambda: estep._estep_dense(Xw, Yn, yy, s2, c, n * n >= estep._SINGLE_MIN), 3)[0]
+        t_tr, E = _best(lambda: estep._estep_truncated(Xw, Yn, s2, c), 3)
         row = {"N": n, "M": n, "iterations": res.iterations, "register_ms": 1e3 * dt,
                "register_ms_per_iteration": 1e3 * dt / res.iterations, "peak_MB": peak / 2**20,
                "final_P_sparse": not isinstance(res.P, np.ndarray),
                "estep_dense_ms": 1e3 * t_dense, "estep_truncated_ms": 1e3 * t_tr if E is not None else None}
-        Ed = spr._estep_dense(Xw, Yn, yy, s2, c)
+        Ed = estep._estep_dense(Xw, Yn, yy, s2, c)
         R = Ed.PY - Ed.P1[:, None] * Xn
-        Phi = spr.local_structure_matrix(Xn, 5)
+        Phi = local_structure.local_structure_matrix(Xn, 5)
         t0 = time.perf_counter()
-        eig = spr.kernel_eigs(Xn, 2.0)
+        eig = kernel.kernel_eigs(Xn, 2.0)
         row["lowrank_setup_ms"] = 1e3 * (time.perf_counter() - t0)
         if eig is not None:
             U, lam = eig
             PhiU = Phi @ U
             row["rank"] = int(len(lam))
             row["mstep_lowrank_ms"] = 1e3 * _best(
-                lambda: spr.mstep_lowrank(U, lam, PhiU, Ed.P1, R, 3.0, 100.0, s2), 3)[0]
+                lambda: mstep.mstep_lowrank(U, lam, PhiU, Ed.P1, R, 3.0, 100.0, s2), 3)[0]
         if n <= 2000:
-            G = spr.gaussian_kernel(Xn, Xn, 2.0)
+            G = kernel.gaussian_kernel(Xn, Xn, 2.0)
             C = 100.0 * (Phi @ G) + 3.0 * np.eye(n)
-            row["mstep_dense_ms"] = 1e3 * _best(lambda: spr.mstep_dense(G, C, Ed.P1, R, s2), 3)[0]
+            row["mstep_dense_ms"] = 1e3 * _best(lambda: mstep.mstep_dense(G, C, Ed.P1, R, s2), 3)[0]
         rows.append(row)
     return rows
 

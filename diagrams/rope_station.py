@@ -1,6 +1,6 @@
 """The FANUC station with a rope on a table (dissertation Ch. 6, Sec. 7.4): one or two arms with the parallel-jaw
 gripper, a rope grasped by weld constraints (:func:`models.rope.add_grasp_welds`), an optional shaft to wind
-around, an optional fixed rope end, and the overhead depth camera of :mod:`leafsystems.rope_perception`.
+around, an optional fixed rope end, and the overhead depth camera of :mod:`leafsystems.deformable.perception`.
 
 It is :func:`diagrams.station.make_station` with its ``prefinalize``/``postfinalize`` callbacks; every station
 port is exported unchanged, plus (with ``camera``) ``rope.point_cloud`` (abstract PointCloud, world frame, m) and
@@ -27,9 +27,11 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 import models
 from diagrams.station import HoleConfig, StationConfig, arm_names, make_station
-from leafsystems.cartesian_control import CartesianConfig
-from leafsystems.ft_sensor import FtSensorConfig
-from leafsystems.rope_perception import CameraConfig, PerceptionConfig, RopeCloud, add_rope_camera
+from leafsystems.sensing.cartesian_controller import CartesianConfig
+from leafsystems.sensing.ft_sensor import FtSensorConfig
+from leafsystems.deformable.perception import CameraConfig, PerceptionConfig
+from leafsystems.deformable.rope_cloud import RopeCloud
+from diagrams.cameras import add_rope_camera
 from models.rope import RopeHandles, RopeSpec, add_grasp_welds, add_rope, add_table, release_grasp
 
 __all__ = ["RopeStationConfig", "RopeWorld", "make_rope_station", "rope_station_arms"]

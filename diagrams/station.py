@@ -26,11 +26,12 @@ from pydrake.multibody.tree import JointIndex, PdControllerGains
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 import models
-from leafsystems.cartesian_control import CartesianConfig, CartesianController
-from leafsystems.ft_sensor import FtSensor, FtSensorConfig
-from leafsystems.gripper import GripperCommand
+from leafsystems.sensing.cartesian_controller import CartesianConfig, CartesianController
+from leafsystems.sensing.ft_sensor import FtSensor, FtSensorConfig
+from leafsystems.sensing.gripper import GripperCommand
 
-__all__ = ["StationConfig", "HoleConfig", "ObjectConfig", "make_station", "arm_names", "pose_from"]
+__all__ = ["StationConfig", "HoleConfig", "ObjectConfig", "make_station", "arm_names", "pose_from", "solve_station_ik",
+           "place_arm", "initial_penetration"]
 
 
 @dataclass
@@ -277,3 +278,39 @@ def _export_arm_state(builder, plant, instance, arm: str) -> None:
     builder.Connect(plant.get_state_output_port(instance), demux.get_input_port())
     builder.ExportOutput(demux.get_output_port(0), f"{arm}.position_measured")
     builder.ExportOutput(demux.get_output_port(1), f"{arm}.velocity_estimated")
+
+
+def solve_station_ik(plant, X_WT_goal: RigidTransform, q_guess, arm: str = "fanuc") -> np.ndarray:
+    """Joint positions (6,) of ``arm`` putting its tool's ``tcp`` frame at ``X_WT_goal`` (Drake
+    ``InverseKinematics`` within the joint limits, seeded at ``q_guess``); RuntimeError if it fails."""
+    from pydrake.math import RotationMatrix
+    from pydrake.multibody.inverse_kinematics import InverseKinematics
+    from pydrake.solvers import Solve
+
+    instance = plant.GetModelInstanceByName(arm)
+    tcp = plant.GetFrameByName("tcp", plant.GetModelInstanceByName(f"{arm}_tool"))
+    ik = InverseKinematics(plant, with_joint_limits=True)
+    p = X_WT_goal.translation()
+    ik.AddPositionConstraint(tcp, np.zeros(3), plant.world_frame(), p - 1e-9, p + 1e-9)
+    ik.AddOrientationConstraint(plant.world_frame(), X_WT_goal.rotation(), tcp, RotationMatrix(), 1e-9)
+    q0 = np.zeros(plant.num_positions())
+    plant.SetPositionsInArray(instance, q_guess, q0)
+    result = Solve(ik.prog(), q0)
+    if not result.is_success():
+        raise RuntimeError(f"station IK failed for the TCP pose {X_WT_goal}")
+    return plant.GetPositionsFromArray(instance, result.GetSolution(ik.q()))
+
+
+def place_arm(station: Diagram, root_context, q, arm: str = "fanuc") -> None:
+    """Sets ``arm``'s joint positions to ``q`` (6,) in the plant and resets its controller's commanded q_d to them
+    (otherwise the servo pulls the arm back to its previous command)."""
+    plant = station.GetSubsystemByName("plant")
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(root_context), plant.GetModelInstanceByName(arm), q)
+    controller = station.GetSubsystemByName(f"{arm}.controller")
+    controller.set_commanded_positions(controller.GetMyMutableContextFromRoot(root_context), q)
+
+
+def initial_penetration(station: Diagram, root_context) -> float:
+    """Deepest point-pair penetration (m) of the current poses (0 if nothing touches)."""
+    query = station.GetOutputPort("query_object").Eval(station.GetMyContextFromRoot(root_context))
+    return max((p.depth for p in query.ComputePointPairPenetration()), default=0.0)

@@ -51,7 +51,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.geometry import Capsule, CollisionFilterDeclaration, GeometrySet, ProximityProperties, Sphere
+from pydrake.geometry import Capsule, CollisionFilterDeclaration, ProximityProperties, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import (

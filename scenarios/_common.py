@@ -19,6 +19,7 @@ import dataclasses
 import multiprocessing
 import sys
 import time
+import typing
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,9 +27,9 @@ from typing import Any, Callable, Iterable, Sequence
 
 from tqdm import tqdm
 
-from leafsystems.io import atomic_write_json
+from leafsystems.common.io import atomic_write_json
 
-__all__ = ["ScenarioContext", "scenario_main", "load_config", "map_trials", "save_figure"]
+__all__ = ["ScenarioContext", "ConfigError", "scenario_main", "load_config", "map_trials", "save_figure"]
 
 SCENARIO_DIR = Path(__file__).resolve().parent
 
@@ -73,20 +74,63 @@ class ScenarioContext:
         return path
 
 
+class ConfigError(ValueError):
+    """A config file that does not exist, does not parse, or names keys the scenario's config does not have."""
+
+
+def _unknown_keys(data, schema, where: str = "") -> list[str]:
+    """The keys of the YAML mapping ``data`` that the dataclass ``schema`` (recursively) does not have, each with the
+    valid keys at its level, e.g. ``"station.bogus (valid: arms, controller_period, …)"``."""
+    if not (dataclasses.is_dataclass(schema) and isinstance(data, dict)):
+        return []
+    hints = typing.get_type_hints(schema)
+    fields = {f.name: hints.get(f.name, f.type) for f in dataclasses.fields(schema)}
+    out = []
+    for key, value in data.items():
+        path = f"{where}{key}"
+        if key not in fields:
+            out.append(f"{path!r} (valid{' under ' + repr(where[:-1]) if where else ''}: {', '.join(fields)})")
+        elif dataclasses.is_dataclass(fields[key]):
+            out += _unknown_keys(value, fields[key], f"{path}.")
+    return out
+
+
 def load_config(config_type: type, name: str | None = None, config_file: str | None = None, data: str | None = None):
-    """Loads a typed config: dataclass defaults, then ``scenarios/NAME.yaml``, then ``config_file`` or ``data``."""
+    """Loads a typed config: dataclass defaults, then ``scenarios/NAME.yaml``, then ``config_file`` or ``data``.
+
+    Raises :class:`ConfigError` (one line) for a missing file, bad YAML, an unknown key (naming the valid ones) or a
+    value of the wrong type.
+    """
+    import yaml
     from pydrake.common.yaml import yaml_load_typed
 
     config = config_type()
     default_file = SCENARIO_DIR / f"{name}.yaml" if name else None
+    sources = []
     if default_file is not None and default_file.exists():
-        config = yaml_load_typed(schema=config_type, filename=str(default_file), defaults=config)
+        sources.append((str(default_file), default_file.read_text()))
     if config_file is not None:
-        if not Path(config_file).exists():
-            raise ValueError(f"--config: no such file {config_file!r}")
-        config = yaml_load_typed(schema=config_type, filename=str(config_file), defaults=config)
+        if not Path(config_file).is_file():
+            raise ConfigError(f"--config: no such file {str(config_file)!r}")
+        sources.append((str(config_file), Path(config_file).read_text()))
     if data is not None:
-        config = yaml_load_typed(schema=config_type, data=data, defaults=config)
+        sources.append(("<data>", data))
+    for where, text in sources:
+        try:
+            parsed = yaml.safe_load(text)
+        except yaml.YAMLError as e:
+            raise ConfigError(f"{where}: not valid YAML ({' '.join(str(e).split())})") from None
+        if parsed is None:
+            continue
+        if not isinstance(parsed, dict):
+            raise ConfigError(f"{where}: a config is a mapping of keys to values, got {type(parsed).__name__}")
+        unknown = _unknown_keys(parsed, config_type)
+        if unknown:
+            raise ConfigError(f"{where}: unknown config key {'; '.join(unknown)}")
+        try:
+            config = yaml_load_typed(schema=config_type, data=text, defaults=config)
+        except (RuntimeError, ValueError, TypeError, AssertionError) as e:
+            raise ConfigError(f"{where}: a value does not fit the config ({type(e).__name__}: {e})") from None
     return config
 
 
@@ -111,12 +155,16 @@ def scenario_main(
     argv: Sequence[str] | None = None,
 ) -> dict:
     """Parses the common flags, loads the config, runs ``run(config, ctx)`` and writes ``results.json``."""
-    args = _parser(name, description).parse_args(argv)
+    parser = _parser(name, description)
+    args = parser.parse_args(argv)
     if args.trials is not None and args.trials < 1:
-        raise SystemExit("--trials must be >= 1")
+        parser.error("--trials must be >= 1")
     if args.jobs < 1:
-        raise SystemExit("--jobs must be >= 1")
-    config = load_config(config_type, name, args.config)
+        parser.error("--jobs must be >= 1")
+    try:
+        config = load_config(config_type, name, args.config)
+    except ConfigError as e:
+        parser.error(str(e))  # one line on stderr, exit status 2
     out_dir = (args.out or Path("out") / name).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     meshcat = None
@@ -163,6 +211,8 @@ def map_trials(fn: Callable, items: Iterable, jobs: int = 1, desc: str = "trials
     ``fn`` must be a module-level function (it is pickled to the workers).
     """
     items = list(items)
+    if not items:
+        return []
     if jobs <= 1 or len(items) <= 1:
         return [fn(item) for item in tqdm(items, desc=desc, leave=False, file=sys.stderr)]
     ctx = multiprocessing.get_context("spawn")

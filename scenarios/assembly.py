@@ -7,8 +7,8 @@ in ±``alignment.hole_offset_mm``).  Then:
 1. *Lead-through* (:func:`scenarios.peg_alignment.lead_through_start`, the only part that knows the hole): the arm is
    placed by inverse kinematics just above the wedge of a three-point contact, offset towards the far rim and aimed
    with a random error — a rough, human-like placement.
-2. *Alignment* (Ch. 2, :class:`leafsystems.alignment.AlignmentSequencer` with
-   :class:`leafsystems.ft_estimator.FtMisalignmentEstimator`, μ calibrated first by the Fig. 2.7 presses of
+2. *Alignment* (Ch. 2, :class:`leafsystems.alignment.sequencer.AlignmentSequencer` with
+   :class:`leafsystems.alignment.estimator.FtMisalignmentEstimator`, μ calibrated first by the Fig. 2.7 presses of
    :func:`scenarios.peg_alignment.run_trial`): press into the wedge, estimate the hole's tilt and position from the
    three-point contact wrench, back off, re-orient onto the estimated axis ``preapproach_height`` above the estimated
    top face.
@@ -35,247 +35,49 @@ Writes ``results.json`` (``summary``: ``success_rate``, ``mean_cycle_time_s``, `
 first trial with contact-force arrows).
 """
 
-import copy
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import LogVectorOutput
 
-from diagrams.station import make_station
-from leafsystems.alignment import FEED, FAILED, PHASES, SEQUENCER_RESULT_LAYOUT, AlignmentSequencer, insertion_depth
-from leafsystems.contact_model import fit_friction
-from leafsystems.ft_estimator import FtMisalignmentEstimator
-from leafsystems.gmr import GmrModel
-from scenarios import gmr_insertion, peg_alignment
+from diagrams.alignment_cell import CALIBRATION_TILTS_DEG, AlignmentTrial, alignment_trial, calibration_fit, peg_hole_geometry
+from diagrams.assembly_cell import AssemblyCellConfig, AssemblyTrial, assembly_trial
+from diagrams.insertion_rig import learn, make_controller, stored_demonstrations
+from leafsystems.admittance.gmr import GmrModel, heldout_error
 from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
 
 DESCRIPTION = ("The whole assembly: a rough lead-through into three-point contact with an unknown tilted, offset "
                "hole, the Ch. 2 alignment, then the learned, certified GMR admittance inserts 20 mm.")
 
 
-# The certified GMR that this scenario learns from the 50 demonstrations python -m scenarios.gmr_insertion caches
-# (seed 0, behind the 5 ms F/T low-pass): what --quick uses when that cache is absent.  Regenerate: run
-# python -m scenarios.gmr_insertion, then python -m scenarios.assembly --quick, and copy out/assembly/gmr_model.npz.
+# The certified GMR of the 50 demonstrations python -m scenarios.gmr_insertion caches (seed 0, behind the 5 ms F/T
+# low-pass): what --quick uses when that cache is absent (how to regenerate it: README).
 SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "models" / "insertion_gmr.npz"
 
 
 @dataclass
-class AssemblyConfig:
-    alignment: peg_alignment.PegAlignmentConfig = field(default_factory=peg_alignment.PegAlignmentConfig)
-    # The learned insertion behind the station's 5 ms F/T low-pass, the one the alignment skill is tuned with.  The
-    # --quick trial (seed 500, 19.2° hole, residual axis error 1.15° after the alignment), measured with the model
-    # of 6 demonstrations: 5 ms stopped at 3.8 mm, 1 ms reached 19.3 mm with a 166 N filtered peak; with the model of
-    # the 50 cached demonstrations (what --quick now uses) 5 ms inserted 20 mm, 2.92 s after the hand-over, 4.5 N.
-    insertion: gmr_insertion.GmrInsertionConfig = field(
-        default_factory=lambda: gmr_insertion.GmrInsertionConfig(insertion_ft_filter_s=0.005))
+class AssemblyConfig(AssemblyCellConfig):
     # Where the demonstrations of the GMR are cached (shared with python -m scenarios.gmr_insertion).
     demos_dir: str = "out/gmr_insertion/demos"
     model: str = ""  # a saved GmrModel (.npz) to use instead of learning one ("": learn it)
     mu_estimator: float = 0.0  # > 0: the estimator's μ, no calibration (0: calibrate)
-    insert_timeout_s: float = 4.0  # s from the hand-over (the feed caps 20 mm + the pre-approach at ≈ 2.4 s)
-
-
-class SkillHandover(LeafSystem):
-    """Passes the alignment sequencer's commands to the arm until its ``feed`` phase, then the GMR's twist.
-
-    Input ports:
-        phase (1,): the sequencer's phase index (:data:`leafsystems.alignment.PHASES`).
-        sequencer_twist, sequencer_wrench, sequencer_compliance (6,): the sequencer's station commands (twist [ω; v]
-            in T, rad/s and m/s; wrench the tool exerts [τ; f] in T, N·m and N; force-mode compliance per axis).
-        gmr_twist (6,): the learned admittance's twist command [ω; v] in T.
-    Discrete state (updated every ``period`` s): handed_over (1,): 0, then 1 (latched) from the first update at which
-        the phase is ``feed``; a ``failed`` phase before that never hands over.  t_handover (1,) s (NaN before).
-    Output ports:
-        twist_command, wrench_command, compliance (6,): to the station's ``fanuc.*`` inputs — the sequencer's before
-            the hand-over; afterwards the GMR twist with zero wrench and zero compliance (pure twist command, as the
-            learned controller was certified for).
-        handed_over (1,): the state.
-    """
-
-    def __init__(self, period: float):
-        super().__init__()
-        if not period > 0:
-            raise ValueError(f"period must be > 0, got {period}")
-        self._phase = self.DeclareVectorInputPort("phase", 1)
-        self._seq = {k: self.DeclareVectorInputPort(f"sequencer_{k}", 6) for k in ("twist", "wrench", "compliance")}
-        self._gmr = self.DeclareVectorInputPort("gmr_twist", 6)
-        self._state = self.DeclareDiscreteState(np.array([0.0, np.nan]))
-        for name, key in (("twist_command", "twist"), ("wrench_command", "wrench"), ("compliance", "compliance")):
-            self.DeclareVectorOutputPort(name, 6, lambda c, o, key=key: o.SetFromVector(self._select(c, key)))
-        self.DeclareVectorOutputPort("handed_over", 1, lambda c, o: o.SetFromVector(
-            c.get_discrete_state(self._state).get_value()[:1]), prerequisites_of_calc={self.xd_ticket()})
-        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
-
-    def _select(self, context, key: str) -> np.ndarray:
-        if context.get_discrete_state(self._state).get_value()[0] > 0.5:
-            return self._gmr.Eval(context) if key == "twist" else np.zeros(6)
-        return self._seq[key].Eval(context)
-
-    def _update(self, context, discrete_state):
-        handed, t_h = context.get_discrete_state(self._state).get_value()
-        if handed < 0.5 and int(self._phase.Eval(context)[0]) == FEED:
-            discrete_state.set_value(self._state, [1.0, context.get_time()])
-
-
-@dataclass
-class AssemblyTrial:
-    index: int
-    seed: int
-    config: AssemblyConfig
-    mu_estimator: float
-    model_path: str
-    keep_trace: bool = False
-
-
-def assembly_trial(spec: AssemblyTrial, meshcat=None) -> dict:
-    """One lead-through + alignment + learned insertion (module docstring); plain numbers (and traces if asked)."""
-    cfg, acfg = spec.config, spec.config.alignment
-    rng = np.random.default_rng(spec.seed)
-    tilt = np.radians(rng.uniform(*acfg.tilt_range_deg))
-    azimuth = np.radians(rng.uniform(-180.0, 180.0))
-    hole_offset = rng.uniform(-1, 1, 2) * acfg.hole_offset_mm * 1e-3
-    start_offset = rng.uniform(*acfg.start_offset_mm) * 1e-3
-    aim_error = rng.uniform(-1, 1) * np.radians(acfg.aim_error_deg)
-
-    station_cfg = copy.deepcopy(acfg.station)
-    # the F/T low-pass the learned controller is certified behind (gmr_insertion.insertion_station)
-    station_cfg.ft.filter_time_constant = cfg.insertion.insertion_ft_filter_s
-    h = station_cfg.hole
-    g = peg_alignment._geometry(station_cfg)
-    R_hole = peg_alignment._hole_rotation(tilt, azimuth)
-    p_top = np.array(h.xyz, float) + [0.0, 0.0, h.base_height] + np.append(hole_offset, 0.0)
-    z_H = R_hole.matrix()[:, 2]
-    h.xyz = list(p_top - h.base_height * z_H)
-    h.rpy_deg = list(np.degrees(RollPitchYaw(R_hole).vector()))
-
-    builder = DiagramBuilder()
-    station = builder.AddNamedSystem("station", make_station(station_cfg, meshcat))
-    plant = station.GetSubsystemByName("plant")
-    tcp = plant.GetFrameByName("tcp", plant.GetModelInstanceByName("fanuc_tool"))
-    R_WT0 = tcp.CalcPoseInWorld(plant.CreateDefaultContext()).rotation().matrix()
-    p_start, alpha_start, psi_true = peg_alignment.lead_through_start(R_WT0, p_top, R_hole.matrix(), g, start_offset,
-                                                                      acfg.start_lift_mm * 1e-3)
-    period = station_cfg.controller_period
-    estimator = builder.AddNamedSystem("estimator", FtMisalignmentEstimator(
-        g, spec.mu_estimator, period=period, window=acfg.estimator_window,
-        max_press_error=np.radians(acfg.max_press_error_deg)))
-    seq = builder.AddNamedSystem("sequencer", AlignmentSequencer(g, acfg.alignment, psi_true + aim_error,
-                                                                 period=period))
-    gmr_cfg = dataclasses.replace(cfg.insertion, station=station_cfg)
-    gmr = builder.AddNamedSystem("gmr", gmr_insertion._controller(gmr_cfg, GmrModel.load(spec.model_path)))
-    handover = builder.AddNamedSystem("handover", SkillHandover(period))
-    builder.Connect(station.GetOutputPort("ft.wrench_tcp"), estimator.GetInputPort("wrench_tcp"))
-    builder.Connect(seq.GetOutputPort("hold"), estimator.GetInputPort("hold"))
-    builder.Connect(station.GetOutputPort("fanuc.X_WTcp"), seq.GetInputPort("X_WTcp"))
-    builder.Connect(station.GetOutputPort("ft.wrench_tcp"), seq.GetInputPort("wrench_tcp"))
-    builder.Connect(estimator.GetOutputPort("estimate"), seq.GetInputPort("estimate"))
-    builder.Connect(station.GetOutputPort("ft.wrench_tcp"), gmr.GetInputPort("wrench_tcp"))
-    builder.Connect(seq.GetOutputPort("phase"), handover.GetInputPort("phase"))
-    builder.Connect(gmr.GetOutputPort("twist_command"), handover.GetInputPort("gmr_twist"))
-    for key, port in (("twist", "twist_command"), ("wrench", "wrench_command"), ("compliance", "compliance")):
-        builder.Connect(seq.GetOutputPort(port), handover.GetInputPort(f"sequencer_{key}"))
-        builder.Connect(handover.GetOutputPort(port), station.GetInputPort(f"fanuc.{port}"))
-    ft_log = LogVectorOutput(station.GetOutputPort("ft.wrench_tcp"), builder, period)
-    phase_log = LogVectorOutput(seq.GetOutputPort("phase"), builder, period)
-    handed_log = LogVectorOutput(handover.GetOutputPort("handed_over"), builder, period)
-    diagram = builder.Build()
-
-    simulator = Simulator(diagram)
-    root = simulator.get_mutable_context()
-    arm = plant.GetModelInstanceByName("fanuc")
-    q_start = peg_alignment._solve_ik(plant, RigidTransform(RotationMatrix(R_WT0), p_start),
-                                      np.radians(station_cfg.q_home_deg))
-    plant.SetPositions(plant.GetMyMutableContextFromRoot(root), arm, q_start)
-    controller = station.GetSubsystemByName("fanuc.controller")
-    controller.set_commanded_positions(controller.GetMyMutableContextFromRoot(root), q_start)
-    visualizer = station.GetSubsystemByName("meshcat_visualizer") if meshcat is not None else None
-    if visualizer is not None:
-        visualizer.StartRecording()
-    simulator.Initialize()
-    seq_ctx, hand_ctx = seq.GetMyContextFromRoot(root), handover.GetMyContextFromRoot(root)
-    station_ctx = station.GetMyContextFromRoot(root)
-    t, t_done, depth_log = 0.0, np.nan, []
-    t_end = acfg.sim_timeout + cfg.insert_timeout_s
-    while t < t_end - 1e-9:
-        t = min(t + 0.02, t_end)
-        simulator.AdvanceTo(t)
-        depth = insertion_depth(station.GetOutputPort("fanuc.X_WTcp").Eval(station_ctx).translation(), p_top, z_H)
-        depth_log.append((t, depth))
-        handed = handover.GetOutputPort("handed_over").Eval(hand_ctx)[0] > 0.5
-        if handed and depth >= gmr_cfg.depth_mm * 1e-3:
-            t_done = t
-            break
-        if not handed and seq.GetOutputPort("phase").Eval(seq_ctx)[0] == FAILED:
-            break
-        t_h = hand_ctx.get_discrete_state(0).get_value()[1]
-        if handed and t - t_h > cfg.insert_timeout_s:
-            break
-    if visualizer is not None:
-        visualizer.StopRecording()
-        visualizer.PublishRecording()
-
-    L = SEQUENCER_RESULT_LAYOUT
-    result = seq.GetOutputPort("result").Eval(seq_ctx)
-    t_h = float(hand_ctx.get_discrete_state(0).get_value()[1])
-    log = ft_log.FindLog(root)
-    times, w = log.sample_times(), log.data().T
-    phases = phase_log.FindLog(root).data()[0]
-    handed = handed_log.FindLog(root).data()[0] > 0.5
-    force = np.linalg.norm(w[:, 3:], axis=1)
-    after = handed & (force > 0.2)
-    window = handed & (times >= times[after][0]) if after.any() else np.zeros_like(handed)
-    R_WT_latch = result[L["R_WT"]].reshape(3, 3)
-    alpha_true = float(np.arccos(np.clip(-R_WT_latch[:, 2] @ z_H, -1.0, 1.0))) if np.isfinite(R_WT_latch).all() \
-        else float("nan")
-    success = bool(np.isfinite(t_done))
-    out = {
-        "index": spec.index, "seed": spec.seed, "success": success,
-        "tilt_hole_deg": float(np.degrees(tilt)), "azimuth_deg": float(np.degrees(azimuth)),
-        "hole_offset_mm": (hole_offset * 1e3).tolist(), "start_offset_mm": start_offset * 1e3,
-        "aim_error_deg": float(np.degrees(aim_error)), "alpha_start_deg": float(np.degrees(alpha_start)),
-        "alpha_true_deg": float(np.degrees(alpha_true)), "alpha_hat_deg": float(np.degrees(result[L["alpha"]])),
-        "hole_position_error_mm": float(1e3 * np.linalg.norm(result[L["p_WH"]] - (p_top - g.chamfer * z_H))),
-        "hole_axis_error_deg": float(np.degrees(np.arccos(np.clip(result[L["z_WH"]] @ z_H, -1, 1)))),
-        "aligned": bool(np.isfinite(t_h)), "alignment_time_s": t_h,
-        "insertion_time_s": float(t_done - t_h) if success else float("nan"),
-        "cycle_time_s": float(t_done) if success else float("nan"),
-        "final_depth_mm": float(depth_log[-1][1] * 1e3),
-        "mean_contact_force_N": float(force[window].mean()) if window.any() else float("nan"),
-        "peak_insertion_force_N": float(force[handed].max()) if handed.any() else float("nan"),
-        "peak_alignment_force_N": float(force[~handed].max()) if (~handed).any() else 0.0,
-        "final_sequencer_phase": PHASES[int(phases[-1])],
-    }
-    if spec.keep_trace:
-        out["trace"] = {"t": times, "force": force, "phase": phases, "handed": handed,
-                        "depth": np.array(depth_log)}
-    return out
 
 
 def calibrate_mu(config: AssemblyConfig, ctx: ScenarioContext) -> float:
-    """μ of the estimator from the Fig. 2.7 presses (:func:`scenarios.peg_alignment.run_trial`, calibration mode;
-    --quick: two of the four tilts, as ``peg_alignment --quick``) and :func:`leafsystems.contact_model.fit_friction`."""
-    tilts = peg_alignment.CALIBRATION_TILTS_DEG if not ctx.quick else peg_alignment.CALIBRATION_TILTS_DEG[::3]
+    """μ of the estimator from the Fig. 2.7 presses (the alignment cell in calibration mode, all at azimuth 0;
+    --quick: two of the four tilts) and :func:`leafsystems.alignment.contact_model.fit_friction`."""
+    tilts = CALIBRATION_TILTS_DEG if not ctx.quick else CALIBRATION_TILTS_DEG[::3]
     a = config.alignment
-    specs = [peg_alignment.TrialSpec(k, 10_000 + ctx.seed * 100 + k, a, a.mu0, tilt_deg=t, azimuth_deg=0.0,
-                                     calibration=True) for k, t in enumerate(tilts)]
-    cal = [c for c in map_trials(peg_alignment.run_trial, specs, jobs=ctx.jobs, desc="calibration")
-           if c["final_phase"] == "done" and np.all(np.isfinite(c["window_wrench"]))]
-    if not cal:
-        raise RuntimeError("calibration: no press reached a slipping, aimed press")
-    g = peg_alignment._geometry(a.station)
-    return float(fit_friction(peg_alignment._planar([c["window_wrench"] for c in cal]),
-                              np.radians([c["alpha_true_deg"] for c in cal]), g, mu0=a.mu0))
+    specs = [AlignmentTrial(k, 10_000 + ctx.seed * 100 + k, a, a.mu0, tilt_deg=t, azimuth_deg=0.0, calibration=True)
+             for k, t in enumerate(tilts)]
+    cal = map_trials(alignment_trial, specs, jobs=ctx.jobs, desc="calibration")
+    return float(calibration_fit(cal, peg_hole_geometry(a.station), a.mu0, min_presses=1)[2]["exact"])
 
 
 def run(config: AssemblyConfig, ctx: ScenarioContext) -> dict:
     icfg = config.insertion
     heldout = float("nan")
-    stored = gmr_insertion.stored_demonstrations(icfg, ctx.seed, config.demos_dir)
+    stored = stored_demonstrations(icfg, ctx.seed, config.demos_dir)
     model_source = config.model or "learned"
     if config.model:
         model = GmrModel.load(config.model)
@@ -288,11 +90,12 @@ def run(config: AssemblyConfig, ctx: ScenarioContext) -> dict:
         model = GmrModel.load(SHIPPED_MODEL)
     else:
         n_held = min(icfg.heldout, icfg.demonstrations // 3)
-        model, _, held, _ = gmr_insertion.learn(icfg, ctx, icfg.demonstrations, n_held, Path(config.demos_dir))
-        heldout = gmr_insertion._heldout_error(model, held)[0]
+        model, _, held, _ = learn(icfg, ctx.seed, icfg.demonstrations, n_held, Path(config.demos_dir),
+                                  lambda fn, items: map_trials(fn, items, ctx.jobs, desc="demonstrations"))
+        heldout = heldout_error(model, held)[0]
     model_path = ctx.out_dir / "gmr_model.npz"
     model.save(model_path)
-    check = gmr_insertion._controller(icfg, model).report  # raises unless certified
+    check = make_controller(icfg, model).report  # raises unless certified
     mu = config.mu_estimator if config.mu_estimator > 0 else calibrate_mu(config, ctx)
 
     n = ctx.trials_or(25, 1)

@@ -6,7 +6,7 @@ the window and target around the robot's base (azimuth φ), shift, turn and tilt
 slightly.  The start configuration q_0 is the same in every scene; the goal q_f is solved by collision-aware IK
 of the target pose, seeded by A's goal (problem set-up, timed for neither method).
 
-Planner (:class:`leafsystems.replanning.PathPlanner`): ``KinematicTrajectoryOptimization`` with
+Planner (:class:`leafsystems.replanning.planner.PathPlanner`): ``KinematicTrajectoryOptimization`` with
 ``MinimumDistanceLowerBoundConstraint`` at sampled path points, SNOPT (optimality tolerance 1e-3).  Per test scene:
 
 * ``linear``: one solve from the straight joint-space line q_0 → q_f;
@@ -16,7 +16,7 @@ Planner (:class:`leafsystems.replanning.PathPlanner`): ``KinematicTrajectoryOpti
 * ``warped``: A's path warped into the test scene, then one solve from it, with φ ≥ d_min imposed only at the samples
   where the guess comes within ``near_margin`` of the bars (``PathPlanner.plan``: every sample is checked at the
   solution, and if one is violated the full problem is solved from the guess; all timed).  The warp registers the
-  scenes' point sets by SPR (:func:`leafsystems.spr.register`), takes the **similarity part** of the registration
+  scenes' point sets by SPR (:func:`leafsystems.registration.spr.register`), takes the **similarity part** of the registration
   (the Umeyama fit of X → T(X), scale · rotation + translation, :func:`similarity_registration`), carries A's TCP
   pose at its closest approach to the bars through it by (7.1)-(7.2), solves that one pose by IK and moves A's path
   near the window by the resulting joint-space correction; A's free-space prefix becomes the straight joint line
@@ -62,11 +62,12 @@ import numpy as np
 from pydrake.math import BsplineBasis, RigidTransform, RotationMatrix
 from pydrake.trajectories import BsplineTrajectory
 
-from leafsystems.replanning import (BoxObstacle, PathPlanner, PlannerConfig, make_planning_world, fit_bspline,
-                                    linear_guess, solve_ik)
-from leafsystems.analogy import transfer_poses
-from leafsystems.spr import SprParams, SprResult, register
-from leafsystems.trajectory_warper import check_homeomorphism
+from diagrams.planning_world import BoxObstacle, make_planning_world
+from leafsystems.replanning.planner import PathPlanner, PlannerConfig, fit_bspline, linear_guess, solve_ik
+from leafsystems.registration.transfer import transfer_poses
+from leafsystems.registration.params import SprParams, SprResult
+from leafsystems.registration.spr import register
+from leafsystems.replanning.warping import check_homeomorphism
 from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
 
 DESCRIPTION = "Path re-planning on the FANUC (Sec. 7.2): KTO from linear vs SPR-warped initialisation."
@@ -276,7 +277,7 @@ def window_warp_guess(registration: SprResult, world, a_traj, q0: np.ndarray, qf
 
 def free_prefix(world, trajectory, clearance: float, samples: int = 100) -> float:
     """The path parameter s ∈ (0, 1] up to which the robot stays ≥ ``clearance`` (m) from every obstacle."""
-    from leafsystems.replanning import min_distance
+    from leafsystems.replanning.planner import min_distance
 
     T = trajectory.end_time()
     for s in np.linspace(0.0, 1.0, samples)[1:]:
@@ -287,7 +288,7 @@ def free_prefix(world, trajectory, clearance: float, samples: int = 100) -> floa
 
 def closest_approach(world, trajectory, samples: int = 100) -> float:
     """The path parameter s ∈ [0, 1] where the robot comes closest to the obstacles (``samples`` evenly spaced)."""
-    from leafsystems.replanning import min_distance
+    from leafsystems.replanning.planner import min_distance
 
     T = trajectory.end_time()
     s = np.linspace(0.0, 1.0, samples)

@@ -1,5 +1,5 @@
 """Chapter 4's registration benchmark (Sec. 4.5, Figs. 4.9-4.14): SPR against CPD under deformation, occlusion and
-outliers, on CHUI-style 2-D shapes the project generates itself (:mod:`leafsystems.shapes`).
+outliers, on CHUI-style 2-D shapes the project generates itself (:mod:`leafsystems.registration.shapes`).
 
 Protocol (one trial = one random target; every method registers the same source X onto the same target Y):
 
@@ -26,8 +26,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from leafsystems import shapes
-from leafsystems.spr import SprParams, register
+from leafsystems.registration.peers import cpd_register
+from leafsystems.registration.shapes import make_trial
+from leafsystems.registration.params import SprParams
+from leafsystems.registration.spr import register
 from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
 
 DESCRIPTION = "Registration benchmark of Ch. 4: SPR vs CPD (pycpd) under deformation, occlusion and outliers"
@@ -61,50 +63,9 @@ class RegistrationBenchmarkConfig:
     methods: list[str] = field(default_factory=lambda: list(METHODS))  # a subset of METHODS ("cpd" required)
 
 
-def _normalized(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    mean = A.mean(axis=0)
-    scale = math.sqrt(np.mean(np.sum((A - mean) ** 2, axis=1)))
-    return (A - mean) / scale, mean, scale
-
-
-def cpd_register(X: np.ndarray, Y: np.ndarray, beta: float = 2.0, lam: float = 3.0, w: float = 0.1,
-                 max_iter: int = 150, tol: float = 1e-5, normalize: bool = True, frame: str = "own") -> np.ndarray:
-    """T(X) by pycpd's non-rigid CPD (the peer library), with the Sec. 4.5 normalisation of each set
-    (``frame="own"``) or of both with the source's statistics (``frame="source"``).
-
-    pycpd names the target X and the moved set Y; its ``alpha`` is λ.  Returns (N, D) in Y's frame.
-    """
-    from pycpd import DeformableRegistration
-
-    if normalize and frame == "source":
-        Xn, my, sy = _normalized(X)
-        Yn = (Y - my) / sy
-    elif normalize:
-        Xn, _, _ = _normalized(X)
-        Yn, my, sy = _normalized(Y)
-    else:
-        Xn, Yn, my, sy = X, Y, 0.0, 1.0
-    reg = DeformableRegistration(X=Yn, Y=Xn, alpha=lam, beta=beta, w=w, max_iterations=max_iter, tolerance=tol)
-    TX, _ = reg.register()
-    return TX * sy + my
-
-
-def make_trial(shape: str, family: str, level: float, base_deformation: float, seed) -> tuple:
-    """(X, Y, X*) of one trial; ``seed`` seeds ``np.random.default_rng``."""
-    rng = np.random.default_rng(seed)
-    X = shapes.fish() if shape == "fish" else shapes.character()
-    truth = shapes.deform(X, rng, level if family == "deformation" else base_deformation)
-    if family == "occlusion":
-        Y = truth[shapes.occlude(truth, rng, level)]
-    elif family == "outliers":
-        Y = shapes.add_outliers(truth, rng, level)
-    else:
-        Y = truth
-    return X, Y, truth
-
-
 def _error(TX: np.ndarray, truth: np.ndarray) -> float:
-    _, _, scale = _normalized(truth)
+    """Mean point error of T(X) against the true warped source, over the truth's RMS radius (Sec. 4.5 scale)."""
+    scale = math.sqrt(np.mean(np.sum((truth - truth.mean(axis=0)) ** 2, axis=1)))
     return float(np.mean(np.linalg.norm(TX - truth, axis=1)) / scale)
 
 

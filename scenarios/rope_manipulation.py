@@ -10,11 +10,11 @@ initial rope:
 * ``wind_shaft``: a straight rope passing a vertical shaft → wound 90° around it, one step (the left arm holds the
   left end, the right arm carries the right end along the inextensible wrapping path).
 
-Each task has its own :class:`leafsystems.task_planner.TaskPlanner`; the demonstration records, per step, the
+Each task has its own :class:`leafsystems.deformable.task_planner.TaskPlanner`; the demonstration records, per step, the
 observer's estimate X_s at the step's start and the dual-arm TCP trajectory.  Then, from randomised initial ropes,
-the loop is (Fig. 6.6): observe X^t (the :class:`leafsystems.spr_observer.SprObserver` running at 10 Hz on the
+the loop is (Fig. 6.6): observe X^t (the :class:`leafsystems.deformable.observer.SprObserver` running at 10 Hz on the
 overhead depth camera's rope cloud, Algorithm 1) → η of Eq. (6.2) against every stored state → argmax step
-(6.3) → its trajectories warped by the registration X_s → X^t (6.4, 6.5) → :class:`leafsystems.pose_follower.PoseFollower`
+(6.3) → its trajectories warped by the registration X_s → X^t (6.4, 6.5) → :class:`leafsystems.sensing.pose_follower.PoseFollower`
 → the station's differential IK (joint commands).  Below η_thre = 0.8 the state is an unknown failure: a scripted
 recovery demonstration (grasp both ends and pull the rope straight onto the task's nominal line) runs from that
 state and is stored, so that a similar failure later is recovered without help.  A fraction of the trials start
@@ -69,18 +69,14 @@ trial of the first task, with the point cloud, the estimate and the true rope).
 """
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder, EventStatus
 
-from diagrams.rope_station import RopeStationConfig, make_rope_station
-from leafsystems.pose_follower import PoseFollower
-from leafsystems.spr_observer import ObserverParams, SprObserver, VirtualRopeParams, pinned_spr_params
-from leafsystems.task_planner import DualArmTrajectory, TaskPlanner
-from leafsystems.trajectory_warper import PoseWarp
-from models.rope import grasp_nearest_link, release_grasp, straight_rope_pose
+from diagrams.rope_cell import ArmMotion, RopeCell, RopeCellConfig, gripper_pose
+from leafsystems.deformable.spr_settings import rope_spr_params
+from leafsystems.deformable.task_planner import DualArmTrajectory, TaskPlanner, anchor_blend
+from models.rope_shapes import aligned_error, polyline_nodes, wind_path
 from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
 
 DESCRIPTION = ("Dual-arm rope manipulation (Sec. 6.3, Figs. 6.5/6.6): line->Z, L->line, 90 deg wind; observer in "
@@ -88,16 +84,12 @@ DESCRIPTION = ("Dual-arm rope manipulation (Sec. 6.3, Figs. 6.5/6.6): line->Z, L
 
 TASKS = ("line_to_z", "l_to_line", "wind_shaft")
 ARMS = ("fanuc_left", "fanuc_right")
-OPEN, CLOSED = 0.06, 0.012  # jaw widths, m
-
-
-def _world_default() -> RopeStationConfig:
-    return RopeStationConfig(bending_stiffness=0.005)
 
 
 @dataclass
-class RopeManipulationConfig:
-    world: RopeStationConfig = field(default_factory=_world_default)
+class RopeManipulationConfig(RopeCellConfig):
+    """The rope cell's configuration (:class:`diagrams.rope_cell.RopeCellConfig`) and the tasks' and trials'."""
+
     tasks: list[str] = field(default_factory=lambda: list(TASKS))
     trials: int = 20  # per task
     quick_trials: int = 2
@@ -107,18 +99,12 @@ class RopeManipulationConfig:
     failure_fraction: float = 0.25  # trials started from a 'Π'-shaped rope (an unknown state)
     eta_threshold: float = 0.8
     success_distance: float = 0.03  # m, mean node distance to the goal
-    speed: float = 0.2  # m/s of the approach and retreat moves
     path_speed: float = 0.1  # m/s of the grasped links along a step's path
     # m, a carried link's height above the table; at 2.5 cm a fold lifted its strand up to the fold point, and
     # the straight strand pivoted about the pin instead of folding (20 N breaks in line_to_z)
     lift: float = 0.01
-    approach_height: float = 0.06  # m above the grasp
-    settle_time: float = 0.4  # s before every observation
-    retreat_xyz: list[float] = field(default_factory=lambda: [0.38, 1.12, -0.22, 0.40])  # x_left, x_right, y, z (m)
     rest: bool = True  # the arms wait at retreat_xyz (out of the camera's view) before every observation
     max_steps: int = 4  # executed plans per trial
-    capture_distance: float = 0.02  # m, the jaws' reach when closing
-    em_iterations: int = 8
     replay_trial: bool = True
     # wind_shaft: after the grasp, the warped trajectories are blended into the demonstrated (world-frame) ones,
     # which are anchored to the shaft (see anchor_blend); False: the plain warp of Eqs. (6.4), (6.5)
@@ -126,56 +112,11 @@ class RopeManipulationConfig:
 
 
 # The task planner's registrations (each set in its own frame, the Sec. 4.5 parameters, tau = 100), pinned
-PLANNER_SPR = pinned_spr_params(max_iter=150, tol=1e-6)
+PLANNER_SPR = rope_spr_params(max_iter=150, tol=1e-6)
 
 
 # ----------------------------------------------------------------------------------------------------------------
 # Rope shapes and scripted demonstrations (plain numpy)
-
-
-def polyline_nodes(p0, headings: np.ndarray, L: float) -> np.ndarray:
-    """Link centres (N, 2) of a planar chain starting at p0 (2,) with link headings (N,) rad and link length L."""
-    d = np.column_stack([np.cos(headings), np.sin(headings)]) * L
-    ends = np.asarray(p0, float) + np.vstack([np.zeros(2), np.cumsum(d, axis=0)])
-    return 0.5 * (ends[1:] + ends[:-1])
-
-
-def gripper_pose(p_W, heading: float) -> np.ndarray:
-    """TCP pose (4, 4) pointing down with its jaws across a link of the given heading (the weld's T.y = link x)."""
-    c, s = np.cos(heading), np.sin(heading)
-    X = np.eye(4)
-    X[:3, :3] = np.column_stack([[-s, c, 0.0], [c, s, 0.0], [0.0, 0.0, -1.0]])
-    X[:3, 3] = p_W
-    return X
-
-
-def wind_path(q, u, ell: float, radius: float, side: float, phis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Inextensible path of a strand's end wound around a pin (plane): the strand leaves the tangent point q (2,)
-    along u (2,, unit) with free length ell; the pin (centre-line radius ``radius``) lies on the ``side`` (+1 left,
-    −1 right of u).  Returns end points (P, 2) and the rotation side·φ (P,) of the strand at each φ.
-
-    End(φ) = c + Rot(side φ)(q − c) + (ell − radius φ) Rot(side φ) u,  c = q + side · radius · rot90(u).
-    """
-    q, u = np.asarray(q, float), np.asarray(u, float)
-    n = np.array([-u[1], u[0]])
-    c = q + side * radius * n
-    out = []
-    for phi in phis:
-        a = side * phi
-        R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-        out.append(c + R @ (q - c) + (ell - radius * phi) * (R @ u))
-    return np.array(out), side * np.asarray(phis, float)
-
-
-@dataclass
-class ArmMotion:
-    """One arm's part of a step: planar path (P, 2) of the grasped link centre and its heading (P,), lifted or
-    not (a pinning arm stays on the table); ``drop``: a lifted link is released where it is, not lowered first."""
-
-    path: np.ndarray
-    heading: np.ndarray
-    lift: bool = True
-    drop: bool = False
 
 
 def step_trajectory(motions: dict, cfg: RopeManipulationConfig, z_grasp: float) -> DualArmTrajectory:
@@ -283,220 +224,6 @@ def _heading(X: np.ndarray, n: int) -> float:
     """Heading (rad) of the rope's direction at node n (from its neighbours)."""
     a, b = X[max(n - 1, 0)], X[min(n + 1, len(X) - 1)]
     return float(np.arctan2(b[1] - a[1], b[0] - a[0]))
-
-
-def anchor_blend(times: np.ndarray, X_warped: np.ndarray, X_demo: np.ndarray) -> np.ndarray:
-    """Poses (K, 4, 4) that follow the warped step ``X_warped`` (K, 4, 4) up to the lift (samples 0-2 of the step
-    convention: the grasp is where the rope is) and the demonstrated ``X_demo`` (K, 4, 4) from the end of the
-    motion on (sample K−3: the world-fixed shaft is where the wrap must end), blended linearly in ``times`` (K,)
-    in between: position (1−w) p_warped + w p_demo, orientation the yaw-slerp R_z(w θ) R_warped with
-    R_z(θ) = R_demo R_warpedᵀ.
-
-    Why: the map T of Eq. (6.4) is registered on the rope alone, so a warped wrap moves with the rope's random start
-    offset, while the shaft does not (the dissertation's tasks had no such anchor).  Both inputs must point the
-    TCP down (rotations about world z of each other, as the planar warp of Eq. (6.5) leaves them).
-    """
-    times, Xw, Xd = (np.asarray(a, float) for a in (times, X_warped, X_demo))
-    K = len(times)
-    if K < 6 or times.shape != (K,) or Xw.shape != (K, 4, 4) or Xd.shape != (K, 4, 4):
-        raise ValueError(f"anchor_blend: times (K,), X_warped and X_demo (K, 4, 4) with K >= 6, got "
-                         f"{times.shape}, {Xw.shape}, {Xd.shape}")
-    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(Xw)) and np.all(np.isfinite(Xd))):
-        raise ValueError("anchor_blend: times, X_warped, X_demo must be finite")
-    rel = Xd[:, :3, :3] @ np.transpose(Xw[:, :3, :3], (0, 2, 1))
-    if not np.allclose(rel[:, 2], [0.0, 0.0, 1.0], atol=1e-6):
-        raise ValueError("anchor_blend: X_warped and X_demo must differ by rotations about world z")
-    w = np.clip((times - times[2]) / (times[K - 3] - times[2]), 0.0, 1.0)
-    a = w * np.arctan2(rel[:, 1, 0], rel[:, 0, 0])
-    Rz = np.zeros((K, 3, 3))
-    Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = np.cos(a), -np.sin(a), np.sin(a), np.cos(a), 1
-    out = Xw.copy()
-    out[:, :3, :3] = Rz @ Xw[:, :3, :3]
-    out[:, :3, 3] = (1 - w)[:, None] * Xw[:, :3, 3] + w[:, None] * Xd[:, :3, 3]
-    return out
-
-
-def aligned_error(X: np.ndarray, G: np.ndarray) -> float:
-    """Mean node distance (m) after the best planar rigid motion of G (N, 3) onto X (N, 3) (Kabsch in x-y)."""
-    a, b = G[:, :2] - G[:, :2].mean(0), X[:, :2] - X[:, :2].mean(0)
-    U, _, Vt = np.linalg.svd(a.T @ b)
-    D = np.diag([1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = (U @ D @ Vt).T
-    G2 = (a @ R.T) + X[:, :2].mean(0)
-    return float(np.mean(np.linalg.norm(np.column_stack([G2, G[:, 2]]) - X, axis=1)))
-
-
-# ----------------------------------------------------------------------------------------------------------------
-# The simulated cell
-
-
-class RopeCell:
-    """Station + rope + camera + SprObserver + one PoseFollower per arm, and the step executor."""
-
-    def __init__(self, cfg: RopeManipulationConfig, task: str, meshcat=None, observe: bool = True,
-                 rest: bool = True):
-        """``observe``: camera and observer in the loop; ``rest``: the arms wait out of view between steps."""
-        self.cfg = cfg
-        self.rest = rest
-        world_cfg = replace(cfg.world, shaft=task == "wind_shaft", camera=observe)
-        b = DiagramBuilder()
-        station, self.world = make_rope_station(world_cfg, meshcat)
-        self.station = b.AddNamedSystem("station", station)
-        spec = self.world.rope.spec
-        period = world_cfg.station.controller_period
-        self.followers = {}
-        for arm in self.world.arms:
-            f = b.AddNamedSystem(f"{arm}.follower", PoseFollower(period))
-            b.Connect(self.station.GetOutputPort(f"{arm}.X_WTcp"), f.GetInputPort("X_WTcp"))
-            b.Connect(f.GetOutputPort("twist_command"), self.station.GetInputPort(f"{arm}.twist_command"))
-            self.followers[arm] = f
-        self.observer = None
-        if observe:
-            params = ObserverParams(rope=VirtualRopeParams(link_length=spec.link_length,
-                                                           node_mass=self.world.rope.links[0].default_mass(),
-                                                           table_height=world_cfg.table_height, radius=spec.radius))
-            params = replace(params, spr=replace(params.spr, max_iter=cfg.em_iterations))
-            X0 = np.arange(spec.n_links)[:, None] * [spec.link_length, 0.0, 0.0]  # replaced by reset()
-            self.observer = b.AddNamedSystem("observer", SprObserver(X0, params))
-            b.Connect(self.station.GetOutputPort("rope.point_cloud"), self.observer.GetInputPort("point_cloud"))
-        self.diagram = b.Build()
-        self.sim = Simulator(self.diagram)
-        self.root = self.sim.get_mutable_context()
-        self.plant = self.world.plant
-        self.pc = self.plant.GetMyMutableContextFromRoot(self.root)
-        self.z_grasp = world_cfg.table_height + spec.radius + world_cfg.grasp_depth  # TCP height at a grasp
-        self.peak_tension = self.grasp_peak = 0.0
-        self.broken = self.grasping = False
-        self.meshcat = meshcat
-        for arm in self.world.arms:
-            for port, v in (("wrench_command", np.zeros(6)), ("compliance", np.zeros(6)),
-                            ("gripper_width_command", [OPEN])):
-                self.station.GetInputPort(f"{arm}.{port}").FixValue(self.station.GetMyContextFromRoot(self.root), v)
-        self.sim.set_monitor(self._monitor)
-        pc = self.plant.CreateDefaultContext()
-        self.q_home = {arm: self.plant.GetPositions(pc, self.plant.GetModelInstanceByName(arm))
-                       for arm in self.world.arms}
-        self.q_rest = None
-
-    def _monitor(self, root):
-        m = self.world.rope.measure(self.plant, self.plant.GetMyContextFromRoot(root))
-        if self.grasping:  # the switch-on transient of the welds: recorded, not a break (see execute)
-            self.grasp_peak = max(self.grasp_peak, float(np.max(m.tension)))
-            return EventStatus.DidNothing()
-        self.peak_tension = max(self.peak_tension, float(np.max(m.tension)))
-        if m.broken and not self.broken:
-            self.broken = True
-            return EventStatus.ReachedTermination(self.diagram, "rope broke")
-        return EventStatus.DidNothing()
-
-    # -------------------------------------------------------------------------------------------- trial set-up
-
-    def reset(self, p0, headings: np.ndarray) -> None:
-        """Arms at rest out of the camera's view, grasps open, the rope laid out as a planar chain (p0 (2,), link
-        headings (N,)), the observer started at the true link centres (as after an initial registration)."""
-        self.world.reset(self.pc)
-        if not self.rest:
-            self.q_rest = self.q_home
-        if self.q_rest is None:  # the first time: from home to the rest poses, recorded
-            self._place_arms(self.q_home)
-            self._lay_rope(p0, headings)
-            self.retreat()
-            self.q_rest = {a: self.plant.GetPositions(self.pc, self.plant.GetModelInstanceByName(a))
-                           for a in self.world.arms}
-        self._place_arms(self.q_rest)
-        self._lay_rope(p0, headings)
-        if self.observer is not None:
-            self.observer.reset(self.observer.GetMyMutableContextFromRoot(self.root), self.truth())
-        self.peak_tension, self.grasp_peak, self.broken = 0.0, 0.0, False
-        self.advance(self.cfg.settle_time)
-
-    def _lay_rope(self, p0, headings: np.ndarray) -> None:
-        plant, pc, rope = self.plant, self.pc, self.world.rope
-        z = self.cfg.world.table_height + rope.spec.radius + 0.0005
-        straight_rope_pose(plant, pc, rope, [*p0, z], heading=float(headings[0]))
-        for j, dth in zip(rope.bend_joints[::2], np.diff(headings)):
-            j.set_angle(pc, float(dth))
-        for inst in (rope.instance, rope.driver_instance):
-            if inst is not None:
-                plant.SetVelocities(pc, inst, np.zeros(plant.num_velocities(inst)))
-
-    def _place_arms(self, q: dict) -> None:
-        t = self.root.get_time()
-        for arm in self.world.arms:
-            inst = self.plant.GetModelInstanceByName(arm)
-            self.plant.SetPositions(self.pc, inst, q[arm])
-            self.plant.SetVelocities(self.pc, inst, np.zeros(6))
-            ctrl = self.station.GetSubsystemByName(f"{arm}.controller")
-            ctrl.set_commanded_positions(ctrl.GetMyMutableContextFromRoot(self.root), q[arm])
-            self.followers[arm].set_trajectory(self.followers[arm].GetMyMutableContextFromRoot(self.root), None, t)
-
-    def truth(self) -> np.ndarray:
-        return self.world.rope.link_centres(self.plant, self.pc)
-
-    def estimate(self) -> np.ndarray:
-        octx = self.observer.GetMyContextFromRoot(self.root)
-        return self.observer.GetOutputPort("node_positions").Eval(octx).reshape(-1, 3).copy()
-
-    def cloud(self) -> np.ndarray:
-        pc = self.station.GetOutputPort("rope.point_cloud").Eval(self.station.GetMyContextFromRoot(self.root))
-        return pc.xyzs().T.copy()
-
-    def advance(self, dt: float) -> None:
-        if not self.broken:
-            self.sim.AdvanceTo(self.root.get_time() + dt)
-
-    # -------------------------------------------------------------------------------------------- execution
-
-    def _follow(self, X: dict, times: np.ndarray) -> None:
-        """Tracks the sampled poses X[arm] (K, 4, 4) at ``times`` (K,), starting now; 0.1 s extra to settle."""
-        t0 = self.root.get_time() - times[0]  # the trajectory's time times[0] is now
-        for arm in self.world.arms:
-            f = self.followers[arm]
-            f.set_trajectory(f.GetMyMutableContextFromRoot(self.root), PoseWarp(times, X[arm], None).piecewise_pose(),
-                             t0)
-        self.advance(times[-1] - times[0] + 0.1)
-
-    def _jaws(self, width: float) -> None:
-        sctx = self.station.GetMyContextFromRoot(self.root)
-        for arm in self.world.arms:
-            self.station.GetInputPort(f"{arm}.gripper_width_command").FixValue(sctx, [width])
-
-    def execute(self, trajectory: DualArmTrajectory) -> dict:
-        """Runs one step trajectory (module-docstring convention); returns the grasped links and whether it ran."""
-        X = dict(zip(self.world.arms, (trajectory.X_left, trajectory.X_right)))  # one arm: the left entry
-        t = np.asarray(trajectory.times)
-        now = {a: self.world.tcp[a].CalcPoseInWorld(self.pc).GetAsMatrix4() for a in self.world.arms}
-        dist = max(np.linalg.norm(X[a][0, :3, 3] - now[a][:3, 3]) for a in self.world.arms)
-        T_a = max(0.8, dist / self.cfg.speed)
-        self._follow({a: np.stack([now[a], X[a][0]]) for a in self.world.arms}, np.array([0.0, T_a]))
-        self._follow({a: X[a][:2] for a in self.world.arms}, t[:2])
-        self._jaws(CLOSED)
-        grasped = {a: grasp_nearest_link(self.plant, self.pc, self.world.welds[a], self.cfg.capture_distance)
-                   for a in self.world.arms}
-        # A weld switched on with the link up to capture_distance away snaps it onto the grasp point; that
-        # transient (a simulation artefact: real jaws close onto the rope where it is) is kept out of the break
-        # test for the 0.5 s from the grasp to the lift, and reported as grasp_peak_tension_N.
-        self.grasping = True
-        self._follow({a: X[a][1:3] for a in self.world.arms}, t[1:3])
-        self.grasping = False
-        self._follow({a: X[a][2:-1] for a in self.world.arms}, t[2:-1])
-        for a in self.world.arms:
-            release_grasp(self.plant, self.pc, self.world.welds[a])
-        self._jaws(OPEN)
-        self._follow({a: X[a][-2:] for a in self.world.arms}, t[-2:])
-        if self.rest:
-            self.retreat()
-        return {"grasped": {a: (None if g is None else int(g)) for a, g in grasped.items()}}
-
-    def retreat(self) -> None:
-        """Both arms out of the camera's view of the rope (``retreat_xyz``), then ``settle_time`` still."""
-        now = {a: self.world.tcp[a].CalcPoseInWorld(self.pc).GetAsMatrix4() for a in self.world.arms}
-        xl, xr, y, z = self.cfg.retreat_xyz
-        goal = dict(zip(self.world.arms, (gripper_pose([xl, y, z], 0.0), gripper_pose([xr, y, z], np.pi))))
-        dist = max(np.linalg.norm(goal[a][:3, 3] - now[a][:3, 3]) for a in self.world.arms)
-        self._follow({a: np.stack([now[a], goal[a]]) for a in self.world.arms},
-                     np.array([0.0, max(0.5, dist / self.cfg.speed)]))
-        self.advance(self.cfg.settle_time)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -621,7 +348,7 @@ def _draw_cloud(meshcat, cell: RopeCell) -> None:
     """The last point cloud, the observer's estimate (blue) and the true link centres (red), as static overlays."""
     from pydrake.geometry import Rgba
 
-    from leafsystems.rope_perception import to_point_cloud
+    from leafsystems.deformable.perception import to_point_cloud
 
     meshcat.SetObject("rope/cloud", to_point_cloud(cell.cloud()), 0.004, Rgba(0.1, 0.1, 0.1, 1.0))
     meshcat.SetLine("rope/estimate", cell.estimate().T, 3.0, Rgba(0.1, 0.3, 1.0, 1.0))

@@ -4,7 +4,7 @@ A 1 m rope of 50 capsules (:mod:`models.rope`) lies on a table; its end is pulle
 path of straight segments: sideways (a bend), forward (a hook), lifted 6 cm, carried across the rope's own body and
 lowered onto its far side — a self-crossing, the end strand lying on the body from t ≈ 9 s to the end (16 s) — and
 dragged along it.  A depth camera 1 m above the table (VTK, 640×480, 45° vertical field of view, 10 Hz) sees it;
-:mod:`leafsystems.rope_perception` segments the rope by the label image and down-samples it (12 mm voxels, ~170
+:mod:`leafsystems.deformable.perception` segments the rope by the label image and down-samples it (12 mm voxels, ~170
 points).  Ground truth: the link centres (Fig. 6.11's markers).  :func:`self_crossings` finds the frames in which
 the true rope crosses itself seen from above; ``summary`` splits the ``spr`` observer's error over them.
 
@@ -14,7 +14,7 @@ crossing formed: the lifted part (≈ 47 cm off the table at an 8 cm lift) dragg
 at 25 cm lifts.  The earlier sequence (0.5, the end lifted 25 cm, carried over the body and dragged; no crossing) is
 ``scenarios/rope_tracking_lift.yaml``.
 
-The simulation runs once, with the SPR observer (:class:`leafsystems.spr_observer.SprObserver`) in the diagram on
+The simulation runs once, with the SPR observer (:class:`leafsystems.deformable.observer.SprObserver`) in the diagram on
 the clean cloud; every frame's segmented full-resolution points and the ground truth are kept.  Every observer
 then runs on every condition from the same frames (:func:`frame_cloud`, the same functions as ``RopeCloud``:
 occlusion on the segmented pixels, voxel down-sampling, noise, outliers; frame k draws from rng([seed, k])):
@@ -38,7 +38,7 @@ noise / outliers / occlusion; target ≤ 15 mm met), over the 76 frames with the
 without the end prior (``spr_refine``, Algorithm 1) 38-100 mm, frame-to-frame SPR alone 24-32 mm.  Registration
 0.92 / 1.09 / 1.39 / 1.79 ms for 100 / 200 / 500 / 1000 points (CPD 2.8-10× slower), an observer step 4.1 ms.  The
 lift sequence (``--config scenarios/rope_tracking_lift.yaml``, no crossing): 3.86 / 4.39 / 5.95 / 15.02 mm, the
-occlusion miss explained in :mod:`leafsystems.spr_observer`.
+occlusion miss explained in :mod:`leafsystems.deformable.observer`.
 """
 
 import math
@@ -48,13 +48,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from leafsystems.rope_perception import (
-    CloudCorruption, PerceptionConfig, RopeCloud, add_rope_camera, corrupt, hidden_test, occlude_near,
-    segment_depth, voxel_down_sample,
-)
-from leafsystems.spr_observer import (
-    ObserverParams, ObserverState, SprObserver, VirtualRopeParams, observer_step, register_nodes,
-)
+from diagrams.rope_tracking_rig import make_rope_tracking_rig
+from models.rope_shapes import self_crossings
+from leafsystems.deformable.observer import (ObserverParams, ObserverState, VirtualRopeParams, observer_step,
+                                             register_nodes)
+from leafsystems.deformable.perception import (CloudCorruption, PerceptionConfig, corrupt, hidden_test, occlude_near,
+                                               segment_depth, voxel_down_sample)
 from scenarios._common import ScenarioContext, save_figure, scenario_main
 
 DESCRIPTION = "Rope tracking from a simulated depth camera (Sec. 6.4): SPR/CPD observers, refinement, end prior"
@@ -105,30 +104,6 @@ def _observers(cfg: RopeTrackingConfig, table_height: float) -> dict[str, tuple[
     return out
 
 
-def self_crossings(X: np.ndarray) -> np.ndarray:
-    """Pairs (i, j), j ≥ i + 2, of chain segments [x_i, x_i+1], [x_j, x_j+1] whose x-y projections cross.
-
-    Parameters
-    ----------
-    X : (N, 3) link centres, m.
-
-    Returns
-    -------
-    (K, 2) int array (K = 0: the rope does not cross itself seen from above).
-    """
-    P = np.asarray(X, dtype=float)[:, :2]
-    a, d = P[:-1], np.diff(P, axis=0)  # segment starts and directions, (N - 1, 2)
-
-    def side(o, u, q):  # sign of the cross product u × (q - o), broadcast over segment pairs
-        return np.sign(u[..., 0] * (q[..., 1] - o[..., 1]) - u[..., 1] * (q[..., 0] - o[..., 0]))
-
-    A, U = a[:, None], d[:, None]
-    B, V = a[None, :], d[None, :]
-    cross = ((side(A, U, B) * side(A, U, B + V) < 0) & (side(B, V, A) * side(B, V, A + U) < 0))
-    i, j = np.nonzero(np.triu(cross, k=2))
-    return np.column_stack([i, j])
-
-
 def _corruption(cfg: RopeTrackingConfig, condition: str, seed: int) -> CloudCorruption:
     return CloudCorruption(
         noise_std=cfg.noise_std if condition == "noise" else 0.0,
@@ -147,48 +122,17 @@ def frame_cloud(raw: np.ndarray, k: int, corruption: CloudCorruption, voxel_size
 
 def simulate(cfg: RopeTrackingConfig, duration: float, seed: int, meshcat=None) -> dict:
     """Runs the rope, camera and in-diagram SPR observer; returns per-frame raw clouds, truth, estimates, timings."""
-    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
     from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
-    from pydrake.trajectories import PiecewisePolynomial
 
-    from models.rope import RopeSpec, add_rope, add_table, straight_rope_pose
+    from models.rope import straight_rope_pose
 
     W = np.stack([cfg.waypoint_t, cfg.waypoint_x, cfg.waypoint_y, cfg.waypoint_z], axis=1).astype(float)
     if W.shape[0] < 2 or np.any(np.diff(W[:, 0]) <= 0):
         raise ValueError("waypoint_t must hold >= 2 increasing times, and waypoint_x/y/z as many values")
-    b = DiagramBuilder()
-    plant, sg = AddMultibodyPlant(MultibodyPlantConfig(time_step=cfg.time_step, discrete_contact_approximation="sap"),
-                                  b)
-    add_table(plant, size=(1.6, 1.2))
-    rope = add_rope(plant, RopeSpec(n_links=cfg.n_links, driven_end=True, bending_stiffness=cfg.bending_stiffness),
-                    scene_graph=sg)
-    plant.Finalize()
-    traj = PiecewisePolynomial.FirstOrderHold(W[:, 0], W[:, 1:].T)
-    handle = b.AddSystem(TrajectorySource(traj, output_derivative_order=1))
-    b.Connect(handle.get_output_port(), plant.get_desired_state_input_port(rope.driver_instance))
-    zeros = b.AddSystem(ConstantVectorSource(np.zeros(2 * plant.num_actuated_dofs(rope.instance))))
-    b.Connect(zeros.get_output_port(), plant.get_desired_state_input_port(rope.instance))
     pcfg = PerceptionConfig(voxel_size=cfg.voxel_size, corruption=CloudCorruption(seed=seed))
-    sensor = add_rope_camera(b, sg, pcfg.camera)
-    cloud = b.AddSystem(RopeCloud([int(body.index()) for body in rope.links], pcfg))
-    b.Connect(sensor.depth_image_32F_output_port(), cloud.GetInputPort("depth_image"))
-    b.Connect(sensor.label_image_output_port(), cloud.GetInputPort("label_image"))
-    if meshcat is not None:
-        from pydrake.geometry import MeshcatVisualizer
-
-        MeshcatVisualizer.AddToBuilder(b, sg, meshcat)
-    # The initial estimate: the rope's known start pose (a straight rope), as after an initial registration.
-    n = cfg.n_links
-    L = rope.spec.link_length
-    x0 = W[0, 1:] + np.outer((np.arange(n) + 0.5) * L, [1.0, 0.0, 0.0])
-    x0[:, 2] = rope.spec.radius
     params = _observers(cfg, 0.0)["spr"][0]
-    observer = b.AddSystem(SprObserver(x0, params, camera=pcfg.camera))
-    b.Connect(cloud.GetOutputPort("point_cloud"), observer.GetInputPort("point_cloud"))
-    b.Connect(cloud.GetOutputPort("occluder"), observer.GetInputPort("occluder"))
-    diagram = b.Build()
+    rig = make_rope_tracking_rig(W, cfg.time_step, cfg.n_links, cfg.bending_stiffness, pcfg, params, meshcat)
+    diagram, plant, rope, sensor, observer, x0 = rig.diagram, rig.plant, rig.rope, rig.sensor, rig.observer, rig.x0
     sim = Simulator(diagram)
     ctx = sim.get_context()
     pc = plant.GetMyContextFromRoot(ctx)
@@ -345,7 +289,7 @@ def run(cfg: RopeTrackingConfig, ctx: ScenarioContext) -> dict:
     _plots(ctx, sim, errors, per_node, six)
     del errors["_X"]
     if meshcat is not None:
-        from leafsystems.rope_perception import to_point_cloud
+        from leafsystems.deformable.perception import to_point_cloud
 
         meshcat.SetObject("/cloud", to_point_cloud(clouds["clean"][-1][0]), 0.004)
         meshcat.SetLine("/estimate", X_all["spr"]["clean"][-1].T, 3.0)

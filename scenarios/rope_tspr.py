@@ -5,7 +5,7 @@ The kinematic transfer of :mod:`scenarios.tangent_replanning` executed in Drake:
 (length 0.3–0.5 m, twenty links of length/20; an L with other legs, or an initially curved rope) by
 
 * ``spr``: SPR in the Cartesian plane (Sec. 6.3): the grasp path is the warped training path T(q_G^t);
-* ``tspr``: T-SPR (:func:`leafsystems.tangent_space.tspr_transfer`, Eqs. 7.3-7.5): the grasp path of the test
+* ``tspr``: T-SPR (:func:`leafsystems.replanning.tangent_space.tspr_transfer`, Eqs. 7.3-7.5): the grasp path of the test
   rope's own inextensible frames.
 
 The physical test rope lies on the table with link 0's start held by the end driver (a 2e4 N/m fixed end); one
@@ -42,14 +42,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from diagrams.rope_cell import ArmMotion, RopeCell, RopeCellConfig, gripper_pose
 from diagrams.rope_station import RopeStationConfig, rope_station_arms
-from leafsystems.spr_observer import pinned_spr_params
-from leafsystems.tangent_space import max_stretch, spr_transfer, tspr_transfer
-from leafsystems.task_planner import DualArmTrajectory
+from leafsystems.deformable.spr_settings import rope_spr_params
+from leafsystems.deformable.task_planner import DualArmTrajectory
+from leafsystems.replanning.tangent_space import final_shape_error, max_stretch, spr_transfer, tspr_transfer
+from models.rope_cases import RopeCaseConfig, initial_test_rope, training_frames
 from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
-from scenarios.rope_manipulation import ArmMotion, RopeCell, RopeManipulationConfig, gripper_pose
-from scenarios.tangent_replanning import (TangentReplanningConfig, final_shape_error, initial_test_rope,
-                                          training_frames)
 
 DESCRIPTION = "Physical rope, one arm, one end fixed: SPR-warped vs T-SPR grasp paths (Figs. 7.15/7.16): breaks."
 
@@ -66,14 +65,14 @@ def _world_default() -> RopeStationConfig:
 @dataclass
 class RopeTsprConfig:
     world: RopeStationConfig = field(default_factory=_world_default)
-    transfer: TangentReplanningConfig = field(default_factory=lambda: TangentReplanningConfig(frames=9))
+    transfer: RopeCaseConfig = field(default_factory=lambda: RopeCaseConfig(frames=9))
     cases: list[str] = field(default_factory=lambda: list(CASES))
     trials: int = 6  # per case (each runs both methods)
     quick_trials: int = 1
     anchor_xy: list[float] = field(default_factory=lambda: [0.33, 0.0])  # world position of the fixed end, m
     plane_deg: float = 0.0  # the local +x axis turned by this about world z
     path_speed: float = 0.05  # m/s along the grasp path
-    manipulation: RopeManipulationConfig = field(default_factory=lambda: RopeManipulationConfig(lift=0.0))
+    cell: RopeCellConfig = field(default_factory=RopeCellConfig)  # its world is replaced per trial
 
 
 def to_world(P: np.ndarray, cfg: RopeTsprConfig) -> np.ndarray:
@@ -99,8 +98,8 @@ def grasp_motion(frames: np.ndarray, cfg: RopeTsprConfig) -> ArmMotion:
 
 
 def _trajectory(motion: ArmMotion, cfg: RopeTsprConfig, z_grasp: float) -> DualArmTrajectory:
-    """The step convention of :mod:`scenarios.rope_manipulation` for one arm, the path at ``path_speed``."""
-    m = cfg.manipulation
+    """The step convention of :mod:`diagrams.rope_cell` for one arm, the path at ``path_speed``."""
+    m = cfg.cell
     seg = np.linalg.norm(np.diff(motion.path, axis=0), axis=1)
     t_move = np.r_[0.0, np.cumsum(np.maximum(seg / cfg.path_speed, 0.2))]
     times = np.r_[0.0, 0.7, 1.2, 1.2 + t_move[1:], 1.6 + t_move[-1], 2.2 + t_move[-1]]
@@ -121,12 +120,12 @@ def run_trial(args) -> dict:
     n = tcfg.segments
     grasp = n
     length = float(np.sum(np.linalg.norm(np.diff(test, axis=0), axis=1)))
-    params = pinned_spr_params()  # the registrations' settings pinned (leafsystems.spr's defaults may change)
+    params = rope_spr_params()  # the registrations' settings pinned (leafsystems.registration.spr's defaults may change)
     spr_frames, _, spr_path, _ = spr_transfer(train, test, grasp, params)
     tr = tspr_transfer(train, test, grasp, angle_scale=tcfg.angle_scale, params=params)
     paths = {"spr": spr_frames, "tspr": tr.curves}
     world_cfg = replace(cfg.world, n_links=n, link_length=length / n, fixed_end_xy=list(to_world(test[0], cfg)))
-    mcfg = replace(cfg.manipulation, world=world_cfg)
+    mcfg = replace(cfg.cell, world=world_cfg)
     out = {"length_m": length, "test": test, "train_final": train[-1]}
     for method in METHODS:
         cell = RopeCell(mcfg, "rope_tspr", meshcat if method == "tspr" else None, observe=False, rest=False)

@@ -4,7 +4,7 @@ One end of the rope is fixed (vertex 0), the robot holds the other (the grasp ve
 (frames t = 1 … T, inextensible by construction) is transferred to randomised test ropes by
 
 * ``spr``: SPR in the Cartesian plane (Sec. 6.3): the training frames warped by T, the grasp path T(q_G^t);
-* ``tspr``: T-SPR, SPR on the tangent graphs and the transfer (7.3) (:func:`leafsystems.tangent_space.tspr_transfer`);
+* ``tspr``: T-SPR, SPR on the tangent graphs and the transfer (7.3) (:func:`leafsystems.replanning.tangent_space.tspr_transfer`);
 * ``tspr_cartesian``: T-SPR with the Cartesian correspondence (7.6).
 
 Cases: ``L_to_vertical`` (Fig. 7.11: an L with equal legs straightened upward; the test L has unequal legs and another
@@ -28,97 +28,26 @@ This is kinematic: the physical rope in Drake comes with the deformable-object w
 one figure per case (``CASE.png``: training, SPR and T-SPR frames of the first test rope).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from leafsystems.spr import SprParams
-from leafsystems.tangent_space import (curve_length, integrate_tangents, max_stretch, spr_transfer,
-                                       tspr_transfer)
+from leafsystems.registration.params import SprParams
+from leafsystems.replanning.tangent_space import (curve_length, final_shape_error, max_stretch, spr_transfer,
+                                                  tspr_transfer)
+from models.rope_cases import CASES, RopeCaseConfig, initial_test_rope, training_frames
 from scenarios._common import ScenarioContext, save_figure, scenario_main
 
 DESCRIPTION = "Rope re-planning by SPR vs T-SPR (kinematic, Figs. 7.11/7.12/7.15/7.16): final-shape error, stretch."
 
-CASES = ("L_to_vertical", "L_to_horizontal", "bend_90")
 METHODS = ("spr", "tspr", "tspr_cartesian")
 
 
 @dataclass
-class TangentReplanningConfig:
-    segments: int = 20  # the dissertation's rope: 20 links of 2 cm
-    train_length: float = 0.4  # m
-    frames: int = 4  # t = 1 … 4 as in Fig. 7.13
-    test_length_range: list[float] = field(default_factory=lambda: [0.3, 0.5])  # m, uniform
-    leg_fraction_range: list[float] = field(default_factory=lambda: [0.2, 0.4])  # first leg of the test L
-    curvature_range: list[float] = field(default_factory=lambda: [-3.0, 3.0])  # 1/m, initial arc of the bend test
-    shaft_radius: float = 0.03  # m, bend_90
-    angle_scale: float = 1.0 / np.pi  # weight of θ in the tangent graph
+class TangentReplanningConfig(RopeCaseConfig):
     overstretch_tolerance: float = 1e-6  # max_stretch above 1 + this counts as overstretching
     trials: int = 50
     quick_trials: int = 3
-
-
-def _blend(theta0: np.ndarray, theta1: np.ndarray, frames: int) -> np.ndarray:
-    """(frames, N) angles moving linearly from theta0 to theta1 (an inextensible motion once integrated)."""
-    a = np.linspace(0.0, 1.0, frames)[:, None]
-    return (1 - a) * theta0 + a * theta1
-
-
-def _l_angles(n: int, first_leg: float) -> np.ndarray:
-    k = int(round(first_leg * n))
-    return np.r_[np.zeros(k), np.full(n - k, np.pi / 2)]
-
-
-def _bend_angles(s: np.ndarray, length: float, radius: float) -> np.ndarray:
-    """Straight, then a quarter circle of the given radius centred on the rope, then straight: 0 → π/2."""
-    arc = np.pi / 2 * radius
-    s0 = length / 2 - arc / 2
-    return np.clip((s - s0) / radius, 0.0, np.pi / 2)
-
-
-def training_frames(case: str, cfg: TangentReplanningConfig) -> np.ndarray:
-    """(T, N+1, 2) training frames of a case, fixed end at the origin."""
-    n, L = cfg.segments, cfg.train_length
-    d = np.full(n, L / n)
-    s = np.cumsum(d) - d / 2
-    if case == "L_to_vertical":
-        th = _blend(_l_angles(n, 0.5), np.full(n, np.pi / 2), cfg.frames)
-    elif case == "L_to_horizontal":
-        th = _blend(_l_angles(n, 0.5), np.zeros(n), cfg.frames)
-    elif case == "bend_90":
-        th = _blend(np.zeros(n), _bend_angles(s, L, cfg.shaft_radius), cfg.frames)
-    else:
-        raise ValueError(f"case must be one of {CASES}, got {case!r}")
-    return integrate_tangents(np.zeros(2), th, d)
-
-
-def initial_test_rope(case: str, cfg: TangentReplanningConfig, rng: np.random.Generator | None) -> np.ndarray:
-    """(N+1, 2) a test rope's initial shape; ``rng=None`` gives the nominal test (the first trial)."""
-    n = cfg.segments
-    lo, hi = cfg.test_length_range
-    L = (lo + hi) / 2 if rng is None else rng.uniform(lo, hi)
-    d = np.full(n, L / n)
-    if case in ("L_to_vertical", "L_to_horizontal"):
-        f = cfg.leg_fraction_range[0] if rng is None else rng.uniform(*cfg.leg_fraction_range)
-        th = _l_angles(n, f)
-    else:
-        kappa = cfg.curvature_range[1] if rng is None else rng.uniform(*cfg.curvature_range)
-        th = kappa * (np.cumsum(d) - d / 2)
-    return integrate_tangents(np.zeros(2), th, d)
-
-
-def _at_fractions(curve: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Points of a polyline at arc-length fractions u ∈ [0, 1]."""
-    c = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(curve, axis=0), axis=1))]
-    return np.column_stack([np.interp(u * c[-1], c, curve[:, i]) for i in range(2)])
-
-
-def final_shape_error(final: np.ndarray, train_final: np.ndarray, test_initial: np.ndarray) -> float:
-    """RMS distance (m) to the training's final shape scaled to the test rope and placed at its fixed end."""
-    u = np.linspace(0.0, 1.0, 4 * len(test_initial))
-    scale = curve_length(test_initial) / curve_length(train_final)
-    target = test_initial[0] + scale * (_at_fractions(train_final, u) - train_final[0])
-    return float(np.sqrt(np.mean(np.sum((_at_fractions(final, u) - target) ** 2, axis=1))))
 
 
 def evaluate(cfg: TangentReplanningConfig, train: np.ndarray, test: np.ndarray) -> dict:

@@ -5,10 +5,10 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from scipy.optimize import brentq
 
-from leafsystems.alignment import (FAILURES, aligned_tcp_pose, backoff_pose, hole_in_world, insertion_depth,
-                                   pose_servo_twist, press_wrench_command, reaim_azimuth, rotation_vector,
-                                   tilt_hold_twist, tilt_sweep_rate)
-from leafsystems.contact_model import PegHole, planar_wrench_from_tcp, three_point_geometry
+from leafsystems.alignment.sequencer import FAILURES
+from leafsystems.alignment.motions import (aligned_tcp_pose, backoff_pose, hole_in_world, insertion_depth, press_wrench_command, reaim_azimuth, tilt_hold_twist, tilt_sweep_rate)
+from leafsystems.common.se3 import pose_servo_twist, rotation_vector
+from leafsystems.alignment.contact_model import PegHole, planar_wrench_from_tcp, three_point_geometry
 
 G = PegHole(0.0127, 0.012685, 0.001)
 
@@ -35,7 +35,7 @@ def test_press_wrench_reads_as_the_model_press():
 def test_tilt_sweep_increases_the_relative_tilt_at_the_rate():
     """Turning T by ω_T·dt about the TCP raises ∠(z^P, z^H) by rate·dt (finite difference), for any ψ."""
     rng = np.random.default_rng(1)
-    from leafsystems.contact_model import hole_pose_in_tcp
+    from leafsystems.alignment.contact_model import hole_pose_in_tcp
 
     for _ in range(20):
         alpha, psi, rate, dt = rng.uniform(0.1, 0.5), rng.uniform(-np.pi, np.pi), rng.uniform(0.02, 0.1), 1e-4
@@ -191,7 +191,7 @@ def _sequencer_on_fixed_inputs(wrench, t_end):
     from pydrake.common.value import AbstractValue
     from pydrake.systems.analysis import Simulator
 
-    from leafsystems.alignment import PHASES, SEQUENCER_RESULT_LAYOUT, AlignmentConfig, AlignmentSequencer
+    from leafsystems.alignment.sequencer import PHASES, SEQUENCER_RESULT_LAYOUT, AlignmentConfig, AlignmentSequencer
 
     seq = AlignmentSequencer(G, AlignmentConfig(), lead_in_psi=0.3)
     sim = Simulator(seq)
@@ -234,7 +234,7 @@ def test_sequencer_press_command_and_bad_input():
 
 def test_tilt_search_rate_integrates_to_the_sinusoid():
     """∫ω dt of the search equals A·sin(2πft) about y^P (trapezoid rule against the closed form)."""
-    from leafsystems.alignment import tilt_search_rate
+    from leafsystems.alignment.motions import tilt_search_rate
 
     psi, A, f = 0.4, np.radians(1.5), 1.0
     t = np.linspace(0.0, 0.8, 8001)

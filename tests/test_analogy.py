@@ -1,13 +1,16 @@
-"""Tests of leafsystems.analogy: pose transfer against closed forms, the remind/fallback loop, save/load."""
+"""Tests of leafsystems.registration.analogy: pose transfer against closed forms, the remind/fallback loop, save/load."""
 import json
 import math
 
 import numpy as np
 import pytest
 
-from leafsystems import io
-from leafsystems.analogy import Action, AnalogyMemory, orthonormalize, shape_descriptor, transfer_poses
-from leafsystems.spr import SprParams, register
+from leafsystems.common import io
+from leafsystems.registration.analogy import Action, AnalogyMemory, shape_descriptor
+from leafsystems.common.se3 import orthonormalize
+from leafsystems.registration.transfer import transfer_poses
+from leafsystems.registration.params import SprParams
+from leafsystems.registration.spr import register
 
 
 def _rot3(axis, angle):

@@ -1,11 +1,12 @@
-"""The whole assembly (scenarios/assembly.py): the skill hand-over and a one-trial smoke run."""
+"""The whole assembly (diagrams/assembly_cell.py, scenarios/assembly.py): the skill hand-over and a one-trial smoke run."""
 import json
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from leafsystems.alignment import FAILED, FEED, PRESS
-from scenarios.assembly import SHIPPED_MODEL, SkillHandover, main
+from leafsystems.alignment.sequencer import FAILED, FEED, PRESS
+from leafsystems.admittance.handover import SkillHandover
+from scenarios.assembly import SHIPPED_MODEL, main
 
 
 def _handover_run(phases):

@@ -4,11 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from leafsystems.contact_model import (
+from leafsystems.alignment.contact_model import (
     PegHole, chamfer_capture, closed_form_error, contact_forces, end_face_force_ratio, end_face_ratio_at,
     errors_within_bounds, estimate_tilt, estimate_tilt_end_face, fit_end_face_ratio,
     estimate_tilt_flagged, fit_friction, hole_offset_in_peg, hole_pose_in_tcp, misalignment_from_tcp_wrench,
-    planar_wrench_from_tcp, plot_closed_form_error, position_error_bound, three_point_geometry, three_point_possible,
+    planar_wrench_from_tcp, position_error_bound, three_point_geometry, three_point_possible,
     three_point_wrench, tilt_error_bound,
 )
 
@@ -217,6 +217,8 @@ def test_closed_form_error_grows_near_the_three_point_threshold():
 
 
 def test_plot_closed_form_error(tmp_path):
+    from scenarios.peg_alignment import plot_closed_form_error
+
     fig = plot_closed_form_error(G, [0.0, 0.289])
     fig.savefig(tmp_path / "e.png")
     assert (tmp_path / "e.png").stat().st_size > 1000
@@ -332,7 +334,7 @@ def test_azimuth_round_trip_and_hole_pose_in_3d():
 
 
 def test_press_azimuth_error_is_the_moment_angle_off_y():
-    from leafsystems.contact_model import press_azimuth_error
+    from leafsystems.alignment.contact_model import press_azimuth_error
 
     rng = np.random.default_rng(11)
     for _ in range(20):
@@ -349,7 +351,7 @@ def test_press_azimuth_error_is_the_moment_angle_off_y():
 def test_estimator_leafsystem_on_fixed_inputs():
     from pydrake.systems.analysis import Simulator
 
-    from leafsystems.ft_estimator import ESTIMATE_LAYOUT, FtMisalignmentEstimator
+    from leafsystems.alignment.estimator import ESTIMATE_LAYOUT, FtMisalignmentEstimator
 
     rng = np.random.default_rng(7)
     mu, a, psi = 0.25, np.radians(15.0), 0.7
@@ -411,8 +413,8 @@ def test_estimator_leafsystem_rim3d_in_a_diagram():
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
 
-    from leafsystems.contact_model import rim3d_moment
-    from leafsystems.ft_estimator import FtMisalignmentEstimator
+    from leafsystems.alignment.contact_model import rim3d_moment
+    from leafsystems.alignment.estimator import FtMisalignmentEstimator
 
     mu, a, psi, gamma = 0.25, np.radians(20.0), -2.0, np.radians(66.5)
     My = float(rim3d_moment(a, G, mu, 30.0, 10.0, rim_elevation=gamma)[0])
@@ -431,7 +433,7 @@ def test_estimator_leafsystem_rim3d_in_a_diagram():
 
 def test_rim_normals_are_the_common_perpendicular_of_the_two_rims():
     """Second computation: the rim tangents by finite differences of the two circles, mapped with Eq. (2.13)."""
-    from leafsystems.contact_model import rim_contact_normals
+    from leafsystems.alignment.contact_model import rim_contact_normals
 
     R, r = G.hole_radius, G.peg_radius
     for a in np.radians([4.0, 8.0, 15.0, 25.0, 40.0]):
@@ -461,7 +463,7 @@ def test_rim_normals_are_the_common_perpendicular_of_the_two_rims():
 
 
 def test_rim3d_statics_is_the_sum_of_its_contact_forces():
-    from leafsystems.contact_model import rim3d_moment, rim_contact_normals
+    from leafsystems.alignment.contact_model import rim3d_moment, rim_contact_normals
 
     rng = np.random.default_rng(8)
     r = G.peg_radius
@@ -485,7 +487,7 @@ def test_rim3d_statics_is_the_sum_of_its_contact_forces():
 
 
 def test_rim3d_inverts_its_own_forward_model_and_the_planar_model_reads_low():
-    from leafsystems.contact_model import rim3d_moment
+    from leafsystems.alignment.contact_model import rim3d_moment
 
     rng = np.random.default_rng(9)
     a = rng.uniform(np.radians(10), np.radians(40), 2000)
@@ -505,7 +507,7 @@ def test_rim3d_inverts_its_own_forward_model_and_the_planar_model_reads_low():
 def test_rim3d_with_drake_like_normals_explains_the_simulated_bias():
     """With the normals Drake's point contact reported at the rim (elevation ≈ 66.5°, ≈ 30° off the peg axis), the
     planar exact root reads 0.3–1.9° low for 10–30° at μ = 0.289 — the size of the bias seen in simulation."""
-    from leafsystems.contact_model import rim3d_moment
+    from leafsystems.alignment.contact_model import rim3d_moment
 
     rng = np.random.default_rng(10)
     gamma = np.radians(66.5)
@@ -620,7 +622,7 @@ def test_planar_estimate_in_simulation_needs_slipping_contacts():
 
 
 def test_misalignment_from_tcp_wrench_flags_non_finite_wrenches_instead_of_raising():
-    from leafsystems.contact_model import misalignment_from_tcp_wrench
+    from leafsystems.alignment.contact_model import misalignment_from_tcp_wrench
 
     W = np.array([[0.0, 0.1, 0.0, np.nan, 0.0, -10.0], [np.nan, 0.1, 0.0, -30.0, 0.0, -10.0], [0.0] * 6])
     alpha, psi, p_TH, valid = misalignment_from_tcp_wrench(W, PegHole(), 0.25)

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from leafsystems.demonstration import (Demonstration, SyncedDemonstration, dtw, load_demonstration_csv,
+from leafsystems.admittance.demonstration import (Demonstration, SyncedDemonstration, dtw, load_demonstration_csv,
                                        moving_average, process, save_demonstration_csv, synchronize, training_data,
                                        warp_onto, wrench_to_tcp)
-from leafsystems.gmr import fit_gmr
+from leafsystems.admittance.gmr import fit_gmr
 
 
 def eq_3_1_printed(w_S_FM, p):

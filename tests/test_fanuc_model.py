@@ -92,3 +92,62 @@ def test_second_arm_gets_its_own_name():
     ctx = plant.CreateDefaultContext()
     p = plant.GetFrameByName("flange", b).CalcPoseInWorld(ctx).translation()
     np.testing.assert_allclose(p, [1.75, 0, 0.805], atol=1e-12)
+
+
+# The primitive geometry the model had before the meshes (centre, size in the link frame): the boxes were the meshes'
+# bounding boxes; link_6's was the Ø40 x 6 mm flange disc along x, centred at x = -3 mm.
+OLD_BOXES = {
+    "base_link": ((-0.004, 0, 0.0845), (0.198, 0.19, 0.169)),
+    "link_1": ((0.0145, 0, -0.048), (0.199, 0.235, 0.224)),
+    "link_2": ((-0.0015, 0, 0.2125), (0.135, 0.227, 0.557)),
+    "link_3": ((0.00675, -0.0025, 0.017), (0.1635, 0.139, 0.138)),
+    "link_4": ((0.2765, 0.0035, 0.007), (0.373, 0.105, 0.114)),
+    "link_5": ((0.0155, 0, -0.00025), (0.117, 0.074, 0.0855)),
+    "link_6": ((-0.003, 0, 0), (0.006, 0.04, 0.04)),
+}
+YELLOW, DARK = (0.96, 0.76, 0.13, 1), (0.2, 0.2, 0.2, 1)
+
+
+def _hull_box_in_body(inspector, geometry_id):
+    """Bounding box (lo, hi) in the body frame of the convex hull of a Mesh/Convex geometry."""
+    hull = inspector.GetShape(geometry_id).GetConvexHull()
+    V = np.array([hull.vertex(i) for i in range(hull.num_vertices())])
+    X_BG = inspector.GetPoseInFrame(geometry_id)
+    V_B = (X_BG.rotation().matrix() @ V.T).T + X_BG.translation()
+    return V_B.min(axis=0), V_B.max(axis=0)
+
+
+def test_links_have_mesh_visuals_and_one_convex_hull_each():
+    from pydrake.geometry import Convex, Mesh, Role
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    instance = models.add_fanuc(plant)
+    plant.Finalize()
+    inspector = scene_graph.model_inspector()
+    for b in plant.GetBodyIndices(instance):  # the massless frames flange and tool0 carry no geometry
+        if plant.get_body(b).name() not in OLD_BOXES:
+            assert not inspector.GetGeometries(plant.GetBodyFrameIdOrThrow(b)), plant.get_body(b).name()
+    for link in OLD_BOXES:
+        frame = plant.GetBodyFrameIdOrThrow(plant.GetBodyByName(link, instance).index())
+        (collision,) = inspector.GetGeometries(frame, Role.kProximity)
+        (visual,) = inspector.GetGeometries(frame, Role.kIllustration)
+        shape = inspector.GetShape(collision)
+        assert isinstance(shape, Convex), (link, shape)
+        assert str(shape.source().path()).endswith(f"meshes/fanuc_lrmate200id7l/collision/{link}.obj"), shape.source()
+        shape = inspector.GetShape(visual)
+        assert type(shape) is Mesh, (link, shape)
+        assert str(shape.source().path()).endswith(f"meshes/fanuc_lrmate200id7l/visual/{link}.obj"), shape.source()
+        rgba = inspector.GetIllustrationProperties(visual).GetProperty("phong", "diffuse")
+        expected = DARK if link in ("base_link", "link_6") else YELLOW
+        np.testing.assert_allclose([rgba.r(), rgba.g(), rgba.b(), rgba.a()], expected, err_msg=link)
+        # Right mesh on the right link: the hull's bounding box is the old box to within 1 cm on every face
+        # (inside it enlarged by 1 cm, and covering it shrunk by 1 cm).
+        centre, size = (np.array(v, float) for v in OLD_BOXES[link])
+        box_lo, box_hi = centre - size / 2, centre + size / 2
+        for geometry in (collision, visual):
+            lo, hi = _hull_box_in_body(inspector, geometry)
+            assert np.all(lo >= box_lo - 0.01) and np.all(hi <= box_hi + 0.01), (link, lo, hi)
+            assert np.all(lo <= box_lo + 0.01) and np.all(hi >= box_hi - 0.01), (link, lo, hi)

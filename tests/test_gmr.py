@@ -6,10 +6,11 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from leafsystems.gmr import (FeedRule, GmrModel, embedded_dampers, embedding, fit_gmr, fit_stable_gmr,
-                             lyapunov_check, sampled_gain_disc)
-from leafsystems.gmr_controller import GmrAdmittanceController
-from leafsystems.io import atomic_save_npz
+from leafsystems.admittance.gmr import FeedRule, GmrModel, embedded_dampers, embedding, fit_gmr
+from leafsystems.admittance.stable_fit import fit_stable_gmr
+from leafsystems.admittance.stability import lyapunov_check, sampled_gain_disc
+from leafsystems.admittance.controller import GmrAdmittanceController
+from leafsystems.common.io import atomic_save_npz
 
 K_P = np.r_[2.0, 2.0, 2.0, 40.0, 40.0, 40.0]
 K_I = np.r_[5.0, 5.0, 5.0, 100.0, 100.0, 100.0]
@@ -25,7 +26,7 @@ def random_model(rng, n=6, dw=6, dv=4, spread=3.0):
 
 
 def synthetic_demo(rng, n):
-    """A phase-dependent admittance: the lateral gain switches with the axial force (sign as in leafsystems.gmr)."""
+    """A phase-dependent admittance: the lateral gain switches with the axial force (sign as in leafsystems.admittance.gmr)."""
     W = rng.normal(size=(n, 6)) * np.r_[0.05, 0.05, 0.005, 2.0, 2.0, 3.0] + np.r_[0, 0, 0, 0, 0, -6.0]
     gain = np.where(W[:, 5] > -6.0, 2e-3, 0.5e-3)
     V = np.c_[gain * W[:, 3], gain * W[:, 4], 0.05 * W[:, 0], 0.05 * W[:, 1]]

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from leafsystems.demonstration import process
-from leafsystems.demonstrator import (BORE, CHAMFER, OperatorStyle, demonstrator_twist, insertion_phase,
-                                      lowest_rim_direction, sample_operator)
-from leafsystems.gmr import FeedRule
-from scenarios.gmr_insertion import GmrInsertionConfig, Start, constant_admittance, demonstration_trial, main
+from leafsystems.admittance.demonstration import process
+from leafsystems.admittance.expert import (BORE, CHAMFER, OperatorStyle, demonstrator_twist, insertion_phase, lowest_rim_direction, sample_operator)
+from diagrams.insertion_rig import InsertionConfig, Start, demonstration_trial
+from leafsystems.admittance.gmr import FeedRule, constant_admittance
+from scenarios.gmr_insertion import main
 
 R_UP = RollPitchYaw(np.pi, 0, 0).ToRotationMatrix()  # z_T down in H
 PEG_R, BORE_R, CHAMFER_DEPTH = 0.012685, 0.0127, 0.001
@@ -81,7 +81,7 @@ def test_constant_admittance_is_the_diagonal_law():
 
 def test_demonstrator_inserts_a_tilted_peg_and_the_recording_is_consistent():
     """One short demonstration from a 2.5° tilt: it reaches 5 mm depth (which needs the tilt under ≈ 0.3°)."""
-    config = GmrInsertionConfig()
+    config = InsertionConfig()
     start = Start(np.array([0.6e-3, -0.2e-3]), np.radians([1.5, -2.0]))
     demo = demonstration_trial((config, 0, start, config.operator))
     assert demo.metadata["success"]

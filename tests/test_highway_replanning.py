@@ -3,6 +3,9 @@ import json
 
 import numpy as np
 
+from leafsystems.replanning.config_time import (check_trajectory, from_registration_frame, rect_corners,
+                                                rectangles_overlap, to_registration_frame, transfer)
+from models.highway import demo_trajectory, demos
 from scenarios import highway_replanning as hw
 
 
@@ -11,15 +14,15 @@ def test_separating_axis_matches_closed_form_and_point_sampling():
     L, W = 4.5, 1.8
     # Axis-aligned: overlap iff |dx| < L and |dy| < W.
     c = rng.uniform(-6, 6, (400, 2))
-    A = hw._rect_corners(np.zeros((400, 2)), np.zeros(400), L, W)
-    B = hw._rect_corners(c, np.zeros(400), L, W)
-    np.testing.assert_array_equal(hw.rectangles_overlap(A, B), (np.abs(c[:, 0]) < L) & (np.abs(c[:, 1]) < W))
+    A = rect_corners(np.zeros((400, 2)), np.zeros(400), L, W)
+    B = rect_corners(c, np.zeros(400), L, W)
+    np.testing.assert_array_equal(rectangles_overlap(A, B), (np.abs(c[:, 0]) < L) & (np.abs(c[:, 1]) < W))
     # Rotated: a dense grid of A's points inside B means overlap (sampling can only miss thin overlaps).
     h = rng.uniform(-np.pi, np.pi, 200)
     c = rng.uniform(-5, 5, (200, 2))
-    A = hw._rect_corners(np.zeros((200, 2)), h, L, W)
-    B = hw._rect_corners(c, np.zeros(200), L, W)
-    got = hw.rectangles_overlap(A, B)
+    A = rect_corners(np.zeros((200, 2)), h, L, W)
+    B = rect_corners(c, np.zeros(200), L, W)
+    got = rectangles_overlap(A, B)
     g = np.stack(np.meshgrid(np.linspace(-L / 2, L / 2, 61), np.linspace(-W / 2, W / 2, 25)), -1).reshape(-1, 2)
     for k in range(200):
         u = np.array([np.cos(h[k]), np.sin(h[k])])
@@ -31,29 +34,29 @@ def test_separating_axis_matches_closed_form_and_point_sampling():
 
 def test_registration_frame_round_trip_and_identity_transfer():
     cfg = hw.HighwayReplanningConfig()
-    demo = hw.demos()["overtaking"]
+    demo = demos()["overtaking"]
     t = np.arange(0.0, cfg.horizon, 0.1)
-    P = hw.demo_trajectory(demo, t)
-    xi = hw.to_registration_frame(P, demo.speed, cfg.scale)
-    np.testing.assert_allclose(hw.from_registration_frame(xi, demo.speed, cfg.scale), P, atol=1e-12)
+    P = demo_trajectory(demo, t)
+    xi = to_registration_frame(P, demo.speed, cfg.scale)
+    np.testing.assert_allclose(from_registration_frame(xi, demo.speed, cfg.scale), P, atol=1e-12)
     # The training scene onto itself: the warp returns the demonstration (to a few cm) and it stays collision-free.
-    P2, _ = hw.transfer(demo, demo.cars, cfg, t)
+    P2, _ = transfer(demo, demo.cars, cfg, t, cfg.spr)
     assert np.abs(P2 - P).max() < 0.05
-    assert hw.check_trajectory(P2, demo.cars, cfg).collision_free
+    assert check_trajectory(P2, demo.cars, cfg).collision_free
 
 
 def test_checks_catch_time_reversal_and_collisions():
     cfg = hw.HighwayReplanningConfig()
-    demo = hw.demos()["overtaking"]
+    demo = demos()["overtaking"]
     t = np.arange(0.0, cfg.horizon, 0.1)
-    P = hw.demo_trajectory(demo, t)
+    P = demo_trajectory(demo, t)
     back = P.copy()
     back[50, 2] = back[48, 2]  # goes back in time
-    r = hw.check_trajectory(back, demo.cars, cfg)
+    r = check_trajectory(back, demo.cars, cfg)
     assert not r.time_monotone and not r.collision_free
     stay = P.copy()
     stay[:, 1] = 0.0  # never leaves the lane: drives into the slower car ahead
-    r = hw.check_trajectory(stay, demo.cars, cfg)
+    r = check_trajectory(stay, demo.cars, cfg)
     assert r.time_monotone and not r.collision_free and r.collisions > 0
 
 

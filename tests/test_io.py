@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from leafsystems.io import atomic_save_npz, atomic_write_json, load_npz, read_json
+from leafsystems.common.io import atomic_save_npz, atomic_write_json, load_npz, read_json
 
 
 def test_npz_round_trip_and_foreign_file_refused(tmp_path):
@@ -29,3 +29,14 @@ def test_json_round_trip_tagged(tmp_path):
     assert read_json(tmp_path / "x.json", "thing-v1") == {"v": 1.5, "arr": [0, 1, 2]}
     with pytest.raises(ValueError):
         read_json(tmp_path / "x.json", "other-v1")
+
+
+def test_json_writes_null_for_nan_and_reads_it_back_as_nan(tmp_path):
+    path = tmp_path / "r.json"
+    atomic_write_json(path, {"a": float("nan"), "b": [1.0, np.inf, np.float64(-np.inf)], "c": np.array([np.nan, 2.0]),
+                             "d": None, "e": "x"})
+    text = path.read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    assert json.loads(text) == {"a": None, "b": [1.0, None, None], "c": [None, 2.0], "d": None, "e": "x"}
+    back = read_json(path, null_as_nan=True)
+    assert np.isnan(back["a"]) and back["b"][0] == 1.0 and np.isnan(back["b"][1]) and back["e"] == "x"

@@ -4,8 +4,8 @@ import json
 import numpy as np
 from pydrake.math import RollPitchYaw
 
-from leafsystems.replanning import PlannerConfig, fit_bspline, linear_guess
-from leafsystems.spr import register
+from leafsystems.replanning.planner import PlannerConfig, fit_bspline, linear_guess
+from leafsystems.registration.spr import register
 from scenarios import path_replanning as pr
 
 
@@ -61,7 +61,8 @@ def test_path_replanning_quick(tmp_path):
 
 
 def test_dense_check_matches_brute_force_and_sees_between_samples():
-    from leafsystems.replanning import dense_min_distance, make_planning_world, min_distance
+    from leafsystems.replanning.planner import dense_min_distance, min_distance
+    from diagrams.planning_world import make_planning_world
 
     cfg = pr.PathReplanningConfig()
     world = make_planning_world(cfg.scene_a.bars())
@@ -90,7 +91,8 @@ def test_fit_bspline_with_zero_end_velocity_reproduces_such_a_spline():
 def test_window_warp_guess_identity_and_base_rotation():
     """Identity registration: A's own path near the window and A's timing.  The scene turned by φ about the
     robot's base axis (joint 1, world z): A's path near the window with joint 1 turned by φ."""
-    from leafsystems.replanning import PathPlanner, make_planning_world
+    from leafsystems.replanning.planner import PathPlanner
+    from diagrams.planning_world import make_planning_world
 
     cfg = pr.PathReplanningConfig()
     a, _ = pr.solve_scene_a(cfg)
@@ -124,7 +126,8 @@ def test_near_margin_solve_is_a_solution_of_the_full_problem():
     """Constraints dropped where the guess is clear: the result satisfies every sample's constraint and has the
     full problem's cost (a KKT point of the relaxed problem that satisfies the rest is one of the full problem)."""
     import pytest
-    from leafsystems.replanning import PathPlanner, make_planning_world, min_distance
+    from leafsystems.replanning.planner import PathPlanner, min_distance
+    from diagrams.planning_world import make_planning_world
 
     cfg = pr.PathReplanningConfig()
     a, _ = pr.solve_scene_a(cfg)

@@ -5,7 +5,8 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.trajectories import PiecewisePose
 
-from leafsystems.pose_follower import PoseFollower, tracking_twist
+from leafsystems.sensing.pose_follower import PoseFollower
+from leafsystems.common.se3 import tracking_twist
 
 
 def _integrate(X: RigidTransform, V_T: np.ndarray, dt: float) -> RigidTransform:

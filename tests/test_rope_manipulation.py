@@ -6,8 +6,10 @@ import pytest
 
 from scipy.spatial.transform import Rotation, Slerp
 
-from scenarios.rope_manipulation import (aligned_error, anchor_blend, gripper_pose, main, polyline_nodes,
-                                        wind_path)
+from diagrams.rope_cell import gripper_pose
+from leafsystems.deformable.task_planner import anchor_blend
+from models.rope_shapes import aligned_error, polyline_nodes, wind_path
+from scenarios.rope_manipulation import main
 
 
 def test_wind_path_is_the_inextensible_wrap():

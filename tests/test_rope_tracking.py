@@ -7,10 +7,9 @@ from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.perception import BaseField, DepthImageToPointCloud
 from pydrake.systems.framework import DiagramBuilder
 
-from leafsystems.rope_perception import (
-    CameraConfig, CloudCorruption, PerceptionConfig, RopeCloud, add_rope_camera, hidden_test, occlude_near,
-    segment_depth,
-)
+from leafsystems.deformable.perception import (CameraConfig, CloudCorruption, PerceptionConfig, hidden_test, occlude_near, segment_depth)
+from leafsystems.deformable.rope_cloud import RopeCloud
+from diagrams.cameras import add_rope_camera
 from models.rope import RopeSpec, add_rope, add_table, straight_rope_pose
 
 
@@ -141,7 +140,7 @@ def _crossings_brute_force(X):
 
 
 def test_self_crossings_match_a_brute_force_segment_intersection():
-    from scenarios.rope_tracking import self_crossings
+    from models.rope_shapes import self_crossings
 
     rng = np.random.default_rng(5)
     straight = np.column_stack([np.linspace(0, 1, 50), np.zeros(50), np.zeros(50)])

@@ -2,7 +2,7 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from scenarios._common import ScenarioContext, load_config, map_trials
+from scenarios._common import ConfigError, ScenarioContext, load_config, map_trials, scenario_main
 
 
 @dataclass
@@ -30,12 +30,33 @@ def test_load_config_typed_overrides(tmp_path):
         load_config(_Cfg, config_file=str(tmp_path / "missing.yaml"))
 
 
+def test_config_errors_name_the_key_or_file_and_exit_2(tmp_path, capsys):
+    with pytest.raises(ConfigError, match=r"'inner.kk' \(valid under 'inner': k\)"):
+        load_config(_Cfg, data="inner: {kk: 2}\n")
+    with pytest.raises(ConfigError, match=r"'bogus' \(valid: n, name, inner\)"):
+        load_config(_Cfg, data="bogus: 1\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_config(_Cfg, data="n: [1,\n")
+    with pytest.raises(ConfigError, match="does not fit"):
+        load_config(_Cfg, data="n: five\n")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("inner: {kk: 2}\n")
+    for argv, needle in ((["--config", str(bad)], "'inner.kk'"), (["--config", str(tmp_path / "none.yaml")], "none.yaml"),
+                         (["--trials", "0"], "--trials")):
+        with pytest.raises(SystemExit) as exit_info:
+            scenario_main("x", _Cfg, lambda c, ctx: {"summary": {}}, "test", argv + ["--out", str(tmp_path / "o")])
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert needle in err[-1] and "Traceback" not in "\n".join(err)
+
+
 def test_trials_and_pool(tmp_path):
     ctx = ScenarioContext(name="x", out_dir=tmp_path, quick=True)
     assert ctx.trials_or(25, 2) == 2
     ctx.trials = 7
     assert ctx.trials_or(25, 2) == 7
     assert map_trials(_square, range(5), jobs=1) == [0, 1, 4, 9, 16]
+    assert map_trials(_square, [], jobs=1) == []
     assert map_trials(_square, range(4), jobs=2) == [0, 1, 4, 9]
 
 

@@ -1,4 +1,4 @@
-"""Tests of leafsystems.spr: closed forms, finite differences, pycpd, and the dense path as references."""
+"""Tests of leafsystems.registration.spr: closed forms, finite differences, pycpd, and the dense path as references."""
 import math
 
 import numpy as np
@@ -6,8 +6,10 @@ import pytest
 import scipy.sparse as sp
 from pycpd import DeformableRegistration
 
-from leafsystems import spr
-from leafsystems.spr import SprParams, register, similarity
+from leafsystems.registration import estep, kernel, local_structure, mstep, spr
+from leafsystems.registration.params import SprParams
+from leafsystems.registration.spr import register
+from leafsystems.registration.similarity import similarity
 
 
 def _rotation(rng, D, max_deg):
@@ -106,11 +108,11 @@ def test_corrected_mstep_is_the_maximiser():
     P = rng.uniform(0, 1, (30, 30)) ** 4
     P /= P.sum(0, keepdims=True) * 1.1
     beta, lam, tau, sigma2 = 2.0, 3.0, 50.0, 0.05
-    G = spr.gaussian_kernel(X, X, beta)
-    Phi = spr.local_structure_matrix(X, 5).toarray()
+    G = kernel.gaussian_kernel(X, X, beta)
+    Phi = local_structure.local_structure_matrix(X, 5).toarray()
     P1 = P.sum(1)
     R = P @ Y - P1[:, None] * X
-    W = spr.mstep_dense(G, tau * Phi @ G + lam * np.eye(30), P1, R, sigma2)
+    W = mstep.mstep_dense(G, tau * Phi @ G + lam * np.eye(30), P1, R, sigma2)
     eps = 1e-6
     for (n, d) in [(0, 0), (7, 1), (19, 0), (29, 1)]:
         E = np.zeros_like(W)
@@ -120,7 +122,7 @@ def test_corrected_mstep_is_the_maximiser():
         assert abs(g) < 1e-4
     # with the visibility prior -γ/2 Σ h_n |(GW)_n|² the same solve with P1 + γσ²h on the left maximises Q̃ - prior
     gamma, h = 10.0, rng.uniform(0, 1, 30) ** 3
-    W_h = spr.mstep_dense(G, tau * Phi @ G + lam * np.eye(30), P1 + gamma * sigma2 * h, R, sigma2)
+    W_h = mstep.mstep_dense(G, tau * Phi @ G + lam * np.eye(30), P1 + gamma * sigma2 * h, R, sigma2)
 
     def q_h(W):
         return _objective(W, X, Y, P, G, Phi, lam, tau, sigma2) - gamma / 2 * h @ ((G @ W) ** 2).sum(1)
@@ -139,14 +141,14 @@ def test_woodbury_equals_dense_solve():
     """With the full eigendecomposition of G the corrected Woodbury solve is exact; the printed (4.37) is not."""
     rng = np.random.default_rng(4)
     X = _blob(rng, 40, 3)
-    G = spr.gaussian_kernel(X, X, 1.0)
+    G = kernel.gaussian_kernel(X, X, 1.0)
     lamG, U = np.linalg.eigh(G)
-    Phi = spr.local_structure_matrix(X, 5)
+    Phi = local_structure.local_structure_matrix(X, 5)
     P1 = rng.uniform(0.1, 2.0, 40)
     R = rng.normal(size=(40, 3))
     lam, tau, sigma2 = 3.0, 30.0, 0.02
-    W_dense = spr.mstep_dense(G, tau * (Phi @ G) + lam * np.eye(40), P1, R, sigma2)
-    W_low = spr.mstep_lowrank(U, lamG, Phi @ U, P1, R, lam, tau, sigma2)
+    W_dense = mstep.mstep_dense(G, tau * (Phi @ G) + lam * np.eye(40), P1, R, sigma2)
+    W_low = mstep.mstep_lowrank(U, lamG, Phi @ U, P1, R, lam, tau, sigma2)
     np.testing.assert_allclose(W_low, W_dense, rtol=1e-6, atol=1e-6 * np.abs(W_dense).max())
     # (4.37) as printed: 1/c [I - A U (Λ⁻¹ + UᵀAU / c)⁻¹ Uᵀ]
     c = lam * sigma2
@@ -177,8 +179,8 @@ def test_translation_mstep_equals_the_joint_dense_solve(anchor):
     P /= P.sum(0, keepdims=True) * 1.1
     beta, lam, tau, sigma2, gamma = 2.0, 3.0, 50.0, 0.05, 10.0
     h = rng.uniform(0, 1, N) ** 3
-    G = spr.gaussian_kernel(X, X, beta)
-    Phi = spr.local_structure_matrix(X, 5).toarray()
+    G = kernel.gaussian_kernel(X, X, beta)
+    Phi = local_structure.local_structure_matrix(X, 5).toarray()
     np.testing.assert_allclose(Phi @ np.ones(N), 0.0, atol=1e-12)
     P1 = P.sum(1)
     R = P @ Y - P1[:, None] * X
@@ -188,9 +190,9 @@ def test_translation_mstep_equals_the_joint_dense_solve(anchor):
     J = np.block([[A, p[:, None]], [(G @ p)[None, :], np.array([[p.sum()]])]])
     sol = np.linalg.solve(J, np.vstack([R, R.sum(0)]))
     lamG, U = np.linalg.eigh(G)
-    for Zz in (spr.mstep_dense(G, tau * Phi @ G + lam * np.eye(N), P1m, np.c_[R, p], sigma2),
-               spr.mstep_lowrank(U, lamG, Phi @ U, P1m, np.c_[R, p], lam, tau, sigma2)):
-        W, t = spr.mstep_translation(Zz, lam, 0.0 if anchor else gamma, None if anchor else G @ h)
+    for Zz in (mstep.mstep_dense(G, tau * Phi @ G + lam * np.eye(N), P1m, np.c_[R, p], sigma2),
+               mstep.mstep_lowrank(U, lamG, Phi @ U, P1m, np.c_[R, p], lam, tau, sigma2)):
+        W, t = mstep.mstep_translation(Zz, lam, 0.0 if anchor else gamma, None if anchor else G @ h)
         np.testing.assert_allclose(W, sol[:N], rtol=1e-6, atol=1e-8 * np.abs(sol[:N]).max())
         np.testing.assert_allclose(t, sol[N], rtol=1e-6, atol=1e-10)
     eps = 1e-6
@@ -242,7 +244,7 @@ def test_mlle_weights_sum_to_one_and_reconstruct_a_plane():
     # points of a random plane in 3-D: with L = K - rank(D_n) (rho -> 0) every weight vector reconstructs x_n exactly
     B = np.linalg.qr(rng.normal(size=(3, 3)))[0][:, :2]
     X = rng.normal(size=(60, 2)) @ B.T + rng.normal(size=3)
-    idx, S, L = spr.mlle_weights(X, 6, rho=1e-9)
+    idx, S, L = local_structure.mlle_weights(X, 6, rho=1e-9)
     assert idx.shape == (60, 6) and np.all(L == 6 - 2)
     for n in range(60):
         for l in range(L[n]):
@@ -250,7 +252,7 @@ def test_mlle_weights_sum_to_one_and_reconstruct_a_plane():
             np.testing.assert_allclose(S[n, l] @ X[idx[n]], X[n], atol=1e-10)
     # default rho: the L small singular values include the nonzero small ones; weights still sum to one, and the
     # null-space part still reconstructs exactly (the suboptimal vectors do not)
-    idx, S, L = spr.mlle_weights(X, 6)
+    idx, S, L = local_structure.mlle_weights(X, 6)
     assert np.all((L >= 4) & (L <= 5))
     for n in range(60):
         np.testing.assert_allclose(S[n, : L[n]].sum(-1), 1.0, atol=1e-10)
@@ -258,16 +260,16 @@ def test_mlle_weights_sum_to_one_and_reconstruct_a_plane():
     # points of a smooth curve: the "curve choice" L = K - 1 comes out by itself
     t = np.linspace(0, 3, 80)
     C = np.c_[np.cos(t), np.sin(t), 0.2 * t]
-    assert np.all(spr.mlle_weights(C, 5)[2] == 4)
+    assert np.all(local_structure.mlle_weights(C, 5)[2] == 4)
     # general 2-D points, exact rank: L = K - D, exact reconstruction (K > D)
     X = rng.normal(size=(50, 2))
-    idx, S, L = spr.mlle_weights(X, 5, rho=1e-9)
+    idx, S, L = local_structure.mlle_weights(X, 5, rho=1e-9)
     assert np.all(L == 3)
     np.testing.assert_allclose(S.sum(-1), 1.0, atol=1e-10)
     np.testing.assert_allclose(np.einsum("nlk,nkd->nld", S, X[idx]), np.repeat(X[:, None], 3, 1), atol=1e-10)
     # Φ annihilates constant displacement fields (S^(l) 1 = 0); with exact-rank weights also affine ones (S^(l) X = 0)
-    assert np.abs(spr.local_structure_matrix(X, 5) @ np.ones(50)).max() < 1e-10
-    Phi = spr.local_structure_matrix(X, 5, rho=1e-9)
+    assert np.abs(local_structure.local_structure_matrix(X, 5) @ np.ones(50)).max() < 1e-10
+    Phi = local_structure.local_structure_matrix(X, 5, rho=1e-9)
     assert np.abs(Phi @ (X @ rng.normal(size=(2, 2)))).max() < 1e-9
 
 
@@ -276,17 +278,17 @@ def test_mlle_handles_duplicates_and_collinear_points():
     line = np.c_[np.linspace(0, 1, 30), 2 * np.linspace(0, 1, 30)]
     dup = np.vstack([line, line[:10]])
     for X in (line, dup, np.vstack([np.zeros((8, 3)), rng.normal(size=(20, 3))])):
-        idx, S, L = spr.mlle_weights(X, 5)
+        idx, S, L = local_structure.mlle_weights(X, 5)
         assert np.all(np.isfinite(S))
         for n in range(len(X)):
             np.testing.assert_allclose(S[n, : L[n]].sum(-1), 1.0, atol=1e-9)
     # K ≤ D: null(D_n) is empty, y_0 = 0 and (4.15)'s pseudo-inverse branch gives the weights
     for k in (2, 3):
         X3 = rng.normal(size=(20, 3))
-        idx, S, L = spr.mlle_weights(X3, k, rho=1e-6)
+        idx, S, L = local_structure.mlle_weights(X3, k, rho=1e-6)
         assert np.all(L == 1) and np.all(np.isfinite(S))
         np.testing.assert_allclose(S[:, 0].sum(-1), 1.0, atol=1e-10)
-        idx, S, L = spr.mlle_weights(X3, k)
+        idx, S, L = local_structure.mlle_weights(X3, k)
         for n in range(20):
             np.testing.assert_allclose(S[n, : L[n]].sum(-1), 1.0, atol=1e-10)
     res = register(line, 1.5 * line + 1.0)
@@ -306,8 +308,8 @@ def test_closed_form_phi_equals_the_sum_over_explicit_weight_vectors():
             np.repeat(rng.normal(size=(15, 2)), 3, axis=0), np.repeat(np.c_[s, s], 2, axis=0)]
     for X in sets:
         for k, rho in ((4, 0.5), (5, 0.5), (8, 1e-7)):
-            assert spr._phi_blocks(X, k, rho) is not None
-            idx, S, L = spr.mlle_weights(X, k, rho)
+            assert local_structure._phi_blocks(X, k, rho) is not None
+            idx, S, L = local_structure.mlle_weights(X, k, rho)
             N = len(X)
             ref = np.zeros((N, N))
             for n in range(N):
@@ -317,11 +319,11 @@ def test_closed_form_phi_equals_the_sum_over_explicit_weight_vectors():
                     row[idx[n]] += S[n, l]
                     ref += np.outer(row, row)
             tol = 1e-7 * np.abs(ref).max()
-            np.testing.assert_allclose(spr.local_structure_matrix(X, k, rho, dense=True), ref, atol=tol)
-            np.testing.assert_allclose(spr.local_structure_matrix(X, k, rho).toarray(), ref, atol=tol)
+            np.testing.assert_allclose(local_structure.local_structure_matrix(X, k, rho, dense=True), ref, atol=tol)
+            np.testing.assert_allclose(local_structure.local_structure_matrix(X, k, rho).toarray(), ref, atol=tol)
     X3 = rng.normal(size=(20, 3))
-    assert spr._phi_blocks(X3, 3, 0.5) is None
-    Phi = spr.local_structure_matrix(X3, 3, dense=True)
+    assert local_structure._phi_blocks(X3, 3, 0.5) is None
+    Phi = local_structure.local_structure_matrix(X3, 3, dense=True)
     np.testing.assert_allclose(Phi @ np.ones(20), 0.0, atol=1e-12)
 
 
@@ -337,8 +339,8 @@ def test_estep_matches_eq_4_8_and_truncated_path():
     Y = _warp(X, rng)[:40]
     w = 0.2
     for sigma2 in (2.0, 0.02, 1e-4):  # the clamp of exponents is skipped at σ² = 2 and needed at 1e-4
-        c = spr._outlier_constant(sigma2, w, 50, 1 / 40, 3)
-        E = spr._estep_dense(X, Y, (Y * Y).sum(1), sigma2, c)
+        c = estep._outlier_constant(sigma2, w, 50, 1 / 40, 3)
+        E = estep._estep_dense(X, Y, (Y * Y).sum(1), sigma2, c)
         P_ref = _estep_reference(X, Y, sigma2, w)
         np.testing.assert_allclose(E.matrix(), P_ref, atol=1e-14)
         np.testing.assert_allclose(E.P1, P_ref.sum(1), atol=1e-12)
@@ -346,10 +348,10 @@ def test_estep_matches_eq_4_8_and_truncated_path():
         np.testing.assert_allclose(E.PY, P_ref @ Y, atol=1e-12)
     # truncated: refuses when the kk nearest centroids may not hold the mass, else agrees with (4.8)
     sigma2 = 0.02
-    c = spr._outlier_constant(sigma2, w, 50, 1 / 40, 3)
-    assert spr._estep_truncated(X, Y, 2.0, c) is None  # every centroid in reach: refuses
-    np.testing.assert_allclose(spr._estep_truncated(X, Y, sigma2, c, kk=2).P1, spr._estep_truncated(X, Y, sigma2, c).P1)
-    Et = spr._estep_truncated(X, Y, sigma2, c)
+    c = estep._outlier_constant(sigma2, w, 50, 1 / 40, 3)
+    assert estep._estep_truncated(X, Y, 2.0, c) is None  # every centroid in reach: refuses
+    np.testing.assert_allclose(estep._estep_truncated(X, Y, sigma2, c, kk=2).P1, estep._estep_truncated(X, Y, sigma2, c).P1)
+    Et = estep._estep_truncated(X, Y, sigma2, c)
     assert Et is not None and sp.issparse(Et.matrix())
     P_ref = _estep_reference(X, Y, sigma2, w)
     # stated tolerance: dropped kernel values are < exp(-20) ~ 2e-9, so P entries move by < 2e-9 / denominator
@@ -367,9 +369,9 @@ def test_single_precision_estep_agrees_with_double():
     Y = _warp(X, rng, 0.1)
     yy = (Y * Y).sum(1)
     for sigma2 in (1.0, 1e-2, 1e-3):
-        c = spr._outlier_constant(sigma2, 0.1, 300, 1 / 300, 3)
-        E64 = spr._estep_dense(X, Y, yy, sigma2, c)
-        E32 = spr._estep_dense(X, Y, yy, sigma2, c, single=True)
+        c = estep._outlier_constant(sigma2, 0.1, 300, 1 / 300, 3)
+        E64 = estep._estep_dense(X, Y, yy, sigma2, c)
+        E32 = estep._estep_dense(X, Y, yy, sigma2, c, single=True)
         tol = 2e-6 + 1e-6 / sigma2
         np.testing.assert_allclose(E32.P1, E64.P1, rtol=tol, atol=tol * E64.P1.max())
         np.testing.assert_allclose(E32.PY, E64.PY, rtol=tol, atol=tol * np.abs(E64.PY).max())
@@ -408,8 +410,8 @@ def test_kernel_eigs_reproduce_G():
     rng = np.random.default_rng(11)
     X = _blob(rng, 300, 3)
     X = (X - X.mean(0)) / np.sqrt(((X - X.mean(0)) ** 2).sum(1).mean())  # normalised, as the solver sees it
-    G = spr.gaussian_kernel(X, X, 2.0)
-    U, lam = spr.kernel_eigs(X, 2.0)
+    G = kernel.gaussian_kernel(X, X, 2.0)
+    U, lam = kernel.kernel_eigs(X, 2.0)
     assert U.shape[1] < 300 // 4
     np.testing.assert_allclose(U.T @ U, np.eye(len(lam)), atol=1e-10)
     assert np.abs(U @ np.diag(lam) @ U.T - G).max() < 1e-6 * lam[0]
@@ -429,7 +431,7 @@ def test_similarity_is_one_for_identical_sets_and_drops_with_deformation():
 
 def _self_registration_sets(rng):
     """A 2-D and a 3-D straight line (40 points over 1 m), a circle, and an open smooth 3-D curve (a rope)."""
-    from leafsystems import shapes
+    from leafsystems.registration import shapes
 
     u = np.linspace(0.0, 1.0, 40)
     t = np.linspace(0.0, 2.0 * np.pi, 60, endpoint=False)
@@ -469,11 +471,11 @@ def test_sigma2_init_and_units():
     # centroids aligned) reproduces the run
     mx, sx = X.mean(0), np.sqrt(((X - X.mean(0)) ** 2).sum(1).mean())
     my, sy = Y.mean(0), np.sqrt(((Y - Y.mean(0)) ** 2).sum(1).mean())
-    s2 = spr.initial_sigma2((X - mx) / sx, (Y - my) / sy) * sy**2
+    s2 = kernel.initial_sigma2((X - mx) / sx, (Y - my) / sy) * sy**2
     res2 = register(X, Y, SprParams(frame="own", sigma2_init=s2))
     np.testing.assert_allclose(res2.X_warped, res.X_warped, atol=1e-9)
     # the same in the source frame (both sets scaled by the source's s_x)
-    s2 = spr.initial_sigma2((X - mx) / sx, (Y - my) / (10 * sx)) * sx**2
+    s2 = kernel.initial_sigma2((X - mx) / sx, (Y - my) / (10 * sx)) * sx**2
     np.testing.assert_allclose(register(X, Y / 10, SprParams(sigma2_init=s2)).X_warped,
                                register(X, Y / 10).X_warped, atol=1e-9)
     # a warm start far below the residuals (every point an outlier) restarts σ² from the data instead of stalling
@@ -484,7 +486,7 @@ def test_sigma2_init_and_units():
 def test_robust_normalize_recovers_an_occluded_similarity_copy():
     """30 % of a rotated, scaled, shifted fish is missing: the Sec. 4.5 normalisation blows the rest up to unit
     variance and the missing part gets squeezed; the correspondence-based frame of the second pass undoes that."""
-    from leafsystems import shapes
+    from leafsystems.registration import shapes
 
     X = shapes.fish()
     R = np.array([[math.cos(0.3), -math.sin(0.3)], [math.sin(0.3), math.cos(0.3)]])
@@ -512,7 +514,7 @@ def test_shared_frame_and_visibility_prior_under_occlusion():
     """Half of a deformed fish is missing, in the source's frame (the CHUI protocol).  ``frame="source"`` keeps
     the target from being shifted and rescaled, and the visibility pass keeps the unseen half from following the
     field's extrapolation (without it the shared frame alone is worse than the default)."""
-    from leafsystems import shapes
+    from leafsystems.registration import shapes
 
     X = shapes.fish()
     err = {"own": [], "source_no_prior": [], "source": []}

@@ -6,11 +6,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.common.value import AbstractValue
 
-from leafsystems.spr import SprParams
-from leafsystems.spr_observer import (
-    ObserverParams, ObserverState, SprObserver, VirtualRopeParams, end_anchored_resample, observer_step,
-    project_onto_chain, refine,
-)
+from leafsystems.registration.params import SprParams
+from leafsystems.deformable.observer import (ObserverParams, ObserverState, VirtualRopeParams, end_anchored_resample, observer_step, project_onto_chain, refine)
+from leafsystems.deformable.observer_system import SprObserver
 
 N, L, R = 50, 0.02, 0.005
 

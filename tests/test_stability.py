@@ -8,9 +8,9 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
-from leafsystems.gmr import (FeedRule, GmrModel, _sampled_loop, closed_loop_matrix, common_lyapunov_search, embedded_dampers,
-                             embedding, lyapunov_check, sampled_data_check, sampled_gain_disc)
-from leafsystems.gmr_controller import GmrAdmittanceController
+from leafsystems.admittance.gmr import FeedRule, GmrModel, embedded_dampers, embedding
+from leafsystems.admittance.stability import (_sampled_loop, closed_loop_matrix, common_lyapunov_search, lyapunov_check, sampled_data_check, sampled_gain_disc)
+from leafsystems.admittance.controller import GmrAdmittanceController
 
 ACT = [0, 1, 3, 4]  # the twist axes [ω_x, ω_y, v_x, v_y] the 4-output block commands
 M0 = np.diag([0.02, 0.02, 0.02, 2.0, 2.0, 2.0])
@@ -339,7 +339,7 @@ def test_controller_in_a_sampled_loop_decays_or_grows_at_the_predicted_rate():
 
 
 class _LowPass(LeafSystem):
-    """A sampled sensor stage: s ← s + β (u − s) each period, output s (like leafsystems.ft_sensor.FtSensor)."""
+    """A sampled sensor stage: s ← s + β (u − s) each period, output s (like leafsystems.sensing.ft_sensor.FtSensor)."""
 
     def __init__(self, period, time_constant):
         super().__init__()

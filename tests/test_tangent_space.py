@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from leafsystems.tangent_space import (curve_length, integrate_tangents, max_stretch, spr_transfer, tangent_angles,
+from leafsystems.replanning.tangent_space import (curve_length, integrate_tangents, max_stretch, spr_transfer, tangent_angles,
                                        tangent_graph, tspr_transfer)
 
 

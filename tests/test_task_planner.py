@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from leafsystems.analogy import AnalogyMemory
-from leafsystems.task_planner import DualArmTrajectory, TaskPlanner
+from leafsystems.registration.analogy import AnalogyMemory
+from leafsystems.deformable.task_planner import DualArmTrajectory, TaskPlanner
 
 
 def _rope(corners, n=40):

@@ -10,9 +10,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
 import models
-from leafsystems.spr import register
-from leafsystems.trajectory_warper import (TrajectoryWarper, check_homeomorphism, warp_joint_path,
-                                           warp_piecewise_pose, warp_pose_trajectory)
+from leafsystems.registration.spr import register
+from leafsystems.replanning.warper import TrajectoryWarper
+from leafsystems.replanning.warping import (check_homeomorphism, warp_joint_path, warp_piecewise_pose, warp_pose_trajectory)
 
 C = np.array([0.5, 0.0, 0.4])  # centre of the scene (m, world frame)
 _g = np.linspace(-0.2, 0.2, 6)

@@ -1,0 +1,231 @@
+"""The rope cell (Ch. 6): the rope station (two FANUC arms with parallel-jaw grippers, a rope on a table, an overhead
+depth camera), the SPR observer on the camera's cloud, one pose follower per arm, and the executor of a step.
+
+The step convention every step trajectory follows: sample 0 above the grasp, sample 1 at the grasp (the jaws close
+there: :func:`models.rope.grasp_nearest_link` welds the link in reach), samples 2 … K−3 the motion, sample K−2 the
+release (jaws open), sample K−1 above it.  An approach from the current TCP pose to sample 0 is added at run time.
+The cell's break test (peak link tension above the rope's ``tension_limit``) leaves out the 0.5 s switch-on
+transient of a grasp weld, which it records separately (``grasp_peak``).
+"""
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, EventStatus
+
+from diagrams.rope_station import RopeStationConfig, make_rope_station
+from leafsystems.deformable.observer import ObserverParams, VirtualRopeParams
+from leafsystems.deformable.observer_system import SprObserver
+from leafsystems.deformable.task_planner import DualArmTrajectory
+from leafsystems.replanning.warping import PoseWarp
+from leafsystems.sensing.pose_follower import PoseFollower
+from models.rope import grasp_nearest_link, release_grasp, straight_rope_pose
+
+__all__ = ["RopeCellConfig", "RopeCell", "ArmMotion", "gripper_pose", "OPEN", "CLOSED"]
+
+
+@dataclass
+class RopeCellConfig:
+    world: RopeStationConfig = field(default_factory=lambda: RopeStationConfig(bending_stiffness=0.005))
+    speed: float = 0.2  # m/s of the approach and retreat moves
+    approach_height: float = 0.06  # m above the grasp
+    settle_time: float = 0.4  # s before every observation
+    retreat_xyz: list[float] = field(default_factory=lambda: [0.38, 1.12, -0.22, 0.40])  # x_left, x_right, y, z (m)
+    capture_distance: float = 0.02  # m, the jaws' reach when closing
+    em_iterations: int = 8  # the observer's EM iterations per frame
+
+
+OPEN, CLOSED = 0.06, 0.012  # jaw widths, m
+
+
+
+def gripper_pose(p_W, heading: float) -> np.ndarray:
+    """TCP pose (4, 4) pointing down with its jaws across a link of the given heading (the weld's T.y = link x)."""
+    c, s = np.cos(heading), np.sin(heading)
+    X = np.eye(4)
+    X[:3, :3] = np.column_stack([[-s, c, 0.0], [c, s, 0.0], [0.0, 0.0, -1.0]])
+    X[:3, 3] = p_W
+    return X
+
+
+
+@dataclass
+class ArmMotion:
+    """One arm's part of a step: planar path (P, 2) of the grasped link centre and its heading (P,), lifted or
+    not (a pinning arm stays on the table); ``drop``: a lifted link is released where it is, not lowered first."""
+
+    path: np.ndarray
+    heading: np.ndarray
+    lift: bool = True
+    drop: bool = False
+
+
+
+class RopeCell:
+    """Station + rope + camera + SprObserver + one PoseFollower per arm, and the step executor."""
+
+    def __init__(self, cfg: RopeCellConfig, task: str, meshcat=None, observe: bool = True,
+                 rest: bool = True):
+        """``observe``: camera and observer in the loop; ``rest``: the arms wait out of view between steps."""
+        self.cfg = cfg
+        self.rest = rest
+        world_cfg = replace(cfg.world, shaft=task == "wind_shaft", camera=observe)
+        b = DiagramBuilder()
+        station, self.world = make_rope_station(world_cfg, meshcat)
+        self.station = b.AddNamedSystem("station", station)
+        spec = self.world.rope.spec
+        period = world_cfg.station.controller_period
+        self.followers = {}
+        for arm in self.world.arms:
+            f = b.AddNamedSystem(f"{arm}.follower", PoseFollower(period))
+            b.Connect(self.station.GetOutputPort(f"{arm}.X_WTcp"), f.GetInputPort("X_WTcp"))
+            b.Connect(f.GetOutputPort("twist_command"), self.station.GetInputPort(f"{arm}.twist_command"))
+            self.followers[arm] = f
+        self.observer = None
+        if observe:
+            params = ObserverParams(rope=VirtualRopeParams(link_length=spec.link_length,
+                                                           node_mass=self.world.rope.links[0].default_mass(),
+                                                           table_height=world_cfg.table_height, radius=spec.radius))
+            params = replace(params, spr=replace(params.spr, max_iter=cfg.em_iterations))
+            X0 = np.arange(spec.n_links)[:, None] * [spec.link_length, 0.0, 0.0]  # replaced by reset()
+            self.observer = b.AddNamedSystem("observer", SprObserver(X0, params))
+            b.Connect(self.station.GetOutputPort("rope.point_cloud"), self.observer.GetInputPort("point_cloud"))
+        self.diagram = b.Build()
+        self.sim = Simulator(self.diagram)
+        self.root = self.sim.get_mutable_context()
+        self.plant = self.world.plant
+        self.pc = self.plant.GetMyMutableContextFromRoot(self.root)
+        self.z_grasp = world_cfg.table_height + spec.radius + world_cfg.grasp_depth  # TCP height at a grasp
+        self.peak_tension = self.grasp_peak = 0.0
+        self.broken = self.grasping = False
+        self.meshcat = meshcat
+        for arm in self.world.arms:
+            for port, v in (("wrench_command", np.zeros(6)), ("compliance", np.zeros(6)),
+                            ("gripper_width_command", [OPEN])):
+                self.station.GetInputPort(f"{arm}.{port}").FixValue(self.station.GetMyContextFromRoot(self.root), v)
+        self.sim.set_monitor(self._monitor)
+        pc = self.plant.CreateDefaultContext()
+        self.q_home = {arm: self.plant.GetPositions(pc, self.plant.GetModelInstanceByName(arm))
+                       for arm in self.world.arms}
+        self.q_rest = None
+
+    def _monitor(self, root):
+        m = self.world.rope.measure(self.plant, self.plant.GetMyContextFromRoot(root))
+        if self.grasping:  # the switch-on transient of the welds: recorded, not a break (see execute)
+            self.grasp_peak = max(self.grasp_peak, float(np.max(m.tension)))
+            return EventStatus.DidNothing()
+        self.peak_tension = max(self.peak_tension, float(np.max(m.tension)))
+        if m.broken and not self.broken:
+            self.broken = True
+            return EventStatus.ReachedTermination(self.diagram, "rope broke")
+        return EventStatus.DidNothing()
+
+    # -------------------------------------------------------------------------------------------- trial set-up
+
+    def reset(self, p0, headings: np.ndarray) -> None:
+        """Arms at rest out of the camera's view, grasps open, the rope laid out as a planar chain (p0 (2,), link
+        headings (N,)), the observer started at the true link centres (as after an initial registration)."""
+        self.world.reset(self.pc)
+        if not self.rest:
+            self.q_rest = self.q_home
+        if self.q_rest is None:  # the first time: from home to the rest poses, recorded
+            self._place_arms(self.q_home)
+            self._lay_rope(p0, headings)
+            self.retreat()
+            self.q_rest = {a: self.plant.GetPositions(self.pc, self.plant.GetModelInstanceByName(a))
+                           for a in self.world.arms}
+        self._place_arms(self.q_rest)
+        self._lay_rope(p0, headings)
+        if self.observer is not None:
+            self.observer.reset(self.observer.GetMyMutableContextFromRoot(self.root), self.truth())
+        self.peak_tension, self.grasp_peak, self.broken = 0.0, 0.0, False
+        self.advance(self.cfg.settle_time)
+
+    def _lay_rope(self, p0, headings: np.ndarray) -> None:
+        plant, pc, rope = self.plant, self.pc, self.world.rope
+        z = self.cfg.world.table_height + rope.spec.radius + 0.0005
+        straight_rope_pose(plant, pc, rope, [*p0, z], heading=float(headings[0]))
+        for j, dth in zip(rope.bend_joints[::2], np.diff(headings)):
+            j.set_angle(pc, float(dth))
+        for inst in (rope.instance, rope.driver_instance):
+            if inst is not None:
+                plant.SetVelocities(pc, inst, np.zeros(plant.num_velocities(inst)))
+
+    def _place_arms(self, q: dict) -> None:
+        t = self.root.get_time()
+        for arm in self.world.arms:
+            inst = self.plant.GetModelInstanceByName(arm)
+            self.plant.SetPositions(self.pc, inst, q[arm])
+            self.plant.SetVelocities(self.pc, inst, np.zeros(6))
+            ctrl = self.station.GetSubsystemByName(f"{arm}.controller")
+            ctrl.set_commanded_positions(ctrl.GetMyMutableContextFromRoot(self.root), q[arm])
+            self.followers[arm].set_trajectory(self.followers[arm].GetMyMutableContextFromRoot(self.root), None, t)
+
+    def truth(self) -> np.ndarray:
+        return self.world.rope.link_centres(self.plant, self.pc)
+
+    def estimate(self) -> np.ndarray:
+        octx = self.observer.GetMyContextFromRoot(self.root)
+        return self.observer.GetOutputPort("node_positions").Eval(octx).reshape(-1, 3).copy()
+
+    def cloud(self) -> np.ndarray:
+        pc = self.station.GetOutputPort("rope.point_cloud").Eval(self.station.GetMyContextFromRoot(self.root))
+        return pc.xyzs().T.copy()
+
+    def advance(self, dt: float) -> None:
+        if not self.broken:
+            self.sim.AdvanceTo(self.root.get_time() + dt)
+
+    # -------------------------------------------------------------------------------------------- execution
+
+    def _follow(self, X: dict, times: np.ndarray) -> None:
+        """Tracks the sampled poses X[arm] (K, 4, 4) at ``times`` (K,), starting now; 0.1 s extra to settle."""
+        t0 = self.root.get_time() - times[0]  # the trajectory's time times[0] is now
+        for arm in self.world.arms:
+            f = self.followers[arm]
+            f.set_trajectory(f.GetMyMutableContextFromRoot(self.root), PoseWarp(times, X[arm], None).piecewise_pose(),
+                             t0)
+        self.advance(times[-1] - times[0] + 0.1)
+
+    def _jaws(self, width: float) -> None:
+        sctx = self.station.GetMyContextFromRoot(self.root)
+        for arm in self.world.arms:
+            self.station.GetInputPort(f"{arm}.gripper_width_command").FixValue(sctx, [width])
+
+    def execute(self, trajectory: DualArmTrajectory) -> dict:
+        """Runs one step trajectory (the step convention of the module docstring); returns the grasped links."""
+        X = dict(zip(self.world.arms, (trajectory.X_left, trajectory.X_right)))  # one arm: the left entry
+        t = np.asarray(trajectory.times)
+        now = {a: self.world.tcp[a].CalcPoseInWorld(self.pc).GetAsMatrix4() for a in self.world.arms}
+        dist = max(np.linalg.norm(X[a][0, :3, 3] - now[a][:3, 3]) for a in self.world.arms)
+        T_a = max(0.8, dist / self.cfg.speed)
+        self._follow({a: np.stack([now[a], X[a][0]]) for a in self.world.arms}, np.array([0.0, T_a]))
+        self._follow({a: X[a][:2] for a in self.world.arms}, t[:2])
+        self._jaws(CLOSED)
+        grasped = {a: grasp_nearest_link(self.plant, self.pc, self.world.welds[a], self.cfg.capture_distance)
+                   for a in self.world.arms}
+        # A weld switched on with the link up to capture_distance away snaps it onto the grasp point; that
+        # transient (a simulation artefact: real jaws close onto the rope where it is) is kept out of the break
+        # test for the 0.5 s from the grasp to the lift, and reported as grasp_peak_tension_N.
+        self.grasping = True
+        self._follow({a: X[a][1:3] for a in self.world.arms}, t[1:3])
+        self.grasping = False
+        self._follow({a: X[a][2:-1] for a in self.world.arms}, t[2:-1])
+        for a in self.world.arms:
+            release_grasp(self.plant, self.pc, self.world.welds[a])
+        self._jaws(OPEN)
+        self._follow({a: X[a][-2:] for a in self.world.arms}, t[-2:])
+        if self.rest:
+            self.retreat()
+        return {"grasped": {a: (None if g is None else int(g)) for a, g in grasped.items()}}
+
+    def retreat(self) -> None:
+        """Both arms out of the camera's view of the rope (``retreat_xyz``), then ``settle_time`` still."""
+        now = {a: self.world.tcp[a].CalcPoseInWorld(self.pc).GetAsMatrix4() for a in self.world.arms}
+        xl, xr, y, z = self.cfg.retreat_xyz
+        goal = dict(zip(self.world.arms, (gripper_pose([xl, y, z], 0.0), gripper_pose([xr, y, z], np.pi))))
+        dist = max(np.linalg.norm(goal[a][:3, 3] - now[a][:3, 3]) for a in self.world.arms)
+        self._follow({a: np.stack([now[a], goal[a]]) for a in self.world.arms},
+                     np.array([0.0, max(0.5, dist / self.cfg.speed)]))
+        self.advance(self.cfg.settle_time)

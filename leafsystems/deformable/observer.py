@@ -1,0 +1,471 @@
+"""The rope state estimator of dissertation Sec. 6.3 (Figs. 6.3-6.4, Algorithm 1): registration + physics refinement.
+
+Per point-cloud frame Y^t (M, 3):
+
+1. **Registration.**  The last estimate X̃^{t-1} (N, 3) is registered onto Y^t by SPR
+   (:func:`leafsystems.registration.spr.register`, Eq. 4.36) or, for comparison, by CPD (pycpd), warm-started with the last
+   frame's σ² (``sigma2_init``) and a fixed, small number of EM iterations (a σ²-change stopping rule stops after
+   ~2 iterations once σ² is small, see ``drake_notes.md``).  Both sets are normalised with the *source's* mean and
+   scale (one similarity for both), so that β, λ keep their Sec. 4.5 meaning and an occluded cloud is not blown up
+   to unit variance, as SPR's default per-set normalisation would do.  Result: the SPR estimate X^t.
+2. **Physics refinement (Eq. 6.1).**  A virtual rope X̃ is pulled toward X^t by the tracking force
+   f_n = K_P (x_n − x̃_n) − K_D dx̃_n/dt (K_P = 10 N/m, K_D = 0.5 N·s/m, Sec. 6.4; (6.1)'s backward difference
+   (x̃^{t-1} − x̃^t)/Δt is −dx̃/dt) and stepped until the next frame.  Its nodes are the estimate and the next
+   registration's source.
+
+The virtual rope is a light-weight numpy chain, not a second MultibodyPlant: N point masses (the link mass) with
+inextensible links of the rope's link length, integrated by position-based dynamics (Müller et al. 2007): per
+substep h an implicit-Euler step of the per-node PD force (unconditionally stable: v⁺ = (m v + h K_P (x − x̃)) /
+(m + h K_D + h² K_P)), then sweeps of a one-sided bend limit, the table (z ≥ top + radius) and the link lengths;
+at the end of the frame an exact follow-the-leader pass (:func:`project_lengths`).  A 50-link Drake plant would
+need ≈ 70 ms of wall time per 100 ms frame at dt = 1 ms (RTF ≈ 1.35 without contact, ``drake_notes.md``); this
+chain takes a few ms.
+
+**End prior** (beyond the dissertation, ``ObserverParams.end_prior``, on by default).  Plain frame-to-frame
+registration lets nodes slide *along* the rope (``drake_notes.md``: 31 mm over push-and-loop, 67-150 mm with 30 %
+occlusion): a slide changes neither the mixture likelihood nor the local term, and the smooth field leaves the
+spacing uneven.  The physics refinement alone does not fix it (the pull toward the drifted nodes wins over the
+chain; without a bend limit the chain also folded into zig-zags that swallowed length).
+:func:`end_anchored_resample` re-places the nodes at spacing L along their own curve, anchored at the ends of
+the material that the cloud shows — a length/geodesic prior in the spirit of CDCPD2 and TrackDLO.  On a rope
+sliding along its own sinusoidal path (``tests/test_spr_observer.py``) it keeps the mean error under 15 mm where
+plain registration is more than 3× worse.  On the lift sequence of ``scenarios.rope_tracking`` (``--config
+scenarios/rope_tracking_lift.yaml``: the stiff rope, its end lifted 25 cm; a simulated camera, mean error over 180
+frames): SPR alone 35.6 mm, SPR + refinement (Algorithm 1) 63.8 mm, with the end prior 3.9 mm clean, 4.4 (3 mm
+noise), 6.0 (50 % outliers); under 30 % occlusion the prior needs the camera's blind set (``hidden``, CDCPD2's
+visibility reasoning): 113 mm without, 15.0 mm with it (16.8 with an earlier SPR).  What remains there is one
+event: the lifted end is lowered *through* the occluder and re-emerges on its far side, 25 cm from where the
+estimate's end still hangs above the occluder (node 0 off by 340 mm at the end of the run, the mean error 2-6 mm
+until t = 11 s and 40-47 mm after): points that far from the chain are beyond the end prior's ``max_distance`` and
+are outliers to the warm-started registration, so the re-emerged strand is never re-acquired.  A fix would grow the
+chain into unexplained cloud points that form a strand beyond a hidden end (not done).
+
+Tried and dropped: scaling a node's K_P by its data support s_n = min(1, P1_n / median(P1)) (a visibility
+weight, so that occluded nodes follow the chain rather than the field's extrapolation) made 30 % occlusion on the
+sliding rope far worse with an earlier version of the end prior.
+
+The math is in plain functions (:func:`register_nodes`, :func:`refine`, :func:`observer_step`); :class:`SprObserver`
+is the LeafSystem around them.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from leafsystems.registration.params import SprParams
+from leafsystems.registration.spr import register
+from leafsystems.common.checks import as_points
+from leafsystems.deformable.spr_settings import rope_spr_params
+
+__all__ = [
+    "VirtualRopeParams", "ObserverParams", "ObserverState", "StepInfo", "register_nodes", "project_onto_chain",
+    "end_anchored_resample", "project_lengths", "refine", "observer_step",
+]
+
+
+@dataclass
+class VirtualRopeParams:
+    """The virtual rope of the physics refinement (SI units).
+
+    Attributes
+    ----------
+    link_length : float
+        Node spacing, m (the tracked rope's link length).
+    node_mass : float
+        Mass per node, kg (the rope's link mass: 3.1 g for a 20 mm × r 5 mm capsule at 1.5 g/cm³).
+    kp, kd : float
+        K_P (N/m) and K_D (N·s/m) of Eq. (6.1).
+    dt : float
+        Substep, s.
+    iterations : int
+        Constraint-projection sweeps per substep.
+    table_height : float or None
+        z of the table top (m); nodes are kept at z ≥ table_height + radius.  None: no table.
+    radius : float
+        Rope radius, m.
+    max_bend : float
+        Largest angle (rad) between consecutive links, enforced as the one-sided constraint
+        |x̃_{n+1} − x̃_{n−1}| ≥ 2 L cos(θ_max / 2).  Without it the chain folds into zig-zags that swallow length
+        (measured on the synthetic sliding rope: 30-45 mm lag of the middle nodes behind correctly placed ends).
+        0.6 rad per 20 mm link is a 33 mm radius of curvature, tighter than the stiff rope takes.
+    gravity : float
+        m/s² along world −z.  A node the cloud does not pull on (occluded) falls to the table like the real rope
+        instead of floating where it was last seen (30 % occlusion in ``scenarios.rope_tracking``: a released end
+        stayed 20 cm in the air without it).  A pulled node sags m g / K_P = 3 mm below its target.
+    """
+
+    link_length: float = 0.020
+    node_mass: float = 3.14e-3
+    kp: float = 10.0
+    kd: float = 0.5
+    dt: float = 0.01
+    iterations: int = 3
+    table_height: float | None = None
+    radius: float = 0.005
+    max_bend: float = 0.6
+    gravity: float = 9.81
+
+    def validate(self) -> None:
+        for name in ("link_length", "node_mass", "kp", "dt", "radius", "max_bend"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"VirtualRopeParams.{name} must be a finite number > 0, got {v!r}")
+        for name in ("kd", "gravity"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"VirtualRopeParams.{name} must be a finite number >= 0, got {v!r}")
+        if not (isinstance(self.iterations, (int, np.integer)) and self.iterations >= 1):
+            raise ValueError(f"VirtualRopeParams.iterations must be an integer >= 1, got {self.iterations!r}")
+
+
+def _default_spr() -> SprParams:
+    return rope_spr_params(max_iter=8, tol=1e-12)
+
+
+@dataclass
+class ObserverParams:
+    """Parameters of :func:`observer_step`.
+
+    Attributes
+    ----------
+    method : str
+        ``"spr"`` (:func:`leafsystems.registration.spr.register`) or ``"cpd"`` (pycpd's DeformableRegistration, same β, λ, μ,
+        iterations and warm start; no local term).
+    spr : SprParams
+        Registration parameters (``max_iter`` is the fixed EM iteration count per frame; ``sigma2_init`` and
+        ``normalize`` are set by the observer).
+    refine : bool
+        Run the physics refinement of Eq. (6.1); False: the registration result is the estimate.
+    rope : VirtualRopeParams
+    end_prior : bool
+        Re-place the registered nodes at spacing L along their curve, anchored at the cloud's visible ends
+        (:func:`end_anchored_resample`), before the refinement (module docstring).
+    period : float
+        Frame period, s (the virtual rope is stepped this long per frame).
+    min_points : int
+        Fewer cloud points than this: hold the estimate and report unhealthy.
+    sigma2_min : float
+        Floor on the warm-start σ², m² (a σ² of zero can never catch a moving rope again).
+    """
+
+    method: str = "spr"
+    spr: SprParams = field(default_factory=_default_spr)
+    refine: bool = True
+    rope: VirtualRopeParams = field(default_factory=VirtualRopeParams)
+    end_prior: bool = True
+    period: float = 0.1
+    min_points: int = 10
+    sigma2_min: float = 1e-6
+
+    def validate(self) -> None:
+        if self.method not in ("spr", "cpd"):
+            raise ValueError(f"ObserverParams.method must be 'spr' or 'cpd', got {self.method!r}")
+        self.spr.validate()
+        self.rope.validate()
+        if not (math.isfinite(self.period) and self.period > 0):
+            raise ValueError(f"ObserverParams.period must be > 0, got {self.period!r}")
+        if not (isinstance(self.min_points, (int, np.integer)) and self.min_points >= 1):
+            raise ValueError(f"ObserverParams.min_points must be an integer >= 1, got {self.min_points!r}")
+        if not (math.isfinite(self.sigma2_min) and self.sigma2_min > 0):
+            raise ValueError(f"ObserverParams.sigma2_min must be > 0, got {self.sigma2_min!r}")
+
+
+@dataclass
+class ObserverState:
+    """X̃ (N, 3) node estimates (m, world), V (N, 3) their velocities (m/s), σ² (m²) of the last registration."""
+
+    X: np.ndarray
+    V: np.ndarray
+    sigma2: float
+
+
+@dataclass
+class StepInfo:
+    """What one :func:`observer_step` did: health, the refinement's target X (N, 3) (the registration result, after
+    the end prior if on), and the wall time of each component in ms."""
+
+    healthy: bool
+    X_registered: np.ndarray
+    registration_ms: float = 0.0
+    end_prior_ms: float = 0.0
+    refinement_ms: float = 0.0
+    reason: str = ""
+
+
+def _points(A, name: str, min_rows: int = 0) -> np.ndarray:
+    """``A`` as a finite (n, 3) array with at least ``min_rows`` rows (the rope lives in 3-D)."""
+    return as_points(A, name, dim=3, min_points=min_rows)
+
+
+def register_nodes(X: np.ndarray, Y: np.ndarray, sigma2: float | None, params: ObserverParams
+                   ) -> tuple[np.ndarray, float]:
+    """Registers the node estimate X onto the cloud Y (step 1 of the module docstring).
+
+    Parameters
+    ----------
+    X : (N, 3) source nodes, m.  Y : (M, 3) cloud, m.  sigma2 : warm-start σ² in m² (None: from the data).
+    params : ObserverParams (``method``, ``spr``).
+
+    Returns
+    -------
+    (X_reg (N, 3) in m, σ² in m²).
+    """
+    X = _points(X, "X", 2)
+    Y = _points(Y, "Y", 1)
+    mean = X.mean(axis=0)
+    scale = math.sqrt(np.mean(np.sum((X - mean) ** 2, axis=1)))
+    Xn, Yn = (X - mean) / scale, (Y - mean) / scale
+    s2 = None if sigma2 is None else max(sigma2, params.sigma2_min) / scale**2
+    p = params.spr
+    if params.method == "spr":
+        res = register(Xn, Yn, replace(p, sigma2_init=s2, normalize=False))
+        Xw, s2_new = res.X_warped, res.sigma2
+    else:
+        from pycpd import DeformableRegistration
+
+        reg = DeformableRegistration(X=Yn, Y=Xn, alpha=p.lam, beta=p.beta, w=p.w, sigma2=s2,
+                                     max_iterations=p.max_iter, tolerance=0.0)
+        Xw, _ = reg.register()
+        s2_new = reg.sigma2
+    return Xw * scale + mean, float(s2_new) * scale**2
+
+
+def project_onto_chain(X: np.ndarray, Y: np.ndarray, extension: float) -> tuple[np.ndarray, np.ndarray]:
+    """Arc-length coordinates of points on the polyline through the nodes, extended past both ends.
+
+    Parameters
+    ----------
+    X : (N, 3) nodes (the polyline x_0 → x_{N-1}, arc coordinate 0 at x_0).  Y : (M, 3) points.
+    extension : length (m) of the straight continuations past x_0 (negative coordinates) and x_{N-1}.
+
+    Returns
+    -------
+    (s (M,) arc coordinate of each point's closest polyline point, d (M,) its distance), m.
+    """
+    A, arc = _extended(X, extension)
+    seg = A[1:] - A[:-1]  # (N + 1, 3)
+    seg_len = np.diff(arc)
+    s0 = arc[:-1]  # arc coordinate of each segment's start
+    rel = Y[:, None, :] - A[None, :-1, :]  # (M, N + 1, 3)
+    u = np.clip(np.einsum("msd,sd->ms", rel, seg) / np.maximum(seg_len**2, 1e-18), 0.0, 1.0)
+    d2 = np.sum((rel - u[..., None] * seg[None]) ** 2, axis=2)
+    best = np.argmin(d2, axis=1)
+    idx = np.arange(len(Y))
+    return s0[best] + u[idx, best] * seg_len[best], np.sqrt(d2[idx, best])
+
+
+def _extended(X: np.ndarray, extension: float) -> tuple[np.ndarray, np.ndarray]:
+    """The node polyline with straight continuations of length ``extension`` past both ends, and its arc
+    coordinates (0 at x_0).  Returns (A (N + 2, 3), arc (N + 2,))."""
+    A = np.vstack([X[0] + extension * _end_direction(X), X, X[-1] + extension * _end_direction(X[::-1])])
+    return A, np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(A, axis=0), axis=1))] - extension
+
+
+def _end_direction(X: np.ndarray) -> np.ndarray:
+    """Unit vector from the first node with a distinct position toward x_0 (the chain's outward tangent there)."""
+    d = X[0] - X[1:]
+    n = np.linalg.norm(d, axis=1)
+    i = np.flatnonzero(n > 1e-9)
+    return d[i[0]] / n[i[0]] if len(i) else np.array([1.0, 0.0, 0.0])
+
+
+def end_anchored_resample(X: np.ndarray, Y: np.ndarray, link_length: float, max_distance: float,
+                          reach_tol: float | None = None, hidden=None) -> tuple[np.ndarray, int]:
+    """Nodes re-placed at spacing L along the registered curve, anchored at the ends the cloud shows.
+
+    Beyond Sec. 6.3: a slide of the nodes along the rope changes neither the mixture likelihood nor the
+    local-structure term, and the smooth SPR field leaves the spacing uneven (compressed behind, stretched ahead of
+    a moving rope); only the ends of the material see the slide, and only the rope's length fixes the spacing.  The
+    cloud is projected onto the node polyline extended by 3 L past its ends (:func:`project_onto_chain`; points
+    farther than ``max_distance`` are ignored), giving the cloud's extent [s_lo, s_hi] in arc length: the
+    extreme points that have another point within L along the rope (a stray outlier near an end does not extend
+    it; 50 % uniform outliers over the table put ~0.2 per frame within reach of each end).  Each end proposes a
+    placement of node 0, q_tail = s_lo + L/2 and q_head = s_hi − L/2 − (N − 1) L.  If the extent covers the rope's
+    length N L (within ``reach_tol``, default L), both ends are seen and q_0 is their mean.  If it is shorter,
+    an end is hidden (occluded) and the proposal that moves the nodes least from the registration's own
+    placement q_mid = (S_0 + S_{N−1})/2 − (N − 1) L/2 is taken: a hidden end's proposal jumps by the hidden length,
+    a seen end's by the rope's motion in one frame.  That guess fails when the rope slides fast toward its hidden
+    end (a lifted end pulled under an occluder in ``scenarios.rope_tracking``: the estimate locked onto the
+    occluder's edge, 113 mm mean error).  Given ``hidden`` (what the camera cannot see, e.g. the arm's silhouette
+    that a robot knows from its own kinematics — CDCPD2's visibility idea), an end is seen exactly when the point
+    L/2 beyond the cloud's extreme along the curve is visible: the rope ends there, rather than disappearing behind
+    something.  Both seen: mean; one: that one; none: q_mid.  Node n goes to arc coordinate q_n = q_0 + n L along
+    the registered curve (extended straight past its ends by N L).
+
+    Parameters
+    ----------
+    X : (N, 3) registered nodes, Y : (M, 3) cloud, link_length : L (m), max_distance : m, reach_tol : m.
+    hidden : callable or None; ``hidden(P)`` for (K, 3) world points returns a (K,) bool array, True where the
+        camera's view of the point is blocked.
+
+    Returns
+    -------
+    (X_resampled (N, 3), number of ends used: 2 (both seen), 1 (one hidden), 0 (none: q_mid)).
+    """
+    L = float(link_length)
+    tol = L if reach_tol is None else float(reach_tol)
+    ext = 3.0 * L
+    N = len(X)
+    s, d = project_onto_chain(X, Y, ext)
+    s = np.sort(s[d <= max_distance])
+    A, arc = _extended(X, N * L)  # long enough for any placement: no node is clamped onto another
+    S0, S1 = arc[1], arc[-2]  # arc coordinates of x_0 and x_{N-1}
+    q0 = q_mid = 0.5 * (S0 + S1) - 0.5 * (N - 1) * L
+    seen = 0
+    paired = np.flatnonzero(np.diff(s) <= L)  # points with a neighbour within L along the rope
+    if len(paired):
+        lo, hi = s[paired[0]], s[paired[-1] + 1]  # the extremes, ignoring isolated points (stray outliers)
+        q_tail, q_head = lo + 0.5 * L, hi - 0.5 * L - (N - 1) * L
+        if hidden is not None:
+            probes = np.stack([np.interp([lo - 0.5 * L, hi + 0.5 * L], arc, A[:, k]) for k in range(3)], axis=1)
+            ok = ~np.asarray(hidden(probes), dtype=bool)
+            q_seen = [q for q, v in zip((q_tail, q_head), ok) if v]
+            if q_seen:
+                q0, seen = float(np.mean(q_seen)), len(q_seen)
+        elif hi - lo >= N * L - tol:
+            q0, seen = 0.5 * (q_tail + q_head), 2
+        else:
+            q0, seen = min((q_tail, q_head), key=lambda q: abs(q - q_mid)), 1
+    q = np.clip(q0 + L * np.arange(N), arc[0], arc[-1])
+    return np.stack([np.interp(q, arc, A[:, k]) for k in range(3)], axis=1), seen
+
+
+def _sweep_links(P: np.ndarray, L: float) -> None:
+    """One Gauss-Seidel sweep of pairwise link-length projections, even links then odd links, in place."""
+    for a in (0, 1):
+        Pb = P[a + 1::2]
+        Pa = P[a::2][: len(Pb)]
+        d = Pb - Pa
+        corr = 0.5 * (1.0 - L / np.maximum(np.sqrt(np.einsum("ij,ij->i", d, d)), 1e-12))[:, None] * d
+        Pa += corr  # views into P
+        Pb -= corr
+
+
+def project_lengths(P: np.ndarray, link_length: float, sweeps: int = 1) -> np.ndarray:
+    """Puts the chain exactly onto |x_{n+1} − x_n| = L: Gauss-Seidel sweeps, then follow-the-leader from the middle.
+
+    ``sweeps`` rounds of pairwise projections over the even, then the odd links (position-based dynamics: they
+    share a violation between both nodes but carry it only one link per sweep, so a pulled 50-link chain stays
+    stretched), then follow-the-leader (as in Müller et al. 2012, "Fast simulation of inextensible hair"): from the
+    middle node outward each node is moved onto the sphere of radius L around its already placed neighbour, along
+    the current direction.  Exact in one pass.  (A Newton "fast projection" with the tridiagonal J Jᵀ converged on
+    straight chains but stalled on kinked ones a few % off, so it is not used.)
+
+    Parameters
+    ----------
+    P : (N, 3) node positions (modified in place and returned).  link_length : L (m).  sweeps : int ≥ 0.
+    """
+    L = float(link_length)
+    for _ in range(sweeps):
+        _sweep_links(P, L)
+    Q = P.tolist()  # plain floats: ~10x faster than numpy row operations for this sequential pass
+    mid = len(Q) // 2
+    for order, step in ((range(mid, len(Q) - 1), 1), (range(mid, 0, -1), -1)):
+        for n in order:
+            (ax, ay, az), (bx, by, bz) = Q[n], Q[n + step]
+            dx, dy, dz = bx - ax, by - ay, bz - az
+            f = L / max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
+            Q[n + step] = [ax + f * dx, ay + f * dy, az + f * dz]
+    P[:] = Q
+    return P
+
+
+def refine(X_target: np.ndarray, X: np.ndarray, V: np.ndarray, duration: float, rope: VirtualRopeParams
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Steps the virtual rope for ``duration`` s under the tracking force of Eq. (6.1) (module docstring).
+
+    Parameters
+    ----------
+    X_target : (N, 3) registration estimate x_n, m.  X, V : (N, 3) virtual nodes x̃_n (m) and velocities (m/s).
+    duration : s, rounded to whole substeps (at least one).  rope : VirtualRopeParams.
+
+    Returns
+    -------
+    (X (N, 3), V (N, 3)) after the last substep.
+    """
+    X_target = _points(X_target, "X_target", 2)
+    X = _points(X, "X", len(X_target)).copy()
+    V = _points(V, "V", len(X_target)).copy()
+    if len(X) != len(X_target) or len(V) != len(X_target):
+        raise ValueError(f"X_target, X, V must have the same number of rows, got {len(X_target)}, {len(X)}, {len(V)}")
+    h, m, L = rope.dt, rope.node_mass, rope.link_length
+    kp = rope.kp
+    denom = m + h * rope.kd + h * h * kp
+    f_g = np.array([0.0, 0.0, -m * rope.gravity])  # the weight of a node
+    bends = [(a, 2, 4) for a in range(4)]  # disjoint (n, n + 2) pairs as (start, gap, step) slices
+    d_min = 2.0 * L * math.cos(0.5 * rope.max_bend)
+    z_min = None if rope.table_height is None else rope.table_height + rope.radius
+    for _ in range(max(1, int(round(duration / h)))):
+        # implicit Euler of m dv/dt = K_P (x - x̃) - K_D v + m g, per node (K_P diagonal)
+        V = (m * V + h * (kp * (X_target - X) + f_g)) / denom
+        P = X + h * V
+        for _ in range(rope.iterations):
+            for a, gap, step in bends:  # bend limit |x̃_{n+1} - x̃_{n-1}| >= 2 L cos(θ_max / 2), one-sided
+                Pb = P[a + gap::step]
+                Pa = P[a::step][: len(Pb)]
+                if len(Pb) == 0:
+                    continue
+                d = Pb - Pa
+                dist = np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
+                corr = 0.5 * np.minimum(1.0 - d_min / np.maximum(dist, 1e-12), 0.0) * d
+                Pa += corr  # views into P: in-place Gauss-Seidel update
+                Pb -= corr
+            if z_min is not None:
+                np.maximum(P[:, 2], z_min, out=P[:, 2])
+            _sweep_links(P, L)
+        V = (P - X) / h
+        X = P
+    project_lengths(X, L, 0)  # exact lengths at the end of the frame
+    if z_min is not None:  # the table wins over the lengths (a sub-mm compromise where the chain meets it)
+        np.maximum(X[:, 2], z_min, out=X[:, 2])
+    return X, V
+
+
+def observer_step(state: ObserverState, Y: np.ndarray, params: ObserverParams, hidden=None
+                  ) -> tuple[ObserverState, StepInfo]:
+    """One frame of Algorithm 1: register the estimate onto Y, then refine it physically for one period.
+
+    Parameters
+    ----------
+    state : ObserverState before the frame.  Y : (M, 3) cloud in m (finite).  params : ObserverParams.
+    hidden : optional visibility test of the end prior (:func:`end_anchored_resample`).
+
+    Returns
+    -------
+    (new state, StepInfo).  With M < ``min_points`` or a failed registration the state is held (velocities
+    zeroed) and ``healthy`` is False.
+    """
+    Y = _points(Y, "Y")
+    if len(Y) < params.min_points:
+        return (ObserverState(state.X.copy(), np.zeros_like(state.V), state.sigma2),
+                StepInfo(False, state.X.copy(), reason=f"{len(Y)} points < min_points = {params.min_points}"))
+    t0 = time.perf_counter()
+    try:
+        X_reg, sigma2 = register_nodes(state.X, Y, state.sigma2, params)
+    except ValueError as e:  # e.g. every point explained as an outlier
+        return (ObserverState(state.X.copy(), np.zeros_like(state.V), state.sigma2),
+                StepInfo(False, state.X.copy(), reason=str(e)))
+    t1 = time.perf_counter()
+    if params.end_prior:
+        X_reg, _ = end_anchored_resample(X_reg, Y, params.rope.link_length,
+                                         2.0 * params.rope.radius + 2.0 * math.sqrt(sigma2), hidden=hidden)
+    t2 = time.perf_counter()
+    timing = dict(registration_ms=1e3 * (t1 - t0), end_prior_ms=1e3 * (t2 - t1))
+    if not params.refine:
+        return _checked(state, X_reg, (X_reg - state.X) / params.period, sigma2, StepInfo(True, X_reg, **timing))
+    X, V = refine(X_reg, state.X, state.V, params.period, params.rope)
+    return _checked(state, X, V, sigma2, StepInfo(True, X_reg, refinement_ms=1e3 * (time.perf_counter() - t2),
+                                                  **timing))
+
+
+def _checked(state: ObserverState, X, V, sigma2, info: StepInfo) -> tuple[ObserverState, StepInfo]:
+    """The new state, or the held old one (unhealthy) if anything came out non-finite."""
+    if np.all(np.isfinite(X)) and np.all(np.isfinite(V)) and math.isfinite(sigma2):
+        return ObserverState(X, V, sigma2), info
+    return (ObserverState(state.X.copy(), np.zeros_like(state.V), state.sigma2),
+            StepInfo(False, state.X.copy(), reason="non-finite estimate"))
+
+
