@@ -1,7 +1,8 @@
 """Cost of one GMR prediction (Eq. 3.6) against the ``gmr`` library, run on demand: ``python -m benchmarks.gmr_speed``.
 
-A 15-component model is fitted (:func:`leafsystems.admittance.gmr.fit_gmr`) to seeded synthetic 6-wrench → 4-velocity data; then
-both implementations predict the same wrenches, one wrench per call (the 1 kHz controller's case) and as one batch.
+A 15-component model is fitted (:func:`leafsystems.admittance.gmr.fit_gmr`) to seeded synthetic 6-wrench → 4-velocity
+data; then both implementations predict the same wrenches, one wrench per call (the 1 kHz controller's case) and as one
+batch.
 The figure that matters is the *ratio* measured in the same run (the machine is shared, absolute times are noisy);
 the target is ≤ 30 µs per single-wrench call.  Single BLAS thread.
 """

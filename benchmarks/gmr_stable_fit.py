@@ -31,7 +31,8 @@ from leafsystems.admittance.stability import lyapunov_check
 
 
 def synthetic_demonstrations(rng, n_demos: int = 50, per_demo: int = 300):
-    """Two contact phases told apart by the axial force, as the drake_notes demonstrator needs them.
+    """Two contact phases told apart by the axial force, as a phase-aware demonstrator needs them
+    (:mod:`leafsystems.admittance.expert`, ``docs/drake_facts.md``).
 
     Chamfer contact (f_z > −4 N): the peg is turned *against* the measured moment (ω = −0.03 τ, rad/s per N·m —
     a rotation with the moment turns it the wrong way there) and moved laterally with 2 mm/s per N; bore-mouth contact

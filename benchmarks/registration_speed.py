@@ -5,7 +5,7 @@ Regimes (the issue's targets in brackets)::
     tracking  N = 50 nodes on a 1 m 3-D curve, M = 200 cloud points, <= 30 iterations with the convergence test
               [median <= 2 ms and <= 0.5x pycpd; <= 120 us per iteration with 30 iterations forced]; SPR stops by
               pycpd's test (|Δσ²| <= 1e-3, SprParams.converge = "sigma2"); its default relative-Q test is reported
-              beside ("spr_relative_q_test_*": stricter, 13 iterations against 7.5)
+              beside ("spr_relative_q_test_*": stricter, more iterations; docs/notes/registration.md)
     grasp     N = M = 900 3-D surface points, lambda = 50 (Sec. 5.4), <= 30 iterations
               [median <= 150 ms and <= 0.1x pycpd, error no worse than CPD's]
     scaling   N = M in {50, 200, 1000, 5000}: a full registration (time, peak memory), and one E-step (dense vs
@@ -14,7 +14,8 @@ Regimes (the issue's targets in brackets)::
 Run:  python -m benchmarks.registration_speed [--repeats R] [--only tracking,grasp,scaling] [--out FILE.json]
 
 Each problem is timed as the best of k runs (tracking k = 3, grasp k = 2, the same k for SPR and pycpd), so other
-jobs on the shared machine inflate the figures less; medians are over the problems.
+jobs on the shared machine inflate the figures less; medians are over the problems.  Prints each regime's figures as
+JSON (``--out FILE.json`` writes them); the measured figures are in ``docs/results.md``.
 """
 from __future__ import annotations
 
@@ -40,7 +41,7 @@ from leafsystems.registration.spr import register
 # The EM alone (one pass, like pycpd): robust_normalize's second pass is an accuracy option, not part of the timing.
 # Tracking compares like with like: SPR stops by pycpd's own test, |Δσ²| <= tol in normalised units
 # (SprParams.converge = "sigma2"), at pycpd's tol and iteration cap; beside it, SPR's default test (relative change
-# of Q̃ <= tol), which runs 11-13 iterations where pycpd's stops after 7-8 (SprParams docstring).
+# of Q̃ <= tol), which runs more iterations than pycpd's (docs/notes/registration.md, "Convergence tests").
 TRACKING = SprParams(max_iter=30, tol=1e-3, robust_normalize=False, converge="sigma2")
 TRACKING_Q = SprParams(max_iter=30, tol=1e-3, robust_normalize=False)
 GRASP = SprParams(lam=50.0, max_iter=30, tol=1e-4, robust_normalize=False)

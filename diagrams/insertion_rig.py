@@ -225,10 +225,11 @@ def demonstration_trial(item) -> Demonstration:
 def evaluation_trial(item) -> dict:
     """One 20 mm insertion: ``item = (config, policy, model_path, start, k)``; returns the trial's figures and traces.
 
-    ``policy`` is one of :data:`POLICIES`; "demonstrator" runs the nominal expert (seed 5000 + k, no model) on the
-    demonstrations' station, the others the model at ``model_path`` behind :func:`insertion_station`.  Each trial
-    builds its own rig with F/T noise seed 3000 + k (k: the trial's index over all groups), so a trial's outcome does
-    not depend on which trials a worker ran before it (``--jobs``), and every policy meets the same noise.
+    ``policy`` is "learned", "baseline", "unverified" or "demonstrator"; "demonstrator" runs the nominal expert (seed
+    5000 + k, no model) on the demonstrations' station, the others the model at ``model_path`` behind
+    :func:`insertion_station`.  Each trial builds its own rig with F/T noise seed 3000 + k (k: the trial's index over
+    all groups), so a trial's outcome does not depend on which trials a worker ran before it (``--jobs``), and every
+    policy meets the same noise.
     """
     config, policy, model_path, start, k = item
     if policy == "demonstrator":
@@ -303,9 +304,9 @@ def demonstrations(config: InsertionConfig, seed: int, n: int, folder, map_fn=ma
 
 
 def fit_learned_admittance(W, V, config: InsertionConfig, seed: int = 0) -> GmrModel:
-    """:func:`leafsystems.admittance.gmr.fit_stable_gmr`: condition "dissipation", standardised least squares, and the
-    sampled-data small-gain ball of the station's loop (the loop :func:`make_controller` checks: T, d = 2, the F/T
-    low-pass ``insertion_ft_filter_s``, no controller filter), so the model is certified by construction.
+    """:func:`leafsystems.admittance.stable_fit.fit_stable_gmr`: condition "dissipation", standardised least squares,
+    and the sampled-data small-gain ball of the station's loop (the loop :func:`make_controller` checks: T, d = 2, the
+    F/T low-pass ``insertion_ft_filter_s``, no controller filter), so the model is certified by construction.
     """
     return fit_stable_gmr(W, V, np.array(config.K_P), np.array(config.K_d), condition="dissipation",
                           n_components=config.n_components, random_state=seed, reg_covar=config.reg_covar,

@@ -8,13 +8,13 @@ port is exported unchanged, plus (with ``camera``) ``rope.point_cloud`` (abstrac
 0.1 ms step, and the arms' implicit PD is stable at any step).
 
 The grasp welds are compliant: SAP regularises a constraint on a body of mass m with a stiffness of order m/dt²,
-and a rope link weighs 3 g.  Measured (``scenarios.rope_tspr``): at dt = 4 ms a weld pulled 1 cm past the rope's
-reach carried ≈ 2.3 N (≈ 230 N/m), so an overstretch shows up as a *grasp gap* long before the link tension
-reaches a break limit of 20 N; the stiffness grows as 1/dt² (use 1 ms where breaks must be resolved).
+and a rope link weighs 3 g, so at the default step an overstretch shows up as a *grasp gap* long before the link
+tension reaches a break limit of 20 N; the stiffness grows as 1/dt² (use 1 ms where breaks must be resolved;
+``docs/drake_facts.md``, measured: ``docs/notes/deformable.md``).
 
 Fixed end: the rope's end driver (``RopeSpec.driven_end``), three prismatic joints stiffly PD-servoed to a
-constant handle position — a fixed end that yields F / ``driver_stiffness`` (1 mm at 20 N by default;
-drake_notes: a constraint naming the world body crashed, so a driver is used instead).
+constant handle position — a fixed end that yields F / ``driver_stiffness`` (1 mm at 20 N by default); a driver
+rather than a constraint to the world body (``docs/drake_facts.md``).
 """
 
 from dataclasses import dataclass, field
@@ -47,7 +47,7 @@ def rope_station_arms(time_step: float = 4e-3, arms: int = 2) -> StationConfig:
 class RopeStationConfig:
     """The rope world (SI units).
 
-    ``station`` is the arm station (default: two gripper arms at 2 ms, no hole block).  The rope is ``n_links``
+    ``station`` is the arm station (default: two gripper arms at 4 ms, no hole block).  The rope is ``n_links``
     capsules of ``link_length`` (the Sec. 7.4 rope: 20 × 2 cm) with ``tension_limit`` (N) as its break threshold.
     The table top is at ``table_height`` centred at ``table_xy``; the shaft (if ``shaft``) a vertical cylinder of
     ``shaft_radius`` standing on it at ``shaft_xy``.  ``fixed_end``: link 0's start held at ``fixed_end_xy`` on the

@@ -1,10 +1,11 @@
 <?xml version="1.0"?>
-<!-- FANUC LR Mate 200iD/7L, written from ../shared/reference/fanuc_lrmate200id7l.md (ROS-Industrial
-     lrmate200id7l_macro.xacro and FANUC fanuc_description: joint origins, axes, limits, masses, inertias).
-     Geometry: the ROS-Industrial fanuc_lrmate200id_support link meshes (meshes/fanuc_lrmate200id7l/, BSD, see its
-     README and LICENSE), each in its link frame at origin 0. Visual: the mesh. Collision: one drake:declare_convex
-     per link, i.e. Drake's Convex, the convex hull of the (non-convex) collision mesh. link_6's mesh is the Ø40 x 6 mm
-     flange disc. Each mesh's bounding box is the primitive box (link_6: disc) this model had before.
+<!-- FANUC LR Mate 200iD/7L, written from the published ROS-Industrial lrmate200id7l_macro.xacro and FANUC
+     fanuc_description (joint origins, axes, limits, masses, inertias).
+     Geometry: the ROS-Industrial fanuc_lrmate200id_support link meshes (models/meshes/fanuc_lrmate200id7l/, BSD,
+     see its README.md and LICENSE), each in its link frame at origin 0. Visual: the mesh. Collision: one
+     drake:declare_convex per link, i.e. Drake's Convex, the convex hull of the (non-convex) collision mesh. link_6's
+     mesh is the Ø40 x 6 mm flange disc. Each mesh's bounding box is the primitive box (link_6: disc) this model had
+     before.
      Link frames are parallel to base_link at q = 0. URDF J3 convention (not the controller's coupled J2/J3). -->
 <robot name="fanuc_lrmate200id7l" xmlns:drake="http://drake.mit.edu">
   <material name="fanuc_yellow"><color rgba="0.96 0.76 0.13 1"/></material>

@@ -6,8 +6,8 @@ contact).  Between link n and link n+1 sit two ``RevoluteJoint``s through a 1e-5
 the link's z axis (bending in the rope plane when the rope lies flat) and one about the intermediate's y axis.  Each
 joint carries an actuator whose *implicit* PD (``PdControllerGains(p = bending_stiffness, d = bending_damping)``)
 acts toward zero: the rope's bending stiffness, integrated implicitly by the discrete (SAP) plant, so it stays
-stable at dt = 1 ms.  ``drake_notes.md``: ``BallRpyJoint`` hits its singularity at pitch ±90° (a 50-link chain went
-NaN), two revolute joints per link were stable.  The rope has no roll (torsion) freedom between links.
+stable at dt = 1 ms.  Two revolute joints rather than a ``BallRpyJoint``, whose singularity at pitch ±90° a rope
+reaches (``docs/drake_facts.md``).  The rope has no roll (torsion) freedom between links.
 
 The first link is either free (a floating body) or held at its start point by an *end driver*: three prismatic
 joints (world x, y, z) to a small handle, stiffly PD-servoed to the handle's desired position, then two unactuated
@@ -17,28 +17,20 @@ independent of the rope's (all zeros: the straight rope).
 
 Ground truth for tracking is :meth:`RopeHandles.link_centres` (the coloured markers of Fig. 6.11).
 
-Bending stiffness.  Sec. 6.4's "joint stiffness (0.5 Nm/rad)" is the per-joint spring of the *virtual* rope in the
-state estimator's Bullet simulation (fifty capsules on the 1 m rope: 2 cm links), not a measured property of the
-manipulated rope.  A chain of links of length ℓ with a joint spring k is a discretised rod of flexural rigidity
-EI = k ℓ, i.e. k = EI / ℓ: the same rope needs k ∝ 1/ℓ when the discretisation changes.  ``RopeSpec``'s default
-0.5 N·m/rad at ℓ = 2 cm is exactly Sec. 6.4's rod, EI = 0.01 N·m² (E ≈ 20 MPa for r = 5 mm, a rubber rod): its
-bending length (EI / w)^(1/3) is 0.21 m (w = ρ π r² g = 1.16 N/m), a 20 cm cantilever sags only w ℓ⁴ / 8EI ≈
-2.3 cm, and a bend of 0.5 rad at one joint pulls with 0.25 N·m against a table friction of μ m g ≈ 9 mN per 3 g
-link, so a released rope springs back straight.  The manipulation scenarios (``scenarios.rope_manipulation``,
-``scenarios.rope_tspr``) therefore use 0.005 N·m/rad (EI = 1e-4 N·m², bending length 4 cm): a limp rope that keeps
-the shape it is laid in, which is what their tasks need.  ``scenarios.rope_tracking``'s default sequence uses 0.005 as
-well, because it must self-cross and the 0.5 rod never crossed (lifts of 8 and 25 cm dragged the whole body along); its
-lift sequence (``scenarios/rope_tracking_lift.yaml``) keeps Sec. 6.4's 0.5.  The default is kept: it is not wrong, it
-is the dissertation's virtual rope.
+Bending stiffness.  Sec. 6.4's "joint stiffness (0.5 Nm/rad)" is the per-joint spring of the estimator's *virtual*
+rope; a chain of links of length ℓ with a joint spring k is a rod of flexural rigidity EI = k ℓ (derivation:
+``docs/derivations/rope_bending.md``).  ``RopeSpec``'s default 0.5 N·m/rad at ℓ = 2 cm is that rod, a springy one
+that straightens when released; the manipulation scenarios and ``scenarios.rope_tracking``'s default sequence use
+0.005 N·m/rad (EI = 1e-4 N·m²), a limp rope that keeps the shape it is laid in (why: ``docs/notes/deformable.md``).
 
 Grasping (:func:`add_grasp_welds`, :func:`grasp_nearest_link`, :func:`release_grasp`): by *weld constraints*, not
 by finger contact.  Before ``Finalize()`` two welds per (gripper, link) pair are added (the link's axis along the
 jaws' ±y, so that one of the two matches the rope's direction) and all are switched off in the context; when the
 jaws close, the weld of the link nearest the gripper's grasp frame (within a capture distance) whose orientation is
-closer is switched on with ``plant.SetConstraintActiveStatus``.  Contact grasping of a 1 cm capsule between box
-fingers at dt = 2 ms was not attempted: the welds give a grasp whose slip is zero by construction, and the
-capture distance keeps the violation at switch-on small (``drake_notes.md``: a weld switched on at a cm-size
-violation can blow up a chain).  Gripper–rope collisions are filtered, so the fingers do not push the rope.
+closer is switched on with ``plant.SetConstraintActiveStatus``.  The welds give a grasp whose slip is zero by
+construction (why not finger contact: ``docs/notes/deformable.md``), and the capture distance keeps the violation at
+switch-on small (a weld switched on at a cm-size violation snaps the link over: ``docs/drake_facts.md``).
+Gripper–rope collisions are filtered, so the fingers do not push the rope.
 
 Tension: the reaction force of the joint that carries link n+1 (:meth:`RopeHandles.measure`), projected onto the
 chord from link n+1's centre to link n's (the rope's direction at the joint; link n+1's axis where it is straight,
@@ -83,7 +75,7 @@ class RopeSpec:
         kg/m³ (1.5 g/cm³, Sec. 6.4).
     bending_stiffness : float
         Implicit-PD proportional gain k of every bending joint, N·m/rad (0.5, Sec. 6.4); the rod's flexural
-        rigidity is EI = k · link_length (module docstring).
+        rigidity is EI = k · link_length (``docs/derivations/rope_bending.md``).
     bending_damping : float
         Implicit-PD derivative gain, N·m·s/rad.
     mu : float

@@ -1,5 +1,6 @@
 """Procedural testbed parts: the ATI Mini45-size F/T sensor body, the peg tool, the chamfered hole block and a
-WSG-50-size parallel-jaw gripper (sizes from ``../shared/reference``; the dissertation's Table 2.1).
+parallel-jaw gripper of the size of a Schunk WSG 50 (as Drake's own WSG model); peg and hole of the dissertation's
+Table 2.1.
 
 Frames (monogram notation):
 - ``ft_sensor`` body S: origin on the flange face, z along the tool axis; welded to the arm's ``tool0``.
@@ -11,12 +12,10 @@ The bore is not convex, so it is a ring of ``segments`` convex prisms.  Each pri
 pentagon (R, −depth) → (R_out, −depth) → (R_out, 0) → (R + c, 0) → (R, −c): one convex piece carries both its bore
 facet and its 45° chamfer facet, so there is no box top face (no "ledge") under the chamfer where they meet.
 
-Measured (drake 1.51.1, point contact, ``ComputePointPairPenetration``): spheres pressed into the wall just above and
-below the junction get exactly the chamfer (n_z = 0.707) and bore (n_z = 0) normals (``tests/test_station.py``).  But
-where the peg's *corner* (end-face rim) meets the convex pieces' junction *edge*, the penetration direction is
-ill-defined and FCL's GJK/EPA returned normals with n_z up to 0.91 (and 0.86 for a sphere centred level with the edge)
-— a corner-on-edge artefact of point contact, not a modelled ledge.  Tilted-peg insertion at this junction should be
-checked against it (rounded peg rims or hydroelastic contact are the candidate remedies).
+Point contact on the faces next to the junction gets exactly the chamfer and bore normals (``tests/test_station.py``);
+where the peg's *corner* (end-face rim) meets the convex pieces' junction *edge* the penetration direction is
+ill-defined and FCL reports normals more vertical than either face's — a corner-on-edge artefact of point contact, not a
+modelled ledge (``docs/drake_facts.md``; measured: ``docs/notes/station.md``).
 """
 from __future__ import annotations
 
@@ -73,7 +72,8 @@ class HoleSpec:
 
 
 def contact_properties(mu: float, stiffness: float = 1e7, dissipation: float = 50.0) -> ProximityProperties:
-    """Point-contact properties for a tight fit (drake_notes.md): stiff, no SAP relaxation time, Coulomb ``mu``."""
+    """Point-contact properties for a tight fit (``docs/drake_facts.md``): stiff, no SAP relaxation time, Coulomb
+    ``mu``."""
     props = ProximityProperties()
     props.AddProperty("material", "coulomb_friction", CoulombFriction(mu, mu))
     props.AddProperty("material", "point_contact_stiffness", stiffness)

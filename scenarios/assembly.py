@@ -1,38 +1,32 @@
 """The whole assembly (the headline of ``make demo``): lead-through, Ch. 2 alignment, Ch. 3 learned insertion.
 
-Each trial builds the station with the hole block at a random tilt and offset that no skill is told (sampled as in
-:mod:`scenarios.peg_alignment`: tilt uniform in ``alignment.tilt_range_deg``, azimuth uniform, top-face centre uniform
-in ±``alignment.hole_offset_mm``).  Then:
+Each trial (:func:`diagrams.assembly_cell.assembly_trial`) builds the station with the hole block at a random tilt and
+offset that no skill is told (sampled as in :mod:`scenarios.peg_alignment`: tilt uniform in
+``alignment.tilt_range_deg``, azimuth uniform, top-face centre uniform in ±``alignment.hole_offset_mm``).  Then:
 
-1. *Lead-through* (:func:`scenarios.peg_alignment.lead_through_start`, the only part that knows the hole): the arm is
+1. *Lead-through* (:func:`diagrams.alignment_cell.lead_through_start`, the only part that knows the hole): the arm is
    placed by inverse kinematics just above the wedge of a three-point contact, offset towards the far rim and aimed
    with a random error — a rough, human-like placement.
 2. *Alignment* (Ch. 2, :class:`leafsystems.alignment.sequencer.AlignmentSequencer` with
-   :class:`leafsystems.alignment.estimator.FtMisalignmentEstimator`, μ calibrated first by the Fig. 2.7 presses of
-   :func:`scenarios.peg_alignment.run_trial`): press into the wedge, estimate the hole's tilt and position from the
-   three-point contact wrench, back off, re-orient onto the estimated axis ``preapproach_height`` above the estimated
-   top face.
-3. *Insertion* (Ch. 3): when the sequencer reaches its ``feed`` phase, :class:`SkillHandover` switches the arm's
-   command to the learned, certified GMR admittance (:func:`scenarios.gmr_insertion.learn`, the same model and loop as
-   ``python -m scenarios.gmr_insertion``): the feed rule down the peg axis, the GMR laterally and in tilt, in the TCP
-   frame — which after the alignment is (nearly) the hole's frame.
+   :class:`leafsystems.alignment.estimator.FtMisalignmentEstimator`, μ calibrated first by the Fig. 2.7 presses,
+   :func:`calibrate_mu`): press into the wedge, estimate the hole's tilt and position from the three-point contact
+   wrench, back off, re-orient onto the estimated axis ``preapproach_height`` above the estimated top face.
+3. *Insertion* (Ch. 3): when the sequencer reaches its ``feed`` phase,
+   :class:`leafsystems.admittance.handover.SkillHandover` switches the arm's command to the learned, certified GMR
+   admittance (:func:`diagrams.insertion_rig.learn`, the same model and loop as ``python -m scenarios.gmr_insertion``):
+   the feed rule down the peg axis, the GMR laterally and in tilt, in the TCP frame — which after the alignment is
+   (nearly) the hole's frame.
 
 Success: the end face 20 mm below the *true* top face along the true axis within the time budget.  Cycle time: from
 the lead-through start to 20 mm (the whole assembly; the alignment's and the insertion's parts beside it).  Contact
 force: the station's filtered F/T reading (``ft.wrench_tcp``, ``insertion.insertion_ft_filter_s`` low-pass, 5 ms by
-default), mean ‖f‖ from the first contact after
-the hand-over to the end (the alignment's press commands 31.6 N by design, so it is reported separately as a peak).
-Measured (``python -m scenarios.assembly --jobs 1``, the default 25 trials, seed 0, the model of the 50 cached
-demonstrations, 13 min): 17/25 inserted — aligned 24/25 (residual axis error 0.78°, position 0.053 mm), the learned
-insertion after the alignment 17/24 — cycle 4.47 s (alignment 1.74 s + insertion 2.73 s), mean force 2.99 N.
-With ``--trials 10``: 8/10 inserted, cycle 4.54 s (alignment 1.74 s + insertion 2.80 s), mean force 3.26 N, residual
-axis error after the alignment 0.84° mean (0.22–1.71°), 0.06 mm; both failures aligned (0.68°, 1.16°) and then
-the learned insertion stalled at 4.8 and 1.3 mm at 18–21 N — the insertion's losses of
-:mod:`scenarios.gmr_insertion`, not the alignment's.  ``--quick`` (the first of these trials) inserts.
+default), mean ‖f‖ from the first contact after the hand-over to the end (the alignment's press commands 31.6 N by
+design, so it is reported separately as a peak).
 
 Writes ``results.json`` (``summary``: ``success_rate``, ``mean_cycle_time_s``, ``mean_contact_force_N``, …),
-``assembly_force.png`` (F/T force and depth over one trial, phases shaded) and ``replay.html`` (Meshcat replay of the
-first trial with contact-force arrows).
+``gmr_model.npz``, ``assembly_force.png`` (F/T force and depth over one trial, phases shaded) and ``replay.html``
+(Meshcat replay of the first trial with contact-force arrows).  Measured figures: ``docs/results.md`` (Ch. 2 + 3);
+where the failures stalled: ``docs/notes/admittance.md``.
 """
 
 from dataclasses import dataclass
@@ -83,7 +77,7 @@ def run(config: AssemblyConfig, ctx: ScenarioContext) -> dict:
         model = GmrModel.load(config.model)
     elif ctx.quick and stored < icfg.demonstrations:
         # --quick without the 50 demonstrations python -m scenarios.gmr_insertion caches in demos_dir (a clean
-        # clone): the shipped model those 50 give (6 new demonstrations gave a model that jammed at 3.8 mm).
+        # clone): the shipped model those 50 give (a model of 6 new demonstrations jams: docs/notes/admittance.md).
         model_source = str(SHIPPED_MODEL)
         print(f"assembly --quick: {config.demos_dir} does not hold the {icfg.demonstrations} demonstrations; using "
               f"the shipped model {SHIPPED_MODEL} (run python -m scenarios.gmr_insertion to learn it here)")

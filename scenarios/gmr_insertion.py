@@ -1,84 +1,23 @@
 """Learned compliant insertion (dissertation Sec. 3.4, Table 3.1, Figs. 3.10, 3.11, 3.13, 3.14) on the station.
 
-1. Demonstrations: the scripted, phase-aware expert of :mod:`leafsystems.admittance.demonstrator` inserts the peg from random
-   misalignments on the station arm (the demonstration device); each recording is the F/T sensor's wrench (1 kHz, at
-   the sensor) and motion-capture twist (960 Hz).  Cached in ``OUT/demos/demo_XX.csv`` (re-used when present).
-2. Learning: Sec. 3.2 processing (:func:`leafsystems.admittance.demonstration.process`: Eq. 3.1, synchronisation onto the
-   960 Hz clock by linear interpolation, 10 ms moving average; no DTW — the demonstrations start from different
-   misalignments, so they do not share one contact sequence to warp onto), the samples in contact (‖f‖ > 0.5 N), a
-   stable-by-construction GMR (:func:`fit_learned_admittance`: :func:`leafsystems.admittance.gmr.fit_stable_gmr`, condition
-   "dissipation" and the sampled-data small-gain ball, standardised least squares), checked by
-   :func:`leafsystems.admittance.gmr.lyapunov_check` including the sampled-data loop (``certified_stable``; the controller
-   refuses an uncertified model); held-out prediction error on the last ``heldout`` demonstrations, which
-   the fit never sees: mean ‖(v̂_x, v̂_y) − (v_x, v_y)‖ in mm/s over all their samples (ω in deg/s beside it).
-   Gains of Theorem 1 (abstract, diagonal, twist order): K_P = K_I = K_d = I; servo stiffness of the sampled-data
-   check K_s = diag(800 N·m/rad ×3, 7e5 N/m ×3) (an estimate, see the config).
-3. Evaluation: four groups of starts, 20 mm insertion with :class:`leafsystems.admittance.controller.GmrAdmittanceController`
-   (GMR laterally and in tilt, the feed rule v_z = max{0, 0.01(1 − F_z/20)} axially, ω_z = 0), and on the same
-   starts a hand-tuned constant (diagonal) admittance with the same feed; optionally (``policies``) the uncertified
-   GMR and the demonstrator itself.
-
-Measured, ``python -m scenarios.gmr_insertion --no-replay --jobs 2`` (the default 25 trials per group, 35 min; seed
-0, timeout 3.2 s; success a/b/c/d; cycle, force, torque over the successes; target 100/100/96/96 %,
-≤ 2.2/2.3/2.8/2.8 s, ≤ 2.2 N, ≤ 0.032 N·m):
-
-- learned (certified, ρ = 0.944, held-out 0.259 mm/s): 88/48/48/28 %, 2.45/2.53/2.78/2.804 s, 4.5/5.7/11.7/8.7 N,
-  0.033/0.045/0.123/0.064 N·m;
-- baseline: 32/24/0/4 % (the learned beats it in (c), (d));
-- demonstrator: 100/100/100/76 %, 2.49/2.63/2.78/2.93 s, 2.0/3.1/4.0/5.1 N, 0.016/0.028/0.025/0.038 N·m.
-
-The expert itself meets the force target in (a) only (2.0 N; 3.1–5.1 N in b–d), and the stall is why: with the feed
-of Sec. 3.4 a tilted peg is held at the chamfer–bore junction at the feed's stop force (20 N) until it has
-straightened, and the straightening rate is bounded by the rotational gain the sampled loop tolerates
-(a·K_s·T ≲ 0.4, ``drake_notes``).  Per trial ``stall_time_s`` (‖f‖ above 10 N) and ``stall_force_share`` (its
-share of ∫‖f‖dt): the demonstrator stalls 0.20/0.42/0.46/0.69 s, which carries 73/91/78/95 % of its mean force; the
-learned 0.30/0.42/0.67/0.59 s (59–79 %).
-Of the 47 learned failures in that run 15 stopped at the junction (0.9–1.0 mm deep), 8 on the chamfer above it, and
-24 crawled, still tilted, deeper into the bore until the timeout.
-
-Where the learned insertion loses (measured, 5 trials per group, seed 0, timeout 3.2 s, ``--jobs 1``, config
-``policies: [learned, unverified, demonstrator]``; success a/b/c/d, mean force of the successes):
-
-- the demonstrator (nominal style, 5 ms station): 100/100/100/60 %, cycle 2.53/2.68/2.71/2.88 s, 2.3/3.5/3.9/4.5 N —
-  the upper bound of imitation misses the force target itself: it waits 0.3–0.5 s at the chamfer–bore junction at
-  the feed's stall force (≈ 20–30 N) while it straightens;
-- the certified GMR: 80/60/60/20 %, 5.3–7.2 N (80/60/60/40 % with ``policies: [learned]`` and the present code);
-  the unverified GMR (fit_gmr, same gates; sampled loop ρ = 1.13): 40/40/0/40 % with 60–310 N mean forces over all
-  trials — the certificate costs nothing, it is what keeps the learned loop from chattering; the loss is the
-  imitation (the GMR recovers only ≈ 65 % of the demonstrated ω_xy, regression slope on the training data, because
-  the demonstrator's bore-phase pivot is not a function of the wrench alone).
-- Tried: copies of the training pairs rotated about the peg axis (4 copies: ω slope 0.36, worse; dropped);
-  45 components (fit only: ω slope 0.75, held-out 0.265 mm/s); demonstrations recorded to 20 mm (``demo_depth_mm: 20``,
-  held-out 0.162 mm/s but 40/20/40/40 %, jams at the chamfer with > 100 N: the deep free-sliding samples take over
-  gates).  With ``policies: [learned]`` and one change each (the default model on the same starts, re-measured with
-  this code: 80/60/60/40 % at 5 per group, 90/70/40/30 % at 10): ``n_components: 30`` 60/40/40/20 %;
-  ``insertion_ft_filter_s: 0.005`` 60/40/40/20 %; ``zero_inputs: [tau_z]`` 80/40/40/20 % (5 per group);
-  ``min_training_force: 2.0`` 80/60/40/30 %, ``reg_covar: 0.03`` 70/80/20/20 % (10 per group); demonstrations by
-  a stiffer-turning expert (``operator: {rotational_compliance: 0.45}``, ``policies: [learned, demonstrator]``):
-  the GMR of them 80/0/40/60 % (60/0/60/60 % in the run that recorded them; this is the re-run on the cached
-  demonstrations) — the expert itself reaches 100/100/100/100 % at 1.7/2.8/2.9/4.5 N on those starts (5 per
-  group).
-- Tried and not kept (code reverted): a wrench-only pivot for the expert, the rim point towards the centre of
-  pressure of the axial force (in the wedge it agrees with the pose-based high-rim pivot: cos 0.99 over 1,700
-  samples of two demonstrations) — as its only bore-phase pivot 0/0/0/0 %, in the wedge only (TCP pivot deeper)
-  80/60/20/0 %: it crawls in the bore; DAgger (2 rounds of 25 rollouts of the learner, labelled with the expert's
-  commanded twist at the learner's states): 20/40/0/20 % — the expert's pivot, right on its own path, labels the
-  learner's tilted states in the bore badly.
-- Why imitation stops there (offline analyses): a 20-nearest-neighbour regressor on the standardised wrench,
-  cross-validated by demonstration (5 folds), predicts ω_xy no better than the GMR (correlation 0.33–0.85 vs
-  0.37–0.85), so the demonstrated tilt velocity is no more a function of the wrench than the GMR already captures;
-  along the expert's own wedge states the GMR's ω agrees (cos 0.88–0.93, slope 0.86), but in closed loop its wedge
-  response is dominated by the f_z column (the q × f term of the pivot, which in the expert cancels most of τ) whose
-  sign flips as the gates switch, and the learner's F_z climbs to 35–45 N where the expert's stays at the feed's 20 N.
-
-Starts: the lowest point of the peg's end face ``gap_mm`` above the top face; the TCP offset laterally by a radial
-offset of uniformly random direction and magnitude uniform in the group's ``offset_mm`` range, all within the 1 mm
-chamfer's capture range (1.015 mm; no search phase: a start outside it lands on the flat top face, where a wrench
-carries no direction); tilt about the TCP, per axis uniform in ±``tilt_deg`` (x_H and y_H independently).
-Success: the TCP 20 mm below the top face within ``timeout_s``.  Cycle time: from the start (peg in free space) to
-20 mm.  Forces and torques: the station's filtered F/T reading (``ft.wrench_tcp``, at the TCP; the insertions run
-behind a 1 ms low-pass, ``insertion_ft_filter_s``, the demonstrations behind the station's 5 ms), per trial the mean
-of ‖f‖ and ‖τ‖ from first contact (‖f‖ > 0.2 N) to the end of the trial; raw point-contact peaks are 2–5× higher.  Group figures: cycle time, force and torque averaged over the successful trials (``*_all_*`` over all).
+1. Demonstrations: the phase-aware scripted expert (:mod:`leafsystems.admittance.expert`) inserts the peg from random
+   misalignments; each recording is the F/T wrench at the sensor (1 kHz) and the motion-capture twist (960 Hz), cached
+   in ``OUT/demos/demo_XX.csv`` (re-used when present).
+2. Learning (:func:`diagrams.insertion_rig.learn`): Sec. 3.2 processing (Eq. 3.1, 960 Hz clock, 10 ms moving average,
+   no DTW), the samples with ‖f‖ > 0.5 N, the certified GMR of :func:`diagrams.insertion_rig.fit_learned_admittance`
+   (checked by :func:`leafsystems.admittance.stability.lyapunov_check` with the sampled-data loop), held-out error on
+   the last ``heldout`` demonstrations (mean ‖(v̂_x, v̂_y) − (v_x, v_y)‖, mm/s).
+3. Evaluation: groups a–d of starts (:data:`GROUPS`: radial offset range in mm within the chamfer's 1.015 mm capture,
+   per-axis tilt ± deg), 20 mm insertions with the certified GMR (feed rule axially, ω_z = 0) and, on the same starts,
+   the constant-admittance baseline, optionally (``policies``) the uncertified GMR and the demonstrator.
+Success: the TCP ``depth_mm`` below the top face within ``timeout_s``; cycle time: from the start to that depth;
+force, torque: mean ‖f‖, ‖τ‖ of the filtered ``ft.wrench_tcp`` (``insertion_ft_filter_s`` low-pass) from first contact
+(‖f‖ > 0.2 N) to the end; group figures over the successes (``*_all``: over every trial).
+Writes ``results.json`` (``summary``: ``certified_stable``, ``sampled_data_spectral_radius``, ``heldout_error_mm_s``,
+``groups``; ``baseline``, ``unverified``, ``demonstrator`` blocks), ``gmr_model.npz`` (and the baseline's, the
+unverified GMR's ``*_model.npz``), ``fig3_10_demonstrations.png``, ``fig3_11_gmr_heldout.png``, ``fig3_13_force.png``,
+``fig3_14_torque.png``, ``table3_1_success.png``; it records no replay.  Figures: ``docs/results.md`` (Ch. 3); what was
+tried: ``docs/notes/admittance.md``.
 """
 
 from dataclasses import dataclass, replace

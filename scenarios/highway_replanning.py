@@ -9,9 +9,10 @@ the ego's demonstrated speed v_0 and scaled per axis::
 (the other cars' occupancy is then a set of slanted tubes whose slope is their speed relative to v_0).  Point sets:
 each other car's footprint outline at ``occupancy_dt`` intervals (its occupancy in (x, y, t)), plus the two road
 edges sampled over the same (x - v_0 t, t) window, which pins the lanes.  A test scene changes the other cars'
-speeds; SPR (:func:`leafsystems.registration.spr.register`, the full non-rigid field) maps the training occupancy onto the test
-occupancy, and the demonstrated trajectory's samples (x, y, t) are mapped through the same T (Sec. 7.3: the
-trajectory is transformed "as before", (7.1)).
+speeds; SPR (:func:`leafsystems.registration.spr.register`, the full non-rigid field) maps the training occupancy
+onto the test occupancy, and the demonstrated trajectory's samples (x, y, t) are mapped through the same T (Sec. 7.3:
+the trajectory is transformed "as before", (7.1)).  The maths and checks are in
+:mod:`leafsystems.replanning.config_time`, the scenes in :mod:`models.highway`.
 
 Checks of each warped trajectory:
 
@@ -27,13 +28,10 @@ Cases (Figs. 7.8-7.10): ``overtaking`` (pass a slower car in the ego lane and re
 lane of a slow car into the gap between two cars in the left lane), ``lane_switch_return`` (wait for a faster car
 in the left lane to pass, switch behind it, pass a slow car, return).  ``summary``: per case the
 ``collision_free`` and ``time_monotone`` rates over randomised speeds, and ``unwarped_collision_free`` (the
-demonstration replayed unchanged in the test scene) for comparison.  Writes ``results.json`` and ``CASE.png``.
-
-Measured (``python -m scenarios.highway_replanning``, 50 speed draws per case, ±3 m/s, seed 0): every warped
-trajectory is time-monotone; collision-free overtaking 100 % (unwarped demonstration 86 %), lane switch 84 % (56 %),
-lane switch and return 100 % (48 %).  The lane-switch failures are draws where the left-lane gap closes (rear car
-≥ 20.6 m/s, front car ≤ 18.7 m/s): the warped ego keeps its speed profile and is caught in the closing gap.  T moves
-the ego's start by a median 1.7-1.9 m (reported per trial as ``start_error_m``).
+demonstration replayed unchanged in the test scene) for comparison, and ``median_start_error_m``.  Writes
+``results.json`` (that ``summary``, the training checks and every trial's row) and ``CASE.png`` (training and test
+scenes in configuration-time space, snapshots of the test scene); no replay.  Measured figures: ``docs/results.md``;
+the failures: ``docs/notes/replanning.md``.
 """
 
 from dataclasses import dataclass, field

@@ -1,12 +1,13 @@
 """Auto-alignment from three-point contact (Ch. 2): calibration of μ (Fig. 2.7), then alignment trials on random holes
 (Fig. 2.8, 2.9) in the FANUC station.
 
-Each trial builds the station with the hole block welded at a random tilt (``HoleConfig.rpy_deg``) and azimuth; a
-scripted lead-through (the only part that knows the hole) places the arm by inverse kinematics just above the wedge of
-the three-point contact — offset toward the far rim by a random distance within the chamfer and ``start_lift`` up the
-hole axis, its press aimed with a random error — and :class:`leafsystems.alignment.sequencer.AlignmentSequencer` runs the skill:
-lead-in (push into the wedge, compliant tilt hold), press (re-aimed from the measured moment), estimate (tilt swept
-up, :class:`leafsystems.alignment.estimator.FtMisalignmentEstimator` on a short window), back-off, re-orientation and
+Each trial (:func:`diagrams.alignment_cell.alignment_trial`) builds the station with the hole block welded at a random
+tilt (``HoleConfig.rpy_deg``) and azimuth; a scripted lead-through (the only part that knows the hole) places the arm
+by inverse kinematics just above the wedge of the three-point contact — offset toward the far rim by a random distance
+within the chamfer and ``start_lift_mm`` up the hole axis, its press aimed with a random error — and
+:class:`leafsystems.alignment.sequencer.AlignmentSequencer` runs the skill: lead-in (push into the wedge, compliant
+tilt hold), press (re-aimed from the measured moment), estimate (tilt swept up,
+:class:`leafsystems.alignment.estimator.FtMisalignmentEstimator` on a short window), back-off, re-orientation and
 re-positioning, feed, hybrid force/velocity insertion.  Success = the sequencer done, the end face ≥ 20 mm below the
 true top face along the true axis, and the *filtered* F/T force |f| (``ft.wrench_tcp``, 5 ms low-pass) never above
 ``alignment.force_limit`` during the compensation and the insertion (the press itself commands 31.6 N).
@@ -16,16 +17,11 @@ azimuths (0°, 90°, 180°, −90°: the μ the skill uses) and once all at 0° 
 dissertation's): the effective μ depends on the world azimuth of the lean (``summarise``), and the summary compares
 both on the same trials.
 
-Measured (``--trials 100 --jobs 2 --no-replay``, seed 0, 92 min): 96/100 inserted; mean |tilt error| 0.88° and
-|O_H error| 0.074 mm over all 100 (0.39° and 0.039 mm without the two 5° holes); μ* 0.2479 (4 azimuths) and 0.2555
-(all at 0°) against the simulated 0.25.  Failures: the two holes tilted ≈ 5° wedged during the sweep (M_y rose with
-the hold torque while the peg did not turn; estimates 28° and 34°, insertion timed out), and two at 28° reached the
-45 N force limit where the chamfer meets the bore (estimates 1.0° low).
-
 Writes ``results.json`` (``summary``: ``success_rate``, ``mean_abs_tilt_error_deg``, ``mean_abs_position_error_mm``,
-``mu_fitted``, ``mu_true``, ``trials``, ``clearance_mm``, ``time_step_s`` and more), ``tilt.png`` (Fig. 2.8),
-``position.png`` (Fig. 2.9), ``closed_form_error.png`` and ``estimators.png`` (planar with the true μ, planar with the
-calibrated μ, rim3d, on the same trials).
+``mu_fitted``, ``mu_true``, ``trials``, ``clearance_mm``, ``time_step_s`` and more), ``trials.json`` (the raw trials,
+after every 10), ``tilt.png`` (Fig. 2.8), ``position.png`` (Fig. 2.9), ``closed_form_error.png`` and ``estimators.png``
+(planar with the true μ, planar with the calibrated μ, rim3d, on the same trials); it records no replay.  Measured
+figures: ``docs/results.md`` (Ch. 2); the failures and what was tried: ``docs/notes/alignment.md``.
 """
 
 from dataclasses import dataclass
@@ -57,8 +53,9 @@ def _calibrate(cal, g: PegHole, mu0: float):
 def _offline_errors(trials, g: PegHole, mu: float, method: str, end_face_coeffs=None):
     """Tilt error (deg) and |O_H error| (mm) of one estimator on the trials' recorded windows and TCP poses.
 
-    ``method="end_face"``: :func:`contact_model.estimate_tilt_end_face` with κ = ``end_face_ratio_at(φ̂,
-    end_face_coeffs)``, φ̂ the world azimuth of the estimated x^P (from ψ̂ and the TCP pose at the latch).
+    ``method="end_face"``: :func:`leafsystems.alignment.contact_model.estimate_tilt_end_face` with
+    κ = ``end_face_ratio_at(φ̂, end_face_coeffs)``, φ̂ the world azimuth of the estimated x^P (from ψ̂ and the TCP pose
+    at the latch).
     """
     from pydrake.math import RigidTransform, RotationMatrix
 

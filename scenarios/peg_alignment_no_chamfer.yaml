@@ -3,11 +3,7 @@
 # (lead_through_start: the three-point pose, offset toward the far rim and lifted 0.3 mm), so nothing else changes.
 #   .venv/bin/python -m scenarios.peg_alignment --config scenarios/peg_alignment_no_chamfer.yaml --trials 10 \
 #       --jobs 1 --no-replay --out out/peg_alignment_no_chamfer
-# Measured (seed 0, trials 0-9, against the same trials of the chamfered 100-trial run): 10/10 inserted, mean |tilt
-# error| 0.368° (chamfered 0.377°), mean |position error| 0.028 mm (0.033 mm), μ* 0.2476 (0.2479); per trial the two
-# agree within 0.1° except the 7° hole (the sweep ran 7° further without the chamfer).  The three contacts sit on the
-# bore's rim circle either way (with the chamfer it is the chamfer-bore junction, 1 mm down), so the chamfer guides
-# the peg in (Eq. 2.1) but does not change the estimate.  Deepest penetration 29.5 µm (12-13 µm with the chamfer).
+# Measured figures: docs/results.md (Ch. 2); the comparison with the chamfered run: docs/notes/alignment.md.
 station:
   hole:
     chamfer_mm: 0.0

@@ -17,8 +17,14 @@ with the correspondence-based second pass), ``cpd`` (pycpd 2.0.0, β = 2, λ = 3
 zero mean and unit variance as in Sec. 4.5, then mapped back; the reference of every ratio) and ``cpd_source``
 (the same CPD with the source's normalisation for both sets: how much of the gain is the frame).
 
-Measured (``python -m scenarios.registration_benchmark --jobs 2``, 100 trials per level): see the ``SprParams``
-docstring.
+Success measure: the error ratio to ``cpd`` of ``spr`` and ``spr_own`` per shape — at 30 % occlusion ≤ 0.75, at
+50 % ≤ 0.6, at every outlier level ≤ 1, at every deformation level ≤ 1.10 — and of ``spr_robust`` at 2×N outliers
+≤ 0.7 (:func:`_targets`).
+
+Writes ``results.json`` (``summary``: ``trials_per_level``, ``SHAPE/FAMILY/LEVEL`` → mean error per method,
+``SHAPE/targets`` → the ratios and whether each target is met; beside it the full ``errors``, ``standard_errors``
+and ``targets``), ``errors.png`` (error against level per family, Figs. 4.12-4.14) and ``gallery_FAMILY.png`` (target,
+source and SPR's T(X) per level, Figs. 4.9-4.11); no replay.  Measured figures: ``docs/results.md``.
 """
 
 import math

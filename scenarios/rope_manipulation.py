@@ -10,15 +10,16 @@ initial rope:
 * ``wind_shaft``: a straight rope passing a vertical shaft → wound 90° around it, one step (the left arm holds the
   left end, the right arm carries the right end along the inextensible wrapping path).
 
-Each task has its own :class:`leafsystems.deformable.task_planner.TaskPlanner`; the demonstration records, per step, the
-observer's estimate X_s at the step's start and the dual-arm TCP trajectory.  Then, from randomised initial ropes,
-the loop is (Fig. 6.6): observe X^t (the :class:`leafsystems.deformable.observer.SprObserver` running at 10 Hz on the
-overhead depth camera's rope cloud, Algorithm 1) → η of Eq. (6.2) against every stored state → argmax step
-(6.3) → its trajectories warped by the registration X_s → X^t (6.4, 6.5) → :class:`leafsystems.sensing.pose_follower.PoseFollower`
-→ the station's differential IK (joint commands).  Below η_thre = 0.8 the state is an unknown failure: a scripted
-recovery demonstration (grasp both ends and pull the rope straight onto the task's nominal line) runs from that
-state and is stored, so that a similar failure later is recovered without help.  A fraction of the trials start
-from such a state on purpose (a 'Π'; a 150° arc is not one: η(line, arc) = 0.93 ≥ η_thre).
+Each task has its own :class:`leafsystems.deformable.task_planner.TaskPlanner`; the demonstration records, per step,
+the observer's estimate X_s at the step's start and the dual-arm TCP trajectory.  Then, from randomised initial
+ropes, the loop is (Fig. 6.6): observe X^t (the :class:`leafsystems.deformable.observer_system.SprObserver` running
+at 10 Hz on the overhead depth camera's rope cloud, Algorithm 1) → η of Eq. (6.2) against every stored state →
+argmax step (6.3) → its trajectories warped by the registration X_s → X^t (6.4, 6.5) →
+:class:`leafsystems.sensing.pose_follower.PoseFollower` → the station's differential IK (joint commands).  Below
+η_thre = 0.8 the state is an unknown failure: a scripted recovery demonstration (grasp both ends and pull the rope
+straight onto the task's nominal line) runs from that state and is stored, so that a similar failure later is
+recovered without help.  A fraction of the trials start from such a state on purpose (a 'Π'; a 150° arc is not
+one, its η against the line is above η_thre: ``docs/notes/deformable.md``).
 
 Every step trajectory follows one convention: sample 0 above the grasp, sample 1 at the grasp (the jaws close
 there: :func:`models.rope.grasp_nearest_link` welds the link in reach), samples 2 … K−3 the motion, sample K−2 the
@@ -28,44 +29,20 @@ Success = no break (peak link tension below the rope's ``tension_limit``, outsid
 of a grasp weld, which is reported separately) and the final rope (true link centres)
 within ``success_distance`` mean of the goal: the demonstration's final true shape.  For the shaft task the goal is
 compared in the world frame (the shaft fixes where the wrap must be); for the free-table tasks after the best planar
-rigid alignment of the goal onto the final shape (a 'Z' anywhere on the table is a 'Z').
+rigid alignment of the goal onto the final shape (a 'Z' anywhere on the table is a 'Z').  Target: a success rate
+≥ 0.9 per task.
 
-The rope's bending stiffness here is ``world.bending_stiffness`` = 0.005 N·m/rad per joint, not Sec. 6.4's
-0.5: with 0.5 a 2 cm-link rope is an elastic rod (a 20 cm cantilever sags only 2.3 cm) that springs back straight the
-moment it is released — table friction cannot hold any shape — so no shape task could succeed (``models.rope``:
-Sec. 6.4's 0.5 is the estimator's virtual rope, k = EI / ℓ).
-
-Why line_to_z failed (``--trials 5``: 2/5, one break at 30 N, misses by 0.2-0.9 cm), found by tracing the link
-tensions and grasp points of the failing trials: (1) the warp was the 3-D registration of two almost planar ropes,
-whose z field is undetermined: it put a pinning grasp up to 2 cm below the table top, pressing the welded link into
-it (20-30 N); the planner now warps in the table plane (``TaskPlanner(planar=True)``).  (2) A fold lowered its
-carried end onto the table with both grasps welded, which pushed the strand back through the fold into the pinned
-link (4-12 N already in the demonstration): the end is dropped from its lift now (``ArmMotion.drop``).  (3) With a
-2.5 cm lift the second fold lifted its strand off the table up to the fold point, and the straight strand pivoted
-about the pin instead of folding (20 N): the lift is 1 cm.  The observer was never the cause (estimate error 2-3 mm
-before every step).
-
-Measured (``python -m scenarios.rope_manipulation --jobs 2``, 20 trials per task, 25 min wall on 2 shared
-cores): success line_to_z 18/20 (0.90), l_to_line 20/20 (1.00), wind_shaft 17/20 (0.85, before the shaft anchor
-below); failures detected 1/1/1, recoveries reused 4/7/5.  line_to_z: two breaks (20.1 N in the first fold after a
-recovery, 20.8 N in the second fold; a third trial peaked at 20.0 N unbroken), every other trial within 9 mm
-(median 2.2 mm).  l_to_line median 18 mm, peak ≤ 9 N.  Median estimate error after the arms retreat 2.2-2.6 mm.
-
-Why wind_shaft missed (3/20 by 1.7-7.3 mm over the 3 cm bound, median 20 mm; error vs |start offset| correlation
-0.60 over the 14 nominal starts): the map T of Eq. (6.4) is registered on the rope alone, so the warped wrap moved
-with the rope's random start offset (up to 2 cm per axis) while the shaft, and the world-frame goal, did not; the
-pin stayed at the offset start.  The fix is in the skill (``anchor_to_shaft``, :func:`anchor_blend`): the warped
-trajectories are used for the grasp and blended into the demonstrated world-frame ones by the end of the motion, so
-the left arm drags its end to where the goal needs it.  Measured (``--jobs 2 --no-replay`` with ``tasks:
-[wind_shaft]``, seed 0, the same 20 starts, 7.3 min): wind_shaft 20/20 (1.00), median 8.8 mm, max 12.4 mm (the
-three former misses 12.4/11.3/10.8 mm), no break, peak 2.3 N.  ``--seed 1``: 19/20 (0.95), median 5.0 mm; the
-one failure is a break (20.1 N) after the first-time recovery, whose end grasp took link 18 instead of 19 (2 cm
-short of the 0.8 cm slack); the plain warp (``anchor_to_shaft: false``) on the same seed-1 starts: 19/20, the same
-break, median 18.9 mm, max 28.5 mm.
+The rope's bending stiffness here is ``world.bending_stiffness`` = 0.005 N·m/rad per joint, not Sec. 6.4's 0.5,
+with which the rope springs back straight the moment it is released, so no shape task could succeed
+(``docs/derivations/rope_bending.md``).  The planner warps in the table plane (``TaskPlanner(planar=True)``), a
+fold's carried end is dropped from its lift (``ArmMotion.drop``), the lift is 1 cm, and ``wind_shaft`` blends the
+warped trajectories into the shaft-anchored demonstration (``anchor_to_shaft``, :func:`anchor_blend`): why each, from
+the failure analyses of ``line_to_z`` and ``wind_shaft``, is in ``docs/notes/deformable.md``.
 
 Writes ``results.json`` (``summary.tasks.NAME.{success_rate, failures_detected, recoveries_reused, ...}``),
 ``NAME.png`` per task (demonstration states and goal, the first trial's final rope) and ``replay.html`` (the first
-trial of the first task, with the point cloud, the estimate and the true rope).
+trial of the first task, with the point cloud, the estimate and the true rope).  Measured figures:
+``docs/results.md``.
 """
 
 import time
@@ -100,8 +77,8 @@ class RopeManipulationConfig(RopeCellConfig):
     eta_threshold: float = 0.8
     success_distance: float = 0.03  # m, mean node distance to the goal
     path_speed: float = 0.1  # m/s of the grasped links along a step's path
-    # m, a carried link's height above the table; at 2.5 cm a fold lifted its strand up to the fold point, and
-    # the straight strand pivoted about the pin instead of folding (20 N breaks in line_to_z)
+    # m, a carried link's height above the table; low, so that a fold does not lift its strand off the table
+    # (a higher lift broke the rope in line_to_z: docs/notes/deformable.md)
     lift: float = 0.01
     rest: bool = True  # the arms wait at retreat_xyz (out of the camera's view) before every observation
     max_steps: int = 4  # executed plans per trial
@@ -164,8 +141,8 @@ def demonstration(task: str, cfg: RopeManipulationConfig, L: float, N: int, z_gr
         ell = np.linalg.norm(X[19, :2] - q)
         path, rot = wind_path(q, u, ell, 0.025, -1.0, phis)
         h19 = _heading(X, 19)
-        # the carried end is dropped from its lift: lowering it with both grasps welded pushed the strand back
-        # through the loop into the pinned link (4-12 N at the pin's joint in the demonstration, 20-30 N breaks)
+        # the carried end is dropped from its lift: lowering it with both grasps welded pushes the strand back
+        # through the loop into the pinned link (docs/notes/deformable.md)
         return step_trajectory({ARMS[0]: pin(X[5, :2], _heading(X, 5)),
                                 ARMS[1]: ArmMotion(path, h19 + rot, drop=True)}, cfg, z_grasp)
 
@@ -233,8 +210,8 @@ def _heading(X: np.ndarray, n: int) -> float:
 def _random_start(task: str, cfg: RopeManipulationConfig, rng: np.random.Generator, L: float, N: int,
                   unknown: bool) -> tuple[np.ndarray, np.ndarray]:
     """A randomised initial rope (p0 (2,), link headings (N,)): the task's nominal shape, or with ``unknown`` a
-    'Π' (a quarter up, half across, a quarter down; η ≈ 0.65 against the line and 0.58 against the L), then a
-    random offset, rotation and per-joint bend."""
+    'Π' (a quarter up, half across, a quarter down; η below η_thre against the line and the L:
+    ``docs/notes/deformable.md``), then a random offset, rotation and per-joint bend."""
     p0, head = nominal_shape(task, L, N, cfg)
     if unknown:
         q = N // 4

@@ -5,19 +5,20 @@ path of straight segments: sideways (a bend), forward (a hook), lifted 6 cm, car
 lowered onto its far side — a self-crossing, the end strand lying on the body from t ≈ 9 s to the end (16 s) — and
 dragged along it.  A depth camera 1 m above the table (VTK, 640×480, 45° vertical field of view, 10 Hz) sees it;
 :mod:`leafsystems.deformable.perception` segments the rope by the label image and down-samples it (12 mm voxels, ~170
-points).  Ground truth: the link centres (Fig. 6.11's markers).  :func:`self_crossings` finds the frames in which
-the true rope crosses itself seen from above; ``summary`` splits the ``spr`` observer's error over them.
+points).  Ground truth: the link centres (Fig. 6.11's markers).  :func:`models.rope_shapes.self_crossings` finds the
+frames in which the true rope crosses itself seen from above; ``summary`` splits the ``spr`` observer's error over
+them.
 
 The rope is the limp one of the manipulation scenarios, 0.005 N·m/rad per joint (EI = 1e-4 N·m²), not Sec. 6.4's
-0.5 (``models.rope``: that is the estimator's virtual rope, a springy rod with a 21 cm bending length).  With 0.5 no
-crossing formed: the lifted part (≈ 47 cm off the table at an 8 cm lift) dragged the whole body along, at 8 cm and
-at 25 cm lifts.  The earlier sequence (0.5, the end lifted 25 cm, carried over the body and dragged; no crossing) is
-``scenarios/rope_tracking_lift.yaml``.
+0.5 (``docs/derivations/rope_bending.md``: that is the estimator's virtual rope, a springy rod), with which no
+crossing formed (``docs/notes/deformable.md``).  The earlier sequence (0.5, the end lifted 25 cm, carried over the
+body and dragged; no crossing) is ``scenarios/rope_tracking_lift.yaml``.
 
-The simulation runs once, with the SPR observer (:class:`leafsystems.deformable.observer.SprObserver`) in the diagram on
-the clean cloud; every frame's segmented full-resolution points and the ground truth are kept.  Every observer
-then runs on every condition from the same frames (:func:`frame_cloud`, the same functions as ``RopeCloud``:
-occlusion on the segmented pixels, voxel down-sampling, noise, outliers; frame k draws from rng([seed, k])):
+The simulation runs once, with the SPR observer (:class:`leafsystems.deformable.observer_system.SprObserver`) in the
+diagram on the clean cloud; every frame's segmented full-resolution points and the ground truth are kept.  Every
+observer then runs on every condition from the same frames (:func:`frame_cloud`, the same functions as
+``RopeCloud``: occlusion on the segmented pixels, voxel down-sampling, noise, outliers; frame k draws from
+rng([seed, k])):
 
 * conditions: ``clean``; ``noise`` (σ = 3 mm); ``outliers`` (50 % of the points, uniform in the cloud's box grown
   by 20 %); ``occlusion`` (30 % of the rope's pixels removed around a fixed point, (0.15, 0) m);
@@ -27,18 +28,18 @@ occlusion on the segmented pixels, voxel down-sampling, noise, outliers; frame k
   ``cpd``, ``cpd_refine``, ``cpd_plain`` likewise with pycpd's CPD (same β, λ, μ, iterations and warm start).
 
 Error: per frame the mean over nodes of |x̃_n − p_n| against the link centres, averaged over frames.  The camera
-sees the top surface (≈ 3-4 mm above the centre line); the virtual rope's weight sags m g / K_P = 3 mm.
+sees the top surface (above the centre line); the virtual rope's weight sags m g / K_P = 3 mm.
 Timing: SPR vs CPD registration (8 EM iterations, warm-started, one BLAS thread) for 50 nodes and 100/200/500/1000
 points drawn from one frame's segmented pixels (Table 6.1); each observer component and the perception stages
-(Table 6.2).  ``summary.mean_tracking_error_mm`` is the ``spr`` observer's.
+(Table 6.2).
 
-Measured (``python -m scenarios.rope_tracking``, 160 frames, 4 min): ``spr`` 4.41 / 4.42 / 6.17 / 4.83 mm (clean /
-noise / outliers / occlusion; target ≤ 15 mm met), over the 76 frames with the self-crossing 4.69 / 4.72 / 5.28 /
-5.42, over the 84 without 4.17 / 4.15 / 6.98 / 4.29; ``cpd`` (same end prior and refinement) the same to 0.1 mm;
-without the end prior (``spr_refine``, Algorithm 1) 38-100 mm, frame-to-frame SPR alone 24-32 mm.  Registration
-0.92 / 1.09 / 1.39 / 1.79 ms for 100 / 200 / 500 / 1000 points (CPD 2.8-10× slower), an observer step 4.1 ms.  The
-lift sequence (``--config scenarios/rope_tracking_lift.yaml``, no crossing): 3.86 / 4.39 / 5.95 / 15.02 mm, the
-occlusion miss explained in :mod:`leafsystems.deformable.observer`.
+Success measure (``summary.targets_met``): the ``spr`` observer's mean error ≤ 15 mm in every condition, a
+registration of 200 points ≤ 2 ms, an observer step ≤ 20 ms.  Writes ``results.json`` (``summary``:
+``mean_tracking_error_mm`` per condition (the ``spr`` observer's), ``crossing_frames``,
+``mean_tracking_error_mm_crossing`` / ``_no_crossing``, ``registration_ms`` per cloud size, ``observer_step_ms``,
+``targets_met``; beside it every observer's errors, per-node errors, timings and the simulation's figures),
+``configurations.png`` (six frames: cloud, truth, estimate), ``tracking_error.png`` (per-node and per-observer
+errors) and ``replay.html`` (the run, with the last cloud and estimate).  Measured figures: ``docs/results.md``.
 """
 
 import math
@@ -77,7 +78,7 @@ class RopeTrackingConfig:
     time_step: float = 1e-3
     n_links: int = 50
     # N·m/rad per joint: the limp rope of the manipulation scenarios (module docstring; Sec. 6.4's 0.5 is a rod
-    # that did not cross itself)
+    # that did not cross itself: docs/notes/deformable.md)
     bending_stiffness: float = 0.005
     noise_std: float = 0.003
     outlier_ratio: float = 0.5

@@ -5,37 +5,30 @@ The kinematic transfer of :mod:`scenarios.tangent_replanning` executed in Drake:
 (length 0.3–0.5 m, twenty links of length/20; an L with other legs, or an initially curved rope) by
 
 * ``spr``: SPR in the Cartesian plane (Sec. 6.3): the grasp path is the warped training path T(q_G^t);
-* ``tspr``: T-SPR (:func:`leafsystems.replanning.tangent_space.tspr_transfer`, Eqs. 7.3-7.5): the grasp path of the test
-  rope's own inextensible frames.
+* ``tspr``: T-SPR (:func:`leafsystems.replanning.tangent_space.tspr_transfer`, Eqs. 7.3-7.5): the grasp path of the
+  test rope's own inextensible frames.
 
 The physical test rope lies on the table with link 0's start held by the end driver (a 2e4 N/m fixed end); one
 gripper arm grasps the last link (weld constraint), drags it along the path *on the table* (no lift: a lifted end
 would itself stretch the rope by lift²/2ℓ) and releases it.  The plant steps at 1 ms (the grasp weld's stiffness
 grows as 1/dt², see :mod:`diagrams.rope_station`); the task is known (no camera: the transfer needs only the test
-rope's initial shape, as in the dissertation).  Measured per trial: the peak link tension
-(every plant step, outside the 0.5 s switch-on transient of the grasp weld, reported separately), a break
-(tension above the rope's ``tension_limit``, 20 N: the run stops there), and the
-final-shape error (RMS, :func:`scenarios.tangent_replanning.final_shape_error`, the final true rope against the
-training's final shape scaled to the test rope).  The dissertation's claim: SPR overstretches and breaks the rope
-in the winding task; T-SPR never does.
+rope's initial shape, as in the dissertation).  Measured per trial: the peak link tension (every plant step, outside
+the 0.5 s switch-on transient of the grasp weld, reported separately), a break (tension above the rope's
+``tension_limit``, 20 N: the run stops there), and the final-shape error (RMS,
+:func:`leafsystems.replanning.tangent_space.final_shape_error`, the final true rope against the training's final
+shape scaled to the test rope).  Success measure, the dissertation's claim: SPR overstretches and breaks the rope in
+the winding task; T-SPR never does (``summary.tspr_never_breaks``).
 
 The training/test frames live in a local plane (vertex 0 at the origin, the rope along local +x); the world places
-them at ``anchor_xy`` turned by ``plane_deg`` about z, inside the arm's reach (with the local x along −y, as first
-tried, test ropes curving toward the arm put the end 0.15–0.2 m from its base, out of reach: the grasp failed).  There is no physical shaft here:
-the winding path of ``bend_90`` goes around where the shaft would be (a test rope that starts curved would cut
-through a shaft fixed for the training rope).
-
-Measured (``python -m scenarios.rope_tspr --jobs 1``, 6 trials per case, 18 min): the dissertation's claim holds —
-``bend_90`` (winding): SPR broke the rope in 2 of 6 trials (exactly the two whose warped path asks for more rope than
-there is, max_stretch 1.029 and 1.013: 20 N), T-SPR in none (peak 0.2-0.5 N, max_stretch ≤ 0.999).  But where SPR
-did not break, its final winding was closer to the training's (median final-shape error SPR 35 mm, T-SPR 57 mm over
-all six).  ``L_to_horizontal``: no break either way (SPR's path asks for only 0.83-0.86 of the rope, peak 0.3-0.4 N,
-T-SPR 1.3-1.9 N), but SPR's grasp lands off the rope (its weld snaps on with 56-146 N, the transient kept out of the
-break test) and its final shape is 55-101 mm off; T-SPR 3.4-4.2 mm.
+them at ``anchor_xy`` turned by ``plane_deg`` about z, inside the arm's reach (the orientation tried first put the
+end out of reach: ``docs/notes/replanning.md``).  There is no physical shaft here: the winding path of ``bend_90``
+goes around where the shaft would be (a test rope that starts curved would cut through a shaft fixed for the
+training rope).
 
 Writes ``results.json`` (``summary``: per case and method ``break_rate``, ``median_peak_tension_N``,
-``median_final_shape_error_m``, ``max_stretch``), ``CASE.png`` (paths and final ropes of the first trial) and
-``replay.html`` (the first trial).
+``median_final_shape_error_m``, ``max_stretch``; ``tspr_never_breaks``), ``CASE.png`` (paths and final ropes of the
+first trial) and ``replay.html`` (the first trial).  Measured figures: ``docs/results.md``; what they show:
+``docs/notes/replanning.md``.
 """
 
 from dataclasses import dataclass, field, replace
@@ -58,6 +51,7 @@ METHODS = ("spr", "tspr")
 
 def _world_default() -> RopeStationConfig:
     # 1 ms: the grasp weld's stiffness ~ m/dt² must let an overstretch of ~1 cm reach the break limit
+    # (docs/drake_facts.md)
     return RopeStationConfig(station=rope_station_arms(1e-3, arms=1), bending_stiffness=0.005, fixed_end=True,
                              table_xy=[0.65, 0.0], table_size=[0.8, 0.8])
 
@@ -120,7 +114,7 @@ def run_trial(args) -> dict:
     n = tcfg.segments
     grasp = n
     length = float(np.sum(np.linalg.norm(np.diff(test, axis=0), axis=1)))
-    params = rope_spr_params()  # the registrations' settings pinned (leafsystems.registration.spr's defaults may change)
+    params = rope_spr_params()  # the registrations' settings pinned (SprParams' defaults may change)
     spr_frames, _, spr_path, _ = spr_transfer(train, test, grasp, params)
     tr = tspr_transfer(train, test, grasp, angle_scale=tcfg.angle_scale, params=params)
     paths = {"spr": spr_frames, "tspr": tr.curves}

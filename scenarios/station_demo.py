@@ -1,8 +1,10 @@
 """Station demo: the arm carries the peg from home to above the hole, descends under Cartesian control into the bore,
 presses on the bore floor with 10 N by the force-control mode, holds, and retracts.
 
-Writes ``results.json`` (``summary``: ``max_contact_force_N``, ``steady_press_force_N``, ``rtf``), ``ft.png`` (F/T
-reading vs time) and ``replay.html``.
+Success: the press sequencer reaches ``done`` (``completed``); ``steady_press_force_N`` is the mean axial F/T reading
+over the press phase after its first second (against the commanded ``press_force``); ``rtf`` is simulated over wall
+time.  Writes ``results.json`` (``summary``: ``max_contact_force_N``, ``steady_press_force_N``, ``rtf``, ``completed``
+and more), ``ft.png`` (F/T reading vs time) and ``replay.html``.
 """
 
 import time

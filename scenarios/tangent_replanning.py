@@ -4,7 +4,8 @@ One end of the rope is fixed (vertex 0), the robot holds the other (the grasp ve
 (frames t = 1 … T, inextensible by construction) is transferred to randomised test ropes by
 
 * ``spr``: SPR in the Cartesian plane (Sec. 6.3): the training frames warped by T, the grasp path T(q_G^t);
-* ``tspr``: T-SPR, SPR on the tangent graphs and the transfer (7.3) (:func:`leafsystems.replanning.tangent_space.tspr_transfer`);
+* ``tspr``: T-SPR, SPR on the tangent graphs and the transfer (7.3)
+  (:func:`leafsystems.replanning.tangent_space.tspr_transfer`);
 * ``tspr_cartesian``: T-SPR with the Cartesian correspondence (7.6).
 
 Cases: ``L_to_vertical`` (Fig. 7.11: an L with equal legs straightened upward; the test L has unequal legs and another
@@ -19,13 +20,14 @@ rope bent 90° around a shaft; the test rope starts curved).  Per method and cas
 * ``max_length_ratio``: the longest frame of the transferred rope over its initial length (1 for T-SPR, Theorem 5).
 
 The test ropes are not rotated against training, and the target is the training's final shape in the world frame
-(the demonstrated goal, e.g. "vertical").  (7.6) copies the training's absolute tangent angles, so with the same
-segment count its final shape matches that target by construction; (7.3) carries the test rope's initial tangent
-offset through T (a rotated rope turns the whole manipulation with it), so an initially curved test rope stays
-curved by the same amount on top of the demonstrated bend.
+(the demonstrated goal, e.g. "vertical"); how (7.3) and (7.6) differ against that target:
+``docs/derivations/tangent_space.md``.  Success measure: T-SPR (both variants) never overstretches
+(``max_stretch`` ≤ 1 + ``overstretch_tolerance`` in every trial, ``summary.tspr_never_overstretches``).
 
-This is kinematic: the physical rope in Drake comes with the deformable-object work.  Writes ``results.json`` and
-one figure per case (``CASE.png``: training, SPR and T-SPR frames of the first test rope).
+This is kinematic; the physical rope in Drake is :mod:`scenarios.rope_tspr`.  Writes ``results.json`` (``summary``:
+per case and method ``median_final_shape_error_m``, ``max_stretch``, ``overstretch_rate``, ``max_length_ratio``;
+``tspr_never_overstretches``) and one figure per case (``CASE.png``: training, SPR and T-SPR frames of the first
+test rope); no replay.
 """
 
 from dataclasses import dataclass

@@ -1,6 +1,7 @@
 """The learned admittance of Sec. 3.3–3.4 as a Drake LeafSystem: TCP wrench in, TCP twist command out.
 
-The math (regression, feed rule, certificate) is in :mod:`leafsystems.admittance.gmr`; this is the thin sampled wrapper.
+The math is in :mod:`leafsystems.admittance.gmr` (regression, feed rule) and :mod:`leafsystems.admittance.stability`
+(certificate); this is the thin sampled wrapper.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ __all__ = ["GmrAdmittanceController"]
 
 
 class GmrAdmittanceController(LeafSystem):
-    """Sampled GMR admittance: ``ẋ_c = E ŷ(w̄) + e_vz φ(f̄_z)`` with ω_z = 0 (module docs of :mod:`leafsystems.admittance.gmr`).
+    """Sampled GMR admittance: ``ẋ_c = E ŷ(w̄) + e_vz φ(f̄_z)`` with ω_z = 0 (:mod:`leafsystems.admittance.gmr`).
 
     Input ports:
         wrench_tcp (6,): the contact wrench applied to the peg by the environment, about the TCP, expressed in the
@@ -36,7 +37,7 @@ class GmrAdmittanceController(LeafSystem):
     ----------
     model : GmrModel with 6 inputs ([τ; f]) and 4 outputs ([v_x, v_y, ω_x, ω_y]) — or 6 outputs ([ω; v]) with
         ``feed=None``.
-    K_P, K_I, K_d : gains and environment damping for :func:`leafsystems.admittance.gmr.lyapunov_check`.
+    K_P, K_I, K_d : gains and environment damping for :func:`leafsystems.admittance.stability.lyapunov_check`.
     period : T (s), 1 kHz by default.  filter_time_constant : τ (s).  feed : the Sec. 3.4 axial feed (None: v_z = 0
         unless the model commands it).
     inertia, servo_stiffness, delay_steps, sensor_filter_time_constant : passed on to the check (SDP search;

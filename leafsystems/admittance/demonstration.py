@@ -4,13 +4,14 @@ A :class:`Demonstration` is what a hand-held demonstration device records (Fig. 
 and the motion-capture twist stream, each with its own clock.  Processing (Sec. 3.2) turns it into paired samples:
 
 1. the wrench at the sensor is moved to the TCP by Eq. (3.1) (:func:`wrench_to_tcp`, which reuses
-   :func:`leafsystems.sensing.ft_sensor.wrench_sensor_to_tcp`);
+   :func:`leafsystems.sensing.wrench.wrench_sensor_to_tcp`);
 2. the two rates (F/T 1 kHz, motion capture 960 Hz) are brought onto one uniform clock by linear interpolation
    (:func:`synchronize`);
 3. both streams are smoothed by a centred moving average (:func:`moving_average`);
 4. demonstrations of different speeds may be aligned onto a reference's time base by dynamic time warping
    (:func:`dtw`, :func:`warp_onto`);
-5. :func:`training_data` stacks the result into ``W (N, 6)``, ``V (N, 4)`` for :func:`leafsystems.admittance.gmr.fit_gmr`.
+5. :func:`training_data` stacks the result into ``W (N, 6)``, ``V (N, 4)`` for
+   :func:`leafsystems.admittance.gmr.fit_gmr`.
 
 Conventions (those of :mod:`leafsystems.admittance.gmr`)
 --------------------------------------------
@@ -22,10 +23,9 @@ Conventions (those of :mod:`leafsystems.admittance.gmr`)
   ``[x_sp, y_sp, z_sp]`` of Eq. 3.1).
 - Training outputs ``[v_x, v_y, ω_x, ω_y]`` (:data:`leafsystems.admittance.gmr.OUTPUT_NAMES`).
 
-Eq. (3.1) checked: with ``F`` the force and ``M`` the moment at O_S, the printed rows give
-``M_P = M_S + [[0, z, −y], [−z, 0, x], [y, −x, 0]] F = M_S − p_SP × F`` — the moment about O_P of the same force,
-correct as printed (it writes ``[F; M]``; the order here is ``[τ; f]``).  It assumes the TCP frame is parallel to the
-sensor frame; :func:`wrench_sensor_to_tcp` also rotates into T when it is not.
+Eq. (3.1) is correct as printed: its rows give ``M_P = M_S + [[0, z, −y], [−z, 0, x], [y, −x, 0]] F = M_S − p_SP × F``
+(F the force, M the moment at O_S; it writes ``[F; M]``, the order here is ``[τ; f]``) for a TCP frame parallel to the
+sensor frame; :func:`leafsystems.sensing.wrench.wrench_sensor_to_tcp` also rotates into T when it is not.
 
 CSV format of a recording (:func:`load_demonstration_csv`, :func:`save_demonstration_csv`)
 ----------------------------------------------------------------------------------------
@@ -146,7 +146,7 @@ def wrench_to_tcp(W_S, X_MTcp: RigidTransform) -> np.ndarray:
     """Eq. (3.1) on a batch: each sensor wrench ``[τ; f]`` (about Mo, in M) moved to the TCP and expressed in T.
 
     The map is linear, so its 6 × 6 matrix is built by applying
-    :func:`leafsystems.sensing.ft_sensor.wrench_sensor_to_tcp` to the unit wrenches, then applied to all rows at once.
+    :func:`leafsystems.sensing.wrench.wrench_sensor_to_tcp` to the unit wrenches, then applied to all rows at once.
 
     Parameters
     ----------
@@ -365,12 +365,9 @@ def warp_onto(demo: SyncedDemonstration, reference: SyncedDemonstration, *, band
     - a callable ``demo -> (k,) or (k, d)``.
 
     The characteristic length ``L = length`` (m) puts torques and forces on one scale.  The default 0.02 m is the
-    torque/force resolution ratio of an ATI Mini45 (1/752 N·m vs 1/16 N), so both carry about the same noise.
-    Measured on synthetic pairs (``tests/test_demonstration.py::recorded_demo``: 1.0 s and 1.7 s through the same
-    wrench profile, Mini45-level noise, 11-sample smoothing, seeds 0–4): the path deviated from the true warp by at
-    most 20–26 samples (median 3.0–4.7) at 960 Hz; standardising each channel by its standard deviation instead
-    gave 37–59 (median 9.8–10.7), because a near-constant channel (τ_z) is then pure amplified noise.  Wherever
-    the features are flat the alignment is undetermined to within the noise.
+    torque/force resolution ratio of an ATI Mini45 (1/752 N·m vs 1/16 N), so both carry about the same noise; it
+    beats standardising each channel, where a near-constant channel (τ_z) is pure amplified noise (measured:
+    ``docs/notes/admittance.md``).  Wherever the features are flat the alignment is undetermined to within the noise.
 
     Each reference instant i then gets the mean of the ``demo`` samples the path matches to it.  The values are not
     rescaled by the local time stretch: a training pair (w, ẋ) is what the demonstrator did at that wrench; warping
@@ -557,7 +554,8 @@ def _is_float(s: str) -> bool:
 
 
 def save_demonstration_csv(path: str | os.PathLike, demo: Demonstration) -> None:
-    """Writes ``demo`` in the CSV format of the module docstring, atomically (``leafsystems.common.io.atomic_write_text``).
+    """Writes ``demo`` in the CSV format of the module docstring, atomically
+    (:func:`leafsystems.common.io.atomic_write_text`).
 
     Numbers are written with ``repr`` (shortest round-trip form), so loading gives back the same floats.
     """

@@ -3,14 +3,15 @@
 The device
 ----------
 The peg and its F/T sensor are the station's peg tool on the FANUC arm (``diagrams.station``): the arm's Cartesian
-controller is the "hand" — it tracks the twist the expert commands, so the expert's compliance is the admittance law
-below, closed through the station's filtered F/T reading (``ft.wrench_tcp``) exactly as a person's arm closes it through
-touch.  What the device *records* is what a real hand-held device records: the F/T sensor's wrench at the sensor
-frame (``ft.wrench_sensor``, 1 kHz) and the peg's twist from motion capture (:class:`MotionCapture`, 960 Hz, with
-marker noise), assembled into :class:`leafsystems.admittance.demonstration.Demonstration` objects.
+controller is the "hand" — it tracks the twist the expert commands, so the expert's compliance (the admittance law of
+:mod:`leafsystems.admittance.expert`) is closed through the station's filtered F/T reading (``ft.wrench_tcp``) exactly
+as a person's arm closes it through touch.  What the device *records* is what a real hand-held device records: the F/T
+sensor's wrench at the sensor frame (``ft.wrench_sensor``, 1 kHz) and the peg's twist from motion capture
+(:class:`MotionCapture`, 960 Hz, with marker noise), assembled into
+:class:`leafsystems.admittance.demonstration.Demonstration` objects.
 
-Conventions: those of :mod:`leafsystems.admittance.gmr` — wrench ``[τ; f]`` of the environment on the peg about the TCP in the
-tool frame T (+z_T along the peg axis into the hole), twist ``[ω; v]`` of the TCP in T.
+Conventions: those of :mod:`leafsystems.admittance.gmr` — wrench ``[τ; f]`` of the environment on the peg about the
+TCP in the tool frame T (+z_T along the peg axis into the hole), twist ``[ω; v]`` of the TCP in T.
 """
 
 import numpy as np

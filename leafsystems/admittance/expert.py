@@ -3,23 +3,21 @@
 
 A person sees the parts: the expert knows the peg's pose in the hole frame (privileged; the learned controller never
 gets it — it is trained on the recorded wrench/twist pairs only) and uses it for two things only, the phase and the
-pivot below; its motion is a reaction to the measured wrench.  Measured in this simulator (``drake_notes.md`` and
-here): at the chamfer a rotation *with* the measured moment about the TCP turns a tilted peg the wrong way half of the
-time (a single contact cannot tell which way), and in the wedge at the bore mouth (low rim inside the bore, high rim on
-the chamfer) it turns it the wrong way too — the moment about the TCP is the chamfer's push on the *high* rim
-(``drake_notes``' "bore-mouth contact straightens it" holds only for a compliance centre at that rim).  So the expert
-is phase-aware:
+pivot below; its motion is a reaction to the measured wrench.  It is phase-aware because a rotation *with* the
+measured moment about the TCP turns a tilted peg the wrong way both at the chamfer and in the wedge at the bore mouth,
+where the moment about the TCP is the chamfer's push on the *high* rim (``docs/drake_facts.md``; measured:
+``docs/notes/admittance.md``):
 
 - chamfer phase (the peg's lowest rim point not yet inside the bore below the chamfer, :func:`insertion_phase`):
   comply laterally, ``v_xy = a_f f_xy`` (slides along the chamfer towards the axis), and *hold* the orientation;
 - bore phase: comply about the high rim point q (the rim point opposite the lowest one, the chamfer contact of the
   wedge): ``τ_q = τ − q × f``, ``ω_xy = a_m τ_q,xy − k_θ θ_xy``, ``v_xy = a_f f_xy + (ω × (−q))_xy`` — a remote-centre
-  compliance at the contact, which lifts the low side off the wall and straightens the peg (3° tilts straightened in
-  ≈ 0.4 s, measured); ``k_θ`` (default 0) adds a visual straightening towards upright, not used for the data set
-  because what the expert does by sight no wrench-to-twist map can learn;
+  compliance at the contact, which lifts the low side off the wall and straightens the peg; ``k_θ`` (default 0) adds a
+  visual straightening towards upright, not used for the data set because what the expert does by sight no
+  wrench-to-twist map can learn;
 - axially in both phases the feed of Sec. 3.4 at the operator's own pace, ``v_z = max{0, s (1 − F_z/20)}``, ω_z = 0.
 
-The gains stay inside the sampled-data limits of the station's loop (a·K_s·T ≲ 0.4, ``drake_notes``).
+The gains stay inside the sampled-data limits of the station's loop (a·K_s·T ≲ 0.4, ``docs/drake_facts.md``).
 
 Person-like variability (:func:`sample_operator`): each demonstration draws its own feed speed s, gains a_f, a_m, k_θ
 (log-uniform around the nominal) and a hand tremor — first-order low-passed white noise on the commanded twist.
@@ -102,7 +100,7 @@ def tilt_vector(R_HT: RotationMatrix, R_HT_upright: RotationMatrix) -> np.ndarra
 
 
 def lowest_rim_direction(R_HT: RotationMatrix) -> np.ndarray:
-    """Unit vector u_T (3,) in the end face (T coordinates) towards its lowest rim point (−z_H projected); 0 if level."""
+    """Unit vector u_T (3,) in the end face (T coordinates) toward its lowest rim point (−z_H projected); 0 if level."""
     down_T = R_HT.inverse() @ np.array([0.0, 0.0, -1.0])
     u = np.array([down_T[0], down_T[1], 0.0])
     n = np.linalg.norm(u)

@@ -1,18 +1,18 @@
 """Gaussian mixture regression as a learned admittance (dissertation Sec. 3.3) and its 6-D embedding (Sec. 3.4).
 
 The stability certificate is :mod:`leafsystems.admittance.stability`, the stable-by-construction fit
-:mod:`leafsystems.admittance.stable_fit`.
+:mod:`leafsystems.admittance.stable_fit`; the derivations behind all three: ``docs/derivations/theorem1.md``.
 
 The regressor
 -------------
 A GMM over the joint vector ``[w; ẋ_c]`` (inputs first, the array layout of the ``gmr`` library's ``GMM``) is fitted
 to demonstrations (Eq. 3.2–3.3) and conditioned on the wrench (Eq. 3.6).  In the mechanics reading of Eq. 3.9 it is a
-blend of N linear dampers: weights ``h^i(w)`` (3.7), admittances ``A^i = Σ^i_ẋw (Σ^i_w)⁻¹`` (3.8; printed as
-``Σ_x Σ_w⁻¹``, and it is ``dv × dw``, not "a square 6 × 6 matrix" unless dv = dw) and preloads
+blend of N linear dampers: weights ``h^i(w)`` (3.7), admittances ``A^i = Σ^i_ẋw (Σ^i_w)⁻¹`` (3.8) and preloads
 ``b^i = μ^i_ẋ − A^i μ^i_w`` whose blend is ``μ̄_ẋ`` (3.11).
+(3.8) as printed reads Σ_x Σ_w⁻¹, "a square 6 × 6 matrix"; it is Σ_ẋw Σ_w⁻¹, dv × dw (docs/derivations/theorem1.md).
 
 Conventions (shared with :mod:`leafsystems.sensing.ft_sensor` and :mod:`leafsystems.admittance.controller`)
-------------------------------------------------------------------------------------------
+-----------------------------------------------------------------------------------------------------------
 - Tool frame T at the TCP (the peg tip), +z_T along the peg axis in the insertion direction.
 - Model input ``w`` (6,): the contact wrench **applied to the peg by the environment**, about the TCP, expressed in T,
   in Drake's ``SpatialForce`` order ``[τx, τy, τz, fx, fy, fz]`` (N·m, N) — :data:`WRENCH_NAMES`.  (The dissertation
@@ -25,16 +25,12 @@ Conventions (shared with :mod:`leafsystems.sensing.ft_sensor` and :mod:`leafsyst
 Embedding the 4-output block in the 6-D system of Theorem 1 (Sec. 3.4)
 ----------------------------------------------------------------------
 ``ẋ_c = E ŷ(w) + e_vz φ(f_z)`` with ``E`` (6, 4) the placement of :data:`OUTPUT_NAMES` in :data:`TWIST_NAMES`
-(:func:`embedding`), ``ω_z = 0`` (a zero row) and the feed rule of Sec. 3.4, ``v_z = max{0, 0.01 (1 − F_z/20)}``.
-Here the resistance ``F_z`` is the push of the hole back on the peg, ``F_z = −f_z``, so
-``φ(f_z) = max{0, v_f (1 + f_z / F_stop)}`` with v_f = 0.01 m/s, F_stop = 20 N (:class:`FeedRule`).  Write
-``φ(f) = v_f + σ(f) f`` with ``σ(f) = v_f/F_stop`` for ``f ≥ −F_stop`` and ``σ(f) = −v_f/f ∈ (0, v_f/F_stop)`` below:
-the feed is a damper whose admittance ``σ e_vz e_fzᵀ`` lies on the segment from ``0`` to ``(v_f/F_stop) e_vz e_fzᵀ``,
-plus the *constant* preload ``v_f e_vz``.  So the 6-D admittance lies in the convex hull of the 2N vertex dampers
-``Â^{i,k} = E A^i + a_k e_vz e_fzᵀ``, a_k ∈ {0, v_f/F_stop} (:func:`embedded_dampers`), and everything below is checked
-on those vertices.  A constant preload p only moves the equilibrium: with ``x̃ = x − K_I⁻¹ K_P p`` the control law of
-Theorem 1 reads ``τ = K_P(Ā w − ẋ) − K_I x̃ + G``, so it does not enter the certificate; the per-damper preloads
-``E b^i`` do, and must vanish (3.15).
+(:func:`embedding`), ``ω_z = 0`` (a zero row) and the feed rule of Sec. 3.4, ``v_z = max{0, 0.01 (1 − F_z/20)}``,
+i.e. ``φ(f_z) = max{0, v_f (1 + f_z / F_stop)}`` with the resistance ``F_z = −f_z``, v_f = 0.01 m/s, F_stop = 20 N
+(:class:`FeedRule`).  The feed is a damper on the segment from 0 to ``(v_f/F_stop) e_vz e_fzᵀ`` plus a constant
+preload ``v_f e_vz`` (which only moves the equilibrium), so the 6-D admittance lies in the convex hull of the 2N vertex
+dampers ``Â^{i,k} = E A^i + a_k e_vz e_fzᵀ``, a_k ∈ {0, v_f/F_stop} (:func:`embedded_dampers`), on which everything
+is checked; the per-damper preloads ``E b^i`` must vanish (3.15).
 """
 from __future__ import annotations
 
@@ -370,10 +366,10 @@ def _sym(X):
 
 
 def constant_admittance(compliance) -> GmrModel:
-    """The baseline as a one-component GMR: ``[v_x, v_y, ω_x, ω_y] = diag(c_vx, c_vy, c_ωx, c_ωy) [f_x, f_y, τ_x, τ_y]``.
+    """The baseline as a one-component GMR.
 
-    ``compliance`` (6,) in twist order [ω; v] (rad/s per N·m, m/s per N); its ω_z and v_z entries are unused (ω_z = 0,
-    v_z is the feed rule).
+    ``[v_x, v_y, ω_x, ω_y] = diag(c_vx, c_vy, c_ωx, c_ωy) [f_x, f_y, τ_x, τ_y]``; ``compliance`` (6,) in twist
+    order [ω; v] (rad/s per N·m, m/s per N); its ω_z and v_z entries are unused (ω_z = 0, v_z is the feed rule).
     """
     c = np.asarray(compliance, float)
     if c.shape != (6,) or not np.all(np.isfinite(c)) or np.any(c < 0):

@@ -2,38 +2,29 @@
 check of the 1 kHz loop.
 
 Conventions and the 6-D embedding of the learned 4-output block are those of :mod:`leafsystems.admittance.gmr`.
+Derivations of everything below: ``docs/derivations/theorem1.md``.
 
-Theorem 1, re-derived (and where the print is off)
--------------------------------------------------
-With ``V = ½ x̃ᵀ K_I x̃ + ½ ẋᵀ M_x ẋ`` (3.17; "x is the velocity" in the text is the position), the skew symmetry of
-``Ṁ_x − 2C_x`` (3.20; printed with ``Ċ_x``) and the contact wrench acting on the robot, ``M_x ẍ + C_x ẋ + G_x = τ + w``
-(the printed (3.19) leaves ``w`` out of the dynamics):
+Theorem 1 (:func:`lyapunov_check`): with ``V = ½ x̃ᵀ K_I x̃ + ½ ẋᵀ M_x ẋ`` (3.17) and the environment ``w = −K_d ẋ``,
 
-    V̇ = −ẋᵀ [K_P Ā K_d + K_P + K_d] ẋ,   Ā = Σ h^i Â^i,   if every damper preload vanishes and K_I = K_Iᵀ.
+    V̇ = −ẋᵀ [K_P Ā K_d + K_P + K_d] ẋ,   Ā = Σ h^i Â^i,   if every damper preload vanishes and K_I = K_Iᵀ,
 
-- (3.13) K_P ⪰ 0, (3.16) K_P Â^i K_d ⪰ 0 (symmetric part) and a passive environment K_d ⪰ 0 give V̇ ≤ 0 — Lyapunov
-  stability.  *Asymptotic* stability, claimed with K_P ⪰ 0 alone, needs strictness: K_P = 0 (or K_P = K_d = 0 without
-  contact) satisfies 3.13–3.16 and leaves the undamped oscillator M ẍ = −K_I x.  The condition the proof really uses is
-  ``Q^{i,k} = sym(K_P Â^{i,k} K_d + K_P + K_d) ≻ 0`` on every vertex ("dissipation"); it is implied by the printed
-  conditions when K_P ≻ 0 or K_d ≻ 0, and is much weaker than 3.16 (K_P and K_d add damping that 3.16 throws away).
-- The suggestion "choose K_P = K_dᵀ to satisfy 3.16" only moves the condition: K_dᵀ A K_d ⪰ 0 ⇔ A ⪰ 0 on range(K_d).
-- On the embedding with diagonal gains, 3.16 forces ``A^i[:, τz] = 0`` and ``A^i[:, fz] = 0``: the ω_z row and the
-  feed's a = 0 vertex put zeros on the diagonal of sym(K_P Â K_d), so any coupling to those columns makes it indefinite.
-  The dissipation condition has no such restriction.
+so the check reports the printed conditions 3.13–3.16 on the 6-D embedding, the passive environment K_d ⪰ 0 and the
+condition the proof really uses, ``sym(K_P Â^{i,k} K_d + K_P + K_d) ≻ 0`` on every vertex ("dissipation").
 
-Beyond the dissertation (:func:`lyapunov_check`)
-------------------------------------------------
-- (a) If neither the printed nor the corrected (dissipation) certificate holds, an SDP (Drake ``MathematicalProgram``,
-  PSD constraints, Clarabel, SCS as fallback) searches a common quadratic Lyapunov function ``zᵀ P z`` of the closed
-  loop ``ż = A_cl(M, Â) z``, z = [x̃; ẋ], over the convex hull of the dampers and over given inertia matrices
-  (Coriolis neglected: the local, slow-motion model of insertion); every P is verified in floating point.
-- (b) :func:`fit_stable_gmr`: the stable-by-construction fit — zero preloads (3.15) and an LMI on each A^i (3.16 or
-  dissipation) while minimising the training prediction error; the gates h(w) are unchanged.
-- (c) The sampled-data loop: the controller at period T against a stiff velocity servo whose spring (stiffness K_s)
-  carries the contact wrench, with the first-order wrench low-pass of the controller and d periods of delay
-  (:func:`sampled_data_check`): the condition is that every frozen-damper loop has spectral radius < 1; a common
-  discrete Lyapunov function (arbitrary switching among the dampers) is searched and reported as well.  Theorem 1's
-  K_P, K_I and M play no part there: a stiff servo tracks the command whatever they are.
+Printed equations:
+
+- (3.19) as printed leaves the contact wrench out of the dynamics; derivation: docs/derivations/theorem1.md.
+- (3.17) calls x the velocity; it is the position.  (3.20) is printed with Ċ_x; it is Ṁ_x − 2C_x that is skew.
+- Asymptotic stability, claimed with K_P ⪰ 0 alone, needs strict dissipation (K_P = 0 satisfies 3.13–3.16).
+- With diagonal gains on the embedding, 3.16 forces the τ_z and f_z columns of every A^i to zero; dissipation does not.
+
+Beyond the dissertation: (a) :func:`common_lyapunov_search`, an SDP for a common quadratic Lyapunov function of the
+closed loop over the dampers' hull and given inertias (Coriolis neglected), run when neither certificate holds;
+(b) the stable-by-construction fit (:mod:`leafsystems.admittance.stable_fit`); (c) :func:`sampled_data_check`, the
+controller at period T against a stiff velocity servo (stiffness K_s) with its wrench low-pass and d periods of delay:
+every frozen-damper loop must have spectral radius < 1, and a common discrete Lyapunov function (arbitrary switching
+among the dampers) is searched as well; :func:`sampled_gain_disc` gives the small-gain ball that certifies any
+switching.  Theorem 1's K_P, K_I and M play no part in (c): a stiff servo tracks the command whatever they are.
 """
 from __future__ import annotations
 
@@ -191,9 +182,8 @@ def common_lyapunov_search(dampers, inertias, K_P, K_I, K_d, kappa: float = 1e6)
         arm sweeps); K_P, K_I, K_d : (6, 6).  kappa : the bound on P's condition number.
 
     Solves min t s.t. A_clᵀ P + P A_cl ⪯ t I on every (damper, inertia) pair, I ⪯ P ⪯ κ I.  ``found`` (t < 0)
-    certifies the hull of the dampers for every inertia M whose inverse lies in the convex hull of the given M_j⁻¹:
-    A_cl is affine in Â for fixed M and in M⁻¹ for fixed Â, λmax(A_clᵀP + P A_cl) is convex in each, so its maximum
-    over the product of the two hulls is at a pair of vertices.  t ≥ 0 means no common quadratic function with
+    certifies the hull of the dampers for every inertia M whose inverse lies in the convex hull of the given M_j⁻¹
+    (why the vertices suffice: ``docs/derivations/theorem1.md``).  t ≥ 0 means no common quadratic function with
     cond(P) ≤ κ exists.  The model neglects Coriolis terms (slow motion) and the arm's inertia change along the way.
     """
     K_P, K_I, K_d = _gain(K_P, "K_P"), _gain(K_I, "K_I"), _gain(K_d, "K_d")
@@ -257,12 +247,11 @@ def sampled_gain_disc(period: float = 1e-3, filter_time_constant: float = 5e-3, 
     """The disc |g − g0| ≤ r of normalised loop gains that the sampled loop tolerates under arbitrary switching.
 
     In the coordinates ``ẽ = K_s^½ e`` the loop of :func:`sampled_data_check` is the same scalar loop on every axis,
-    closed through the matrix gain ``G = T K_s^½ Â K_s^½`` (for a scalar damper a, G = a·K_s·T): ``ẽ_{k+1} = ẽ_k +
-    G ŵ_{k+1}`` with ``ŵ = K_s^-½ w̄`` the filtered, delayed ``−ẽ``.  Write ``G = g0 I + Δ``: the loop with g0 is
-    stable with the scalar closed-loop map H_g0(z) from a disturbance on ẽ to ŵ, and by the small-gain theorem the
-    loop stays stable for every *time-varying* Δ_k with ``‖Δ_k‖₂ ≤ r < 1 / ‖H_g0‖∞`` — so every matrix in the
-    spectral-norm ball ``‖G − g0 I‖₂ ≤ r`` is certified, and so is any switching or blending among such dampers
-    (the ball is convex).  The ball is a convex (LMI) constraint on Â, which :func:`fit_stable_gmr` imposes.
+    closed through the matrix gain ``G = T K_s^½ Â K_s^½`` (for a scalar damper a, G = a·K_s·T).  With
+    ``G = g0 I + Δ`` and H_g0(z) the scalar closed-loop map of the loop with g0, the small-gain theorem certifies every
+    matrix in the spectral-norm ball ``‖G − g0 I‖₂ ≤ r < 1 / ‖H_g0‖∞``, and any switching or blending among such
+    dampers (derivation: ``docs/derivations/theorem1.md``).  The ball is a convex (LMI) constraint on Â, which
+    :func:`leafsystems.admittance.stable_fit.fit_stable_gmr` imposes.
 
     Returns
     -------
@@ -323,10 +312,7 @@ def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_ti
     period : T (s); filter_time_constant : τ (s) of the controller's filter, 0 for none.
     delay_steps : d ≥ 0.  d = 1 is a servo and a controller updating at the same instants, each reading the other's
         state (the Drake diagram of ``tests/test_stability.py``); a sampled F/T sensor between them makes d = 2.
-        Stability limits of a·K_s·T for a scalar damper a, T = 1 ms: 1.0 (d = 1, any τ); 0.52 (d = 2, sensor
-        τ_s = 5 ms, controller τ = 0); 0.24 (the same with τ = 5 ms: two filters in series); 0.36 (d = 3,
-        τ_s = 5 ms, τ = 0) — the last is close to the ≲ 0.4 measured on the station (drake_notes.md), consistent
-        with the implicit-PD servo adding about one period of lag.
+        Stability limits of a·K_s·T for a scalar damper a, by d, τ and τ_s: ``docs/derivations/theorem1.md``.
     sensor_filter_time_constant : τ_s (s), 0 for a pure delay.
 
     Returns

@@ -1,6 +1,6 @@
 """Three-point contact of a tilted peg in a round hole: the misalignment model of Ch. 2 (Eqs. 2.1–2.34).
 
-Conventions (the dissertation's Fig. 2.3 and 2.4, re-derived here):
+Conventions (the dissertation's Fig. 2.3 and 2.4, re-derived in ``docs/derivations/contact_model.md``):
 
 - Peg frame P: origin O_P at the centre of the peg's end face, z^P along the peg axis pointing *into the peg* (away
   from the hole), x^P chosen so the hole is symmetric about the x^P–z^P plane, with the side contact P_c on the −x^P
@@ -12,46 +12,19 @@ Conventions (the dissertation's Fig. 2.3 and 2.4, re-derived here):
 - Forces: (F_x, F_z, M_y) is the resultant of the contact forces *applied to the peg by the hole*, about O_P,
   expressed in P.  Pressing the peg along −x^P and −z^P gives F_x, F_z > 0.
 
-Derivation check (all printed equations of Sec. 2.2–2.3 were re-derived; none is wrong, three remarks):
+Tilt estimators (:func:`estimate_tilt`): ``method="exact"``, the unique root of (2.28) with R ≠ r; ``"closed_form"``,
+(2.29) as printed; ``"rim3d"`` (beyond the dissertation, :func:`rim3d_moment`), the exact 3-D contact points with the
+end-face normals of the two crossing rims (:func:`rim_contact_normals`).  Also beyond it: the end-face contacts'
+lateral-to-axial force ratio κ (:func:`end_face_force_ratio`, :func:`estimate_tilt_end_face`,
+:func:`fit_end_face_ratio`).  The planar model is the default; why, and what the station measured with each model:
+``docs/notes/alignment.md``.
 
-- (2.13) is called "from the hole coordinates to the peg coordinates" but maps peg coordinates to hole coordinates
-  (p^H = T_P^H p^P): it is the pose of P in H, as its last column (the position of O_P in H) says.
-- (2.23)–(2.27) follow from (2.20)–(2.22) exactly; (2.28) is (2.11) times sin²α with (2.23)–(2.24) substituted; (2.29)
-  is the root of (2.28) after putting R = r in its geometry only (then (2.28) in t = tan(α/2) is the quadratic
-  r·A·t² + 2r·B·t − C = 0; with R ≠ r it is the quartic solved by :func:`estimate_tilt` ``method="exact"``).
-- The friction directions of Fig. 2.3 (+z^P at P_c, +x^P at P_e) are those of a peg being pushed *into* the wedge
-  (contacts loading, as with compliant contacts).  A rigid sliding motion that keeps all three contacts slips P_c and
-  P_e in senses that reverse one of the two, so the model is one of fully mobilised friction under loading; the
-  measured M_y then depends on how far friction is mobilised (drake_notes.md).  With F_z − μF_x ≤ 0 the side
-  contact's friction alone carries the press and the model has no three-point solution (F_e ≤ 0): for the
-  dissertation's 30 N / 10 N press that is every μ ≥ 1/3.
+Printed equations (derivation of each remark: ``docs/derivations/contact_model.md``):
 
-Beyond the dissertation, ``method="rim3d"`` (:func:`rim3d_moment`) keeps the exact 3-D contact points but replaces
-the end-face normals z^P by those of the two crossing rims (:func:`rim_contact_normals`): the rigid edge–edge normal
-(75–87° off the peg axis), or a normal at a given elevation in the bore rim's normal plane.  Drake's point contact
-of the peg Cylinder on the bore reported the latter kind: 55–64° elevation (≈ 25–35° off the peg axis) on the
-station's 96 convex segments with and without chamfer, 66.5° on a ring of boxes — outside the normal cone of a
-45°-chamfered edge, so a property of the contact query, not of rigid geometry.  With such normals the planar root
-would read 0.3–1.9° low at μ = 0.289, 10–30° — but that is not what limits it in simulation.  A floating peg pressed
-30 N / 10 N into the station's hole block (Drake point contact, 0.1 ms, tilt held by a 20 N·m/rad PD): under a
-static press friction was only 50–80 % mobilised (|f_t|/|f_n| = 0.13–0.20 at μ = 0.25) and the planar root read
-1–5° low; with the tilt command swept up at 2–5°/s during the measurement every contact slipped at |f_t| = μ|f_n|
-and, over 8 tilts 8–30° at random azimuths, the planar root with the true μ erred 0.57–1.05° (mean |·|; +0.2…+0.8°
-at μ = 0.25, chamfered), 0.15–0.69° with μ fitted on the four calibration tilts, while rim3d read 2.7–3.6° high with
-the true μ (0.2–0.7° once fitted).  So the planar model stays the default and the press protocol matters more.
-
-Where the planar model's bias comes from (measured in the station: Drake's contact results over the latch window of
-a trial at α = 21.5°, hole azimuth −83°, planar estimate 1.0° low with the true μ): P_c is three point contacts at
-z^P = 4.89 mm (h = 4.89 mm from (2.23)), friction fully mobilised along +z^P, exactly as modelled.  The two end-face
-contacts lie at x^P = −0.06 and −0.40 mm (model −r sinβ = −0.25 mm) with normals 34–37° off z^P, tilted toward
-+x^P with n_x/n_z = 0.34–0.36 ≈ tanα = 0.39 — in the bore rim's normal plane, which contains z^H — one slipping
-(|f_t| = μ|f_n|), the other stuck (0.04|f_n|).  Their lateral-to-axial force ratio κ (:func:`end_face_force_ratio`)
-is 0.49 where the planar model has κ = μ = 0.25 (normal z^P, friction +x^P), so it puts 0.6 N too much of F_x on
-F_c and, for the same M_y, needs a shorter h: α̂ low.  The ratio a trial's wrench implies at its true tilt was
-0.28–0.31 in the four calibration presses (hole leaning along world +x, the arm's plane: planar error −0.15…+0.26°
-with the true μ) and 0.38–0.60 in most random-azimuth trials (errors −0.2…−1.0°): the bias is the end-face
-contacts' share of the lateral force, which moves with the azimuth of the lean (whether P_e slip or stick during
-the sweep), not a fixed geometric error — so no single-parameter model fitted at one azimuth removes it.
+- (2.13) as printed is called the map from hole to peg coordinates; it maps peg to hole coordinates (P in H).
+- (2.29) as printed puts R = r in the geometry of (2.28); ``method="exact"`` solves (2.28) without that approximation.
+- Fig. 2.3's friction directions model fully mobilised friction under loading: with F_z − μF_x ≤ 0 there is no
+  three-point solution (F_e ≤ 0), for a 30 N / 10 N press every μ ≥ 1/3.
 
 Everything is vectorised: array arguments broadcast against each other.  Pure functions raise ``ValueError`` on bad
 input or outside three-point contact; :func:`estimate_tilt_flagged` is the variant for vectorised and run-time use that
@@ -399,11 +372,9 @@ def rim_contact_normals(alpha, g: PegHole, rim_elevation=None):
     The end-face rim of the peg (circle of radius r in z^P = 0) crosses the bore's rim (circle of radius R in
     z^H = 0) at P_e1, P_e2 (Eqs. 2.15–2.22 are exact in 3-D).  Two sharp edges that cross touch along their
     common perpendicular, so the normal is n = t1 × t2 (t1: peg-rim tangent [cosβ, −sinβ, 0]; t2: bore-rim tangent
-    R_PH·[cosβ', sinβ', 0]), signed to push the peg towards its axis.  It lies in both edges' normal cones, and its
-    elevation above the bore's top plane stays below 45° for α ≤ 40° (a 45° chamfer does not change the contact).
-    The normal is nearly horizontal — 75–87° off the peg axis for 3–30° at the H7/h7 fit — so the rims mostly
-    squeeze the peg across y^P, unlike the planar model's n = z^P.  At α → acos(r/R) the rims become tangent
-    (t1 ∥ t2) and n is undefined.  P_e2 and its normal are the mirror images in y^P.
+    R_PH·[cosβ', sinβ', 0]), signed to push the peg towards its axis — nearly horizontal, unlike the planar model's
+    n = z^P, and undefined at α → acos(r/R) where the rims become tangent (t1 ∥ t2).  P_e2 and its normal are the
+    mirror images in y^P.  Derivation: ``docs/derivations/contact_model.md``.
 
     Parameters
     ----------
@@ -413,8 +384,7 @@ def rim_contact_normals(alpha, g: PegHole, rim_elevation=None):
     rim_elevation : float or None
         None: the edge–edge normal above.  An angle γ (rad): the normal n = cosγ·(inward radial of the bore) +
         sinγ·z^H instead — still normal to the bore's rim, at elevation γ above its plane (a rounded bore edge,
-        or a contact query that reports such normals: Drake's point contact of a Cylinder on the bore gave
-        γ = 55–64° on the station's convex segments and 66.5° on boxes, ≈ 25–35° off the peg axis).
+        or a contact query that reports such normals, as Drake's point contact does: ``docs/notes/alignment.md``).
 
     Returns
     -------
@@ -500,12 +470,10 @@ def rim3d_moment(alpha, g: PegHole, mu, F_x, F_z, rim_elevation=None):
 def _rim3d_root(Fx, Fz, My, g, mu, elevation=None):
     """Root of rim3d M_y(α) = M_y on its main branch: a grid scan of (acos(r/R), 45°], then bisection.
 
-    The largest-α crossing from below is taken; NaN where there is none.  Within a few degrees of acos(r/R) the
-    rims approach tangency, the normals swing from −x^P towards ±y^P and M_y(α) rises, falls and rises again
-    (for a 3:1 press: extrema near 3.1° and 6.5–7.5°); roots on those branches are not taken, so the rim3d model
-    is not meant for tilts below ≈ 8°.  Above, M_y(α) rises up to a maximum at 45–90° (at 45–80° with
-    ``rim_elevation`` ≈ 55–66°) and turns back; the search stops at 45°, where with a 45° chamfer the side
-    contact would leave the bore's rim for the chamfer anyway (the peg's side moves outwards by tanα per rise).
+    The largest-α crossing from below is taken; NaN where there is none.  M_y(α) is not monotonic within a few
+    degrees of acos(r/R) (roots there are not taken: not meant for tilts below ≈ 8°) and turns back above its
+    maximum; the search stops at 45° (where the side contact would leave the rim for a 45° chamfer).  Why:
+    ``docs/derivations/contact_model.md``.
     """
     shape = np.broadcast(Fx, Fz, My, mu).shape
     Fx, Fz, My, mu = (np.broadcast_to(v, shape).reshape(-1, 1) for v in (Fx, Fz, My, mu))
@@ -612,8 +580,8 @@ def fit_end_face_ratio(wrenches, alphas, azimuths, g: PegHole, mu):
     """(k0, k2) of κ(φ) = k0 + k2 cos 2φ by least squares on calibration presses (beyond the dissertation).
 
     Each press at a known tilt gives its κ (:func:`end_face_force_ratio`); φ is the world azimuth toward which the
-    hole axis leans.  Measured in the station, κ is lowest with the lean in the arm's vertical plane (φ = 0°, 180°)
-    and highest across it (±90°), a cos 2φ pattern; four presses at 0°, 90°, 180°, −90° determine both terms.
+    hole axis leans.  κ varies with the lean's azimuth relative to the arm as cos 2φ (measured in the station:
+    ``docs/notes/alignment.md``); four presses at 0°, 90°, 180°, −90° determine both terms.
 
     Parameters
     ----------
@@ -809,11 +777,9 @@ def press_azimuth_error(wrench_tcp):
 
     In the symmetric three-point contact the moment is along y^P, so e = 0.  The lateral force only says where the
     arm *presses* (at equilibrium it is minus the commanded lateral force), so a press not aimed along the hole's
-    lean plane gives a wrong azimuth and a wrong tilt, and shows as e ≠ 0.  Measured here (floating peg in the
-    station's 96-segment chamfered bore, Drake point contact, μ = 0.25, α 12° and 20°): aimed press e = 0.03–0.08°;
-    a press 10° off gave e = +54…+66° and tilt estimates 16° low or none; 20° off the other way, e = −24…−44°.  The
-    sign of e is that of the aiming error, so re-aim the press at ψ − k·e (k ≈ 0.15) until e ≈ 0, or treat
-    |e| > a few degrees as "not a symmetric three-point contact".
+    lean plane gives a wrong azimuth and a wrong tilt, and shows as e ≠ 0, with the sign of the aiming error: re-aim
+    the press at ψ − k·e until e ≈ 0, or treat |e| > a few degrees as "not a symmetric three-point contact"
+    (measured e and k: ``docs/notes/alignment.md``).
     """
     _, _, My, _, off, _ = planar_wrench_from_tcp(wrench_tcp)
     return np.arctan2(off[..., 1], My)

@@ -1,4 +1,5 @@
-"""The F/T misalignment estimator of Ch. 2 as a Drake LeafSystem: a thin wrapper of :mod:`leafsystems.alignment.contact_model`."""
+"""The F/T misalignment estimator of Ch. 2 as a Drake LeafSystem: a thin wrapper of
+:mod:`leafsystems.alignment.contact_model`."""
 from __future__ import annotations
 
 import numpy as np
@@ -17,19 +18,17 @@ class FtMisalignmentEstimator(LeafSystem):
 
     Every ``period`` s, while ``hold`` > 0.5, the TCP wrench is pushed into a ring buffer of the last
     ``n = round(window / period)`` samples; once the buffer is full, each update estimates from its mean
-    (:func:`leafsystems.alignment.contact_model.misalignment_from_tcp_wrench`).  When ``hold`` drops the buffer is emptied and
-    the estimate is held; when a new hold starts, ``valid`` drops to 0 until the buffer is full again.  A window
-    whose mean is not a three-point contact for the model (or has no lateral force to give the azimuth) keeps the
-    last α̂, p_TH, ψ and sets ``valid`` = 0.  Non-finite wrench samples are skipped (not buffered).
+    (:func:`leafsystems.alignment.contact_model.misalignment_from_tcp_wrench`).  When ``hold`` drops the buffer is
+    emptied and the estimate is held; when a new hold starts, ``valid`` drops to 0 until the buffer is full again.
+    A window whose mean is not a three-point contact for the model (or has no lateral force to give the azimuth)
+    keeps the last α̂, p_TH, ψ and sets ``valid`` = 0.  Non-finite wrench samples are skipped (not buffered).
     ``method`` and ``rim_elevation`` select the model (``contact_model.estimate_tilt_flagged``); ``min_lateral_force``
     (N) is the smallest lateral force that defines the azimuth; a window whose moment is more than
     ``max_press_error`` (rad) off y^P (``contact_model.press_azimuth_error``: the press is not aimed along the hole's
     lean plane) is invalid too, and that angle is output so a sequencer can re-aim the press.
 
-    The model assumes fully mobilised friction: in simulation a static press left it 50–80 % mobilised (tilt read
-    1–5° low), while sweeping the tilt command up slowly (2–5°/s) during the window made every contact slip and
-    brought the mean |error| to 0.57–1.05° with the true μ, 0.15–0.69° with a calibrated μ (see the
-    ``contact_model`` docstring); keep the window short (10–20 ms) during such a sweep.
+    The model assumes fully mobilised friction, which a static press does not give and a slow tilt sweep during the
+    window does (measured: ``docs/notes/alignment.md``); keep the window short (10–20 ms) during such a sweep.
 
     Inputs
     ------

@@ -2,10 +2,10 @@
 search rates, the compliant tilt hold, the estimated hole in the world, the compensated and backed-off TCP poses,
 the insertion depth and the press re-aim.
 
-Frames (as :mod:`leafsystems.alignment.contact_model`): T is the TCP frame (origin O_P at the peg's end-face centre,
-z_T out of the peg, into the hole); the peg frame P has z^P = −z_T and x^P the direction of the lateral force the
-hole puts on the peg, at azimuth ψ in T (x^P = [cosψ, sinψ, 0]_T, y^P = [sinψ, −cosψ, 0]_T).  The hole frame H has
-its origin O_H on the bore's rim circle (``chamfer`` below the top face) and z^H along the bore axis, out of the hole.
+Frames (as :mod:`leafsystems.alignment.contact_model`): T is the TCP frame (origin O_P at the peg's end-face centre, z_T
+out of the peg, into the hole); the peg frame P has z^P = −z_T and x^P the direction of the lateral force the hole puts
+on the peg, at azimuth ψ in T (x^P = [cosψ, sinψ, 0]_T, y^P = [sinψ, −cosψ, 0]_T).  The hole frame H has its origin O_H
+on the bore's rim circle (``chamfer`` below the top face) and z^H along the bore axis, out of the hole.
 """
 
 import numpy as np
@@ -141,10 +141,9 @@ def reaim_azimuth(psi: float, press_error: float, gain: float, psi_center: float
                   max_offset: float = np.pi) -> float:
     """ψ − k·e wrapped to (−π, π]: the press re-aimed against the press error e (``press_azimuth_error``).
 
-    With ``psi_center``, the result is clamped to within ``max_offset`` rad of it (wrapped difference).  A press
-    error that is not an aiming error — measured here at 7° tilt: the two end-face rim contacts reported with
-    unlike normals (one n_z ≈ 0.9, one horizontal) where the peg's corner meets the bore's chamfer–bore junction,
-    e ≈ 8° with the press on the lean plane — otherwise drives ψ away without bound (it turned by 120°).
+    With ``psi_center``, the result is clamped to within ``max_offset`` rad of it (wrapped difference): a press
+    error that is not an aiming error (e.g. from the corner-on-edge contact normals at the chamfer–bore junction)
+    otherwise drives ψ away without bound (measured: ``docs/notes/alignment.md``).
     """
     out = check_scalar("psi", psi) - check_scalar("gain", gain) * check_scalar("press_error", press_error)
     if psi_center is not None:

@@ -1,15 +1,16 @@
 """Auto-alignment from three-point contact (Ch. 2, Fig. 2.5): press, estimate, compensate, insert.
 
-The math of the press and of the compensation motion is plain numpy on poses (R (3, 3), p (3,) in the world W, or
-Drake ``RigidTransform``); :class:`AlignmentSequencer` is the state machine that drives the station's Cartesian /
-force interface (``fanuc.twist_command``, ``fanuc.wrench_command``, ``fanuc.compliance``; the force mode
-V = V_cmd + c ⊙ (W_cmd + W_env) of :mod:`leafsystems.sensing.cartesian_controller`) through
+The math of the press and of the compensation motion is plain numpy on poses (:mod:`leafsystems.alignment.motions`:
+R (3, 3), p (3,) in the world W, or Drake ``RigidTransform``); :class:`AlignmentSequencer` is the state machine that
+drives the station's Cartesian / force interface (``fanuc.twist_command``, ``fanuc.wrench_command``,
+``fanuc.compliance``; the force mode V = V_cmd + c ⊙ (W_cmd + W_env) of
+:mod:`leafsystems.sensing.cartesian_controller`) through
 
     lead_in → press → estimate → backoff → reorient → feed → insert → done | failed
 
-Frames (as :mod:`leafsystems.alignment.contact_model`): T is the TCP frame (origin O_P at the peg's end-face centre, z_T out
-of the peg, into the hole); the peg frame P has z^P = −z_T and x^P the direction of the lateral force the hole puts on
-the peg, at azimuth ψ in T (x^P = [cosψ, sinψ, 0]_T, y^P = [sinψ, −cosψ, 0]_T).  The hole frame H has its origin O_H
+Frames (as :mod:`leafsystems.alignment.contact_model`): T is the TCP frame (origin O_P at the peg's end-face centre, z_T
+out of the peg, into the hole); the peg frame P has z^P = −z_T and x^P the direction of the lateral force the hole puts
+on the peg, at azimuth ψ in T (x^P = [cosψ, sinψ, 0]_T, y^P = [sinψ, −cosψ, 0]_T).  The hole frame H has its origin O_H
 on the bore's rim circle (``chamfer`` below the top face) and z^H along the bore axis, out of the hole.
 
 - *lead_in*: a scripted lead-through (the demonstrator, who knows where the hole is) has placed the peg above the
@@ -21,9 +22,9 @@ on the bore's rim circle (``chamfer`` below the top face) and z^H along the bore
 - *estimate*: the tilt command is swept up (away from the hole axis) at a few °/s.  Once the TCP has turned by
   ``slip_angle_deg`` the contacts slip at |f_t| = μ|f_n| (the model's fully mobilised friction; under a static press
   they do not).  While slipping, the press is re-aimed, ψ ← ψ − k·e, from the estimator's press error
-  e = atan2(M_x, M_y) (``contact_model.press_azimuth_error``: a press off the hole's lean plane gives wrong tilts;
-  measured here, e has the sign of the aiming error in T's ψ and ≈ 1.3× its size while slipping; ψ stays within
-  ``max_reaim_deg`` of the azimuth measured at the press, since not every e is an aiming error); once |e| is small
+  e = atan2(M_x, M_y) (``contact_model.press_azimuth_error``: a press off the hole's lean plane gives wrong tilts; e
+  has the sign of the aiming error in T's ψ; ψ stays within ``max_reaim_deg`` of the azimuth measured at the press,
+  since not every e is an aiming error; measured: ``docs/notes/alignment.md``); once |e| is small
   and ``reaim_period`` has passed since the last re-aim, the estimate of the short-window
   :class:`leafsystems.alignment.estimator.FtMisalignmentEstimator` is latched with the TCP pose of the same instant and
   turned into the hole in W (:func:`hole_in_world`).
@@ -34,9 +35,9 @@ on the bore's rim circle (``chamfer`` below the top face) and z^H along the bore
 - *insert*: hybrid force/velocity control: force mode with zero commanded wrench laterally and in tilt (the peg yields
   to the bore), velocity ``insert_speed`` along the axis with an axial force cap (V_z = v − c_z·F_resist), until the
   estimated depth reaches ``insertion_depth`` + ``depth_margin``.  If the peg jams (resisting force above
-  ``jam_force``: with ≳ 0.8° of tilt left it stops where the chamfer meets the bore) a tilt search turns it about the
-  estimated y^P, θ(t) = A·sin(2πft), until the resisting force falls below half of ``jam_force``; the tilt reached
-  is kept.
+  ``jam_force``: a peg with tilt left stops where the chamfer meets the bore, ``docs/notes/alignment.md``) a tilt
+  search turns it about the estimated y^P, θ(t) = A·sin(2πft), until the resisting force falls below half of
+  ``jam_force``; the tilt reached is kept.
 - *failed*: a filtered F/T force above ``force_limit`` during the compensation or the insertion, a phase timeout, no
   valid estimate, or a non-finite input (the commands then drop to zero: the arm holds still).
 """
@@ -75,17 +76,20 @@ class AlignmentConfig:
 
     press_lateral_force: float = 30.0  # N along −x^P (Fig. 2.7)
     press_axial_force: float = 10.0  # N along −z^P
-    force_compliance: float = 2e-4  # m/s per N, translational axes in contact (c·k·T ≲ 0.4 with k ≈ 5e5 N/m)
+    force_compliance: float = 2e-4  # m/s per N, translational axes in contact (c·k·T ≲ 0.4, k ≈ 5e5 N/m: see
+    # docs/notes/station.md)
     tilt_compliance: float = 0.1  # rad/s per N·m, rotational axes during the press
-    tilt_stiffness: float = 20.0  # N·m/rad, compliant tilt hold about the TCP (drake_notes: ≈ 20 slips)
+    tilt_stiffness: float = 20.0  # N·m/rad, compliant tilt hold about the TCP: soft enough for the contacts to slip
+    # (docs/drake_facts.md)
     lead_in_timeout: float = 1.0  # s: the lead-in ends once the lateral and axial F/T forces reach 90 % of the press
     press_settle_time: float = 0.1  # s of static press before the sweep
     sweep_rate_deg: float = 4.0  # °/s, tilt command swept up during the estimate
-    slip_angle_deg: float = 0.05  # ° the TCP must have turned since the sweep began: the contacts slip (0.2: at 7°
-    # tilt the symmetric three-point contact gave way to an asymmetric one before the turn reached 0.2°)
-    reaim_gain: float = 0.5  # k in ψ ← ψ − k·e (e ≈ 1.3·aim error while the contacts slip)
+    slip_angle_deg: float = 0.05  # ° the TCP must have turned since the sweep began: the contacts slip (small: the
+    # symmetric three-point contact can give way before a larger turn; docs/notes/alignment.md)
+    reaim_gain: float = 0.5  # k in ψ ← ψ − k·e (e exceeds the aim error while slipping: docs/notes/alignment.md)
     reaim_period: float = 0.06  # s between re-aims and from a re-aim to the latch (> the estimator window)
-    reaim_tolerance_deg: float = 1.0  # |e| below which the press counts as aimed (0.3°: longer sweeps, no better)
+    reaim_tolerance_deg: float = 1.0  # |e| below which the press counts as aimed (tighter: longer sweeps, no better;
+    # docs/notes/alignment.md)
     max_reaim_deg: float = 10.0  # ψ_cmd stays within this of the azimuth measured at the start of the press
     estimate_timeout: float = 2.5  # s
     backoff_distance: float = 0.025  # m along the peg axis
@@ -98,15 +102,16 @@ class AlignmentConfig:
     servo_timeout: float = 3.0  # s per free-space motion
     feed_speed: float = 0.02  # m/s along the axis
     contact_force: float = 1.5  # N (filtered |f|) that ends the feed
-    insert_speed: float = 0.01  # m/s along the axis (0.02: one trial exceeded 45 N where chamfer meets bore)
+    insert_speed: float = 0.01  # m/s along the axis (faster exceeded force_limit where the chamfer meets the bore:
+    # docs/notes/alignment.md)
     insert_force_cap: float = 25.0  # N: the axial velocity drops to zero at this resisting force
     jam_force: float = 12.0  # N resisting the insertion above which the tilt search runs (below half: it stops)
     search_amplitude_deg: float = 1.5  # tilt search θ(t) = A·sin(2πft) about the estimated y^P
     search_frequency: float = 1.0  # Hz
-    insert_tilt_compliance: float = 0.4  # rad/s per N·m during the insertion (0 jammed at 6 mm, 0.05 at 1 mm)
+    insert_tilt_compliance: float = 0.4  # rad/s per N·m during the insertion (stiffer jammed: docs/notes/alignment.md)
     insertion_depth: float = 0.020  # m below the top face
     depth_margin: float = 0.0005  # m inserted beyond insertion_depth by the estimated depth
-    insert_timeout: float = 8.0  # s (4 s: two trials stopped at 20.1–20.4 mm, still inserting)
+    insert_timeout: float = 8.0  # s (shorter stopped trials still inserting: docs/notes/alignment.md)
     force_limit: float = 45.0  # N, filtered F/T |f| that aborts the compensation or the insertion
 
 
@@ -241,8 +246,8 @@ class AlignmentSequencer(LeafSystem):
             pass
         elif phase == LEAD_IN:
             press(self._lead_in_psi)
-            # both: at 7° tilt the side contact's friction alone held the axial press (F_z = μF_x < 10 N, the peg
-            # still sliding down the bore, no end-face contact) while the lateral force was already there
+            # both forces: the lateral one is there while the side contact's friction alone still holds the axial
+            # press and the peg slides down the bore, before the end-face contact (docs/notes/alignment.md)
             if (np.linalg.norm(w[3:5]) >= 0.9 * cfg.press_lateral_force
                     and -w[5] >= 0.9 * cfg.press_axial_force):
                 new_phase, psi_cmd = PRESS, lateral_force_azimuth(w)

@@ -3,49 +3,34 @@
 Per point-cloud frame Y^t (M, 3):
 
 1. **Registration.**  The last estimate X̃^{t-1} (N, 3) is registered onto Y^t by SPR
-   (:func:`leafsystems.registration.spr.register`, Eq. 4.36) or, for comparison, by CPD (pycpd), warm-started with the last
-   frame's σ² (``sigma2_init``) and a fixed, small number of EM iterations (a σ²-change stopping rule stops after
-   ~2 iterations once σ² is small, see ``drake_notes.md``).  Both sets are normalised with the *source's* mean and
-   scale (one similarity for both), so that β, λ keep their Sec. 4.5 meaning and an occluded cloud is not blown up
-   to unit variance, as SPR's default per-set normalisation would do.  Result: the SPR estimate X^t.
+   (:func:`leafsystems.registration.spr.register`, Eq. 4.36) or, for comparison, by CPD (pycpd), warm-started with
+   the last frame's σ² (``sigma2_init``) and a fixed, small number of EM iterations (why fixed:
+   ``docs/notes/deformable.md``).  Both sets are normalised with the *source's* mean and scale (one similarity for
+   both), so that β, λ keep their Sec. 4.5 meaning and an occluded cloud is not blown up to unit variance, as SPR's
+   per-set normalisation would do.  Result: the SPR estimate X^t.
 2. **Physics refinement (Eq. 6.1).**  A virtual rope X̃ is pulled toward X^t by the tracking force
    f_n = K_P (x_n − x̃_n) − K_D dx̃_n/dt (K_P = 10 N/m, K_D = 0.5 N·s/m, Sec. 6.4; (6.1)'s backward difference
    (x̃^{t-1} − x̃^t)/Δt is −dx̃/dt) and stepped until the next frame.  Its nodes are the estimate and the next
    registration's source.
 
-The virtual rope is a light-weight numpy chain, not a second MultibodyPlant: N point masses (the link mass) with
-inextensible links of the rope's link length, integrated by position-based dynamics (Müller et al. 2007): per
-substep h an implicit-Euler step of the per-node PD force (unconditionally stable: v⁺ = (m v + h K_P (x − x̃)) /
-(m + h K_D + h² K_P)), then sweeps of a one-sided bend limit, the table (z ≥ top + radius) and the link lengths;
-at the end of the frame an exact follow-the-leader pass (:func:`project_lengths`).  A 50-link Drake plant would
-need ≈ 70 ms of wall time per 100 ms frame at dt = 1 ms (RTF ≈ 1.35 without contact, ``drake_notes.md``); this
-chain takes a few ms.
+The virtual rope is a light-weight numpy chain, not a second MultibodyPlant (why: ``docs/notes/deformable.md``): N
+point masses (the link mass) with inextensible links of the rope's link length, integrated by position-based dynamics
+(Müller et al. 2007): per substep h an implicit-Euler step of the per-node PD force (unconditionally stable:
+v⁺ = (m v + h K_P (x − x̃)) / (m + h K_D + h² K_P)), then sweeps of a one-sided bend limit, the table
+(z ≥ top + radius) and the link lengths; at the end of the frame an exact follow-the-leader pass
+(:func:`project_lengths`).
 
 **End prior** (beyond the dissertation, ``ObserverParams.end_prior``, on by default).  Plain frame-to-frame
-registration lets nodes slide *along* the rope (``drake_notes.md``: 31 mm over push-and-loop, 67-150 mm with 30 %
-occlusion): a slide changes neither the mixture likelihood nor the local term, and the smooth field leaves the
-spacing uneven.  The physics refinement alone does not fix it (the pull toward the drifted nodes wins over the
-chain; without a bend limit the chain also folded into zig-zags that swallowed length).
-:func:`end_anchored_resample` re-places the nodes at spacing L along their own curve, anchored at the ends of
-the material that the cloud shows — a length/geodesic prior in the spirit of CDCPD2 and TrackDLO.  On a rope
-sliding along its own sinusoidal path (``tests/test_spr_observer.py``) it keeps the mean error under 15 mm where
-plain registration is more than 3× worse.  On the lift sequence of ``scenarios.rope_tracking`` (``--config
-scenarios/rope_tracking_lift.yaml``: the stiff rope, its end lifted 25 cm; a simulated camera, mean error over 180
-frames): SPR alone 35.6 mm, SPR + refinement (Algorithm 1) 63.8 mm, with the end prior 3.9 mm clean, 4.4 (3 mm
-noise), 6.0 (50 % outliers); under 30 % occlusion the prior needs the camera's blind set (``hidden``, CDCPD2's
-visibility reasoning): 113 mm without, 15.0 mm with it (16.8 with an earlier SPR).  What remains there is one
-event: the lifted end is lowered *through* the occluder and re-emerges on its far side, 25 cm from where the
-estimate's end still hangs above the occluder (node 0 off by 340 mm at the end of the run, the mean error 2-6 mm
-until t = 11 s and 40-47 mm after): points that far from the chain are beyond the end prior's ``max_distance`` and
-are outliers to the warm-started registration, so the re-emerged strand is never re-acquired.  A fix would grow the
-chain into unexplained cloud points that form a strand beyond a hidden end (not done).
+registration lets nodes slide *along* the rope: a slide changes neither the mixture likelihood nor the local term,
+and the smooth field leaves the spacing uneven; the physics refinement alone does not fix it.
+:func:`end_anchored_resample` re-places the nodes at spacing L along their own curve, anchored at the ends of the
+material that the cloud shows — a length/geodesic prior in the spirit of CDCPD2 and TrackDLO; with the camera's
+blind set (``hidden``, CDCPD2's visibility reasoning) it also tells a hidden end from a rope end.  Its effect, the
+remaining occlusion failure (a strand re-emerging beyond a hidden end is not re-acquired) and the variants tried:
+``docs/notes/deformable.md``; measured errors: ``docs/results.md``.
 
-Tried and dropped: scaling a node's K_P by its data support s_n = min(1, P1_n / median(P1)) (a visibility
-weight, so that occluded nodes follow the chain rather than the field's extrapolation) made 30 % occlusion on the
-sliding rope far worse with an earlier version of the end prior.
-
-The math is in plain functions (:func:`register_nodes`, :func:`refine`, :func:`observer_step`); :class:`SprObserver`
-is the LeafSystem around them.
+The math is in plain functions (:func:`register_nodes`, :func:`refine`, :func:`observer_step`); the LeafSystem around
+them is :class:`leafsystems.deformable.observer_system.SprObserver`.
 """
 from __future__ import annotations
 
@@ -89,12 +74,12 @@ class VirtualRopeParams:
     max_bend : float
         Largest angle (rad) between consecutive links, enforced as the one-sided constraint
         |x̃_{n+1} − x̃_{n−1}| ≥ 2 L cos(θ_max / 2).  Without it the chain folds into zig-zags that swallow length
-        (measured on the synthetic sliding rope: 30-45 mm lag of the middle nodes behind correctly placed ends).
-        0.6 rad per 20 mm link is a 33 mm radius of curvature, tighter than the stiff rope takes.
+        (``docs/notes/deformable.md``).  0.6 rad per 20 mm link is a 33 mm radius of curvature, tighter than the
+        stiff rope takes.
     gravity : float
         m/s² along world −z.  A node the cloud does not pull on (occluded) falls to the table like the real rope
-        instead of floating where it was last seen (30 % occlusion in ``scenarios.rope_tracking``: a released end
-        stayed 20 cm in the air without it).  A pulled node sags m g / K_P = 3 mm below its target.
+        instead of floating where it was last seen (``docs/notes/deformable.md``).  A pulled node sags m g / K_P =
+        3 mm below its target.
     """
 
     link_length: float = 0.020
@@ -132,8 +117,8 @@ class ObserverParams:
     Attributes
     ----------
     method : str
-        ``"spr"`` (:func:`leafsystems.registration.spr.register`) or ``"cpd"`` (pycpd's DeformableRegistration, same β, λ, μ,
-        iterations and warm start; no local term).
+        ``"spr"`` (:func:`leafsystems.registration.spr.register`) or ``"cpd"`` (pycpd's DeformableRegistration,
+        same β, λ, μ, iterations and warm start; no local term).
     spr : SprParams
         Registration parameters (``max_iter`` is the fixed EM iteration count per frame; ``sigma2_init`` and
         ``normalize`` are set by the observer).
@@ -280,20 +265,18 @@ def end_anchored_resample(X: np.ndarray, Y: np.ndarray, link_length: float, max_
     local-structure term, and the smooth SPR field leaves the spacing uneven (compressed behind, stretched ahead of
     a moving rope); only the ends of the material see the slide, and only the rope's length fixes the spacing.  The
     cloud is projected onto the node polyline extended by 3 L past its ends (:func:`project_onto_chain`; points
-    farther than ``max_distance`` are ignored), giving the cloud's extent [s_lo, s_hi] in arc length: the
-    extreme points that have another point within L along the rope (a stray outlier near an end does not extend
-    it; 50 % uniform outliers over the table put ~0.2 per frame within reach of each end).  Each end proposes a
-    placement of node 0, q_tail = s_lo + L/2 and q_head = s_hi − L/2 − (N − 1) L.  If the extent covers the rope's
-    length N L (within ``reach_tol``, default L), both ends are seen and q_0 is their mean.  If it is shorter,
-    an end is hidden (occluded) and the proposal that moves the nodes least from the registration's own
+    farther than ``max_distance`` are ignored), giving the cloud's extent [s_lo, s_hi] in arc length: the extreme
+    points that have another point within L along the rope (a stray outlier near an end does not extend it).  Each
+    end proposes a placement of node 0, q_tail = s_lo + L/2 and q_head = s_hi − L/2 − (N − 1) L.  If the extent
+    covers the rope's length N L (within ``reach_tol``, default L), both ends are seen and q_0 is their mean.  If it
+    is shorter, an end is hidden (occluded) and the proposal that moves the nodes least from the registration's own
     placement q_mid = (S_0 + S_{N−1})/2 − (N − 1) L/2 is taken: a hidden end's proposal jumps by the hidden length,
     a seen end's by the rope's motion in one frame.  That guess fails when the rope slides fast toward its hidden
-    end (a lifted end pulled under an occluder in ``scenarios.rope_tracking``: the estimate locked onto the
-    occluder's edge, 113 mm mean error).  Given ``hidden`` (what the camera cannot see, e.g. the arm's silhouette
-    that a robot knows from its own kinematics — CDCPD2's visibility idea), an end is seen exactly when the point
-    L/2 beyond the cloud's extreme along the curve is visible: the rope ends there, rather than disappearing behind
-    something.  Both seen: mean; one: that one; none: q_mid.  Node n goes to arc coordinate q_n = q_0 + n L along
-    the registered curve (extended straight past its ends by N L).
+    end (a lifted end pulled under an occluder: ``docs/notes/deformable.md``).  Given ``hidden`` (what the camera
+    cannot see, e.g. the arm's silhouette that a robot knows from its own kinematics — CDCPD2's visibility idea),
+    an end is seen exactly when the point L/2 beyond the cloud's extreme along the curve is visible: the rope ends
+    there, rather than disappearing behind something.  Both seen: mean; one: that one; none: q_mid.  Node n goes to
+    arc coordinate q_n = q_0 + n L along the registered curve (extended straight past its ends by N L).
 
     Parameters
     ----------
@@ -351,8 +334,7 @@ def project_lengths(P: np.ndarray, link_length: float, sweeps: int = 1) -> np.nd
     share a violation between both nodes but carry it only one link per sweep, so a pulled 50-link chain stays
     stretched), then follow-the-leader (as in Müller et al. 2012, "Fast simulation of inextensible hair"): from the
     middle node outward each node is moved onto the sphere of radius L around its already placed neighbour, along
-    the current direction.  Exact in one pass.  (A Newton "fast projection" with the tridiagonal J Jᵀ converged on
-    straight chains but stalled on kinked ones a few % off, so it is not used.)
+    the current direction.  Exact in one pass (the Newton projection tried instead: ``docs/notes/deformable.md``).
 
     Parameters
     ----------
@@ -361,7 +343,7 @@ def project_lengths(P: np.ndarray, link_length: float, sweeps: int = 1) -> np.nd
     L = float(link_length)
     for _ in range(sweeps):
         _sweep_links(P, L)
-    Q = P.tolist()  # plain floats: ~10x faster than numpy row operations for this sequential pass
+    Q = P.tolist()  # plain floats: faster than numpy rows for this sequential pass (docs/notes/deformable.md)
     mid = len(Q) // 2
     for order, step in ((range(mid, len(Q) - 1), 1), (range(mid, 0, -1), -1)):
         for n in order:

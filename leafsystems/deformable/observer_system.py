@@ -20,12 +20,12 @@ class SprObserver(LeafSystem):
     Input
     -----
     point_cloud : abstract ``pydrake.perception.PointCloud``, world frame, m (e.g. the output of
-        :class:`leafsystems.deformable.perception.RopeCloud`).  Non-finite points are dropped.  (The numpy functions of
-        this module take an (M, 3) array instead.)
+        :class:`leafsystems.deformable.rope_cloud.RopeCloud`).  Non-finite points are dropped.  (The numpy functions
+        of :mod:`leafsystems.deformable.observer` take an (M, 3) array instead.)
     occluder : (3,) [c_x, c_y, r] (m), only if constructed with ``camera`` (a
-        :class:`leafsystems.deformable.perception.CameraConfig`): the end prior then treats points outside the image or
-        inside that occluder cylinder as hidden (:func:`leafsystems.deformable.perception.hidden_test`); unconnected:
-        no occluder.  Without ``camera`` the end prior uses the cloud's extent alone.
+        :class:`leafsystems.deformable.perception.CameraConfig`): the end prior then treats points outside the image
+        or inside that occluder cylinder as hidden (:func:`leafsystems.deformable.perception.hidden_test`);
+        unconnected: no occluder.  Without ``camera`` the end prior uses the cloud's extent alone.
 
     State (discrete, updated every ``params.period`` s from t = ``params.period``)
     -----

@@ -12,10 +12,11 @@ Pipeline per frame (10 Hz, the Kinect rate of Sec. 6.4)::
     -> Gaussian noise and uniform outliers (optional)                          (M, 3)
 
 Segmentation is by the label image: ``MultibodyPlant`` gives each geometry the render label of its body index, so
-the rope's labels are its link indices.  Segmenting *before* back-projection costs ~0.1 ms; transforming the full
-frame in numpy cost ≈ 15 ms (``drake_notes.md``).  :func:`segment_depth` back-projects with the same pinhole
-model as Drake's ``DepthImageToPointCloud`` (tested against it).  The camera sees only the rope's top surface, so
-cloud points sit up to one radius (5 mm) above the centre line that the ground truth uses.
+the rope's labels are its link indices (``docs/drake_facts.md``).  Segmenting *before* back-projection is far cheaper
+than transforming the full frame (``docs/notes/deformable.md``).  :func:`segment_depth` back-projects with the same
+pinhole model as Drake's ``DepthImageToPointCloud`` (tested against it).  The camera sees only the rope's top
+surface, so cloud points sit up to one radius (5 mm) above the centre line that the ground truth uses.  The
+LeafSystem around this pipeline is :class:`leafsystems.deformable.rope_cloud.RopeCloud`.
 """
 
 import math
@@ -63,7 +64,8 @@ class CloudCorruption:
     noise_std : float
         Standard deviation (m) of isotropic Gaussian noise on every kept point.
     outlier_ratio : float
-        round(ratio · M) uniform outliers in the cloud's bounding box grown by 20 % (:func:`shapes.add_outliers`).
+        round(ratio · M) uniform outliers in the cloud's bounding box grown by 20 %
+        (:func:`leafsystems.registration.shapes.add_outliers`).
     occlusion_fraction : float
         Fraction in [0, 1) of the segmented points removed around ``occlusion_center`` (:func:`occlude_near`).
     occlusion_center : list of 2 float

@@ -29,7 +29,7 @@ class RopeCloud(LeafSystem):
         observer's 10 Hz event, so the camera renders only then); the corruption of the frame at time t draws from
         ``default_rng([seed, round(t / period)])``.
     occluder : (3,) [c_x, c_y, r] of the injected occluder (m; r = 0: none), what a robot would know of its own
-        arm's silhouette (:func:`hidden_test`).
+        arm's silhouette (:func:`leafsystems.deformable.perception.hidden_test`).
 
     Parameters
     ----------

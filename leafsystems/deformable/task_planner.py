@@ -3,18 +3,18 @@
 A task is a sequence of recorded steps s = 1..S: the rope's node positions X_s (N, 3) at the start of the step and
 the dual-arm end-effector trajectory demonstrated for it.  For an observed state X^t (the observer's estimate):
 
-* η_s^t of Eq. (6.2) is computed against every stored step (:func:`leafsystems.registration.spr.similarity_from_result`; like
-  :meth:`leafsystems.registration.analogy.AnalogyMemory.remind` the smaller of η(X_s → X^t) and η(X^t → X_s), since (6.2) alone
-  is one-sided);
+* η_s^t of Eq. (6.2) is computed against every stored step
+  (:func:`leafsystems.registration.similarity.similarity_from_result`; like
+  :meth:`leafsystems.registration.analogy.AnalogyMemory.remind` the smaller of η(X_s → X^t) and η(X^t → X_s), since
+  (6.2) alone is one-sided);
 * s* = argmax_s η_s^t, Eq. (6.3);
 * the step's training trajectories are warped by the registration T: X_s → X^t, positions p ↦ T(p) (6.4),
-  orientations R ↦ orth(J_T(p) R) (6.5), timing unchanged (:func:`leafsystems.replanning.warping.warp_pose_trajectory`,
-  which also runs the Theorem 2 homeomorphism check); with ``planar`` (a rope on a horizontal table, world z up)
-  T is the 2-D registration of the states' x-y projections, applied to the poses' x-y, each pose keeps its
-  demonstrated height and turns only about z (R ↦ blkdiag(orth(J_T(p_xy)), 1) R).  A 3-D registration of two
-  almost planar ropes leaves the field's z component undetermined: on the table rope (``scenarios.rope_manipulation``)
-  it moved a pinning gripper's grasp point 2 cm below the table top, pressing the welded link into the table
-  (measured tensions 20-30 N, a break);
+  orientations R ↦ orth(J_T(p) R) (6.5), timing unchanged
+  (:func:`leafsystems.replanning.warping.warp_pose_trajectory`, which also runs the Theorem 2 homeomorphism check);
+  with ``planar`` (a rope on a horizontal table, world z up) T is the 2-D registration of the states' x-y
+  projections, applied to the poses' x-y, each pose keeps its demonstrated height and turns only about z
+  (R ↦ blkdiag(orth(J_T(p_xy)), 1) R).  A 3-D registration of two almost planar ropes leaves the field's z
+  component undetermined (what that did on the table rope: ``docs/notes/deformable.md``);
 * if max_s η_s^t < η_thre (0.8) an unknown failure is reported, the recovery-demonstration callback is called and its
   (state, trajectory) is added to the scenario pool, so that the same failure is recognised and recovered without
   help next time (Fig. 6.6).

@@ -1,8 +1,9 @@
 """The analogy-learning loop of Fig. 4.2: remind the most similar past scene, transfer its action, or fall back.
 
 A memory holds entries (scene point set, action, metadata).  For a new scene, :meth:`AnalogyMemory.remind` finds
-the most similar entry by the similarity η of Eq. (6.2) (computed by SPR, :mod:`leafsystems.registration.spr`) and returns it
-with its :class:`~leafsystems.registration.spr.SprResult`; :meth:`AnalogyMemory.transfer` maps the entry's action through T:
+the most similar entry by the similarity η of Eq. (6.2) (:mod:`leafsystems.registration.similarity`, computed by SPR)
+and returns it with its :class:`~leafsystems.registration.params.SprResult`; :meth:`AnalogyMemory.transfer` maps the
+entry's action through T:
 
 * points p ↦ T(p)                                                        Eq. (5.3)
 * poses (p, R) ↦ (T(p), orth(J_T(p) R)), orth(A) = U Vᵀ of A = U Σ Vᵀ    Eqs. (5.3)-(5.5), (6.5), (7.2)

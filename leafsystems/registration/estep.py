@@ -28,7 +28,8 @@ _TRUNC_K = 24  # ... and keeps at first this many nearest centroids per target p
 
 
 
-_TRUNC_MIN = 4_000_000  # the truncated E-step is tried for N M at least this (measured: slower than the dense
+_TRUNC_MIN = 4_000_000  # the truncated E-step is tried for N M at least this (below it the dense float32 E-step is
+#                         faster: docs/notes/registration.md)
 
 
 
@@ -82,7 +83,8 @@ class _DenseTarget:
         self.Y1[:, D] = 1.0
         self.ymax = math.sqrt(float(yy.max()))
         self.a = None  # (N, D+2) buffer [X̄, |x̄|², 1] of the last E-step
-        self.ones = None  # (N,) ones: the column sums 1ᵀE as one BLAS gemv (4x faster than E.sum(axis=0) here)
+        self.ones = None  # (N,) ones: the column sums 1ᵀE as one BLAS gemv (faster than E.sum(axis=0) here:
+        #                   docs/notes/registration.md)
 
 
 
@@ -92,7 +94,7 @@ def _estep_dense(Xw, Y, yy, sigma2, c, single: bool = False, target: _DenseTarge
 
     The exponent -(|x̄|² - 2 x̄ᵀy + |y|²)/(2σ²) comes from one (N, D+2) @ (D+2, M) product, and P Y, P 1 from one
     product of the unnormalised kernel with [Y, 1] scaled by 1/den, so P itself is never formed in the EM loop.
-    With ``single`` the (N, M) work runs in float32 (about 2× faster; used for N M ≥ ``_SINGLE_MIN``): on the
+    With ``single`` the (N, M) work runs in float32 (faster; used for N M ≥ ``_SINGLE_MIN``): on the
     normalised data the exponent then carries an absolute error of about 3e-7 / σ², i.e. relative errors of the
     posteriors of 3e-4 at σ² = 1e-3 (the accelerated-path test bounds the effect on T(X)).  ``target``: the
     :class:`_DenseTarget` of (Y, yy, single), formed here if None; ``xx`` (N,): |x̄_n|² if known.

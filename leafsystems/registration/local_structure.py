@@ -83,7 +83,7 @@ def mlle_weights(X: np.ndarray, k: int, rho: float = _SMALL_SV) -> tuple[np.ndar
       curve get L = K - 1 (the "curve choice"), of a surface L = K - 2, whatever D is.  V (K, L): the right
       singular vectors of the L smallest singular values.  With ``rho`` ≤ 1e-6, L = K - rank(D_n) and every S^(l)
       reconstructs x_n exactly; with the default ρ = 0.5 the extra, suboptimal vectors make E_Local resist local
-      stretching along a curve, which is what pays under occlusion (``scenarios/registration_benchmark``).
+      stretching along a curve, which is what pays under occlusion (``docs/notes/registration.md``).
     * α = |Vᵀ 1_K| / √L, h = (α 1_L - Vᵀ 1_K) / |α 1_L - Vᵀ 1_K| (0 if that vector is 0), H = I - 2 h hᵀ (4.17).
     * S^(l) = (1 - α) S* + V H[:, l], l = 1..L (4.16).  Each S^(l) sums to one (H maps Vᵀ1 to α 1_L).
 

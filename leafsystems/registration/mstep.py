@@ -1,5 +1,5 @@
 """SPR's M-step: the kernel weights W of the corrected Eq. (4.34) (dense, and low-rank by the corrected Woodbury
-identity of 4.37) and the unpenalised translation t (``docs/derivations/spr.md``, corrections 1, 3, 4)."""
+identity of 4.37) and the unpenalised translation t (``docs/derivations/spr.md``, sections 1, 3, 4)."""
 import numpy as np
 from scipy.linalg.blas import daxpy as _daxpy
 from scipy.linalg.lapack import dgesv as _dgesv
@@ -36,7 +36,8 @@ def _mstep_dense_t(G: np.ndarray, CT: np.ndarray, P1: np.ndarray, R: np.ndarray,
 
 
 def mstep_lowrank(U, lamG, PhiU, P1, R, lam: float, tau: float, sigma2: float) -> np.ndarray:
-    """Solves the corrected (4.34) with G ≈ U Λ Uᵀ by the corrected Woodbury identity (module docstring, item 3).
+    """Solves the corrected (4.34) with G ≈ U Λ Uᵀ by the corrected Woodbury identity
+    (``docs/derivations/spr.md``, section 3).
 
     W = 1/c [R - A U (c Λ⁻¹ + Uᵀ A U)⁻¹ Uᵀ R],  A = d(P1) + τσ² Φ,  c = λσ².
 
@@ -61,7 +62,8 @@ def mstep_lowrank(U, lamG, PhiU, P1, R, lam: float, tau: float, sigma2: float) -
 
 def mstep_translation(Zz: np.ndarray, lam: float, gamma: float = 0.0,
                       Gh: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """W and t of the M-step with an unpenalised translation, T(X) = X + G W + 1 tᵀ (module docstring, item 4).
+    """W and t of the M-step with an unpenalised translation, T(X) = X + G W + 1 tᵀ
+    (``docs/derivations/spr.md``, section 4).
 
     Given Zz = [Z, z] = A⁻¹ [R, P1] from the corrected (4.34) matrix A (dense or Woodbury, one factorisation),
     the Schur complement of the joint (N + 1) system gives

@@ -25,7 +25,7 @@ class SprParams:
         Weight λ of the global smoothness term E_Global, Eq. (4.21).
     tau : float
         Weight τ of the local-structure term E_Local, Eq. (4.21).  Both terms enter the M-step as λσ², τσ², so they
-        fade as σ² shrinks; τ = 10 (the dissertation's) barely acts, τ ≈ 1e2-1e3 is where it pays.
+        fade as σ² shrinks (the choice of τ: ``docs/notes/registration.md``).
     k : int
         Number K of nearest neighbours for the MLLE weights, Eq. (4.12).
     rho : float
@@ -41,19 +41,17 @@ class SprParams:
         ``"q"`` (default): converged when the relative change of the objective Q̃ (4.29) between iterations is at
         most ``tol``.  ``"sigma2"``: when the absolute change of σ² (normalised units) is at most ``tol``, the test
         of pycpd's ``DeformableRegistration`` (``|σ²_k - σ²_(k-1)| <= tolerance``), for comparing like with like.
-        The two differ a lot: near convergence Q̃ ≈ -N_P D/2 (1 + log σ²) - reg/2, so a relative change ``tol``
-        of Q̃ is a relative change of σ² of about 2 tol |Q̃| / (N_P D) (≈ 1 % at tol = 1e-3 in the tracking
-        regime, |Q̃| ≈ 2e3), while the σ² test at tol = 1e-3 stops as soon as σ² falls by less than 1e-3, i.e.
-        once σ² itself is of that order (tracking: 7-8 iterations against 11-13).
+        Near convergence Q̃ ≈ -N_P D/2 (1 + log σ²) - reg/2, so a relative change ``tol`` of Q̃ is a relative
+        change of σ² of about 2 tol |Q̃| / (N_P D), while the σ² test stops once σ² itself is of the order of
+        ``tol`` (how the two compare: ``docs/notes/registration.md``).
     normalize : bool
         Normalise to zero mean and unit total variance (Sec. 4.5) and map back afterwards; ``frame`` says whose.
     frame : str
         ``"source"`` (default): both sets with the source's mean and scale, for sets given in one frame up to a
         moderate motion and scaling (tracking, grasp transfer, the CHUI protocol of the benchmark); with
-        ``translation`` a rigid shift is still absorbed exactly, but a large global scaling is not (a 10x scaled
-        copy is not recovered; 0.7-1.5x rotated copies are, with large β).  ``"own"``: each set with its own mean
-        and scale (Sec. 4.5): a scaling is absorbed exactly, but an occluded or outlier-ridden target is shifted
-        and rescaled.
+        ``translation`` a rigid shift is still absorbed exactly, but a large global scaling is not
+        (``docs/notes/registration.md``).  ``"own"``: each set with its own mean and scale (Sec. 4.5): a scaling
+        is absorbed exactly, but an occluded or outlier-ridden target is shifted and rescaled.
     sigma2_init : float or None
         Initial σ² in the target's units (e.g. the previous frame's ``SprResult.sigma2``); None: from the data.
     estimate_w : bool
@@ -62,39 +60,28 @@ class SprParams:
         Only with ``frame="own"``: re-estimate the target's normalisation from the correspondences of a first pass and,
         if it moved, register again in the new frame (beyond the dissertation; see :func:`_robust_target_frame`).
     gamma : float
-        Weight γ of the visibility prior (beyond the dissertation, module docstring): if more than 20 % of X has no
-        correspondences after the EM, it runs again with -γ/2 Σ_n h_n |v(x_n)|² added to (4.29), h_n the lack of
-        support of x_n, so the unseen part keeps its shape instead of following the field's extrapolation.  0: off.
+        Weight γ of the visibility prior (beyond the dissertation, ``docs/derivations/spr.md``, section 7): if more
+        than 20 % of X has no correspondences after the EM, it runs again with -γ/2 Σ_n h_n |v(x_n)|² added to
+        (4.29), h_n the lack of support of x_n, so the unseen part keeps its shape instead of following the field's
+        extrapolation.  0: off.
     solver : str
         ``"auto"``, ``"dense"`` or ``"lowrank"`` M-step.
     estep : str
         ``"auto"``, ``"dense"`` or ``"truncated"`` E-step.
     debias : bool
-        Subtract the mixture's own deconvolution bias from each M-step (module docstring): T = id exactly when
-        Y = X, also for open curves; one extra (N, N) E-step per iteration (dense).  Off by default (outliers).
+        Subtract the mixture's own deconvolution bias from each M-step (``docs/derivations/spr.md``, section 8):
+        T = id exactly when Y = X, also for open curves; one extra (N, N) E-step per iteration (dense).  Off by
+        default (why: ``docs/notes/registration.md``).
     translation : bool
-        Add an unpenalised translation t to the field, T(x) = x + G(x) W + t (module docstring, item 4), so that
-        a rigid shift costs nothing in either frame (beyond the dissertation; False: the EM of (4.34) alone).
+        Add an unpenalised translation t to the field, T(x) = x + G(x) W + t (``docs/derivations/spr.md``,
+        section 4), so that a rigid shift costs nothing in either frame (beyond the dissertation; False: the EM of
+        (4.34) alone).
 
-    Defaults: β = 2, λ = 3, K = 5, μ = 0.1 are the dissertation's (Sec. 4.5).  τ = 100 (with ρ = 0.5, which makes
-    L = K - 1 on curves) replaces its τ = 10, which only ties CPD.  In ``scenarios/registration_benchmark`` occlusion
-    errors fall with τ (fish, 30 % occlusion, paired trials: 0.89× CPD at τ = 100, 0.79× at 150, 0.73× at K = 8 and
-    τ = 100), but the strongest deformations rise above CPD's + 10 % from τ ≈ 150 on (character, level 4: 1.09× at
-    τ = 100, 1.12× at 150, 1.25× at K = 8 and τ = 100); stiffer or softer β, λ trade the same way.  Under occlusion
-    the error is made by the unseen part of X (module docstring): ``frame="source"`` removes the target's shift
-    and rescaling, the visibility prior ``gamma = 10`` (γ = 30 and 100 raised the error of the seen part) holds
-    the unseen part in place, and ``translation`` keeps a rigid shift exact (other skills rely on that; without
-    it the source frame was not the default).  ``frame="own"`` with ``robust_normalize`` is the alternative for
-    sets in unrelated frames or scales.  Measured (``scenarios/registration_benchmark --jobs 1`` with ``methods:
-    [spr, spr_own, spr_robust, cpd]``, 100 trials per level, ratio to CPD, fish / character): defaults: 30 %
-    occlusion 0.672 / 0.644 (target ≤ 0.75), 50 % 0.462 / 0.545 (≤ 0.6), outliers at most 0.978 / 0.852 (≤ 1),
-    deformation at most 0.987 / 1.067 (≤ 1.10): every target met; ``frame="own"``: 0.765 / 0.729, 0.770 / 0.716,
-    0.994 / 1.014, 1.088 / 1.057; ``estimate_w`` at 2×N outliers 0.329 / 0.202 (stretch ≤ 0.7).  Before the
-    translation: own frame 0.76 / 0.74, 0.81 / 0.77, 1.00 / 1.02, 1.11 / 1.10; source frame 0.70 / 0.79,
-    0.47 / 0.56, 0.98 / 0.84, 0.98 / 1.04.
-    Slower σ² annealing and estimating a similarity jointly with W (rigid CPD inside the EM, or as a first pass)
-    were tried and lost (the latter up to 1.5-2x, rotating the character); so did a free translation with the
-    visibility prior on GW only (fish, 50 % occlusion: 0.82× against 0.49× with it on GW + t, 20 trials).
+    Defaults: β = 2, λ = 3, K = 5, μ = 0.1 are the dissertation's (Sec. 4.5); τ = 100 (with ρ = 0.5, which makes
+    L = K - 1 on curves) replaces its τ = 10; ``frame="source"``, ``gamma = 10`` and ``translation`` are for
+    occluded targets and rigid shifts, ``frame="own"`` with ``robust_normalize`` for sets in unrelated frames or
+    scales.  Why these values and what was tried instead: ``docs/notes/registration.md``; the benchmark ratios to
+    CPD (``scenarios/registration_benchmark.py``): ``docs/results.md``.
     """
 
     beta: float = 2.0

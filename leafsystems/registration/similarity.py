@@ -33,7 +33,7 @@ def similarity(X_s: np.ndarray, X_t: np.ndarray, params: SprParams | None = None
 
     Registers X_s → X_t with ``params`` and evaluates :func:`similarity_from_result`.  η(X, X) = 1 exactly when the
     self-registration is the identity: always with ``debias=True``; without it open curves slide along themselves
-    and score a little less (a straight line of 40 points: 0.986; module docstring).
+    and score a little less (``docs/derivations/spr.md``, section 8).
 
     Parameters
     ----------
@@ -53,14 +53,13 @@ def similarity(X_s: np.ndarray, X_t: np.ndarray, params: SprParams | None = None
 def similarity_from_result(result: SprResult, X_t: np.ndarray) -> float:
     """η of Eq. (6.2) for a registration ``result`` of some X_s onto ``X_t``.
 
-    (6.2) as printed divides the final registration objectives Q; registering X_t to itself drives σ² to zero and
-    its Q to +∞ (the -N_P D/2 log σ² term), so the ratio is ill-posed.  Here both Q are the mixture log-likelihood
-    of the target, scaled so that every term is ≤ 0 (:func:`_log_likelihood_ref`), evaluated in the target's
-    normalised frame at one fixed bandwidth σ_η with the outlier weight μ of the registration (at least 1e-3):
-    Q_s^t with the centroids T(X_s), Q_t^t with the centroids X_t themselves (the ideal self-registration).
-    σ_η = ½ × the larger of the median nearest-neighbour spacings of X_t and T(X_s): wider bandwidths made every
-    smooth closed contour look alike (η > 0.9 between 2-, 3- and 5-lobed shapes), narrower ones punish sampling
-    noise.  η is clipped to [0, 1] (a warped set can explain X_t marginally better than X_t itself).
+    (6.2) as printed divides the final registration objectives Q, which is ill-posed for the self-registration (its
+    Q → +∞); derivation: ``docs/derivations/similarity.md``.  Here both Q are the mixture log-likelihood of the
+    target, scaled so that every term is ≤ 0 (:func:`_log_likelihood_ref`), evaluated in the target's normalised
+    frame at one fixed bandwidth σ_η with the outlier weight μ of the registration (at least 1e-3): Q_s^t with the
+    centroids T(X_s), Q_t^t with the centroids X_t themselves (the ideal self-registration).  σ_η = ½ × the larger
+    of the median nearest-neighbour spacings of X_t and T(X_s) (why: ``docs/notes/registration.md``).  η is clipped
+    to [0, 1] (a warped set can explain X_t marginally better than X_t itself).
 
     Parameters
     ----------

@@ -13,9 +13,9 @@ with φ the smallest signed distance between the robot (arm + tool, its own pair
 path is checked densely by :func:`dense_min_distance` (joint-space steps ≤ ``dense_step`` rad), and a plan
 counts as a success only if the solver succeeded **and** the dense check found no penetration.
 
-SNOPT with its default major optimality tolerance (1e-6) often stopped at feasible points with "current point
-cannot be improved" (exit 41), which Drake reports as a failure; 1e-3 (``optimality_tolerance``) stops there as
-a success.  The major iteration limit bounds the time of a solve that gets stuck.
+SNOPT runs with a major optimality tolerance of 1e-3 (``optimality_tolerance``), so that a feasible point it cannot
+improve counts as a success (why: ``docs/notes/replanning.md``); the major iteration limit bounds the time of a solve
+that gets stuck.  The world itself is built by :func:`diagrams.planning_world.make_planning_world`.
 """
 
 import time
@@ -113,7 +113,7 @@ def solve_ik(world: PlanningWorld, X_WTcp: np.ndarray, q_seed: np.ndarray, *, po
     ``free_axis_rotation``: constrain only the direction of the TCP's z axis (the peg is symmetric about it), not
     the rotation about it.  ``min_distance``: the robot stays ≥ that far (m) from the obstacles; the IK is then solved
     twice, first without the distance constraint and then with it from the first solution (a collision-aware IK
-    from a far seed got stuck in about half of the scenes tried).  Returns (q, success).
+    from a far seed gets stuck: ``docs/notes/replanning.md``).  Returns (q, success).
     """
     from pydrake.math import RotationMatrix
     from pydrake.solvers import Solve

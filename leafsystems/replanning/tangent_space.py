@@ -4,23 +4,22 @@ A planar curve is a polyline of vertices q_0 … q_N (m); segment i (from q_{i-1
 unit tangent Ψ_i = (cos θ_i, sin θ_i) and arc length s_i at its midpoint.  Its *tangent graph* (Fig. 7.13) is the
 point set {(s_i, θ_i)}, θ unwrapped along the curve (and, for a sequence of frames, over time).
 
-T-SPR transfers a training manipulation (frames t = 1 … T of the training rope) to a test rope given only at t = 1:
+T-SPR transfers a training manipulation (frames t = 1 … T of the training rope) to a test rope given only at t = 1
+(derivation and the reasons for each choice: ``docs/derivations/tangent_space.md``):
 
-1. register the training graph at t = 1 onto the test graph at t = 1 by SPR (:func:`leafsystems.registration.spr.register`)
-   in the plane (u, a θ), u = s / L the arc-length fraction and a = ``angle_scale`` (Fig. 7.13 plots s and θ; the
-   dissertation registers the tangents φ alone, a 1-D set that SPR's D ∈ {2, 3} does not take — and the graph
-   keeps the order along the rope, which a 1-D set of angles loses);
-2. transfer, Eq. (7.3):  ψ_j^t = Σ_i P̃_ij T_θ(s_i, φ_i^t),  t ≥ 2, where T_θ is the angle component of T and
-   P̃_ij = P_ij / Σ_i P_ij.  (The printed (7.3) uses P_ij = p(i | j) unnormalised; its columns sum to 1 - (outlier
-   mass), which would shrink every angle toward zero.)  The Cartesian variant, Eq. (7.6), uses the posteriors P' of
-   a registration of the ropes' segment midpoints in the plane and transfers ψ_j^t = Σ_i P̃'_ij φ_i^t;
+1. register the training graph at t = 1 onto the test graph at t = 1 by SPR
+   (:func:`leafsystems.registration.spr.register`) in the plane (u, a θ), u = s / L the arc-length fraction and
+   a = ``angle_scale`` (the dissertation registers the 1-D tangents φ alone, which SPR's D ∈ {2, 3} does not take);
+2. transfer, Eq. (7.3):  ψ_j^t = Σ_i P̃_ij T_θ(s_i, φ_i^t),  t ≥ 2, T_θ the angle component of T and
+   P̃_ij = P_ij / Σ_i P_ij ((7.3) as printed uses P unnormalised, which shrinks every angle toward zero).  The
+   Cartesian variant, Eq. (7.6), uses the posteriors P' of a registration of the ropes' segment midpoints in the plane
+   and transfers ψ_j^t = Σ_i P̃'_ij φ_i^t;
 3. the grasp point, Eq. (7.4): j_G = argmax_j P_(i_G, j);
-4. integration, Eq. (7.5):  p_k^t = p_0 + Σ_{j ≤ k} Ψ_j^t δ_j with the *test* rope's δ_j and its fixed end p_0.
-   (The printed (7.5) omits p_0: it holds for a rope fixed at the origin, as in the dissertation's examples.)
+4. integration, Eq. (7.5):  p_k^t = p_0 + Σ_{j ≤ k} Ψ_j^t δ_j with the *test* rope's δ_j and its fixed end p_0
+   ((7.5) as printed omits p_0, i.e. assumes the fixed end at the origin).
 
-Theorem 5: |Ψ_j^t| = 1 so every frame's length is Σ_j δ_j = L_test^{t=1}, whatever the training rope's length.
-The same construction bounds the grasp path: |p_{j_G}^t - p_0| ≤ Σ_{j ≤ j_G} δ_j, the rope can never be
-overstretched (:func:`max_stretch`).
+Theorem 5: |Ψ_j^t| = 1 so every frame's length is Σ_j δ_j = L_test^{t=1}, whatever the training rope's length, and
+|p_{j_G}^t - p_0| ≤ Σ_{j ≤ j_G} δ_j: the rope can never be overstretched (:func:`max_stretch`).
 """
 from __future__ import annotations
 

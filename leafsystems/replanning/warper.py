@@ -25,9 +25,9 @@ class TrajectoryWarper(LeafSystem):
     Input ports (abstract):
         ``training_trajectory``: a ``PiecewisePose`` (poses of the TCP in the source scene's frame, m, s), in joint
         mode a ``PiecewisePolynomial`` (nq rows), or None.
-        ``registration``: an :class:`~leafsystems.registration.spr.SprResult` (source scene → target scene, D = 3), or a pair
-        ``(X, Y)`` of scene point sets (N, 3), (M, 3) in m, registered here by :func:`leafsystems.registration.spr.register`
-        with ``params``, or None.
+        ``registration``: an :class:`~leafsystems.registration.params.SprResult` (source scene → target scene,
+        D = 3), or a pair ``(X, Y)`` of scene point sets (N, 3), (M, 3) in m, registered here by
+        :func:`leafsystems.registration.spr.register` with ``params``, or None.
 
     State:
         abstract: the last valid :class:`PoseWarp` (None until one was computed);

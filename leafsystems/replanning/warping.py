@@ -1,10 +1,11 @@
 """Warping demonstrated motions through an SPR registration (dissertation Sec. 7.2), with the Theorem 2 check.
 
-A registration T (:class:`leafsystems.registration.spr.SprResult`, source scene → target scene, both in the world frame W) carries
-a training motion into the new scene:
+A registration T (:class:`leafsystems.registration.params.SprResult`, source scene → target scene, both in the world
+frame W) carries a training motion into the new scene:
 
 * pose trajectories: p' = T(p) (7.1), R' = orth(J_T(p) R) (7.2), orth(A) = U Vᵀ of the SVD A = U Σ Vᵀ (the pose map
-  itself is :func:`leafsystems.registration.analogy.transfer_poses`); the timing is unchanged (sample k keeps its time t_k);
+  itself is :func:`leafsystems.registration.transfer.transfer_poses`); the timing is unchanged (sample k keeps its
+  time t_k);
 * joint-space paths: the TCP poses (forward kinematics) are warped as above and each warped pose is solved by Drake's
   ``InverseKinematics``, seeded by the previous waypoint's solution; waypoints whose IK fails (checked by forward
   kinematics, not only by the solver's flag) are reported.
@@ -14,7 +15,8 @@ Theorem 2 (Sec. 4.3) transfers collision-freedom only if T is a homeomorphism on
 kernel width β·s_x, over which a Gaussian-kernel field cannot vary much): det J_T > 0 at every sample, and no fold
 between consecutive samples (the warped chord T(b) - T(a) keeps a positive component along the linearised image
 J_T(a)(b - a); a fold turns the image back on itself).  Every warp returns this check with its result; a warp that
-fails it has ``ok == False`` and is never silently passed on as valid (the LeafSystem holds its last valid output).
+fails it has ``ok == False`` and is never silently passed on as valid (the LeafSystem,
+:class:`leafsystems.replanning.warper.TrajectoryWarper`, holds its last valid output).
 Global injectivity (two distant parts of the path mapped onto each other) is not certified by this local test.
 """
 from __future__ import annotations

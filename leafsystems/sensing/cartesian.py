@@ -1,6 +1,6 @@
 """Maths of the Cartesian / force-control interface (plain numpy): twist limits, the per-axis admittance of the force
-mode, and the closed-form differential IK step (the :class:`leafsystems.sensing.cartesian_controller.CartesianController`
-module docstring derives them).
+mode, and the closed-form differential IK step (derived in the module docstring of
+:mod:`leafsystems.sensing.cartesian_controller`).
 
 Vectors are in Drake's order: twists ``[ωx ωy ωz vx vy vz]`` and wrenches ``[τx τy τz fx fy fz]``, in the TCP frame.
 """

@@ -15,8 +15,8 @@ Force-control mode (as on the real robot): per TCP axis i an admittance on the F
 
 where W_env is the wrench applied to the tool *by the environment* (the F/T convention), W_cmd the wrench the tool
 should *exert on* the environment, and c_i ≥ 0 the compliance of the axis (rad/s per N·m, m/s per N); c_i = 0 is a pure
-velocity axis.  At equilibrium W_env = −W_cmd.  The sampled loop is stable only for small c·k·T (drake_notes.md):
-keep c_f·k_t·T ≲ 0.4 with k the contact-plus-servo stiffness.
+velocity axis.  At equilibrium W_env = −W_cmd.  The sampled loop is stable only for small c·k·T
+(``docs/drake_facts.md``, ``docs/notes/station.md``): keep c_f·k_t·T ≲ 0.4 with k the contact-plus-servo stiffness.
 
 Vectors are in Drake's order: twists ``[ωx ωy ωz vx vy vz]`` and wrenches ``[τx τy τz fx fy fz]``, both in the TCP
 frame.

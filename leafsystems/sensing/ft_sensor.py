@@ -54,7 +54,8 @@ class FtSensor(LeafSystem):
     """
 
     def __init__(self, plant, weld_joint, tcp_frame, config: FtSensorConfig = FtSensorConfig(), tool_bodies=None):
-        """``tool_bodies``: every body the sensor carries (default: the weld's child alone), for gravity compensation."""
+        """``tool_bodies``: every body the sensor carries (default: the weld's child alone), for gravity
+        compensation."""
         super().__init__()
         self._plant = plant
         self._plant_context = plant.CreateDefaultContext()

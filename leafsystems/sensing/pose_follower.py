@@ -1,14 +1,15 @@
 """Following a TCP pose trajectory through the station's twist interface (the warped trajectories of Eqs. 6.4-6.5).
 
-The station's :class:`leafsystems.sensing.cartesian_controller.CartesianController` turns a TCP twist into joint commands by
-differential IK at the controller rate; this system supplies the twist that tracks a pose trajectory X_d(t):
+The station's :class:`leafsystems.sensing.cartesian_controller.CartesianController` turns a TCP twist into joint
+commands by differential IK at the controller rate; this system supplies the twist that tracks a pose trajectory X_d(t):
 
     V_T = [R_TW ω_d; R_TW v_d] + K · [rotvec(R_TD); R_TW (p_d − p)]        (each part speed-limited)
 
 feed-forward (the trajectory's spatial velocity, world frame, turned into T) plus a proportional pose servo
-(:func:`leafsystems.common.se3.tracking_twist`).  The trajectory is a Drake ``PiecewisePose`` (linear in position,
-slerp in rotation; e.g. ``PoseWarp.piecewise_pose()``) held in abstract state;
-:meth:`PoseFollower.set_trajectory` replaces it between simulation segments, with its start time.  Before the start and after the end the trajectory's end poses are held.
+(:func:`leafsystems.common.se3.tracking_twist`).  The trajectory is a Drake ``PiecewisePose`` (linear in position, slerp
+in rotation; e.g. ``PoseWarp.piecewise_pose()``) held in abstract state; :meth:`PoseFollower.set_trajectory` replaces it
+between simulation segments, with its start time.  Before the start and after the end the trajectory's end poses are
+held.
 """
 from __future__ import annotations
 
