@@ -3,9 +3,8 @@
      fanuc_description (joint origins, axes, limits, masses, inertias).
      Geometry: the ROS-Industrial fanuc_lrmate200id_support link meshes (models/meshes/fanuc_lrmate200id7l/, BSD,
      see its README.md and LICENSE), each in its link frame at origin 0. Visual: the mesh. Collision: one
-     drake:declare_convex per link, i.e. Drake's Convex, the convex hull of the (non-convex) collision mesh. link_6's
-     mesh is the Ø40 x 6 mm flange disc. Each mesh's bounding box is the primitive box (link_6: disc) this model had
-     before.
+     drake:declare_convex per link, a convex polytope of at most 128 vertices that contains the link's mesh
+     (python -m models.make_collision_hulls). link_6's mesh is the Ø40 x 6 mm flange disc.
      Link frames are parallel to base_link at q = 0. URDF J3 convention (not the controller's coupled J2/J3). -->
 <robot name="fanuc_lrmate200id7l" xmlns:drake="http://drake.mit.edu">
   <material name="fanuc_yellow"><color rgba="0.96 0.76 0.13 1"/></material>

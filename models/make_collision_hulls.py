@@ -1,6 +1,6 @@
 """Few-vertex collision hulls of the FANUC LR Mate 200iD/7L links, each containing its link's mesh.
 
-Run from the repository root (numpy and scipy only; ~25 s)::
+Run from the repository root (numpy and scipy only)::
 
     python -m models.make_collision_hulls                     # all links, at most 128 vertices each
     python -m models.make_collision_hulls --max-vertices 96 link_2 link_4
@@ -12,18 +12,20 @@ The meshes' own convex hulls have 193-2,864 vertices, which made Drake's distanc
 noisy; these have at most ``--max-vertices`` and contain the mesh.
 
 Method, per link, with V the mesh's vertices and H = conv(V) (``scipy.spatial.ConvexHull``).  The collision hull
-is an intersection of **supporting half-spaces** of V, n·x ≤ max_{v ∈ V} n·v (+ ``SAFETY`` = 0.1 µm, so that the
-printed coordinates and Drake's Qhull tolerances cannot put a mesh vertex outside), computed by
-``scipy.spatial.HalfspaceIntersection``.  Each of them holds every mesh vertex, so the result contains the mesh by
-construction (checked again on the written coordinates before writing).
+is an intersection of **supporting half-spaces** of V, n·x ≤ max_{v ∈ V} n·v
+(``scipy.spatial.HalfspaceIntersection``, about the mean of H's vertices).  Each of them holds every mesh vertex, so the result contains the mesh by
+construction; it is finally scaled about that centre by 1 + s, with s the smallest that moves every plane out by
+``SAFETY`` = 0.1 µm (so that the printed coordinates and Drake's own Qhull run cannot put a mesh vertex outside;
+it moves a vertex by < 1 µm), and containment is checked again on the written coordinates.
 
 1. **Greedy cutting.**  Start from the bounding box (the six axis planes) and repeatedly add the supporting plane
    that cuts the polytope's vertex farthest from H deepest: its normal is the direction from that vertex's
    closest point on H to the vertex.  Each plane adds about two vertices; stop before the polytope has more than
    ``--max-vertices`` and keep the plane set with the smallest offset seen.
-2. **Plane exchange.**  Drop the plane whose removal raises the offset least (of the 5 best such candidates, the
-   first that helps), refill by step 1 and keep the result if its offset is smaller; repeat until no exchange
-   helps (this took link_1 from 3.16 to 2.52 mm, link_2 from 3.21 to 2.84 mm at 128 vertices).
+2. **Plane exchange.**  Drop a plane (of the 5 whose removal raises the offset least, the first that helps),
+   refill by step 1 and keep the result if its offset is smaller; repeat until no exchange helps.  At 128
+   vertices this took the offsets from 1.09/3.16/3.21/1.81/1.64/1.22/0.10 mm (base_link, link_1 … link_6) to
+   1.01/2.52/2.84/1.47/1.25/0.86/0.10 mm.
 
 The **offset** (printed, and written in each OBJ's header) is the Hausdorff distance from the collision hull to H:
 the largest distance of one of its vertices from H (distance to a convex set is convex, so its maximum over the
@@ -31,8 +33,8 @@ polytope is at a vertex), computed exactly as the smallest point-to-triangle dis
 It is how far the collision geometry reaches beyond the real link.  The script refuses (does not write, exit
 status 1) a hull reaching farther than ``--max-offset`` (3 mm) or not containing every mesh vertex.
 
-Measured (default ``--max-vertices 128``): 128 vertices per link (66 planes), offsets 0.29 mm (link_6) to 2.84 mm
-(link_2); the table is in ``meshes/fanuc_lrmate200id7l/README.md``.
+Measured (default ``--max-vertices 128``, 21 s): 126-128 vertices per link (66-80 planes), offsets 0.10 mm (link_6)
+to 2.84 mm (link_2); the table is in ``meshes/fanuc_lrmate200id7l/README.md``.
 """
 
 from __future__ import annotations
@@ -102,7 +104,8 @@ def polytope(normals: np.ndarray, levels: np.ndarray) -> np.ndarray:
     the copies Qhull returns of a vertex where more than three planes meet welded (within 1e-9 m)."""
     halfspaces = np.column_stack([normals, -levels])
     try:
-        points = HalfspaceIntersection(halfspaces, np.zeros(3)).intersections
+        with np.errstate(divide="ignore", invalid="ignore"):  # an unbounded intersection: points at infinity
+            points = HalfspaceIntersection(halfspaces, np.zeros(3)).intersections
     except QhullError as e:
         raise ValueError("not a bounded polytope around the origin") from e
     if not np.all(np.isfinite(points)) or np.abs(points).max() > 10.0:
@@ -119,10 +122,9 @@ class _Cutter:
     """Polytopes cut from one mesh's supporting planes, with the distances of their vertices to the mesh's hull
     (memoised by vertex: a cut keeps most vertices).  Works about the mean of H's vertices."""
 
-    def __init__(self, V: np.ndarray, min_edge: float):
+    def __init__(self, V: np.ndarray):
         self.centre = V[ConvexHull(V).vertices].mean(axis=0)  # strictly inside H: the half-spaces' interior point
         self.W = V - self.centre
-        self.min_edge = min_edge
         hull = ConvexHull(self.W)
         self._eq = hull.equations
         self._triangles = self.W[hull.simplices]
@@ -140,7 +142,6 @@ class _Cutter:
         """Distances of P's vertices to the mesh's hull and their closest points on it."""
         keys = [np.round(p, 12).tobytes() for p in P] if memo else [b""] * len(P)
         new = [i for i, k in enumerate(keys) if not memo or k not in self._memo]
-        d, x = np.zeros(len(P)), np.array(P, float)
         if new:
             Q = P[new]
             dq, xq = np.zeros(len(Q)), Q.copy()
@@ -159,46 +160,29 @@ class _Cutter:
         except ValueError:
             return np.inf
 
-    def clean(self, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Removes planes until no two vertices are closer than ``min_edge``: of the planes through the closest
-        pair, the one whose removal gives the smallest offset.  (Fewer planes: a larger polytope, still
-        containing the mesh.)  Returns (planes, vertices)."""
+    def greedy(self, normals: np.ndarray, max_vertices: int) -> tuple[np.ndarray, float]:
+        """Adds planes, each cutting the farthest vertex (from the hull) deepest, while the polytope has at most
+        ``max_vertices`` vertices; returns the planes with the smallest offset seen and that offset."""
+        best = (normals, np.inf)
         while True:
             P = self.polytope(normals)
-            d, pairs = cKDTree(P).query(P, 2)
-            i = int(np.argmin(d[:, 1]))
-            if d[i, 1] >= self.min_edge:
-                return normals, P
-            u, w = P[i], P[pairs[i, 1]]
-            slack = self.levels(normals)[None] - np.array([u, w]) @ normals.T
-            through = np.flatnonzero((slack < 1e-9).any(axis=0))
-            j = min(through, key=lambda j: self.offset(np.delete(normals, j, axis=0)))
-            normals = np.delete(normals, j, axis=0)
-
-    def greedy(self, normals: np.ndarray, max_vertices: int) -> tuple[np.ndarray, float]:
-        """Adds planes, each cutting the farthest vertex (from the hull) deepest, while the cleaned polytope has at
-        most ``max_vertices`` vertices; returns the planes with the smallest offset seen and that offset."""
-        best = (normals, np.inf)
-        previous = None
-        while True:
-            normals, P = self.clean(normals)
-            if len(P) > max_vertices or (previous is not None and np.array_equal(normals, previous)):
-                return best  # over budget, or the cleaning removed the last cut again
+            if len(P) > max_vertices:
+                return best
             d, x = self.distances(P)
             if d.max() < best[1]:
                 best = (normals, float(d.max()))
             i = int(np.argmax(d))
             if d[i] <= SAFETY:
                 return best
-            previous = normals
             normals = np.vstack([normals, (P[i] - x[i]) / d[i]])  # the supporting plane at the closest point
 
 
-def reduce_hull(V: np.ndarray, max_vertices: int = 128, min_edge: float = 1e-4, exchanges: int = 100,
-                tries: int = 5) -> Hull:
+def reduce_hull(V: np.ndarray, max_vertices: int = 128, exchanges: int = 100, tries: int = 5) -> Hull:
     """The collision hull of mesh vertices V (module: greedy cutting, then up to ``exchanges`` plane exchanges
-    trying the ``tries`` best removals each; no two vertices closer than ``min_edge``)."""
-    cut = _Cutter(np.asarray(V, float), min_edge)
+    trying the ``tries`` best removals each)."""
+    if max_vertices < 8:
+        raise ValueError(f"max_vertices must be >= 8 (the starting bounding box), got {max_vertices!r}")
+    cut = _Cutter(np.asarray(V, float))
     normals, offset = cut.greedy(np.vstack([np.eye(3), -np.eye(3)]), max_vertices)
     for _ in range(exchanges):
         cost = [cut.offset(np.delete(normals, j, axis=0)) for j in range(len(normals))]
@@ -238,10 +222,10 @@ def obj_text(link: str, source: Path, hull: Hull, n_source: int) -> str:
     """The OBJ file: a header in the style of the converted meshes, then ``v`` and outward ``f`` lines."""
     header = [
         f"# FANUC LR Mate 200iD/7L {link} (collision), metres, in the link frame.",
-        f"# Made by models/make_collision_hulls.py from ../visual/{source.name} ({n_source} vertices, sha256"
-        f" {hashlib.sha256(source.read_bytes()).hexdigest()}):",
-        f"# intersection of {hull.planes} supporting planes of the mesh (greedy cutting of the worst corner), contains"
-        f" the mesh; max offset {hull.offset * 1e3:.2f} mm outside the mesh's convex hull. BSD licence: ../LICENSE.",
+        (f"# Made by models/make_collision_hulls.py from ../visual/{source.name} ({n_source} vertices, sha256"
+         f" {hashlib.sha256(source.read_bytes()).hexdigest()}):"),
+        (f"# intersection of {hull.planes} supporting planes of the mesh (greedy cutting of the worst corner), contains"
+         f" the mesh; max offset {hull.offset * 1e3:.2f} mm outside the mesh's convex hull. BSD licence: ../LICENSE."),
         f"# {len(hull.vertices)} vertices, {len(hull.triangles)} triangles",
     ]
     lines = header + [f"v {_fmt(x)} {_fmt(y)} {_fmt(z)}" for x, y, z in hull.vertices]
@@ -276,7 +260,8 @@ def main(argv=None) -> int:
     ap.add_argument("--check", action="store_true", help="report only, write nothing")
     args = ap.parse_args(argv)
     status = 0
-    print(f"{'link':10s} {'mesh v':>7s} {'hull v':>7s} {'planes':>6s} {'out v':>6s} {'offset mm':>9s}")
+    print(f"{'link':10s} {'mesh v':>7s} {'its hull v':>10s} {'planes':>6s} {'collision v':>11s} {'offset mm':>9s}"
+          f" {'margin m':>9s}")
     for link in args.links:
         if link not in LINKS:
             raise SystemExit(f"unknown link {link!r}; one of {', '.join(LINKS)}")
@@ -286,9 +271,8 @@ def main(argv=None) -> int:
         text = obj_text(link, source, hull, len(V))
         written = np.array([line.split()[1:4] for line in text.splitlines() if line.startswith("v ")], float)
         err = containment_error(V, written)
-        print(f"{link:10s} {len(V):7d} {len(ConvexHull(V).vertices):7d} {hull.planes:6d} "
-              f"{len(hull.vertices):6d} {hull.offset * 1e3:9.3f}"
-              f"   (mesh vertex outside by at most {err:.1e} m)")
+        print(f"{link:10s} {len(V):7d} {len(ConvexHull(V).vertices):10d} {hull.planes:6d} {len(hull.vertices):11d}"
+              f" {hull.offset * 1e3:9.3f} {-err:9.1e}")  # margin: every mesh vertex is inside by at least this
         if err > 0.0 or hull.offset > args.max_offset:
             print(f"  {link}: not written (containment {err:.1e} m, offset {hull.offset * 1e3:.2f} mm)")
             status = 1

@@ -10,7 +10,8 @@ A scenario module defines a config ``@dataclass`` and a ``run(config, ctx) -> di
 
 The defaults of a scenario come from its dataclass, then from ``scenarios/NAME.yaml`` if present, then from
 ``--config``; all three are loaded with :func:`pydrake.common.yaml.yaml_load_typed` into the dataclass.
-``results.json`` always has a top-level ``"summary"`` object of named figures.
+``results.json`` always has a top-level ``"summary"`` object of named figures.  ``replay.html`` (unless
+``--no-replay``) is a Meshcat recording of the scenario's work, the camera framing its work cell (:func:`frame_camera`).
 """
 from __future__ import annotations
 
@@ -29,7 +30,8 @@ from tqdm import tqdm
 
 from leafsystems.common.io import atomic_write_json
 
-__all__ = ["ScenarioContext", "ConfigError", "scenario_main", "load_config", "map_trials", "save_figure"]
+__all__ = ["ScenarioContext", "ConfigError", "scenario_main", "load_config", "map_trials", "save_figure",
+           "frame_camera", "frame_station", "show_in_turn", "STATION_VIEW"]
 
 SCENARIO_DIR = Path(__file__).resolve().parent
 
@@ -204,20 +206,67 @@ def scenario_main(
     return results
 
 
-def map_trials(fn: Callable, items: Iterable, jobs: int = 1, desc: str = "trials") -> list:
+def map_trials(fn: Callable, items: Iterable, jobs: int = 1, desc: str = "trials", first_meshcat=None) -> list:
     """``[fn(item) for item in items]`` with a progress bar; with ``jobs > 1`` in a spawn-started process pool.
 
     Drake's ``MonteCarloSimulation`` is serial from Python; a process pool is how independent trials use both cores.
-    ``fn`` must be a module-level function (it is pickled to the workers).
+    ``fn`` must be a module-level function (it is pickled to the workers).  With ``first_meshcat`` (a Meshcat, e.g.
+    ``ctx.recording_meshcat()``) the first item runs in this process as ``fn(items[0], first_meshcat)``, recorded into
+    it, while the pool runs the others; the results are those of ``fn(item)`` when a trial's outcome does not depend
+    on the Meshcat it draws into.
     """
     items = list(items)
     if not items:
         return []
+    if first_meshcat is not None:
+        if jobs <= 1 or len(items) == 1:
+            first = fn(items[0], first_meshcat)
+            return [first] + map_trials(fn, items[1:], 1, desc)
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(jobs, len(items) - 1), mp_context=ctx) as pool:
+            rest = pool.map(fn, items[1:])  # submitted now: the pool works while this process records the first
+            first = fn(items[0], first_meshcat)
+            return [first] + list(tqdm(rest, total=len(items) - 1, desc=desc, leave=False, file=sys.stderr))
     if jobs <= 1 or len(items) <= 1:
         return [fn(item) for item in tqdm(items, desc=desc, leave=False, file=sys.stderr)]
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
         return list(tqdm(pool.map(fn, items), total=len(items), desc=desc, leave=False, file=sys.stderr))
+
+
+# The camera's offset (m, world) from a station's hole block: past the block (the arm stands at the origin, the block
+# on +x), on the -y side, above it, looking back at the arm.
+STATION_VIEW = (0.45, -0.55, 0.35)
+
+
+def frame_camera(meshcat, target_xyz, distance_xyz) -> None:
+    """Points Meshcat's camera at ``target_xyz`` (world, m) from ``target_xyz + distance_xyz``
+    (``Meshcat.SetCameraPose``); does nothing when ``meshcat`` is None."""
+    if meshcat is None:
+        return
+    import numpy as np
+
+    target = np.asarray(target_xyz, float).reshape(3)
+    meshcat.SetCameraPose(target + np.asarray(distance_xyz, float).reshape(3), target)
+
+
+def frame_station(meshcat, station_cfg, distance_xyz=STATION_VIEW, above: float = 0.1) -> None:
+    """The camera on the station's work cell: aimed ``above`` (m) over the hole block's top face
+    (``station_cfg.hole``: ``xyz`` raised by ``base_height``), from ``distance_xyz`` away."""
+    h = station_cfg.hole
+    frame_camera(meshcat, [h.xyz[0], h.xyz[1], h.xyz[2] + h.base_height + above], distance_xyz)
+
+
+def show_in_turn(meshcat, paths: Sequence[str], times: Sequence[float]) -> None:
+    """A flip-book in the running recording (``Meshcat.StartRecording``): ``paths[k]`` is visible from ``times[k]``
+    until ``times[k + 1]`` (the last one from its time on) and hidden otherwise; ``times`` increase (s)."""
+    if len(paths) != len(times):
+        raise ValueError(f"show_in_turn: {len(paths)} paths but {len(times)} times")
+    for k, path in enumerate(paths):
+        meshcat.SetProperty(path, "visible", bool(times[k] <= 0.0), 0.0)
+        meshcat.SetProperty(path, "visible", True, float(times[k]))
+        if k + 1 < len(paths):
+            meshcat.SetProperty(path, "visible", False, float(times[k + 1]))
 
 
 def save_figure(fig, ctx: ScenarioContext, filename: str) -> Path:

@@ -25,8 +25,8 @@ design, so it is reported separately as a peak).
 
 Writes ``results.json`` (``summary``: ``success_rate``, ``mean_cycle_time_s``, ``mean_contact_force_N``, …),
 ``gmr_model.npz``, ``assembly_force.png`` (F/T force and depth over one trial, phases shaded) and ``replay.html``
-(Meshcat replay of the first trial with contact-force arrows).  Measured figures: ``docs/results.md`` (Ch. 2 + 3);
-where the failures stalled: ``docs/notes/admittance.md``.
+(Meshcat replay of the first trial with contact-force arrows, the camera on the hole block).  Measured figures:
+``docs/results.md`` (Ch. 2 + 3); where the failures stalled: ``docs/notes/admittance.md``.
 """
 
 from dataclasses import dataclass
@@ -38,7 +38,7 @@ from diagrams.alignment_cell import CALIBRATION_TILTS_DEG, AlignmentTrial, align
 from diagrams.assembly_cell import AssemblyCellConfig, AssemblyTrial, assembly_trial
 from diagrams.insertion_rig import learn, make_controller, stored_demonstrations
 from leafsystems.admittance.gmr import GmrModel, heldout_error
-from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
+from scenarios._common import ScenarioContext, frame_station, map_trials, save_figure, scenario_main
 
 DESCRIPTION = ("The whole assembly: a rough lead-through into three-point contact with an unknown tilted, offset "
                "hole, the Ch. 2 alignment, then the learned, certified GMR admittance inserts 20 mm.")
@@ -95,8 +95,11 @@ def run(config: AssemblyConfig, ctx: ScenarioContext) -> dict:
     n = ctx.trials_or(25, 1)
     specs = [AssemblyTrial(k, ctx.seed * 1_000_003 + 500 + k, config, mu, str(model_path), keep_trace=(k == 0))
              for k in range(n)]
-    first = assembly_trial(specs[0], ctx.recording_meshcat())  # the replay trial, in this process
-    trials = [first] + map_trials(assembly_trial, specs[1:], ctx.jobs, desc="assemblies")
+    meshcat = ctx.recording_meshcat()
+    frame_station(meshcat, config.alignment.station, above=0.05)
+    # the replay trial runs in this process (while the pool runs the others)
+    trials = map_trials(assembly_trial, specs, ctx.jobs, desc="assemblies", first_meshcat=meshcat)
+    first = trials[0]
     ok = [t for t in trials if t["success"]]
     mean = (lambda k, rows: float(np.nanmean([r[k] for r in rows])) if rows else float("nan"))
     aligned = [t for t in trials if t["aligned"]]

@@ -16,17 +16,19 @@ force, torque: mean ‖f‖, ‖τ‖ of the filtered ``ft.wrench_tcp`` (``inser
 Writes ``results.json`` (``summary``: ``certified_stable``, ``sampled_data_spectral_radius``, ``heldout_error_mm_s``,
 ``groups``; ``baseline``, ``unverified``, ``demonstrator`` blocks), ``gmr_model.npz`` (and the baseline's, the
 unverified GMR's ``*_model.npz``), ``fig3_10_demonstrations.png``, ``fig3_11_gmr_heldout.png``, ``fig3_13_force.png``,
-``fig3_14_torque.png``, ``table3_1_success.png``; it records no replay.  Figures: ``docs/results.md`` (Ch. 3); what was
-tried: ``docs/notes/admittance.md``.
+``fig3_14_torque.png``, ``table3_1_success.png`` and ``replay.html`` (the learned policy's first group-d trial run
+again in this process with the Meshcat, :func:`_replay`; the camera on the hole block).  Figures:
+``docs/results.md`` (Ch. 3); what was tried: ``docs/notes/admittance.md``.
 """
 
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from diagrams.insertion_rig import (InsertionConfig, evaluation_trial, learn, make_controller, sample_start)
+from diagrams.insertion_rig import (InsertionConfig, InsertionRig, evaluation_trial, insertion_station, learn,
+                                    make_controller, sample_start)
 from leafsystems.admittance.gmr import GmrModel, constant_admittance, fit_gmr, heldout_error
-from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
+from scenarios._common import STATION_VIEW, ScenarioContext, frame_station, map_trials, save_figure, scenario_main
 
 DESCRIPTION = ("Learned compliant insertion (Table 3.1): 50 scripted demonstrations, a certified GMR admittance, "
                "four misalignment groups vs a constant-admittance baseline (Figs. 3.11, 3.13, 3.14).")
@@ -114,12 +116,33 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
         summary["demonstrator"] = {"ft_filter_s": config.station.ft.filter_time_constant,
                                    "groups": {g: _group_summary(rows["demonstrator"][g]) for g in GROUPS}}
     _plots(ctx, demos, model, held, rows)
+    d = list(GROUPS).index("d")
+    replay = _replay(config, ctx, paths["learned"], starts["d"][0], d * n, rows["learned"]["d"][0])
     trials = {p: {g: [{k: v for k, v in r.items() if not isinstance(v, np.ndarray)} for r in rows[p][g]]
                   for g in GROUPS} for p in rows}
     starts_out = {g: [{"offset_mm": (s.offset * 1e3).tolist(), "tilt_deg": np.degrees(s.tilt).tolist()}
                       for s in starts[g]] for g in GROUPS}
     return {"summary": summary, "trials": trials, "starts": starts_out,
-            "conditions": {k: {"holds": c.holds, "margin": c.margin} for k, c in learned_check.conditions.items()}}
+            "conditions": {k: {"holds": c.holds, "margin": c.margin} for k, c in learned_check.conditions.items()},
+            "replay": replay}
+
+
+def _replay(config: GmrInsertionConfig, ctx: ScenarioContext, model_path, start, k: int, row: dict) -> dict | None:
+    """Records the learned policy's trial ``k`` (``start``) into the replay Meshcat: the rig of
+    :func:`diagrams.insertion_rig.evaluation_trial` (its station, F/T noise seed 3000 + k, controller) built with the
+    Meshcat and run once more here, beside the evaluation (whose figures it does not touch).  Returns its outcome
+    next to the evaluation's (``row``), or None without a replay."""
+    meshcat = ctx.recording_meshcat()
+    if meshcat is None:
+        return None
+    station = insertion_station(config)
+    station = replace(station, ft=replace(station.ft, seed=3000 + k))
+    frame_station(meshcat, station, np.multiply(STATION_VIEW, 0.5), above=0.02)
+    rig = InsertionRig(station, ("gmr", make_controller(config, GmrModel.load(model_path))), meshcat=meshcat)
+    r = rig.run(start, config.gap_mm * 1e-3, config.depth_mm * 1e-3, config.timeout_s)
+    depth = float(-r["pose"][-1, 2] * 1e3)
+    return {"policy": "learned", "group": "d", "trial": 0, "success": bool(r["success"]), "final_depth_mm": depth,
+            "evaluation_success": bool(row["success"]), "evaluation_final_depth_mm": row["final_depth_mm"]}
 
 
 def _plots(ctx: ScenarioContext, demos, model: GmrModel, held, rows) -> None:

@@ -23,35 +23,14 @@ Planner (:class:`leafsystems.replanning.planner.PathPlanner`): ``KinematicTrajec
   from q_0, re-timed (:func:`window_warp_guess`).  The scene point sets constrain the space the path sweeps: bar
   surfaces *and* the window's inside and the approach corridor to the target.
 
-Which part carries the path: the similarity part (``warp_field = "similarity"``, default).  The full non-rigid field
-(``"full"``) is measured too: it puts A's target within ~0.2 mm of the new one (the target is one of the registered
-points; the similarity part leaves ~1 cm, the scenes' reshaping and target jitter), but most of A's path runs
-through free space 0.2-0.5 m off the point sets, where only the similarity part is constrained; on the same 13
-scenes (seed 1) both warps solved 12, and the full field's warped solves were slower (median speedup 0.81× vs
-1.12×, with the earlier 14-waypoint warp).  The robot's start does not move with the scene, so the warped path's
-free-space prefix is re-planned as a straight joint-space line (from A's own optimum a solve takes ~0.01 s CPU).
+Which part carries the path: the similarity part (``warp_field = "similarity"``, default) or the full non-rigid field
+(``"full"``); why the similarity part: ``docs/notes/replanning.md``.  The robot's start does not move with the scene,
+so the warped path's free-space prefix is re-planned as a straight joint-space line.
 
 Success = the solver's success **and** no penetration anywhere along the path (dense check, joint steps ≤ 5 mrad).
 ``median_speedup`` = linear solve time / (registration + IK + warped solve time) over scenes both solve;
 ``median_speedup_solve_only`` leaves out registration and IK.  Writes ``results.json``, ``scenes.png`` (TCP paths of
 A, B, C, Figs. 7.4-7.6) and ``replay.html`` (A, B, C with both paths).
-
-Measured (``python -m scenarios.path_replanning``, 50 scenes, seed 0, CPU time of this process): linear init
-succeeds in 56 % (its failures: iteration limit, infeasible, or one solver "success" tunnelling through a bar
-between samples), warped init in 100 %, two-stage 36 %; median speedup 2.82× total, 3.48× solve-only (28 scenes
-both solve; warp = registration 0.006 s + one IK and the fit 0.003 s; median linear solve 0.24 s, warped total
-0.066 s; a second run gave 2.85× / 3.48×).  The reduced constraint set alone speeds up the linear solves too
-(median 0.72× of their time where both succeed; ``linear_near`` succeeds in 60 %): against it the warped init is
-2.34× faster (``median_speedup_same_solver``, 30 scenes).  The issue's 3× total target is not met (solve-only
-passes it).  Scene B: linear fails, warped 0.22 s (its reduced solve violated a dropped sample, so the full problem
-was solved again); scene C: 0.57 s vs 0.07 s.  CPU-time figures on this shared machine vary by ~15 % between
-runs.  Steps (same scenes and timing rule): IK at 14 waypoints with the full TCP orientation and the start
-correction blended over the prefix, 1.25× (warp 0.039 s); one IK at the window and a straight re-timed prefix,
-1.83×; 0.05 m point spacing, 2.16×; reduced constraint set with ``near_margin`` 0.08 m, 2.34× (same-solver
-2.98×); 0.06 m (the constraint's influence distance: the dropped samples are exactly those where the constraint
-is inactive at the guess), 2.82×.
-The 14-waypoint IK fixed the TCP orientation all along; near the wrist singularity where A's path crosses the
-window its wrist joints swung by up to ±90° between waypoints, and the solver spent its iterations undoing that.
 """
 
 import dataclasses
@@ -59,88 +38,19 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.math import BsplineBasis, RigidTransform, RotationMatrix
+from pydrake.math import BsplineBasis, RigidTransform
 from pydrake.trajectories import BsplineTrajectory
 
 from diagrams.planning_world import BoxObstacle, make_planning_world
-from leafsystems.replanning.planner import PathPlanner, PlannerConfig, fit_bspline, linear_guess, solve_ik
-from leafsystems.registration.transfer import transfer_poses
-from leafsystems.registration.params import SprParams, SprResult
+from leafsystems.registration.params import SprParams
 from leafsystems.registration.spr import register
+from leafsystems.replanning.planner import PathPlanner, PlannerConfig, linear_guess, solve_ik
+from leafsystems.replanning.warm_start import closest_approach, free_prefix, similarity_registration, window_warp_guess
 from leafsystems.replanning.warping import check_homeomorphism
+from models.window_scene import WindowScene
 from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
 
 DESCRIPTION = "Path re-planning on the FANUC (Sec. 7.2): KTO from linear vs SPR-warped initialisation."
-
-
-@dataclass
-class WindowScene:
-    """A window of four bars and a target beyond it (m, rad).
-
-    The window frame F: origin at the opening's centre ``p_WF`` = Rz(azimuth) ``centre``; x^F (the normal, away
-    from the robot) at yaw ``azimuth + yaw`` and pitched by ``tilt``, rotated in its plane by ``roll``.
-    """
-
-    centre: list[float] = field(default_factory=lambda: [0.55, 0.0, 0.45])
-    azimuth: float = 0.0
-    yaw: float = 0.0
-    tilt: float = 0.0
-    roll: float = 0.0
-    width: float = 0.32  # opening (m)
-    height: float = 0.32
-    bar: float = 0.04  # bar cross-section in the window plane
-    depth: float = 0.06  # bar extent along the normal
-    target_depth: float = 0.15  # target beyond the window's centre plane, along x^F
-    target_offset: list[float] = field(default_factory=lambda: [0.0, 0.0])  # (y^F, z^F) of the target
-
-    def X_WF(self) -> np.ndarray:
-        R = (RotationMatrix.MakeZRotation(self.azimuth + self.yaw) @ RotationMatrix.MakeYRotation(-self.tilt)
-             @ RotationMatrix.MakeXRotation(self.roll))
-        p = RotationMatrix.MakeZRotation(self.azimuth).multiply(np.asarray(self.centre, float))
-        return RigidTransform(R, p).GetAsMatrix4()
-
-    def bars(self) -> list[BoxObstacle]:
-        """The four bars (top, bottom, left, right) as boxes in W."""
-        w, h, t, d = self.width, self.height, self.bar, self.depth
-        X_WF = self.X_WF()
-        out = []
-        for off, size in (((0, 0, h / 2 + t / 2), (d, w + 2 * t, t)), ((0, 0, -h / 2 - t / 2), (d, w + 2 * t, t)),
-                          ((0, w / 2 + t / 2, 0), (d, t, h)), ((0, -w / 2 - t / 2, 0), (d, t, h))):
-            X = X_WF.copy()
-            X[:3, 3] = X_WF[:3, :3] @ np.array(off, float) + X_WF[:3, 3]
-            out.append(BoxObstacle(X, np.array(size, float)))
-        return out
-
-    def X_WTarget(self) -> np.ndarray:
-        """Target TCP pose: beyond the window, the peg's z (out of the peg) along x^F."""
-        X_WF = self.X_WF()
-        X = np.eye(4)
-        X[:3, :3] = X_WF[:3, :3] @ RotationMatrix.MakeYRotation(np.pi / 2).matrix()
-        X[:3, 3] = X_WF[:3, :3] @ np.array([self.target_depth, *self.target_offset]) + X_WF[:3, 3]
-        return X
-
-    def points(self, spacing: float = 0.03) -> np.ndarray:
-        """The point set registered by SPR (N, 3), in W: the bars' front and back faces, the window's inside
-        (a grid in its centre plane) and the corridor from the window to the target (5 points).
-
-        The same construction in every scene, so corresponding points come in the same order (SPR does not use it).
-        """
-        w, h, t, d = self.width, self.height, self.bar, self.depth
-        pts = []
-        for x in (-d / 2, d / 2):  # bar faces: a ring of points on each face plane
-            ys = np.arange(-w / 2 - t / 2, w / 2 + t / 2 + 1e-9, spacing)
-            zs = np.arange(-h / 2 - t / 2, h / 2 + t / 2 + 1e-9, spacing)
-            for z in (-h / 2 - t / 2, h / 2 + t / 2):
-                pts += [(x, y, z) for y in ys]
-            for y in (-w / 2 - t / 2, w / 2 + t / 2):
-                pts += [(x, y, z) for z in zs[1:-1]]
-        g = np.linspace(-0.35, 0.35, 5)
-        pts += [(0.0, a * w, b * h) for a in g for b in g]  # inside the window
-        tgt = np.array([self.target_depth, *self.target_offset])
-        pts += [tuple(u * tgt) for u in np.linspace(0.2, 1.0, 5)]  # corridor to the target
-        P = np.array(pts, float)
-        X_WF = self.X_WF()
-        return P @ X_WF[:3, :3].T + X_WF[:3, 3]
 
 
 @dataclass
@@ -171,128 +81,6 @@ class PathReplanningConfig:
     warp_field: str = "similarity"  # the part of the registration that carries the path: "similarity" or "full"
     trials: int = 50
     quick_trials: int = 4
-
-
-# ------------------------------------------------------------------------------------------------------------------
-# The registration part that carries the path
-
-
-def umeyama(X: np.ndarray, Y: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Least-squares similarity Y ≈ s R X + t of corresponding points (Umeyama 1991).
-
-    Parameters
-    ----------
-    X, Y : (N, D) arrays, N ≥ D + 1.
-
-    Returns
-    -------
-    s : float, R : (D, D) rotation, t : (D,)
-    """
-    X, Y = np.asarray(X, float), np.asarray(Y, float)
-    if X.shape != Y.shape or X.ndim != 2 or len(X) <= X.shape[1]:
-        raise ValueError(f"X and Y must be matching (N, D) arrays with N > D, got {X.shape}, {Y.shape}")
-    mx, my = X.mean(0), Y.mean(0)
-    Xc, Yc = X - mx, Y - my
-    U, S, Vt = np.linalg.svd(Yc.T @ Xc / len(X))
-    E = np.eye(X.shape[1])
-    E[-1, -1] = np.sign(np.linalg.det(U @ Vt))
-    R = U @ E @ Vt
-    s = float(np.trace(np.diag(S) @ E) / (Xc**2).sum(1).mean())
-    return s, R, my - s * R @ mx
-
-
-def similarity_registration(result: SprResult, X: np.ndarray) -> SprResult:
-    """The similarity part of an SPR registration as an ``SprResult``: T_sim(z) = s R (z - m) + m' with (s, R) the
-    Umeyama fit of X → T(X) (``result.X_warped``); its Jacobian s R makes (7.2) rotate poses by R."""
-    s, R, t = umeyama(X, result.X_warped)
-    m = np.asarray(X, float).mean(0)
-    D = X.shape[1]
-    return dataclasses.replace(result, W=np.zeros((1, D)), X_norm=np.zeros((1, D)), x_mean=m, x_scale=1.0,
-                               y_mean=s * R @ m + t, y_scale=s, y_rot=R)
-
-
-def window_warp_guess(registration: SprResult, world, a_traj, q0: np.ndarray, qf: np.ndarray, s_free: float,
-                      s_window: float, v_max: np.ndarray, config: PlannerConfig,
-                      samples: int = 30) -> tuple[BsplineTrajectory, bool]:
-    """A's path warped into a test scene as the planner's initial guess, with one IK (at the window).
-
-    A's path q_A(s), s ∈ [0, 1], has a free-space prefix s < ``s_free`` and a part near the bars.  Only the latter
-    has to move with the scene, and there the registration (a similarity, mostly a turn about the base axis) moves
-    the joints nearly rigidly.  So the TCP pose of A at its closest approach to the bars, ``s_window``, is carried
-    through the registration by (7.1)-(7.2) and solved by IK (the peg's axis only; seed q_A(s_w) with joint 1
-    turned by the registration's yaw), which gives the joint-space correction Δ_w = q_w - q_A(s_w).  Near the
-    window the guess is A's path plus a correction that is Δ_w up to s_w and then fades linearly into the goal's
-    Δ_f = q_f - q_A(1)::
-
-        q(s) = q_A(s) + Δ_w + max(0, (s - s_w) / (1 - s_w)) (Δ_f - Δ_w),   s ≥ s_free
-
-    and the free-space prefix is the straight joint-space line from q_0 to that path's first point, timed at A's
-    ratio of prefix duration to the prefix's slowest-joint time max_i |Δq_i| / v_max,i (the robot's start does not
-    move with the scene, so the prefix changes length; A's own timing is kept near the window).  The samples are
-    fitted by the planner's B-spline with zero end velocities (:func:`fit_bspline`).
-
-    IK of every waypoint of the path (the earlier recipe) fixed the TCP orientation all along, which near the wrist
-    singularity (q_5 ≈ 0, where A's path crosses the window) swung joints 4 and 6 by up to ±90° between waypoints:
-    the solver spent most of its iterations undoing that (measured in the module docstring).
-
-    Parameters
-    ----------
-    registration : SprResult, scene A → test scene (its similarity part, or the full field).
-    world : the test scene's PlanningWorld.  a_traj : A's path (BsplineTrajectory on [0, T_A]).
-    q0, qf : (nq,) start and goal of the test scene (rad).
-    s_free, s_window : A's free-prefix end and closest approach to the bars, 0 < s_free ≤ s_window < 1.
-    v_max : (nq,) joint speed bounds (rad/s).  config : the planner's settings (spline basis).
-    samples : number of samples of A's path fitted (no IK at them).
-
-    Returns
-    -------
-    (BsplineTrajectory guess on [0, T'], the window IK's success flag)
-    """
-    if not 0.0 < s_free <= s_window < 1.0:
-        raise ValueError(f"need 0 < s_free <= s_window < 1, got s_free={s_free!r}, s_window={s_window!r}")
-    if samples < 4:
-        raise ValueError(f"samples must be >= 4, got {samples!r}")
-    T_a = a_traj.end_time()
-    q_a = lambda u: a_traj.value(u * T_a).ravel()  # noqa: E731
-    q_w = q_a(s_window)
-    world.plant.SetPositions(world.plant_context, q_w)
-    X_a = world.tcp.CalcPoseInWorld(world.plant_context).GetAsMatrix4()  # the robot is the same in every scene
-    X_w = transfer_poses(registration, X_a[None])[0]
-    R = X_w[:3, :3] @ X_a[:3, :3].T
-    seed = q_w.copy()
-    seed[0] += np.arctan2(R[1, 0], R[0, 0])  # the yaw the registration turns the window's TCP pose by
-    q_ik, ok = solve_ik(world, X_w, seed, free_axis_rotation=True)
-    d_w, d_f = q_ik - q_w, qf - q_a(1.0)
-    s = np.linspace(0.0, 1.0, samples)
-    s_near = s[s >= s_free]
-    ramp = np.clip((s_near - s_window) / (1.0 - s_window), 0.0, 1.0)[:, None]
-    Q_near = np.array([q_a(u) for u in s_near]) + d_w + ramp * (d_f - d_w)
-    slowest = lambda dq: float(np.max(np.abs(dq) / v_max))  # noqa: E731
-    T_pre = T_a * s_near[0] * slowest(Q_near[0] - q0) / max(slowest(q_a(s_near[0]) - q_a(0.0)), 1e-9)
-    n_pre = len(s) - len(s_near)
-    t = np.concatenate([np.linspace(0.0, T_pre, n_pre + 1)[:-1], T_pre + (s_near - s_near[0]) * T_a])
-    Q = np.vstack([q0 + np.outer(t[:n_pre] / max(T_pre, 1e-9), Q_near[0] - q0), Q_near])
-    return fit_bspline(t / t[-1], Q, config, t[-1], zero_end_velocity=True), ok
-
-
-def free_prefix(world, trajectory, clearance: float, samples: int = 100) -> float:
-    """The path parameter s ∈ (0, 1] up to which the robot stays ≥ ``clearance`` (m) from every obstacle."""
-    from leafsystems.replanning.planner import min_distance
-
-    T = trajectory.end_time()
-    for s in np.linspace(0.0, 1.0, samples)[1:]:
-        if min_distance(world, trajectory.value(s * T).ravel()) < clearance:
-            return float(max(s - 1.0 / (samples - 1), 1.0 / (samples - 1)))
-    return 1.0
-
-
-def closest_approach(world, trajectory, samples: int = 100) -> float:
-    """The path parameter s ∈ [0, 1] where the robot comes closest to the obstacles (``samples`` evenly spaced)."""
-    from leafsystems.replanning.planner import min_distance
-
-    T = trajectory.end_time()
-    s = np.linspace(0.0, 1.0, samples)
-    return float(s[int(np.argmin([min_distance(world, trajectory.value(u * T).ravel()) for u in s]))])
 
 
 # ------------------------------------------------------------------------------------------------------------------

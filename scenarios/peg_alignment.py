@@ -20,8 +20,9 @@ both on the same trials.
 Writes ``results.json`` (``summary``: ``success_rate``, ``mean_abs_tilt_error_deg``, ``mean_abs_position_error_mm``,
 ``mu_fitted``, ``mu_true``, ``trials``, ``clearance_mm``, ``time_step_s`` and more), ``trials.json`` (the raw trials,
 after every 10), ``tilt.png`` (Fig. 2.8), ``position.png`` (Fig. 2.9), ``closed_form_error.png`` and ``estimators.png``
-(planar with the true μ, planar with the calibrated μ, rim3d, on the same trials); it records no replay.  Measured
-figures: ``docs/results.md`` (Ch. 2); the failures and what was tried: ``docs/notes/alignment.md``.
+(planar with the true μ, planar with the calibrated μ, rim3d, on the same trials) and ``replay.html`` (the first
+random trial, run in this process while the pool runs the others; the camera on the hole block).  Measured figures:
+``docs/results.md`` (Ch. 2); the failures and what was tried: ``docs/notes/alignment.md``.
 """
 
 from dataclasses import dataclass
@@ -33,7 +34,7 @@ from diagrams.alignment_cell import (CALIBRATION_TILTS_DEG, AlignmentCellConfig,
 from leafsystems.alignment.contact_model import PegHole, closed_form_error, tilt_error_bound
 from leafsystems.alignment.sequencer import FAILURES
 from leafsystems.common.io import atomic_write_json
-from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
+from scenarios._common import ScenarioContext, frame_station, map_trials, save_figure, scenario_main
 
 DESCRIPTION = ("Ch. 2 auto-alignment: μ calibration at four tilts, then random tilted holes: estimate from three-point "
                "contact, compensate, insert 20 mm (Fig. 2.7-2.9).")
@@ -115,11 +116,15 @@ def run(config: PegAlignmentConfig, ctx: ScenarioContext) -> dict:
 
     # 2. Trials on random holes, the skill's estimator with the calibrated μ; the raw trials are saved after each
     # chunk (trials.json), so a long run that is stopped keeps what it has (trial k's seed does not depend on n).
+    # Trial 0 is recorded (replay.html): it runs here with the Meshcat, its seed fixes its outcome all the same.
     n = ctx.trials_or(25, 2)
     specs = [AlignmentTrial(k, ctx.seed * 1_000_003 + k, config, mu_fit) for k in range(n)]
+    meshcat = ctx.recording_meshcat()
+    frame_station(meshcat, config.station, above=0.05)
     trials = []
     for start in range(0, n, 10):
-        trials += map_trials(alignment_trial, specs[start:start + 10], jobs=ctx.jobs, desc=f"trials {start + 1}-")
+        trials += map_trials(alignment_trial, specs[start:start + 10], jobs=ctx.jobs, desc=f"trials {start + 1}-",
+                             first_meshcat=meshcat if start == 0 else None)
         atomic_write_json(ctx.out_dir / "trials.json", {"mu_fitted": mu_fit, "mu_fitted_rim3d": mu_fit_rim3d,
                                                         "mu_fitted_az0": mu_fit_az0, "calibration": cal,
                                                         "calibration_az0": cal_az0, "trials": trials})

@@ -41,8 +41,8 @@ the failure analyses of ``line_to_z`` and ``wind_shaft``, is in ``docs/notes/def
 
 Writes ``results.json`` (``summary.tasks.NAME.{success_rate, failures_detected, recoveries_reused, ...}``),
 ``NAME.png`` per task (demonstration states and goal, the first trial's final rope) and ``replay.html`` (the first
-trial of the first task, with the point cloud, the estimate and the true rope).  Measured figures:
-``docs/results.md``.
+trial of the first task, with the point cloud, the estimate and the true rope; the camera on the table).  Measured
+figures: ``docs/results.md``.
 """
 
 import time
@@ -54,7 +54,7 @@ from diagrams.rope_cell import ArmMotion, RopeCell, RopeCellConfig, gripper_pose
 from leafsystems.deformable.spr_settings import rope_spr_params
 from leafsystems.deformable.task_planner import DualArmTrajectory, TaskPlanner, anchor_blend
 from models.rope_shapes import aligned_error, polyline_nodes, wind_path
-from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
+from scenarios._common import ScenarioContext, frame_camera, map_trials, save_figure, scenario_main
 
 DESCRIPTION = ("Dual-arm rope manipulation (Sec. 6.3, Figs. 6.5/6.6): line->Z, L->line, 90 deg wind; observer in "
                "the loop, task planner, warped trajectories, recovery demonstrations.")
@@ -367,6 +367,7 @@ def run(cfg: RopeManipulationConfig, ctx: ScenarioContext) -> dict:
             raise ValueError(f"tasks: unknown task {t!r}, expected some of {TASKS}")
     n = ctx.trials_or(cfg.trials, cfg.quick_trials)
     meshcat = ctx.recording_meshcat()
+    frame_camera(meshcat, [*cfg.world.table_xy, cfg.world.table_height], (0.0, -1.1, 0.8))  # both arms, the table
     items = [(t, cfg, n, ctx.seed, meshcat if i == 0 else None) for i, t in enumerate(cfg.tasks)]
     if ctx.jobs > 1:  # a Meshcat does not cross processes
         items = [(t, c, k, s, None) for t, c, k, s, _ in items]

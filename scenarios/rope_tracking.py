@@ -39,7 +39,7 @@ registration of 200 points ≤ 2 ms, an observer step ≤ 20 ms.  Writes ``resul
 ``mean_tracking_error_mm_crossing`` / ``_no_crossing``, ``registration_ms`` per cloud size, ``observer_step_ms``,
 ``targets_met``; beside it every observer's errors, per-node errors, timings and the simulation's figures),
 ``configurations.png`` (six frames: cloud, truth, estimate), ``tracking_error.png`` (per-node and per-observer
-errors) and ``replay.html`` (the run, with the last cloud and estimate).  Measured figures: ``docs/results.md``.
+errors) and ``replay.html`` (the run, with the last cloud and estimate; the camera on the table).  Measured figures: ``docs/results.md``.
 """
 
 import math
@@ -55,11 +55,12 @@ from leafsystems.deformable.observer import (ObserverParams, ObserverState, Virt
                                              register_nodes)
 from leafsystems.deformable.perception import (CloudCorruption, PerceptionConfig, corrupt, hidden_test, occlude_near,
                                                segment_depth, voxel_down_sample)
-from scenarios._common import ScenarioContext, save_figure, scenario_main
+from scenarios._common import ScenarioContext, frame_camera, save_figure, scenario_main
 
 DESCRIPTION = "Rope tracking from a simulated depth camera (Sec. 6.4): SPR/CPD observers, refinement, end prior"
 
 CONDITIONS = ("clean", "noise", "outliers", "occlusion")
+TABLE_CENTRE = (0.0, 0.0, 0.0)  # the rig's table top (diagrams.rope_tracking_rig): the replay camera's target
 
 
 @dataclass
@@ -258,6 +259,7 @@ def _plots(ctx: ScenarioContext, sim: dict, errors: dict, per_node: dict, six: l
 def run(cfg: RopeTrackingConfig, ctx: ScenarioContext) -> dict:
     duration = cfg.quick_duration if ctx.quick else float(cfg.waypoint_t[-1])
     meshcat = ctx.recording_meshcat()
+    frame_camera(meshcat, TABLE_CENTRE, (0.0, -1.0, 0.9))
     with threadpool_limits(limits=1, user_api="blas"):
         sim = simulate(cfg, duration, ctx.seed, meshcat)
         F = sim["frames"]

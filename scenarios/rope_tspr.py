@@ -27,7 +27,7 @@ training rope).
 
 Writes ``results.json`` (``summary``: per case and method ``break_rate``, ``median_peak_tension_N``,
 ``median_final_shape_error_m``, ``max_stretch``; ``tspr_never_breaks``), ``CASE.png`` (paths and final ropes of the
-first trial) and ``replay.html`` (the first trial).  Measured figures: ``docs/results.md``; what they show:
+first trial) and ``replay.html`` (the first trial, the camera on the table).  Measured figures: ``docs/results.md``; what they show:
 ``docs/notes/replanning.md``.
 """
 
@@ -41,7 +41,7 @@ from leafsystems.deformable.spr_settings import rope_spr_params
 from leafsystems.deformable.task_planner import DualArmTrajectory
 from leafsystems.replanning.tangent_space import final_shape_error, max_stretch, spr_transfer, tspr_transfer
 from models.rope_cases import RopeCaseConfig, initial_test_rope, training_frames
-from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
+from scenarios._common import ScenarioContext, frame_camera, map_trials, save_figure, scenario_main
 
 DESCRIPTION = "Physical rope, one arm, one end fixed: SPR-warped vs T-SPR grasp paths (Figs. 7.15/7.16): breaks."
 
@@ -175,6 +175,7 @@ def run(cfg: RopeTsprConfig, ctx: ScenarioContext) -> dict:
     meshcat = ctx.recording_meshcat() if ctx.jobs <= 1 else None
     if ctx.jobs > 1:
         ctx.meshcat = None
+    frame_camera(meshcat, [*cfg.world.table_xy, cfg.world.table_height], (0.25, -0.9, 0.7))  # the arm, the table
     items = [(c, cfg, ctx.seed, k, meshcat if (c == cfg.cases[0] and k == 0) else None)
              for c in cfg.cases for k in range(n)]
     rows = map_trials(run_trial, items, ctx.jobs, desc="trials")

@@ -4,7 +4,7 @@ presses on the bore floor with 10 N by the force-control mode, holds, and retrac
 Success: the press sequencer reaches ``done`` (``completed``); ``steady_press_force_N`` is the mean axial F/T reading
 over the press phase after its first second (against the commanded ``press_force``); ``rtf`` is simulated over wall
 time.  Writes ``results.json`` (``summary``: ``max_contact_force_N``, ``steady_press_force_N``, ``rtf``, ``completed``
-and more), ``ft.png`` (F/T reading vs time) and ``replay.html``.
+and more), ``ft.png`` (F/T reading vs time) and ``replay.html`` (the run, the camera on the hole block).
 """
 
 import time
@@ -16,7 +16,7 @@ from pydrake.systems.analysis import Simulator
 from diagrams.press_cell import make_press_cell
 from diagrams.station import StationConfig
 from leafsystems.sensing.press_sequencer import DONE, PHASES, PRESS, PressConfig
-from scenarios._common import ScenarioContext, save_figure, scenario_main
+from scenarios._common import ScenarioContext, frame_station, save_figure, scenario_main
 
 DESCRIPTION = "FANUC station: carry the peg above the hole, descend, press with 10 N, hold, retract (F/T plot)."
 
@@ -30,10 +30,7 @@ class StationDemoConfig(PressConfig):
 def run(config: StationDemoConfig, ctx: ScenarioContext) -> dict:
     meshcat = ctx.recording_meshcat()
     station_cfg = config.station
-    h = station_cfg.hole
-    p_WHole = np.array(h.xyz) + [0, 0, h.base_height]
-    if meshcat is not None:
-        meshcat.SetCameraPose(p_WHole + [0.45, -0.55, 0.35], p_WHole + [0, 0, 0.1])
+    frame_station(meshcat, station_cfg)
     diagram, station, seq, ft_log, phase_log = make_press_cell(station_cfg, config, meshcat)
     simulator = Simulator(diagram)
     root = simulator.get_mutable_context()

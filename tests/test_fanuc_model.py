@@ -1,4 +1,5 @@
-"""The FANUC model against an independent computation from the published table (../shared/reference)."""
+"""The FANUC model against an independent computation from the published table (ROS-Industrial's
+lrmate200id7l_macro.xacro and FANUC's description: joint origins, axes, limits, masses)."""
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
@@ -151,3 +152,36 @@ def test_links_have_mesh_visuals_and_one_convex_hull_each():
             lo, hi = _hull_box_in_body(inspector, geometry)
             assert np.all(lo >= box_lo - 0.01) and np.all(hi <= box_hi + 0.01), (link, lo, hi)
             assert np.all(lo <= box_lo + 0.01) and np.all(hi >= box_hi - 0.01), (link, lo, hi)
+
+
+def _obj_vertices(path):
+    return np.array([line.split()[1:4] for line in open(path) if line.startswith("v ")], float)
+
+
+def test_collision_hulls_contain_the_visual_meshes_with_few_vertices():
+    """Each link's collision hull (models/make_collision_hulls.py) contains every vertex of its visual mesh, and
+    has at most 128 vertices (the meshes' own hulls had 193-2,864, which slowed distance queries ~2.5x)."""
+    from pydrake.geometry import Role
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
+    from scipy.spatial import ConvexHull
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    instance = models.add_fanuc(plant)
+    plant.Finalize()
+    inspector = scene_graph.model_inspector()
+    for link in OLD_BOXES:
+        frame = plant.GetBodyFrameIdOrThrow(plant.GetBodyByName(link, instance).index())
+        (collision,) = inspector.GetGeometries(frame, Role.kProximity)
+        (visual,) = inspector.GetGeometries(frame, Role.kIllustration)
+        for g in (collision, visual):  # both at the link frame's origin, so vertices compare in the same frame
+            np.testing.assert_allclose(inspector.GetPoseInFrame(g).GetAsMatrix4(), np.eye(4), atol=0, err_msg=link)
+        hull_shape = inspector.GetShape(collision)
+        assert hull_shape.GetConvexHull().num_vertices() <= 128, (link, hull_shape.GetConvexHull().num_vertices())
+        C = _obj_vertices(hull_shape.source().path())
+        V = _obj_vertices(inspector.GetShape(visual).source().path())
+        assert len(C) <= 128, (link, len(C))
+        eq = ConvexHull(C).equations  # n·x + e <= 0 inside, |n| = 1
+        outside = (V @ eq[:, :3].T + eq[:, 3]).max()
+        assert outside <= 1e-6, (link, outside)

@@ -6,17 +6,20 @@ from pydrake.math import RollPitchYaw
 
 from leafsystems.replanning.planner import PlannerConfig, fit_bspline, linear_guess
 from leafsystems.registration.spr import register
+from leafsystems.replanning.warm_start import (closest_approach, free_prefix, similarity_registration, umeyama,
+                                               window_warp_guess)
+from models.window_scene import WindowScene
 from scenarios import path_replanning as pr
 
 
 def test_similarity_part_of_a_registration_recovers_a_rigid_scene_motion():
     rng = np.random.default_rng(0)
-    A = pr.WindowScene()
+    A = WindowScene()
     X = A.points()
     for _ in range(3):
         R = RollPitchYaw(*rng.uniform(-0.2, 0.2, 3)).ToRotationMatrix().matrix()
         t = rng.uniform(-0.05, 0.05, 3)
-        sim = pr.similarity_registration(register(X, X @ R.T + t), X)
+        sim = similarity_registration(register(X, X @ R.T + t), X)
         Z = rng.uniform(-0.5, 0.5, (20, 3)) + X.mean(0)  # also far from the point set
         np.testing.assert_allclose(sim.transform(Z), Z @ R.T + t, atol=2e-3)
         np.testing.assert_allclose(sim.jacobian(Z[:2]), np.stack([R, R]), atol=5e-3)
@@ -26,7 +29,7 @@ def test_umeyama_matches_closed_form():
     rng = np.random.default_rng(1)
     X = rng.normal(size=(30, 3))
     R = RollPitchYaw(*rng.uniform(-1, 1, 3)).ToRotationMatrix().matrix()
-    s, R_est, t = pr.umeyama(X, 1.3 * X @ R.T + [1.0, 2.0, 3.0])
+    s, R_est, t = umeyama(X, 1.3 * X @ R.T + [1.0, 2.0, 3.0])
     assert abs(s - 1.3) < 1e-12 and np.allclose(R_est, R) and np.allclose(t, [1, 2, 3])
 
 
@@ -97,17 +100,17 @@ def test_window_warp_guess_identity_and_base_rotation():
     cfg = pr.PathReplanningConfig()
     a, _ = pr.solve_scene_a(cfg)
     world = make_planning_world(cfg.scene_a.bars())
-    s_free = pr.free_prefix(world, a.trajectory, cfg.blend_clearance)
-    s_w = pr.closest_approach(world, a.trajectory)
+    s_free = free_prefix(world, a.trajectory, cfg.blend_clearance)
+    s_w = closest_approach(world, a.trajectory)
     assert 0 < s_free <= s_w < 1
     X = cfg.scene_a.points()
     v_max = PathPlanner(world, cfg.planner).velocity_limits
     q0, T = np.radians(cfg.q_start_deg), a.trajectory.end_time()
     for phi in (0.0, np.radians(25.0)):
         Rz = RollPitchYaw(0.0, 0.0, phi).ToRotationMatrix().matrix()
-        sim = pr.similarity_registration(register(X, X @ Rz.T), X)
+        sim = similarity_registration(register(X, X @ Rz.T), X)
         qf = a.trajectory.value(T).ravel() + [phi, 0, 0, 0, 0, 0]
-        guess, ok = pr.window_warp_guess(sim, world, a.trajectory, q0, qf, s_free, s_w, v_max, cfg.planner)
+        guess, ok = window_warp_guess(sim, world, a.trajectory, q0, qf, s_free, s_w, v_max, cfg.planner)
         assert ok
         Tg = guess.end_time()
         np.testing.assert_allclose(guess.value(0.0).ravel(), q0, atol=1e-12)
