@@ -31,7 +31,10 @@ from leafsystems.common.io import atomic_write_json, read_json
 from leafsystems.common.kinematics import solve_tcp_ik
 from leafsystems.sensing.ft_sensor import FtSensorConfig
 
-__all__ = ["InsertionConfig", "Start", "sample_start", "InsertionRig", "insertion_station", "make_controller",
+#: The ATI Mini45's rated range (SI-290-10 calibration): |F_x|, |F_y| (here the lateral norm), |F_z|, |T_i|.
+MINI45_RANGE = {"lateral_N": 290.0, "axial_N": 580.0, "torque_Nm": 10.0}
+
+__all__ = ["MINI45_RANGE", "InsertionConfig", "Start", "sample_start", "InsertionRig", "insertion_station", "make_controller",
            "demonstration_trial", "evaluation_trial", "stored_demonstrations", "demonstrations",
            "fit_learned_admittance", "contact_samples", "learn"]
 
@@ -144,6 +147,7 @@ class InsertionRig:
         self._logs = {
             "wrench_tcp": LogVectorOutput(station.GetOutputPort("ft.wrench_tcp"), builder, period),
             "wrench_sensor": LogVectorOutput(station.GetOutputPort("ft.wrench_sensor"), builder, period),
+            "wrench_true": LogVectorOutput(station.GetOutputPort("ft.wrench_measured"), builder, period),
             "twist": LogVectorOutput(mocap.GetOutputPort("twist"), builder, 1.0 / 960.0),
             "pose": LogVectorOutput(mocap.GetOutputPort("pose"), builder, 1.0 / 960.0),
         }
@@ -249,7 +253,17 @@ def evaluation_trial(item) -> dict:
     # data at the chamfer–bore junction while it straightens), and its share of ∫‖f‖dt from first contact.
     f_in = f[window]
     stall = f_in > 0.5 * FeedRule().stop_force
-    return {"success": r["success"], "cycle_time_s": r["cycle_time"],
+    # The Mini45's rated range (SI-290-10): a trial whose true wrench at the sensor leaves it is a failure (the real
+    # sensor would saturate, the real parts would gall).
+    true = r["wrench_true"]
+    peak_lateral = float(np.linalg.norm(true[:, 3:5], axis=1).max()) if len(true) else 0.0
+    peak_axial = float(np.abs(true[:, 5]).max()) if len(true) else 0.0
+    peak_torque = float(np.abs(true[:, :3]).max()) if len(true) else 0.0
+    in_range = (peak_lateral <= MINI45_RANGE["lateral_N"] and peak_axial <= MINI45_RANGE["axial_N"]
+                and peak_torque <= MINI45_RANGE["torque_Nm"])
+    return {"success": bool(r["success"] and in_range), "inserted": r["success"], "within_sensor_range": in_range,
+            "peak_true_lateral_force_N": peak_lateral, "peak_true_axial_force_N": peak_axial,
+            "peak_true_torque_Nm": peak_torque, "cycle_time_s": r["cycle_time"] if in_range else float("nan"),
             "stall_time_s": float(stall.sum() * np.median(np.diff(r["t_wrench_tcp"]))),
             "stall_force_share": float(f_in[stall].sum() / f_in.sum()) if f_in.sum() > 0 else 0.0,
             "mean_contact_force_N": float(f_in.mean()) if touch.size else 0.0,

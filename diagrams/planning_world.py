@@ -38,7 +38,8 @@ def make_planning_world(obstacles: list[BoxObstacle], meshcat=None, prefix: str 
     arm = models.add_fanuc(plant, "fanuc")
     tool = plant.AddModelInstance("tool")
     sensor = models.add_ft_sensor(plant, plant.GetFrameByName("tool0", arm), tool)
-    _, _, tcp = models.add_peg(plant, sensor, tool)
+    # the sharp cylinder: the tip's edge break is irrelevant at the planner's clearances, and its query is cheaper
+    _, _, tcp = models.add_peg(plant, sensor, tool, spec=models.PegSpec(edge_radius=0.0))
     world = plant.world_body()
     for i, ob in enumerate(obstacles):
         X = np.asarray(ob.X_WB, float)

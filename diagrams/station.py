@@ -8,6 +8,7 @@ Exported ports (arm prefix ``fanuc`` for one arm; ``fanuc_left``/``fanuc_right``
     fanuc.position_measured      fanuc.velocity_estimated     fanuc.position_commanded
     fanuc.X_WTcp (abstract)      fanuc.healthy                fanuc.gripper_width_command (in, gripper only)
     ft.wrench_sensor             ft.wrench_tcp                ft.X_MTcp (abstract)         ft.healthy
+    ft.wrench_measured (the unfiltered true wrench, for evaluations only)
     plant.state  plant.contact_results  plant.body_poses  plant.reaction_forces  query_object
 
 The controllers and sensors are periodic discrete systems (``controller_period``, 1 kHz by default) whose outputs
@@ -30,7 +31,8 @@ from leafsystems.sensing.cartesian_controller import CartesianConfig, CartesianC
 from leafsystems.sensing.ft_sensor import FtSensor, FtSensorConfig
 from leafsystems.sensing.gripper import GripperCommand
 
-__all__ = ["StationConfig", "HoleConfig", "ObjectConfig", "make_station", "arm_names", "pose_from", "solve_station_ik",
+__all__ = ["StationConfig", "HoleConfig", "PegConfig", "ObjectConfig", "make_station", "arm_names", "pose_from",
+           "solve_station_ik",
            "place_arm", "initial_penetration"]
 
 
@@ -46,6 +48,20 @@ class HoleConfig:
     depth_mm: float = 30.0
     segments: int = 96
     base_height: float = 0.25
+
+
+@dataclass
+class PegConfig:
+    """The peg tool's tip: ``edge_radius_mm`` the rounded edge break of its end-face rim (0: a sharp cylinder),
+    ``facets`` the sides of its collision polytope (:class:`models.testbed.PegSpec`)."""
+
+    edge_radius_mm: float = 0.3
+    facets: int = 96
+    edge_facets: int = 6
+
+    def spec(self) -> "models.PegSpec":
+        return models.PegSpec(edge_radius=self.edge_radius_mm * 1e-3, facets=self.facets,
+                              edge_facets=self.edge_facets)
 
 
 @dataclass
@@ -77,6 +93,7 @@ class StationConfig:
     joint_kp: list[float] = field(default_factory=lambda: [2e5, 2e5, 1e5, 2e4, 2e4, 5e3])  # N·m/rad, implicit PD
     joint_kd: list[float] = field(default_factory=lambda: [2e3, 2e3, 1e3, 1e2, 1e2, 2e1])  # N·m·s/rad
     hole: HoleConfig = field(default_factory=HoleConfig)
+    peg: PegConfig = field(default_factory=PegConfig)
     objects: list[ObjectConfig] = field(default_factory=list)
     ft: FtSensorConfig = field(default_factory=FtSensorConfig)
     cartesian: CartesianConfig = field(default_factory=CartesianConfig)
@@ -175,7 +192,7 @@ def make_station(config: StationConfig = StationConfig(), meshcat: Meshcat | Non
             gripper = builder.AddNamedSystem(f"{arm}.gripper_command", GripperCommand())
             builder.Connect(gripper.GetOutputPort("desired_state"), plant.get_desired_state_input_port(tool_instance))
             builder.ExportInput(gripper.GetInputPort("width_command"), f"{arm}.gripper_width_command")
-        for port in ("wrench_sensor", "wrench_tcp", "X_MTcp", "healthy"):
+        for port in ("wrench_sensor", "wrench_tcp", "X_MTcp", "healthy", "wrench_measured"):
             builder.ExportOutput(sensor.GetOutputPort(port), f"{ft}.{port}")
 
     builder.ExportOutput(plant.get_state_output_port(), "plant.state")
@@ -198,7 +215,8 @@ def make_station(config: StationConfig = StationConfig(), meshcat: Meshcat | Non
 def _add_tool(plant, config: StationConfig, sensor, tool_instance):
     """The tool behind the sensor; returns (F/T weld joint, TCP frame, bodies carried by the sensor)."""
     if config.tool == "peg":
-        body, weld, tcp = models.add_peg(plant, sensor, tool_instance, mu=config.mu, stiffness=config.contact_stiffness)
+        body, weld, tcp = models.add_peg(plant, sensor, tool_instance, spec=config.peg.spec(), mu=config.mu,
+                                         stiffness=config.contact_stiffness)
         return weld, tcp, [body]
     if config.tool == "gripper":
         mount = plant.AddFrame(_fixed(plant, "gripper_mount", sensor, _x_z(models.FtSensorSpec().thickness)))

@@ -30,7 +30,7 @@ from pydrake.multibody.tree import PrismaticJoint, SpatialInertia, UnitInertia
 
 __all__ = [
     "FtSensorSpec", "PegSpec", "HoleSpec", "contact_properties", "add_ft_sensor", "add_peg", "add_hole_block",
-    "add_gripper", "hole_segment_vertices",
+    "add_gripper", "hole_segment_vertices", "peg_vertices",
 ]
 
 ALUMINIUM_DENSITY = 2700.0  # kg/m³, 6061-T6
@@ -47,12 +47,22 @@ class FtSensorSpec:
 
 @dataclass
 class PegSpec:
-    """The dissertation's peg (Ø25.370 mm h7, aluminium) in a Ø40 × 20 mm holder."""
+    """The dissertation's peg (Ø25.370 mm h7, aluminium) in a Ø40 × 20 mm holder.
+
+    ``edge_radius`` (m) breaks the end face's rim with a rounded edge (a deburred turned part; size and why:
+    docs/derivations/peg_edge.md): the collision geometry is then one convex polytope — ``facets`` sides around
+    (facets at radius r, corners 1/cos(π/facets) out) and ``edge_facets`` facets over the quarter-round — whose
+    contact normals at the hole's chamfer–bore edge stay between the two faces' normals.  ``edge_radius = 0``: the
+    sharp-edged cylinder primitive.
+    """
 
     diameter: float = 0.025370
     length: float = 0.060
     holder_diameter: float = 0.040
     holder_length: float = 0.020
+    edge_radius: float = 3e-4
+    facets: int = 96
+    edge_facets: int = 6
 
 
 @dataclass
@@ -115,10 +125,35 @@ def add_peg(plant, sensor_body, instance, spec: PegSpec = PegSpec(), sensor: FtS
                                  [0.3, 0.3, 0.35, 1.0])
     X_TPeg = RigidTransform([0, 0, lh + lp / 2])
     plant.RegisterVisualGeometry(body, X_TPeg, Cylinder(rp, lp), "peg_visual", [0.75, 0.75, 0.8, 1.0])
-    plant.RegisterCollisionGeometry(body, X_TPeg, Cylinder(rp, lp), "peg_collision", contact_properties(mu, stiffness))
+    if spec.edge_radius > 0:  # the rounded-rim polytope, its end face at the TCP, pointing along +z_T
+        mesh = InMemoryMesh(mesh_file=MemoryFile(_obj_text(peg_vertices(spec)), ".obj", "peg.obj"))
+        X_TTip = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0, 0, lh + lp])
+        plant.RegisterCollisionGeometry(body, X_TTip, Convex(mesh), "peg_collision", contact_properties(mu, stiffness))
+    else:
+        plant.RegisterCollisionGeometry(body, X_TPeg, Cylinder(rp, lp), "peg_collision",
+                                        contact_properties(mu, stiffness))
     weld = plant.WeldFrames(sensor_body.body_frame(), body.body_frame(), RigidTransform([0, 0, sensor.thickness]))
     tcp = plant.AddFrame(_fixed_frame("tcp", body, RigidTransform([0, 0, lh + lp])))
     return body, weld, tcp
+
+
+def peg_vertices(spec: PegSpec) -> np.ndarray:
+    """(V, 3) vertices of the peg's collision polytope in a frame with the end-face centre at the origin and the peg
+    along +z: ``facets``-gon rings (facets at the radius of each profile point) over the rounded-rim profile
+    r(φ) = r − e + e sin φ, z(φ) = e − e cos φ, φ ∈ [0, π/2] in ``edge_facets`` steps, the end-face centre and the
+    top ring at z = length."""
+    r, e, n = spec.diameter / 2, spec.edge_radius, spec.facets
+    if not (0 < e < r and n >= 8 and spec.edge_facets >= 1):
+        raise ValueError(f"PegSpec needs 0 < edge_radius < radius, facets >= 8, edge_facets >= 1; got "
+                         f"{spec.edge_radius}, {spec.facets}, {spec.edge_facets}")
+    profile = [(r - e + e * np.sin(a), e - e * np.cos(a)) for a in np.linspace(0.0, np.pi / 2, spec.edge_facets + 1)]
+    profile.append((r, spec.length))
+    angles = 2 * np.pi * (np.arange(n) + 0.5) / n
+    ring = np.column_stack([np.cos(angles), np.sin(angles)]) / np.cos(np.pi / n)
+    V = [np.zeros(3), [0.0, 0.0, spec.length]]
+    for rho, z in profile:
+        V += [np.array([x, y, z]) for x, y in rho * ring]
+    return np.array(V)
 
 
 def _fixed_frame(name, body, X_BF):

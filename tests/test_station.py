@@ -83,6 +83,30 @@ def test_ft_reads_zero_in_free_space_after_gravity_compensation_and_weight_witho
     np.testing.assert_allclose(R_WM @ f_M, [0, 0, -9.81 * tool.default_mass()], atol=1e-6)
 
 
+def test_mini45_bias_is_removed_by_the_tare_to_its_noise_level():
+    """A biased, noisy Mini45 at rest in free space: untared its mean reading is the bias; tared it is zero to the
+    noise of the 50-sample tare (std/√50) and of the mean over the window."""
+    from leafsystems.sensing.ft_sensor import FtSensorConfig, mini45
+
+    means = {}
+    for name, ft in (("tared", mini45(filter_time_constant=0.0, seed=7)),
+                     ("untared", mini45(filter_time_constant=0.0, seed=7, tare_samples=0))):
+        config = StationConfig(time_step=1e-3, hole=_no_hole(), ft=ft)
+        station, sim, ctx = _sim(config, {"fanuc.twist_command": np.zeros(6)})
+        readings = []
+        for k in range(1, 201):
+            sim.AdvanceTo(0.005 * k)
+            readings.append(station.GetOutputPort("ft.wrench_sensor").Eval(ctx).copy())
+        means[name] = np.mean(readings, axis=0)
+    sensor = station.GetSubsystemByName("ft")
+    bias = sensor._bias  # the per-axis draw of bias_range with the sensor's seed
+    assert np.all(np.abs(bias[3:]) <= 2.0) and np.abs(bias[3:]).max() > 0.5  # a real bias, within ±2 N
+    std = np.r_[[1 / 752] * 3, [1 / 16] * 3]
+    assert np.all(np.abs(means["untared"] - bias) <= 4 * std / np.sqrt(200)), means["untared"] - bias
+    assert np.all(np.abs(means["tared"]) <= 4 * std * np.sqrt(1 / 50 + 1 / 200)), means["tared"]
+    assert FtSensorConfig().tare_samples == 0  # the plain sensor (free-space scenarios) is unchanged
+
+
 def test_twist_command_gives_that_tcp_velocity():
     config = StationConfig(time_step=1e-3, hole=_no_hole())
     V_T = np.array([0.05, -0.1, 0.08, 0.03, -0.02, 0.04])  # [ω; v] in the TCP frame

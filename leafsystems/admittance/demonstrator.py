@@ -19,8 +19,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
-from leafsystems.admittance.expert import (OperatorStyle, demonstrator_twist, insertion_phase, lowest_rim_direction,
-                                          tilt_vector)
+from leafsystems.admittance.expert import (BORE, CHAMFER, OperatorStyle, demonstrator_twist, force_pivot,
+                                          insertion_phase, lowest_rim_direction, tilt_vector)
 
 __all__ = ["ScriptedDemonstrator", "MotionCapture"]
 
@@ -69,8 +69,17 @@ class ScriptedDemonstrator(LeafSystem):
             return
         X_HT = self._X_HW @ self._pose.Eval(context)
         theta = tilt_vector(X_HT.rotation(), self._R_HT_up)
-        phase = insertion_phase(X_HT, self._r, self._R, self._c)
-        pivot = -self._r * lowest_rim_direction(X_HT.rotation()) if self._style.pivot == "high_rim" else None
+        s = self._style
+        if s.phase_from == "depth":
+            phase = BORE if X_HT.translation()[2] <= -s.bore_depth else CHAMFER
+        else:
+            phase = insertion_phase(X_HT, self._r, self._R, self._c)
+        if s.pivot == "high_rim":
+            pivot = -self._r * lowest_rim_direction(X_HT.rotation())
+        elif s.pivot == "force":
+            pivot = force_pivot(w, self._r, s.pivot_sign)
+        else:
+            pivot = None
         tremor = self._decay * context.get_discrete_state(self._tremor).get_value() \
             + self._kick * self._rng.standard_normal(6)
         discrete_state.set_value(self._tremor, tremor)

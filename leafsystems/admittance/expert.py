@@ -32,7 +32,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
 __all__ = ["CHAMFER", "BORE", "OperatorStyle", "sample_operator", "tilt_vector", "insertion_phase",
-           "lowest_rim_direction", "demonstrator_twist"]
+           "lowest_rim_direction", "force_pivot", "demonstrator_twist"]
 
 
 CHAMFER, BORE = 0, 1
@@ -48,7 +48,10 @@ class OperatorStyle:
     speed : feed speed s (m/s) of ``v_z = max{0, s (1 − F_z/stop_force)}``.  stop_force : F_stop (N).
     lateral_compliance : a_f (m/s per N).  rotational_compliance : a_m (rad/s per N·m), bore phase only.
     align_gain : k_θ (1/s), the visual straightening in the bore phase (0: none).
-    pivot : "high_rim" (the bore-phase compliance centre at the high rim point) or "tcp".
+    pivot : the bore-phase compliance centre: "high_rim" (the high rim point, from the peg's pose: privileged),
+        "tcp", or "force" (the rim point r·s·f̂_xy along the measured lateral force, s = ``pivot_sign``: the wrench only).
+    phase_from : "pose" (the lowest rim point inside the bore: privileged) or "depth" (the TCP deeper than
+        ``bore_depth`` below the top face: what a person sees).
     tremor_angular, tremor_linear : standard deviation of the hand tremor on ω_xy (rad/s) and v_xy (m/s).
     tremor_time_constant : its low-pass time constant (s).
     """
@@ -62,6 +65,9 @@ class OperatorStyle:
     tremor_linear: float = 5e-5
     tremor_time_constant: float = 0.03
     pivot: str = "high_rim"
+    pivot_sign: float = 1.0
+    phase_from: str = "pose"
+    bore_depth: float = 1e-3  # m
 
     def __post_init__(self):
         for name in ("speed", "stop_force", "lateral_compliance", "rotational_compliance", "align_gain",
@@ -69,8 +75,10 @@ class OperatorStyle:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"OperatorStyle.{name} must be finite and ≥ 0, got {v}")
-        if self.pivot not in ("tcp", "high_rim"):
-            raise ValueError(f"OperatorStyle.pivot must be 'tcp' or 'high_rim', got {self.pivot!r}")
+        if self.pivot not in ("tcp", "high_rim", "force"):
+            raise ValueError(f"OperatorStyle.pivot must be 'tcp', 'high_rim' or 'force', got {self.pivot!r}")
+        if self.phase_from not in ("pose", "depth"):
+            raise ValueError(f"OperatorStyle.phase_from must be 'pose' or 'depth', got {self.phase_from!r}")
         if self.stop_force <= 0:
             raise ValueError(f"OperatorStyle.stop_force must be > 0, got {self.stop_force}")
 
@@ -106,6 +114,13 @@ def lowest_rim_direction(R_HT: RotationMatrix) -> np.ndarray:
     n = np.linalg.norm(u)
     return u / n if n > 1e-12 else np.zeros(3)
 
+
+
+def force_pivot(w_T: np.ndarray, peg_radius: float, sign: float = 1.0, min_force: float = 0.5) -> np.ndarray | None:
+    """The rim point q = r·s·f̂_xy (3,) in T along the measured lateral force (None below ``min_force`` N)."""
+    f = np.asarray(w_T, float)[3:5]
+    n = np.linalg.norm(f)
+    return None if n < min_force else np.r_[peg_radius * sign * f / n, 0.0]
 
 
 def insertion_phase(X_HT: RigidTransform, peg_radius: float, bore_radius: float, chamfer: float) -> int:
