@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test install bench diagram clean sysdeps
+.PHONY: demo test install bench diagram screenshot clean sysdeps
 
 # open3d needs libusb-1.0 from the system.  Installed here when run as root; otherwise we stop with the line to run.
 sysdeps:
@@ -43,6 +43,23 @@ bench: install
 # Regenerates docs/station.svg from Drake's GetGraphvizString() (needs Debian's graphviz for `dot`).
 diagram: install
 	$(PY) -m diagrams.render_graphviz docs/station.svg
+
+# Renders a replay (default out/assembly/replay.html, e.g. `make screenshot REPLAY=out/peg_alignment/replay.html`) to
+# out/screenshot.png in headless Chromium (Debian's chromium package; the tests do not need it).
+REPLAY     ?= out/assembly/replay.html
+SCREENSHOT ?= out/screenshot.png
+CHROMIUM   ?= chromium
+screenshot:
+	@command -v $(CHROMIUM) >/dev/null 2>&1 || { \
+	  echo "make screenshot needs Chromium ($(CHROMIUM) not found). Run:"; \
+	  echo "  sudo apt-get update && sudo apt-get install -y chromium"; exit 1; }
+	@[ -f "$(REPLAY)" ] || { echo "no $(REPLAY): run a scenario first (make demo), or pass REPLAY=path"; exit 1; }
+	@mkdir -p $(dir $(SCREENSHOT))
+	@profile=$$(mktemp -d); \
+	$(CHROMIUM) --headless --no-sandbox --disable-gpu --disable-quic --no-first-run --disable-background-networking \
+	  --disable-component-update --disable-sync --user-data-dir=$$profile --window-size=1280,800 \
+	  --virtual-time-budget=8000 --screenshot=$(abspath $(SCREENSHOT)) "file://$(abspath $(REPLAY))"; \
+	status=$$?; rm -rf $$profile; [ $$status -eq 0 ] && echo "screenshot: $(SCREENSHOT)"; exit $$status
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

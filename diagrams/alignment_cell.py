@@ -30,6 +30,7 @@ from leafsystems.alignment.estimator import FtMisalignmentEstimator
 from leafsystems.alignment.motions import insertion_depth
 from leafsystems.alignment.sequencer import (FAILURES, PHASES, SEQUENCER_RESULT_LAYOUT, AlignmentConfig,
                                              AlignmentSequencer)
+from leafsystems.sensing.ft_sensor import mini45
 from models.testbed import PegSpec
 
 __all__ = ["AlignmentCellConfig", "AlignmentTrial", "CALIBRATION_TILTS_DEG", "peg_hole_geometry", "hole_rotation",
@@ -41,7 +42,8 @@ CALIBRATION_TILTS_DEG = (10.36, 15.75, 20.38, 26.47)  # Fig. 2.7
 
 @dataclass
 class AlignmentCellConfig:
-    station: StationConfig = field(default_factory=lambda: StationConfig(mu=0.25))
+    # the Mini45 with its noise, a bias and the tare; Ch. 2's sharp peg (the contact model's geometry)
+    station: StationConfig = field(default_factory=lambda: StationConfig(mu=0.25, ft=mini45()))
     alignment: AlignmentConfig = field(default_factory=AlignmentConfig)
     mu0: float = 0.4  # start of the friction fit (the nominal μ)
     # Hole azimuth of each calibration press (one per tilt of Fig. 2.7).  The planar model's bias depends on the

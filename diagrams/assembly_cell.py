@@ -42,8 +42,10 @@ __all__ = ["AssemblyCellConfig", "AssemblyTrial", "assembly_trial"]
 @dataclass
 class AssemblyCellConfig:
     alignment: AlignmentCellConfig = field(default_factory=AlignmentCellConfig)
-    # The learned insertion behind the station's 5 ms F/T low-pass, the one the alignment skill is tuned with.
-    insertion: InsertionConfig = field(default_factory=lambda: InsertionConfig(insertion_ft_filter_s=0.005))
+    # The learned insertion behind the station's 5 ms F/T low-pass, the one the alignment skill is tuned with, its
+    # demonstrations recorded on the alignment's station (Ch. 2's sharp peg, μ, the Mini45): the peg it inserts.
+    insertion: InsertionConfig = field(default_factory=lambda: InsertionConfig(
+        insertion_ft_filter_s=0.005, station=AlignmentCellConfig().station))
     insert_timeout_s: float = 4.0  # s from the hand-over (the feed caps 20 mm + the pre-approach at ≈ 2.4 s)
 
 

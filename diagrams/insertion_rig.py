@@ -18,9 +18,9 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-import models
-from diagrams.station import StationConfig, make_station, pose_from, place_arm
+from diagrams.station import PegConfig, StationConfig, make_station, place_arm, pose_from
 from leafsystems.admittance.controller import GmrAdmittanceController
+from leafsystems.admittance.depth import InsertionDepth
 from leafsystems.admittance.demonstration import (Demonstration, load_demonstration_csv, process,
                                                   save_demonstration_csv, training_data)
 from leafsystems.admittance.demonstrator import MotionCapture, ScriptedDemonstrator
@@ -29,19 +29,20 @@ from leafsystems.admittance.gmr import FeedRule, GmrModel
 from leafsystems.admittance.stable_fit import fit_stable_gmr
 from leafsystems.common.io import atomic_write_json, read_json
 from leafsystems.common.kinematics import solve_tcp_ik
-from leafsystems.sensing.ft_sensor import FtSensorConfig
+from leafsystems.sensing.ft_sensor import mini45
 
 #: The ATI Mini45's rated range (SI-290-10 calibration): |F_x|, |F_y| (here the lateral norm), |F_z|, |T_i|.
 MINI45_RANGE = {"lateral_N": 290.0, "axial_N": 580.0, "torque_Nm": 10.0}
 
 __all__ = ["MINI45_RANGE", "InsertionConfig", "Start", "sample_start", "InsertionRig", "insertion_station", "make_controller",
            "demonstration_trial", "evaluation_trial", "stored_demonstrations", "demonstrations",
-           "fit_learned_admittance", "contact_samples", "learn"]
+           "fit_learned_admittance", "contact_samples", "heldout_errors", "learn"]
 
 
 def _station_default() -> StationConfig:
-    # Mini45-like resolution noise on the reading (std ≈ 1/16 N, 1/752 N·m).
-    return StationConfig(ft=FtSensorConfig(noise_force_std=0.0625, noise_torque_std=1.0 / 752.0))
+    # The Mini45 (resolution noise, a bias, the tare before contact) and Ch. 3's peg: a 1 mm × 45° tip chamfer (the
+    # dissertation's "peg and hole ... with 1.0 mm chamfers"), its edges rounded by 0.3 mm (docs/derivations/peg_edge.md)
+    return StationConfig(ft=mini45(), peg=PegConfig(edge_radius_mm=0.3, tip_chamfer_mm=1.0))
 
 
 
@@ -49,7 +50,7 @@ def _station_default() -> StationConfig:
 class InsertionConfig:
     station: StationConfig = field(default_factory=_station_default)
     demonstrations: int = 50
-    demo_offset_mm: list[float] = field(default_factory=lambda: [0.0, 1.0])  # radial offset range of the demos
+    demo_offset_mm: list[float] = field(default_factory=lambda: [0.0, 2.0])  # radial offset range of the demos
     demo_tilt_deg: float = 3.0  # per-axis tilt range of the demos
     operator: OperatorStyle = field(default_factory=OperatorStyle)
     operator_spread: float = 0.3  # log-uniform spread of the operator's speed and gains
@@ -72,6 +73,15 @@ class InsertionConfig:
     K_d: list[float] = field(default_factory=lambda: [1.0] * 6)
     servo_stiffness: list[float] = field(default_factory=lambda: [8e2, 8e2, 8e2, 7e5, 7e5, 7e5])
     baseline_compliance: list[float] = field(default_factory=lambda: [0.15, 0.15, 0.0, 4e-4, 4e-4, 0.0])
+    # The baseline is the best constant (diagonal) admittance of a grid search on starts the evaluation does not use:
+    # every (lateral m/s/N, rotational rad/s/N·m) pair that the sampled loop certifies, scored by success, then force.
+    baseline_grid_lateral: list[float] = field(default_factory=lambda: [2e-4, 4e-4, 5.5e-4])
+    baseline_grid_rotational: list[float] = field(default_factory=lambda: [0.1, 0.3, 0.5])
+    baseline_tuning_starts: int = 2  # per group
+    imitability: bool = True  # report the demonstrations' grouped cross-validated R² (admittance/imitability.py)
+    # The GMR's gates see the TCP's depth below the top face too (each component stays linear in the wrench:
+    # docs/derivations/gating.md); the demonstrations must have recorded it.
+    gate_on_depth: bool = False
     # The F/T low-pass (s) of the station during the insertions (learned and baseline) and in the loop they are
     # certified for; the demonstrations keep station.ft.filter_time_constant.  The certified small-gain ball of the
     # sampled loop grows as it shrinks: a·K_s·T ∈ [0.080, 0.294] at 5 ms, [0.048, 0.394] at 1 ms (sampled_gain_disc).
@@ -126,17 +136,22 @@ class InsertionRig:
         self.R_WT_up = self.tcp.CalcPoseInWorld(self._plant_ctx).rotation()
         h = station_cfg.hole
         self.X_WH = pose_from(h.xyz, h.rpy_deg) @ RigidTransform([0, 0, h.base_height])
-        self.peg_radius = models.PegSpec().diameter / 2
+        peg = station_cfg.peg.spec()
+        self.peg_radius, self.tip_chamfer = peg.diameter / 2, peg.tip_chamfer
         self.chamfer = h.chamfer_mm * 1e-3
         self.bore_radius = self.peg_radius + h.clearance_mm * 1e-3 / 2
         period = station_cfg.controller_period
         if policy[0] == "demonstrator":
             ctrl = builder.AddNamedSystem("policy", ScriptedDemonstrator(
-                policy[1], self.X_WH, self.R_WT_up, peg_radius=self.peg_radius, bore_radius=self.bore_radius, chamfer=self.chamfer,
-                period=period, seed=policy[2]))
+                policy[1], self.X_WH, self.R_WT_up, peg_radius=self.peg_radius, bore_radius=self.bore_radius,
+                chamfer=self.chamfer, tip_chamfer=self.tip_chamfer, period=period, seed=policy[2]))
             builder.Connect(station.GetOutputPort("fanuc.X_WTcp"), ctrl.GetInputPort("X_WTcp"))
         elif policy[0] == "gmr":
             ctrl = builder.AddNamedSystem("policy", policy[1])
+            if ctrl.HasInputPort("features"):  # a depth-gated model: its gates see the TCP's depth
+                depth = builder.AddNamedSystem("depth", InsertionDepth(self.X_WH, period))
+                builder.Connect(station.GetOutputPort("fanuc.X_WTcp"), depth.GetInputPort("X_WTcp"))
+                builder.Connect(depth.GetOutputPort("depth"), ctrl.GetInputPort("features"))
         else:
             raise ValueError(f"policy must be ('demonstrator', style, seed) or ('gmr', controller), got {policy!r}")
         builder.Connect(station.GetOutputPort("ft.wrench_tcp"), ctrl.GetInputPort("wrench_tcp"))
@@ -155,10 +170,11 @@ class InsertionRig:
         self.diagram = builder.Build()
 
     def start_pose(self, start: Start, gap: float) -> RigidTransform:
-        """X_WTcp of a start: the lowest rim point ``gap`` above the top face."""
+        """X_WTcp of a start: the lowest point of the end face's rim (radius r − tip chamfer) ``gap`` above the top
+        face."""
         tilt = np.r_[start.tilt, 0.0]
         R_HT = RollPitchYaw(tilt).ToRotationMatrix() @ (self.X_WH.rotation().inverse() @ self.R_WT_up)
-        z = gap + self.peg_radius * np.sin(np.linalg.norm(start.tilt))
+        z = gap + (self.peg_radius - self.tip_chamfer) * np.sin(np.linalg.norm(start.tilt))
         return self.X_WH @ RigidTransform(R_HT, np.r_[start.offset, z])
 
     def run(self, start: Start, gap: float, depth: float, timeout: float) -> dict:
@@ -222,7 +238,8 @@ def demonstration_trial(item) -> Demonstration:
             "final_depth_m": float(-r["pose"][-1, 2]),
             "speed": style.speed, "lateral_compliance": style.lateral_compliance,
             "rotational_compliance": style.rotational_compliance, "align_gain": style.align_gain}
-    return Demonstration(r["t_wrench_sensor"], r["wrench_sensor"], r["t_twist"], r["twist"], rig.X_MTcp, meta)
+    depth = -r["pose"][:, 2] if np.array_equal(r["t_pose"], r["t_twist"]) else None  # the mocap's depth in H
+    return Demonstration(r["t_wrench_sensor"], r["wrench_sensor"], r["t_twist"], r["twist"], rig.X_MTcp, meta, depth)
 
 
 
@@ -327,7 +344,8 @@ def fit_learned_admittance(W, V, config: InsertionConfig, seed: int = 0) -> GmrM
                           ridge=config.ridge, standardize=True, servo_stiffness=np.array(config.servo_stiffness),
                           period=config.station.controller_period, filter_time_constant=0.0, delay_steps=2,
                           sensor_filter_time_constant=config.insertion_ft_filter_s,
-                          zero_inputs=tuple(config.zero_inputs))
+                          zero_inputs=tuple(config.zero_inputs),
+                          feature_names=("depth",) if config.gate_on_depth else ())
 
 
 
@@ -345,8 +363,31 @@ def learn(config: InsertionConfig, seed: int, n_demos: int, n_held: int, demos_d
 
 
 
-def contact_samples(config: InsertionConfig, synced) -> tuple[np.ndarray, np.ndarray]:
-    """W (n, 6), V (n, 4) of the processed demonstrations ``synced`` with ‖f‖ > ``min_training_force`` (see config)."""
+def heldout_errors(model: GmrModel, synced, config: InsertionConfig) -> dict:
+    """Held-out prediction error on the contact samples (:func:`contact_samples`) of the demonstrations ``synced``,
+    beside a zero-velocity predictor's: mean ‖(v̂_x, v̂_y) − (v_x, v_y)‖ (mm/s) and ‖(ω̂_x, ω̂_y) − (ω_x, ω_y)‖
+    (deg/s)."""
+    W, V = contact_samples(config, synced)
+    out = {"contact_samples": len(W)}
+    for name, E in (("model", model.predict(W) - V), ("zero", -V)):
+        out[f"{name}_mm_s"] = float(np.linalg.norm(E[:, :2], axis=1).mean() * 1e3)
+        out[f"{name}_deg_s"] = float(np.degrees(np.linalg.norm(E[:, 2:], axis=1).mean()))
+    return out
+
+
+def _inputs(config: InsertionConfig, synced) -> tuple[np.ndarray, np.ndarray]:
+    """The model inputs U (n, 6) wrenches, or (n, 7) with the depth when ``gate_on_depth``, and V (n, 4)."""
     W, V = training_data(synced)
-    touch = np.linalg.norm(W[:, 3:], axis=1) > config.min_training_force
-    return W[touch], V[touch]
+    if not config.gate_on_depth:
+        return W, V
+    if any(d.depth is None for d in synced):
+        raise ValueError("gate_on_depth needs demonstrations that recorded the depth (re-record them)")
+    return np.column_stack([W, np.concatenate([d.depth for d in synced])]), V
+
+
+def contact_samples(config: InsertionConfig, synced) -> tuple[np.ndarray, np.ndarray]:
+    """U (n, 6 or 7: the wrench, then the depth with ``gate_on_depth``), V (n, 4) of the processed demonstrations
+    ``synced`` with ‖f‖ > ``min_training_force`` (see config)."""
+    U, V = _inputs(config, synced)
+    touch = np.linalg.norm(U[:, 3:6], axis=1) > config.min_training_force
+    return U[touch], V[touch]

@@ -25,11 +25,13 @@ from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import JointIndex, PdControllerGains
 from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import Demultiplexer, MatrixGain
 
 import models
-from leafsystems.sensing.cartesian_controller import CartesianConfig, CartesianController
+from leafsystems.sensing.cartesian_controller import CartesianConfig, CartesianController, add_gravity_feedforward
 from leafsystems.sensing.ft_sensor import FtSensor, FtSensorConfig
 from leafsystems.sensing.gripper import GripperCommand
+from leafsystems.sensing.wrench import wrench_transform_to_tcp
 
 __all__ = ["StationConfig", "HoleConfig", "PegConfig", "ObjectConfig", "make_station", "arm_names", "pose_from",
            "solve_station_ik",
@@ -52,16 +54,19 @@ class HoleConfig:
 
 @dataclass
 class PegConfig:
-    """The peg tool's tip: ``edge_radius_mm`` the rounded edge break of its end-face rim (0: a sharp cylinder),
-    ``facets`` the sides of its collision polytope (:class:`models.testbed.PegSpec`)."""
+    """The peg tool's tip (:class:`models.testbed.PegSpec`): ``edge_radius_mm`` the rounding of its edges (0: the
+    sharp cylinder of Ch. 2's contact model), ``tip_chamfer_mm`` a 45° tip chamfer of that width (0: none),
+    ``facets`` the sides of its collision polytope, ``edge_facets`` the facets of each rounded edge.  Ch. 3's peg
+    (:mod:`diagrams.insertion_rig`) is chamfered and rounded; why the pegs differ: docs/derivations/peg_edge.md."""
 
-    edge_radius_mm: float = 0.3
+    edge_radius_mm: float = 0.0
+    tip_chamfer_mm: float = 0.0
     facets: int = 96
     edge_facets: int = 6
 
     def spec(self) -> "models.PegSpec":
-        return models.PegSpec(edge_radius=self.edge_radius_mm * 1e-3, facets=self.facets,
-                              edge_facets=self.edge_facets)
+        return models.PegSpec(edge_radius=self.edge_radius_mm * 1e-3, tip_chamfer=self.tip_chamfer_mm * 1e-3,
+                              facets=self.facets, edge_facets=self.edge_facets)
 
 
 @dataclass
@@ -180,12 +185,24 @@ def make_station(config: StationConfig = StationConfig(), meshcat: Meshcat | Non
         builder.Connect(plant.get_reaction_forces_output_port(), sensor.GetInputPort("reaction_forces"))
         builder.Connect(plant.get_state_output_port(), sensor.GetInputPort("state"))
         builder.Connect(plant.get_state_output_port(), controller.GetInputPort("state"))
-        builder.Connect(sensor.GetOutputPort("wrench_tcp"), controller.GetInputPort("wrench_tcp"))
+        # The sensor's wrench_tcp and the controller's position_commanded as C++ systems on their state outputs (the
+        # same values without a Python call per period): Eq. (3.1) as a 6 × 6 gain, q_d as the first half of
+        # [q_d; q̇_d].
+        to_tcp = builder.AddNamedSystem(f"{ft}.wrench_to_tcp", MatrixGain(wrench_transform_to_tcp(sensor.X_MTcp)))
+        builder.Connect(sensor.GetOutputPort("wrench_sensor"), to_tcp.get_input_port())
+        builder.Connect(to_tcp.get_output_port(), controller.GetInputPort("wrench_tcp"))
+        desired = builder.AddNamedSystem(f"{arm}.desired_state_demux", Demultiplexer([6, 6]))
+        builder.Connect(controller.GetOutputPort("desired_state"), desired.get_input_port())
         builder.Connect(controller.GetOutputPort("desired_state"), plant.get_desired_state_input_port(instance))
-        builder.Connect(controller.GetOutputPort("feedforward_torque"), plant.get_actuation_input_port(instance))
+        if controller.gravity_from_q_d:  # τ_g(q_d) in C++ (the controller's feedforward_torque values)
+            feedforward = add_gravity_feedforward(builder, controller, f"{arm}.gravity_feedforward")
+        else:
+            feedforward = controller.GetOutputPort("feedforward_torque")
+        builder.Connect(feedforward, plant.get_actuation_input_port(instance))
         for port in ("twist_command", "wrench_command", "compliance"):
             builder.ExportInput(controller.GetInputPort(port), f"{arm}.{port}")
-        for port in ("position_commanded", "X_WTcp", "healthy"):
+        builder.ExportOutput(desired.get_output_port(0), f"{arm}.position_commanded")
+        for port in ("X_WTcp", "healthy"):
             builder.ExportOutput(controller.GetOutputPort(port), f"{arm}.{port}")
         _export_arm_state(builder, plant, instance, arm)
         if config.tool == "gripper":
@@ -193,7 +210,8 @@ def make_station(config: StationConfig = StationConfig(), meshcat: Meshcat | Non
             builder.Connect(gripper.GetOutputPort("desired_state"), plant.get_desired_state_input_port(tool_instance))
             builder.ExportInput(gripper.GetInputPort("width_command"), f"{arm}.gripper_width_command")
         for port in ("wrench_sensor", "wrench_tcp", "X_MTcp", "healthy", "wrench_measured"):
-            builder.ExportOutput(sensor.GetOutputPort(port), f"{ft}.{port}")
+            builder.ExportOutput((to_tcp.get_output_port() if port == "wrench_tcp" else sensor.GetOutputPort(port)),
+                                 f"{ft}.{port}")
 
     builder.ExportOutput(plant.get_state_output_port(), "plant.state")
     builder.ExportOutput(plant.get_contact_results_output_port(), "plant.contact_results")

@@ -49,20 +49,21 @@ class FtSensorSpec:
 class PegSpec:
     """The dissertation's peg (Ø25.370 mm h7, aluminium) in a Ø40 × 20 mm holder.
 
-    ``edge_radius`` (m) breaks the end face's rim with a rounded edge (a deburred turned part; size and why:
-    docs/derivations/peg_edge.md): the collision geometry is then one convex polytope — ``facets`` sides around
-    (facets at radius r, corners 1/cos(π/facets) out) and ``edge_facets`` facets over the quarter-round — whose
-    contact normals at the hole's chamfer–bore edge stay between the two faces' normals.  ``edge_radius = 0``: the
-    sharp-edged cylinder primitive.
+    ``edge_radius`` (m) rounds the tip's edges (a deburred turned part; size and why: docs/derivations/peg_edge.md):
+    the collision geometry is then one convex polytope — ``facets`` sides around (facets at radius r, corners
+    1/cos(π/facets) out), ``edge_facets`` facets over each rounded edge — whose contact normals at the hole's
+    chamfer–bore edge stay between the two faces' normals.  ``tip_chamfer`` (m): a 45° chamfer of that width on the
+    tip (its two edges rounded too).  ``edge_radius = 0``: the sharp-edged cylinder primitive.
     """
 
     diameter: float = 0.025370
     length: float = 0.060
     holder_diameter: float = 0.040
     holder_length: float = 0.020
-    edge_radius: float = 3e-4
+    edge_radius: float = 0.0
     facets: int = 96
     edge_facets: int = 6
+    tip_chamfer: float = 0.0
 
 
 @dataclass
@@ -137,17 +138,39 @@ def add_peg(plant, sensor_body, instance, spec: PegSpec = PegSpec(), sensor: FtS
     return body, weld, tcp
 
 
+def _fillet(polyline, radius: float, n: int) -> list[tuple[float, float]]:
+    """The convex (r, z) polyline with every interior corner replaced by a circular arc of ``radius`` tangent to both
+    edges, sampled at ``n`` + 1 points (the corner's end points are kept where the arc would not fit)."""
+    P = [np.asarray(p, float) for p in polyline]
+    out = [tuple(P[0])]
+    for a, b, c in zip(P[:-2], P[1:-1], P[2:]):
+        u, v = (a - b) / np.linalg.norm(a - b), (c - b) / np.linalg.norm(c - b)
+        half = np.arccos(np.clip(u @ v, -1.0, 1.0)) / 2  # half the interior angle
+        d = radius / np.tan(half)  # from the corner to the tangent points
+        if radius <= 0 or d > min(np.linalg.norm(a - b), np.linalg.norm(c - b)) / 2 + 1e-12:
+            out.append(tuple(b))
+            continue
+        t0, t1 = b + d * u, b + d * v
+        centre = b + (radius / np.sin(half)) * (u + v) / np.linalg.norm(u + v)
+        a0, a1 = (np.arctan2(*(q - centre)[::-1]) for q in (t0, t1))
+        sweep = (a1 - a0 + np.pi) % (2 * np.pi) - np.pi
+        out += [tuple(centre + radius * np.array([np.cos(a0 + s * sweep), np.sin(a0 + s * sweep)]))
+                for s in np.linspace(0.0, 1.0, n + 1)]
+    out.append(tuple(P[-1]))
+    return out
+
+
 def peg_vertices(spec: PegSpec) -> np.ndarray:
     """(V, 3) vertices of the peg's collision polytope in a frame with the end-face centre at the origin and the peg
-    along +z: ``facets``-gon rings (facets at the radius of each profile point) over the rounded-rim profile
-    r(φ) = r − e + e sin φ, z(φ) = e − e cos φ, φ ∈ [0, π/2] in ``edge_facets`` steps, the end-face centre and the
-    top ring at z = length."""
-    r, e, n = spec.diameter / 2, spec.edge_radius, spec.facets
-    if not (0 < e < r and n >= 8 and spec.edge_facets >= 1):
-        raise ValueError(f"PegSpec needs 0 < edge_radius < radius, facets >= 8, edge_facets >= 1; got "
-                         f"{spec.edge_radius}, {spec.facets}, {spec.edge_facets}")
-    profile = [(r - e + e * np.sin(a), e - e * np.cos(a)) for a in np.linspace(0.0, np.pi / 2, spec.edge_facets + 1)]
-    profile.append((r, spec.length))
+    along +z: ``facets``-gon rings (facets at the radius of each profile point) over the (r, z) profile — the end face,
+    the ``tip_chamfer`` (45°, width w; none if 0), the side up to ``length`` — with its convex corners rounded by
+    ``edge_radius`` in ``edge_facets`` steps each; plus the end-face centre and the top centre."""
+    r, e, n, w = spec.diameter / 2, spec.edge_radius, spec.facets, spec.tip_chamfer
+    if not (0 < e < r and n >= 8 and spec.edge_facets >= 1 and 0 <= w < r / 2):
+        raise ValueError(f"PegSpec needs 0 < edge_radius < radius, facets >= 8, edge_facets >= 1, 0 <= tip_chamfer < "
+                         f"radius / 2; got {spec.edge_radius}, {spec.facets}, {spec.edge_facets}, {spec.tip_chamfer}")
+    corners = [(0.0, 0.0)] + ([(r - w, 0.0), (r, w)] if w > 0 else [(r, 0.0)]) + [(r, spec.length)]
+    profile = _fillet(corners, e, spec.edge_facets)[1:]  # without the end-face centre (added below)
     angles = 2 * np.pi * (np.arange(n) + 0.5) / n
     ring = np.column_stack([np.cos(angles), np.sin(angles)]) / np.cos(np.pi / n)
     V = [np.zeros(3), [0.0, 0.0, spec.length]]

@@ -17,18 +17,16 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import multiprocessing
 import sys
 import time
 import typing
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Sequence
 
-from tqdm import tqdm
 
 from leafsystems.common.io import atomic_write_json
+from leafsystems.common.parallel import map_trials
 
 __all__ = ["ScenarioContext", "ConfigError", "scenario_main", "load_config", "map_trials", "save_figure",
            "frame_camera", "frame_station", "show_in_turn", "STATION_VIEW"]
@@ -204,34 +202,6 @@ def scenario_main(
     if args.meshcat and sys.stdin is not None and sys.stdin.isatty():
         input("Meshcat is still serving; press Enter to exit. ")
     return results
-
-
-def map_trials(fn: Callable, items: Iterable, jobs: int = 1, desc: str = "trials", first_meshcat=None) -> list:
-    """``[fn(item) for item in items]`` with a progress bar; with ``jobs > 1`` in a spawn-started process pool.
-
-    Drake's ``MonteCarloSimulation`` is serial from Python; a process pool is how independent trials use both cores.
-    ``fn`` must be a module-level function (it is pickled to the workers).  With ``first_meshcat`` (a Meshcat, e.g.
-    ``ctx.recording_meshcat()``) the first item runs in this process as ``fn(items[0], first_meshcat)``, recorded into
-    it, while the pool runs the others; the results are those of ``fn(item)`` when a trial's outcome does not depend
-    on the Meshcat it draws into.
-    """
-    items = list(items)
-    if not items:
-        return []
-    if first_meshcat is not None:
-        if jobs <= 1 or len(items) == 1:
-            first = fn(items[0], first_meshcat)
-            return [first] + map_trials(fn, items[1:], 1, desc)
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(jobs, len(items) - 1), mp_context=ctx) as pool:
-            rest = pool.map(fn, items[1:])  # submitted now: the pool works while this process records the first
-            first = fn(items[0], first_meshcat)
-            return [first] + list(tqdm(rest, total=len(items) - 1, desc=desc, leave=False, file=sys.stderr))
-    if jobs <= 1 or len(items) <= 1:
-        return [fn(item) for item in tqdm(items, desc=desc, leave=False, file=sys.stderr)]
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        return list(tqdm(pool.map(fn, items), total=len(items), desc=desc, leave=False, file=sys.stderr))
 
 
 # The camera's offset (m, world) from a station's hole block: past the block (the arm stands at the origin, the block

@@ -51,8 +51,8 @@ SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "models" / "insertion_gmr.
 
 @dataclass
 class AssemblyConfig(AssemblyCellConfig):
-    # Where the demonstrations of the GMR are cached (shared with python -m scenarios.gmr_insertion).
-    demos_dir: str = "out/gmr_insertion/demos"
+    # Where the demonstrations of the GMR are cached (recorded on the alignment's station, so not gmr_insertion's).
+    demos_dir: str = "out/assembly/demos"
     model: str = ""  # a saved GmrModel (.npz) to use instead of learning one ("": learn it)
     mu_estimator: float = 0.0  # > 0: the estimator's μ, no calibration (0: calibrate)
 

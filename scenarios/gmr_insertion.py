@@ -25,15 +25,19 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from diagrams.insertion_rig import (InsertionConfig, InsertionRig, evaluation_trial, insertion_station, learn,
-                                    make_controller, sample_start)
+from diagrams.insertion_rig import (InsertionConfig, InsertionRig, contact_samples, evaluation_trial, heldout_errors,
+                                    insertion_station, learn, make_controller, sample_start)
+from leafsystems.admittance.imitability import imitability
+from leafsystems.admittance.demonstration import process
 from leafsystems.admittance.gmr import GmrModel, constant_admittance, fit_gmr, heldout_error
 from scenarios._common import STATION_VIEW, ScenarioContext, frame_station, map_trials, save_figure, scenario_main
 
 DESCRIPTION = ("Learned compliant insertion (Table 3.1): 50 scripted demonstrations, a certified GMR admittance, "
                "four misalignment groups vs a constant-admittance baseline (Figs. 3.11, 3.13, 3.14).")
 
-GROUPS = {"a": ((0.0, 0.5), 1.0), "b": ((0.5, 1.0), 1.0), "c": ((0.0, 0.5), 3.0), "d": ((0.5, 1.0), 3.0)}
+# Table 3.1's groups: small (±1 mm) or large (±2 mm) position and small (±1°) or large (±3°) orientation misalignment —
+# here the radial offset uniform in 0–1 or 1–2 mm (in a random direction), the tilt about each axis in ±1° or ±3°.
+GROUPS = {"a": ((0.0, 1.0), 1.0), "b": ((1.0, 2.0), 1.0), "c": ((0.0, 1.0), 3.0), "d": ((1.0, 2.0), 3.0)}
 POLICIES = ("learned", "baseline", "unverified", "demonstrator")
 
 
@@ -54,7 +58,51 @@ def _group_summary(rows: list[dict]) -> dict:
             "mean_contact_force_all_N": mean("mean_contact_force_N", rows),
             "mean_contact_torque_all_Nm": mean("mean_contact_torque_Nm", rows),
             "peak_contact_force_N": float(max(r["peak_contact_force_N"] for r in rows)),
-            "peak_contact_torque_Nm": float(max(r["peak_contact_torque_Nm"] for r in rows))}
+            "peak_contact_torque_Nm": float(max(r["peak_contact_torque_Nm"] for r in rows)),
+            "inserted": int(sum(r["inserted"] for r in rows)),
+            "out_of_sensor_range": int(sum(not r["within_sensor_range"] for r in rows)),
+            "peak_true_lateral_force_N": float(max(r["peak_true_lateral_force_N"] for r in rows)),
+            "peak_true_axial_force_N": float(max(r["peak_true_axial_force_N"] for r in rows))}
+
+
+def _score(rows: list[dict]) -> tuple[float, float]:
+    """A baseline candidate's score on the tuning starts: success rate, then the lower mean contact force."""
+    return (float(np.mean([r["success"] for r in rows])),
+            -float(np.mean([r["mean_contact_force_N"] for r in rows])))
+
+
+def tune_baseline(config: GmrInsertionConfig, ctx: ScenarioContext, n_per_group: int) -> tuple[list[float], list]:
+    """The best constant diagonal admittance (compliance [ω; v], 6) of the grid ``baseline_grid_lateral`` ×
+    ``baseline_grid_rotational`` on ``n_per_group`` starts per group drawn from their own seed (not the evaluation's);
+    candidates the sampled-data check does not certify are skipped.  Returns (the best compliance, the table)."""
+    rng = np.random.default_rng([ctx.seed, 3])
+    starts = [(g, sample_start(rng, off, tilt)) for g, (off, tilt) in GROUPS.items() for _ in range(n_per_group)]
+    folder = ctx.out_dir / "baseline_grid"
+    folder.mkdir(parents=True, exist_ok=True)
+    table, items, names = [], [], []
+    for a in config.baseline_grid_lateral:
+        for b in config.baseline_grid_rotational:
+            c = [b, b, 0.0, a, a, 0.0]
+            m = constant_admittance(c)
+            try:
+                make_controller(config, m)
+            except ValueError:
+                table.append({"compliance": c, "certified": False})
+                continue
+            path = folder / f"c_{len(names)}.npz"
+            m.save(path)
+            names.append((c, len(table)))
+            table.append({"compliance": c, "certified": True})
+            items += [(config, "baseline", path, s, 10_000 + len(items) + k) for k, (_, s) in enumerate(starts)]
+    if not names:
+        raise ValueError("baseline_grid_*: no certified constant admittance on the grid")
+    res = map_trials(evaluation_trial, items, ctx.jobs, desc="baseline grid")
+    m = len(starts)
+    for j, (c, row) in enumerate(names):
+        rs = res[j * m:(j + 1) * m]
+        table[row].update(success_rate=_score(rs)[0], mean_contact_force_N=-_score(rs)[1])
+    best = max(range(len(names)), key=lambda j: _score(res[j * m:(j + 1) * m]))
+    return names[best][0], table
 
 
 def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
@@ -72,12 +120,29 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
     paths = {"learned": ctx.out_dir / "gmr_model.npz", "baseline": ctx.out_dir / "baseline_model.npz",
              "unverified": ctx.out_dir / "unverified_model.npz", "demonstrator": None}
     model.save(paths["learned"])
+    baseline_table = None
+    if "baseline" in policies:  # the tuned baseline (config.baseline_compliance only if the grid is empty)
+        if config.baseline_grid_lateral and config.baseline_grid_rotational:
+            grid = config if not ctx.quick else replace(  # a smoke run: two candidates, one start per group
+                config, baseline_grid_lateral=config.baseline_grid_lateral[:2],
+                baseline_grid_rotational=config.baseline_grid_rotational[:1])
+            c, baseline_table = tune_baseline(grid, ctx, config.baseline_tuning_starts if not ctx.quick else 1)
+            config = replace(config, baseline_compliance=c)
     constant_admittance(config.baseline_compliance).save(paths["baseline"])
     # The trials run only certified models: the controller refuses any other (ValueError naming the condition) —
     # except the "unverified" block, which is there to measure what the certificate costs.
     learned_check = make_controller(config, model).report
     base_check = make_controller(config, GmrModel.load(paths["baseline"])).report
     err_v, err_w = heldout_error(model, held)
+    held_contact = heldout_errors(model, held, config)
+    imit = None
+    if config.imitability and n_demos - n_held >= 2:
+        X, Y, groups = [], [], []
+        for k, d in enumerate([process(dm, window_s=config.smoothing_window_s) for dm in demos[:n_demos - n_held]]):
+            W, V = contact_samples(config, [d])
+            X.append(W), Y.append(V), groups.append(np.full(len(W), k))
+        imit = imitability(np.vstack(X), np.vstack(Y), np.concatenate(groups), n_components=config.n_components,
+                           max_train=8000, seed=ctx.seed).as_dict()
     if "unverified" in policies:
         free = fit_gmr(*samples, config.n_components, ctx.seed, reg_covar=config.reg_covar)
         free.save(paths["unverified"])
@@ -100,12 +165,15 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
         "sampled_small_gain_margin": float(learned_check.conditions["sampled_small_gain"].margin),
         "heldout_error_mm_s": err_v,
         "heldout_error_deg_s": err_w,
+        "heldout_contact": held_contact,
+        "imitability": imit,
         "demonstrations": n_demos, "demonstrations_inserted": int(sum(d.metadata["success"] for d in demos)),
         "heldout_demonstrations": n_held, "trials_per_group": n, "depth_mm": config.depth_mm,
         "groups": {g: _group_summary(rows["learned"][g]) for g in GROUPS},
     }
     if "baseline" in rows:
         summary["baseline"] = {"certified_stable": bool(base_check.stable),
+                               "compliance": list(config.baseline_compliance), "grid": baseline_table,
                                "groups": {g: _group_summary(rows["baseline"][g]) for g in GROUPS}}
     if "unverified" in rows:
         e_v, e_w = heldout_error(free, held)
@@ -130,8 +198,8 @@ def run(config: GmrInsertionConfig, ctx: ScenarioContext) -> dict:
 def _replay(config: GmrInsertionConfig, ctx: ScenarioContext, model_path, start, k: int, row: dict) -> dict | None:
     """Records the learned policy's trial ``k`` (``start``) into the replay Meshcat: the rig of
     :func:`diagrams.insertion_rig.evaluation_trial` (its station, F/T noise seed 3000 + k, controller) built with the
-    Meshcat and run once more here, beside the evaluation (whose figures it does not touch).  Returns its outcome
-    next to the evaluation's (``row``), or None without a replay."""
+    Meshcat and run once more here, beside the evaluation (whose figures it does not touch).  Returns whether it
+    reached ``depth_mm`` and its final depth next to the evaluation's (``row``), or None without a replay."""
     meshcat = ctx.recording_meshcat()
     if meshcat is None:
         return None
@@ -141,8 +209,9 @@ def _replay(config: GmrInsertionConfig, ctx: ScenarioContext, model_path, start,
     rig = InsertionRig(station, ("gmr", make_controller(config, GmrModel.load(model_path))), meshcat=meshcat)
     r = rig.run(start, config.gap_mm * 1e-3, config.depth_mm * 1e-3, config.timeout_s)
     depth = float(-r["pose"][-1, 2] * 1e3)
-    return {"policy": "learned", "group": "d", "trial": 0, "success": bool(r["success"]), "final_depth_mm": depth,
-            "evaluation_success": bool(row["success"]), "evaluation_final_depth_mm": row["final_depth_mm"]}
+    return {"policy": "learned", "group": "d", "trial": 0, "inserted": bool(r["success"]), "final_depth_mm": depth,
+            "evaluation_inserted": bool(row.get("inserted", row["success"])),
+            "evaluation_final_depth_mm": row["final_depth_mm"]}
 
 
 def _plots(ctx: ScenarioContext, demos, model: GmrModel, held, rows) -> None:

@@ -29,9 +29,10 @@ lane of a slow car into the gap between two cars in the left lane), ``lane_switc
 in the left lane to pass, switch behind it, pass a slow car, return).  ``summary``: per case the
 ``collision_free`` and ``time_monotone`` rates over randomised speeds, and ``unwarped_collision_free`` (the
 demonstration replayed unchanged in the test scene) for comparison, and ``median_start_error_m``.  Writes
-``results.json`` (that ``summary``, the training checks and every trial's row) and ``CASE.png`` (training and test
-scenes in configuration-time space, snapshots of the test scene); no replay.  Measured figures: ``docs/results.md``;
-the failures: ``docs/notes/replanning.md``.
+``results.json`` (that ``summary``, the training checks and every trial's row), ``CASE.png`` (training and test
+scenes in configuration-time space, snapshots of the test scene) and ``replay.html`` (:func:`replay`: each case's
+plotted test scene driven in time, the demonstrated and the warped ego among the other cars).  Measured figures:
+``docs/results.md``; the failures: ``docs/notes/replanning.md``.
 """
 
 from dataclasses import dataclass, field
@@ -42,7 +43,7 @@ from leafsystems.registration.params import SprParams
 from leafsystems.replanning.config_time import check_trajectory, to_registration_frame, transfer
 from models.highway import (LANE_WIDTH, Car, HighwayConfig, car_positions, demo_trajectory, demos, occupancy_points,
                             random_test_cars)
-from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
+from scenarios._common import ScenarioContext, frame_camera, map_trials, save_figure, scenario_main
 
 DESCRIPTION = "Highway trajectory re-planning in configuration-time space by SPR (Sec. 7.3, Figs. 7.8-7.10)."
 
@@ -75,8 +76,9 @@ def run_trial(item) -> dict:
 # Plots and the scenario
 
 
-def plot_case(ctx: ScenarioContext, case: str, cfg: HighwayReplanningConfig, cars: list[Car]) -> None:
-    """CASE.png: training and test scenes in configuration-time space (ξ frame), and the test scene's x-y plane."""
+def plot_case(ctx: ScenarioContext, case: str, cfg: HighwayReplanningConfig, cars: list[Car]) -> tuple:
+    """CASE.png: training and test scenes in configuration-time space (ξ frame), and the test scene's x-y plane.
+    Returns the demonstration's and the warped trajectory's samples (x, y, t) and the warped one's check."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -125,6 +127,67 @@ def plot_case(ctx: ScenarioContext, case: str, cfg: HighwayReplanningConfig, car
                  f"({'collision-free' if check.collision_free else 'COLLISION'})", fontsize=9)
     ax.set_ylim(-LANE_WIDTH, 2.5 * LANE_WIDTH)
     save_figure(fig, ctx, f"{case}.png")
+    return P_demo, P_warp, check
+
+
+ROAD_X = (-90.0, 90.0)  # m, the replay's road in the frame moving with v_0
+CASE_SPACING = 14.0  # m across the road between the replay's cases
+CAR_HEIGHT = 1.4  # m
+
+
+def replay(ctx: ScenarioContext, cfg: HighwayReplanningConfig, scenes: dict) -> None:
+    """Records each case's test scene (``scenes[case] = (cars, P_demo, P_warp, check)``, one road per case side by
+    side, ``/highway/CASE``) at ``demo_dt`` over the horizon, drawn in the frame moving with the demonstrated ego
+    speed v_0 (x - v_0 t: the road stays in view; its centre-line dashes move back at v_0): the other cars (grey
+    boxes, ``…/car_J``) in their lanes, the demonstrated ego replayed unchanged (red, ``…/ego_demonstrated``) and
+    the warped one (green, ``…/ego_warped``, only when its time is monotone), each turned to the heading of its
+    velocity."""
+    meshcat = ctx.recording_meshcat()
+    if meshcat is None:
+        return
+    from pydrake.geometry import Box, Rgba
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    L, W = cfg.car_length, cfg.car_width
+    t = np.arange(0.0, cfg.horizon + 1e-9, cfg.demo_dt)
+    dash, period = 3.0, 12.0
+    meshcat.StartRecording(frames_per_second=1.0 / cfg.demo_dt)
+    for ci, (case, (cars, P_demo, P_warp, check)) in enumerate(scenes.items()):
+        base = f"/highway/{case}"
+        v0 = demos()[case].speed
+        meshcat.SetTransform(base, RigidTransform([0.0, -ci * CASE_SPACING, 0.0]))
+        length = ROAD_X[1] - ROAD_X[0]
+        meshcat.SetObject(f"{base}/road", Box(length, 3 * LANE_WIDTH, 0.1), Rgba(0.3, 0.3, 0.32, 1.0))
+        meshcat.SetTransform(f"{base}/road", RigidTransform([np.mean(ROAD_X), LANE_WIDTH / 2, -0.06]))
+        for j, y in enumerate((-LANE_WIDTH / 2, 1.5 * LANE_WIDTH)):
+            meshcat.SetObject(f"{base}/edge_{j}", Box(length, 0.2, 0.02), Rgba(0.95, 0.95, 0.95, 1.0))
+            meshcat.SetTransform(f"{base}/edge_{j}", RigidTransform([np.mean(ROAD_X), y, 0.0]))
+        for j, x in enumerate(np.arange(ROAD_X[0], ROAD_X[1] - period, period)):
+            meshcat.SetObject(f"{base}/dashes/{j:02d}", Box(dash, 0.15, 0.02), Rgba(0.95, 0.95, 0.95, 1.0))
+            meshcat.SetTransform(f"{base}/dashes/{j:02d}", RigidTransform([x + period / 2, LANE_WIDTH / 2, 0.0]))
+        bodies = {f"car_{j}": (np.column_stack([c.x0 + c.speed * t, np.full_like(t, c.lane * LANE_WIDTH)]),
+                               Rgba(0.6, 0.6, 0.6, 1.0)) for j, c in enumerate(cars)}
+        bodies["ego_demonstrated"] = (P_demo[:, :2], Rgba(0.9, 0.15, 0.1, 0.45))
+        if check.time_monotone:
+            xy = np.column_stack([np.interp(t, P_warp[:, 2], P_warp[:, 0]), np.interp(t, P_warp[:, 2], P_warp[:, 1])])
+            bodies["ego_warped"] = (xy, Rgba(0.1, 0.7, 0.2, 1.0))
+        for name, (xy, color) in bodies.items():
+            meshcat.SetObject(f"{base}/{name}", Box(L, W, CAR_HEIGHT), color)
+            d = np.gradient(xy, t, axis=0)
+            for k, tk in enumerate(t):
+                X = RigidTransform(RollPitchYaw(0.0, 0.0, np.arctan2(d[k, 1], d[k, 0])),
+                                   [xy[k, 0] - v0 * tk, xy[k, 1], CAR_HEIGHT / 2])
+                meshcat.SetTransform(f"{base}/{name}", X, float(tk))
+        for k, tk in enumerate(t):
+            meshcat.SetTransform(f"{base}/dashes", RigidTransform([-((v0 * tk) % period), 0.0, 0.0]), float(tk))
+    meshcat.StopRecording()
+    meshcat.PublishRecording()
+    # a scene of ~100 m: Meshcat's grid and axes (metres at the origin) off, the ambient light up (its point lights
+    # sit a few metres from the origin)
+    meshcat.SetProperty("/Grid", "visible", False)
+    meshcat.SetProperty("/Axes", "visible", False)
+    meshcat.SetProperty("/Lights/AmbientLight/<object>", "intensity", 1.0)
+    frame_camera(meshcat, [15.0, -CASE_SPACING * (len(scenes) - 1) / 2, 0.0], (-45.0, -10.0, 32.0))
 
 
 def run(cfg: HighwayReplanningConfig, ctx: ScenarioContext) -> dict:
@@ -139,13 +202,16 @@ def run(cfg: HighwayReplanningConfig, ctx: ScenarioContext) -> dict:
     items = [(cfg, case, ctx.seed * 100_003 + 1000 * k + i) for k, case in enumerate(CASES) for i in range(n)]
     rows = map_trials(run_trial, items, ctx.jobs, desc="highway scenes")
     summary = {"trials": n}
+    scenes = {}
     for case in CASES:
         r = [row for row in rows if row["case"] == case]
         for key in ("collision_free", "time_monotone", "unwarped_collision_free"):
             summary[f"{case}.{key}"] = float(np.mean([row[key] for row in r]))
         summary[f"{case}.median_start_error_m"] = float(np.median([row["start_error_m"] for row in r]))
         rng = np.random.default_rng(ctx.seed * 100_003 + 7)
-        plot_case(ctx, case, cfg, random_test_cars(demos()[case], rng, cfg.speed_delta))
+        cars = random_test_cars(demos()[case], rng, cfg.speed_delta)
+        scenes[case] = (cars, *plot_case(ctx, case, cfg, cars))
+    replay(ctx, cfg, scenes)
     return {"summary": summary, "training_collision_free": training, "trials": rows}
 
 

@@ -324,10 +324,6 @@ def main(argv=None):
     return scenario_main("peg_alignment", PegAlignmentConfig, run, DESCRIPTION, argv)
 
 
-if __name__ == "__main__":
-    main()
-
-
 def plot_closed_form_error(g: PegHole, mu, F_x: float = 30.0, F_z: float = 10.0, alpha_max_deg: float = 40.0,
                            n: int = 400):
     """Figure of α̂ − α over α for Eq. (2.29) and the exact root, one curve per μ; returns the matplotlib Figure.
@@ -355,3 +351,7 @@ def plot_closed_form_error(g: PegHole, mu, F_x: float = 30.0, F_z: float = 10.0,
     ax.legend(fontsize=8)
     ax.grid(True, alpha=0.3)
     return fig
+
+
+if __name__ == "__main__":
+    main()

@@ -23,8 +23,10 @@ Success measure: the error ratio to ``cpd`` of ``spr`` and ``spr_own`` per shape
 
 Writes ``results.json`` (``summary``: ``trials_per_level``, ``SHAPE/FAMILY/LEVEL`` → mean error per method,
 ``SHAPE/targets`` → the ratios and whether each target is met; beside it the full ``errors``, ``standard_errors``
-and ``targets``), ``errors.png`` (error against level per family, Figs. 4.12-4.14) and ``gallery_FAMILY.png`` (target,
-source and SPR's T(X) per level, Figs. 4.9-4.11); no replay.  Measured figures: ``docs/results.md``.
+and ``targets``), ``errors.png`` (error against level per family, Figs. 4.12-4.14), ``gallery_FAMILY.png`` (target,
+source and SPR's T(X) per level, Figs. 4.9-4.11) and ``replay.html`` (:func:`_replay`: per family one trial of the
+first shape at the family's last level, SPR's and CPD's T(X) growing out of X onto Y).  Measured figures:
+``docs/results.md``.
 """
 
 import math
@@ -36,7 +38,7 @@ from leafsystems.registration.peers import cpd_register
 from leafsystems.registration.shapes import make_trial
 from leafsystems.registration.params import SprParams
 from leafsystems.registration.spr import register
-from scenarios._common import ScenarioContext, map_trials, save_figure, scenario_main
+from scenarios._common import ScenarioContext, frame_camera, map_trials, save_figure, scenario_main, show_in_turn
 
 DESCRIPTION = "Registration benchmark of Ch. 4: SPR vs CPD (pycpd) under deformation, occlusion and outliers"
 
@@ -164,6 +166,53 @@ def _plot_gallery(config, ctx: ScenarioContext) -> None:
         save_figure(fig, ctx, f"gallery_{family}.png")
 
 
+REPLAY_SPACING = 4.0  # between the replay's panels, in the shapes' unit-variance units
+REPLAY_STEPS = 16  # point sets from X to T(X), one per 1/8 s of the replay
+
+
+def _replay(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> None:
+    """Draws into the replay Meshcat, for each family (a row; ``/registration/FAMILY``) one trial of the first shape
+    at the family's last level (the gallery's seed), and per method (a column: SPR with ``METHODS["spr"]``, CPD with
+    ``METHODS["cpd"]``) the target Y (red), the source X (grey) and the warp as a recorded flip-book: the point sets
+    (1 - s) X + s T(X) for s from 0 to 1 (blue, ``…/METHOD/warp/K``), the last one (T(X)) held.  The 2-D sets lie
+    at z = 0."""
+    meshcat = ctx.recording_meshcat()
+    if meshcat is None:
+        return
+    from pydrake.geometry import Rgba
+    from pydrake.math import RigidTransform
+
+    from leafsystems.deformable.perception import to_point_cloud
+
+    def cloud(P):
+        return to_point_cloud(np.column_stack([P, np.zeros(len(P))]))
+
+    fps, size = 8.0, 0.06
+    meshcat.StartRecording(frames_per_second=fps)
+    s = np.linspace(0.0, 1.0, REPLAY_STEPS)
+    times = (np.arange(REPLAY_STEPS) + 2) / fps  # X alone for the first 2 frames
+    for fi, family in enumerate(FAMILIES):
+        levels = _levels(config, family)
+        li = len(levels) - 1
+        X, Y, _ = make_trial(config.shapes[0], family, levels[li], config.base_deformation, [ctx.seed, 99, 0, li])
+        warped = {"spr": register(X, Y, METHODS["spr"]).X_warped,
+                  "cpd": cpd_register(X, Y, max_iter=config.cpd_max_iter, tol=config.cpd_tol, frame=METHODS["cpd"])}
+        for mi, (method, TX) in enumerate(warped.items()):
+            base = f"/registration/{family}/{method}"
+            meshcat.SetTransform(base, RigidTransform([mi * REPLAY_SPACING, -fi * REPLAY_SPACING, 0.0]))
+            meshcat.SetObject(f"{base}/target_Y", cloud(Y), size, Rgba(0.9, 0.1, 0.1, 1.0))
+            meshcat.SetObject(f"{base}/source_X", cloud(X), 0.6 * size, Rgba(0.6, 0.6, 0.6, 1.0))
+            paths = [f"{base}/warp/{k:02d}" for k in range(REPLAY_STEPS)]
+            for path, sk in zip(paths, s):
+                meshcat.SetObject(path, cloud((1 - sk) * X + sk * TX), size, Rgba(0.1, 0.3, 1.0, 1.0))
+            show_in_turn(meshcat, paths, times)
+    meshcat.StopRecording()
+    meshcat.PublishRecording()
+    meshcat.SetProperty("/Axes", "visible", False)
+    centre = [REPLAY_SPACING / 2, -REPLAY_SPACING * (len(FAMILIES) - 1) / 2 - 0.3, 0.0]  # the near row is larger
+    frame_camera(meshcat, centre, (0.0, -1.5, 7.5))
+
+
 def run(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> dict:
     for s in config.shapes:
         if s not in ("fish", "character"):
@@ -191,6 +240,7 @@ def run(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> dict:
                                   for m in config.methods}
     _plot_errors(table, config, ctx)
     _plot_gallery(config, ctx)
+    _replay(config, ctx)
     checks = _targets(table, config.methods)
     summary = {"trials_per_level": n_trials}
     for shape in config.shapes:

@@ -39,7 +39,8 @@ registration of 200 points ≤ 2 ms, an observer step ≤ 20 ms.  Writes ``resul
 ``mean_tracking_error_mm_crossing`` / ``_no_crossing``, ``registration_ms`` per cloud size, ``observer_step_ms``,
 ``targets_met``; beside it every observer's errors, per-node errors, timings and the simulation's figures),
 ``configurations.png`` (six frames: cloud, truth, estimate), ``tracking_error.png`` (per-node and per-observer
-errors) and ``replay.html`` (the run, with the last cloud and estimate; the camera on the table).  Measured figures: ``docs/results.md``.
+errors) and ``replay.html`` (the run, with the last cloud and estimate; the camera on the table).  Measured
+figures: ``docs/results.md``.
 """
 
 import math

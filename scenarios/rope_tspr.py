@@ -27,8 +27,8 @@ training rope).
 
 Writes ``results.json`` (``summary``: per case and method ``break_rate``, ``median_peak_tension_N``,
 ``median_final_shape_error_m``, ``max_stretch``; ``tspr_never_breaks``), ``CASE.png`` (paths and final ropes of the
-first trial) and ``replay.html`` (the first trial, the camera on the table).  Measured figures: ``docs/results.md``; what they show:
-``docs/notes/replanning.md``.
+first trial) and ``replay.html`` (the first trial, the camera on the table).  Measured figures: ``docs/results.md``;
+what they show: ``docs/notes/replanning.md``.
 """
 
 from dataclasses import dataclass, field, replace

@@ -26,8 +26,8 @@ The test ropes are not rotated against training, and the target is the training'
 
 This is kinematic; the physical rope in Drake is :mod:`scenarios.rope_tspr`.  Writes ``results.json`` (``summary``:
 per case and method ``median_final_shape_error_m``, ``max_stretch``, ``overstretch_rate``, ``max_length_ratio``;
-``tspr_never_overstretches``) and one figure per case (``CASE.png``: training, SPR and T-SPR frames of the first
-test rope); no replay.
+``tspr_never_overstretches``), one figure per case (``CASE.png``: training, SPR and T-SPR frames of the first
+test rope) and ``replay.html`` (:func:`replay`: the same frames as ropes stepping through t = 1 … T).
 """
 
 from dataclasses import dataclass
@@ -38,7 +38,7 @@ from leafsystems.registration.params import SprParams
 from leafsystems.replanning.tangent_space import (curve_length, final_shape_error, max_stretch, spr_transfer,
                                                   tspr_transfer)
 from models.rope_cases import CASES, RopeCaseConfig, initial_test_rope, training_frames
-from scenarios._common import ScenarioContext, save_figure, scenario_main
+from scenarios._common import ScenarioContext, frame_camera, save_figure, scenario_main, show_in_turn
 
 DESCRIPTION = "Rope re-planning by SPR vs T-SPR (kinematic, Figs. 7.11/7.12/7.15/7.16): final-shape error, stretch."
 
@@ -102,10 +102,49 @@ def _plot(case, train, test, res, ctx: ScenarioContext) -> None:
     save_figure(fig, ctx, f"{case}.png")
 
 
+REPLAY_SPACING = 0.8  # m between the replay's panels
+REPLAY_FRAME_S = 1.0  # s each frame is shown
+
+
+def replay(ctx: ScenarioContext, first: dict) -> None:
+    """Records, per case (a row, ``/tangent/CASE``; ``first[case] = (train, test, res)`` of the first test rope) and
+    panel (a column: ``training``, ``spr``, ``tspr``), the rope frames t = 1 … T as lines at z = 0 that show in turn
+    (``…/PANEL/rope/T``), ``REPLAY_FRAME_S`` each, over the static grasp path (green), the test rope at t = 1 (grey,
+    SPR and T-SPR panels) and the fixed end (a black sphere)."""
+    meshcat = ctx.recording_meshcat()
+    if meshcat is None:
+        return
+    from pydrake.geometry import Rgba, Sphere
+    from pydrake.math import RigidTransform
+
+    def line(P):
+        return np.column_stack([P, np.zeros(len(P))]).T
+
+    meshcat.StartRecording(frames_per_second=4.0)
+    for ci, (case, (train, test, res)) in enumerate(first.items()):
+        panels = {"training": (train, train[:, -1]), "spr": (res["spr"]["frames"], res["spr"]["path"]),
+                  "tspr": (res["tspr"]["frames"], res["tspr"]["path"])}
+        for pi, (panel, (frames, path)) in enumerate(panels.items()):
+            base = f"/tangent/{case}/{panel}"
+            meshcat.SetTransform(base, RigidTransform([pi * REPLAY_SPACING, -ci * REPLAY_SPACING, 0.0]))
+            meshcat.SetObject(f"{base}/fixed_end", Sphere(0.01), Rgba(0.0, 0.0, 0.0, 1.0))
+            meshcat.SetLine(f"{base}/grasp_path", line(path), 2.0, Rgba(0.1, 0.6, 0.2, 1.0))
+            if panel != "training":
+                meshcat.SetLine(f"{base}/test_rope", line(test), 1.0, Rgba(0.5, 0.5, 0.5, 1.0))
+            paths = [f"{base}/rope/{t:02d}" for t in range(len(frames))]
+            for p, f in zip(paths, frames):
+                meshcat.SetLine(p, line(f), 3.0, Rgba(0.85, 0.1, 0.1, 1.0))
+            show_in_turn(meshcat, paths, REPLAY_FRAME_S * np.arange(len(frames)))
+    meshcat.StopRecording()
+    meshcat.PublishRecording()
+    meshcat.SetProperty("/Axes", "visible", False)
+    frame_camera(meshcat, [REPLAY_SPACING, -REPLAY_SPACING * (len(first) - 1) / 2 + 0.15, 0.0], (0.0, -0.5, 1.5))
+
+
 def run(cfg: TangentReplanningConfig, ctx: ScenarioContext) -> dict:
     n_trials = ctx.trials_or(cfg.trials, cfg.quick_trials)
     rng = np.random.default_rng(ctx.seed)
-    summary, per_case = {}, {}
+    summary, per_case, first = {}, {}, {}
     tol = cfg.overstretch_tolerance
     for case in CASES:
         train = training_frames(case, cfg)
@@ -115,6 +154,7 @@ def run(cfg: TangentReplanningConfig, ctx: ScenarioContext) -> dict:
             res = evaluate(cfg, train, test)
             if trial == 0:
                 _plot(case, train, test, res, ctx)
+                first[case] = (train, test, res)
             for m in METHODS:
                 for k in rows[m]:
                     rows[m][k].append(res[m][k])
@@ -129,6 +169,7 @@ def run(cfg: TangentReplanningConfig, ctx: ScenarioContext) -> dict:
     summary["tspr_never_overstretches"] = bool(all(
         summary[f"{c}.{m}.overstretch_rate"] == 0.0 for c in CASES for m in ("tspr", "tspr_cartesian")))
     summary["trials"] = n_trials
+    replay(ctx, first)
     return {"summary": summary, "per_case": per_case}
 
 

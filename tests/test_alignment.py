@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from replay_check import check_replay
 from scipy.optimize import brentq
 
 from leafsystems.alignment.sequencer import FAILURES
@@ -148,7 +149,7 @@ def quick_run(tmp_path_factory):
     from scenarios import peg_alignment
 
     out = tmp_path_factory.mktemp("peg_alignment")
-    return peg_alignment.main(["--quick", "--jobs", "2", "--no-replay", "--out", str(out)]), out
+    return peg_alignment.main(["--quick", "--jobs", "2", "--out", str(out)]), out
 
 
 def test_quick_scenario_inserts_with_a_finite_estimate(quick_run):
@@ -162,6 +163,7 @@ def test_quick_scenario_inserts_with_a_finite_estimate(quick_run):
     assert np.isfinite(s["mean_abs_tilt_error_deg"]) and np.isfinite(s["mu_fitted"])
     for png in ("tilt.png", "position.png", "closed_form_error.png", "estimators.png"):
         assert (out / png).stat().st_size > 10_000
+    check_replay(out / "replay.html", ["fanuc", "hole"])  # the first random trial, recorded in the parent process
 
 
 def test_summary_from_the_saved_trials_equals_the_run_summary(quick_run, tmp_path):

@@ -3,6 +3,7 @@ import json
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
+from replay_check import check_replay
 
 from leafsystems.alignment.sequencer import FAILED, FEED, PRESS
 from leafsystems.admittance.handover import SkillHandover
@@ -56,7 +57,7 @@ def test_assembly_smoke_one_trial(tmp_path):
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text(f"model: {SHIPPED_MODEL}\nmu_estimator: 0.25\ninsert_timeout_s: 3.5\n")
     out = tmp_path / "out"
-    main(["--quick", "--no-replay", "--out", str(out), "--config", str(cfg)])
+    main(["--quick", "--out", str(out), "--config", str(cfg)])
     res = json.loads((out / "results.json").read_text())
     s, trial = res["summary"], res["trials"][0]
     assert s["trials"] == 1 and s["certified_stable"] is True
@@ -65,3 +66,4 @@ def test_assembly_smoke_one_trial(tmp_path):
     assert trial["success"] and trial["final_depth_mm"] >= 20.0, trial  # the learned admittance inserted it
     assert np.isfinite(trial["peak_insertion_force_N"]) and trial["mean_contact_force_N"] > 0
     assert (out / "assembly_force.png").stat().st_size > 1000
+    check_replay(out / "replay.html", ["fanuc", "hole"])

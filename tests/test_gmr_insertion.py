@@ -3,11 +3,15 @@ import json
 
 import numpy as np
 import pytest
+from replay_check import check_replay
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from leafsystems.admittance.demonstration import process
 from leafsystems.admittance.expert import (BORE, CHAMFER, OperatorStyle, demonstrator_twist, insertion_phase, lowest_rim_direction, sample_operator)
+from dataclasses import replace
+
 from diagrams.insertion_rig import InsertionConfig, Start, demonstration_trial
+from diagrams.station import PegConfig
 from leafsystems.admittance.gmr import FeedRule, constant_admittance
 from scenarios.gmr_insertion import main
 
@@ -80,8 +84,10 @@ def test_constant_admittance_is_the_diagonal_law():
 
 
 def test_demonstrator_inserts_a_tilted_peg_and_the_recording_is_consistent():
-    """One short demonstration from a 2.5° tilt: it reaches 5 mm depth (which needs the tilt under ≈ 0.3°)."""
+    """One short demonstration from a 2.5° tilt: it reaches 5 mm depth (which needs the tilt under ≈ 0.3°), on the
+    sharp-edged peg (the chamfered one can stay tilted more: its cylinder engages 1.1 mm less)."""
     config = InsertionConfig()
+    config = replace(config, station=replace(config.station, peg=PegConfig()))
     start = Start(np.array([0.6e-3, -0.2e-3]), np.radians([1.5, -2.0]))
     demo = demonstration_trial((config, 0, start, config.operator))
     assert demo.metadata["success"]
@@ -106,7 +112,7 @@ def test_quick_scenario_smoke(tmp_path):
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text("demonstrations: 6\ndepth_mm: 2.0\ntimeout_s: 1.2\npolicies: [learned, baseline]\n")
     out = tmp_path / "out"
-    main(["--quick", "--trials", "1", "--no-replay", "--out", str(out), "--config", str(cfg)])
+    main(["--quick", "--trials", "1", "--out", str(out), "--config", str(cfg)])
     res = json.loads((out / "results.json").read_text())
     s = res["summary"]
     assert s["certified_stable"] is True and s["sampled_small_gain_margin"] > 0
@@ -124,6 +130,11 @@ def test_quick_scenario_smoke(tmp_path):
     for png in ("fig3_10_demonstrations.png", "fig3_11_gmr_heldout.png", "fig3_13_force.png", "fig3_14_torque.png"):
         assert (out / png).stat().st_size > 1000
     assert (out / "demos" / "demo_00.csv").exists()
+    # the replay: group d's first learned trial once more, with the Meshcat; the same outcome as in the evaluation
+    check_replay(out / "replay.html", ["fanuc", "hole"])
+    r = res["replay"]
+    assert r["inserted"] == r["evaluation_inserted"]
+    assert r["final_depth_mm"] == pytest.approx(r["evaluation_final_depth_mm"], abs=1e-6)
 
 
 def test_unknown_policy_is_refused_before_any_simulation(tmp_path):

@@ -2,6 +2,7 @@
 import json
 
 import numpy as np
+from replay_check import check_replay
 
 from leafsystems.replanning.config_time import (check_trajectory, from_registration_frame, rect_corners,
                                                 rectangles_overlap, to_registration_frame, transfer)
@@ -73,3 +74,8 @@ def test_highway_replanning_quick(tmp_path):
     for row in res["trials"]:
         assert row["collision_free"] <= row["time_monotone"]
     assert json.loads((tmp_path / "results.json").read_text())["summary"]["trials"] == 5
+    # the replay: per case the road's other cars, the demonstrated and the warped ego, driven over the horizon
+    replay = check_replay(tmp_path / "replay.html", [f"/highway/{case}/{body}" for case in hw.CASES
+                                                     for body in ("car_0", "ego_demonstrated")] + ["ego_warped"],
+                          min_keyframes=50)
+    assert replay.camera_target is not None

@@ -2,13 +2,11 @@
 bore wall's and the chamfer's (n_z ∈ [0, cos 45°]) — the sharp cylinder's rim does not (FCL's corner-on-edge normals)."""
 import numpy as np
 import pytest
-from pydrake.geometry import SceneGraph
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
 
-import models
 from models.testbed import HoleSpec, PegSpec, add_ft_sensor, add_hole_block, add_peg, peg_vertices
 
 CHAMFER_NZ = np.cos(np.pi / 4)
@@ -36,7 +34,10 @@ def _normals(spec: PegSpec, tilts_deg=(0.5, 2.0, 5.0), dirs_deg=(0.0, 90.0, 180.
         for d_az in dirs_deg:
             axis = np.array([np.cos(np.radians(d_az)), np.sin(np.radians(d_az)), 0.0])
             R_WT = RotationMatrix(AngleAxis(np.radians(tilt), axis)) @ R_down
-            rim = R_WT.multiply(np.array([-r, 0.0, -spec.edge_radius]))  # in T: z_T down, the rim is "above" the tip
+            # the first point at full radius: the side's tangent point above the rounded (chamfer) edge; z_T points down
+            rim_height = spec.tip_chamfer + spec.edge_radius * np.tan(np.pi / 8) if spec.tip_chamfer > 0 \
+                else spec.edge_radius
+            rim = R_WT.multiply(np.array([-r, 0.0, -rim_height]))
             for dr in np.linspace(-2e-6, 15e-6, n):
                 for dz in np.linspace(-60e-6 - spec.edge_radius, 60e-6 + spec.edge_radius, n):
                     p_WT = np.array([-(R_hole + dr), 0.0, -hole.chamfer + dz]) - rim
@@ -46,9 +47,19 @@ def _normals(spec: PegSpec, tilts_deg=(0.5, 2.0, 5.0), dirs_deg=(0.0, 90.0, 180.
     return np.array(out)
 
 
+ROUNDED = PegSpec(edge_radius=3e-4)
+
+
 def test_rounded_rim_normals_stay_between_bore_and_chamfer():
-    nz = _normals(PegSpec())
+    nz = _normals(ROUNDED)
     assert len(nz) > 1000  # the sweep does touch the junction
+    assert nz.max() <= CHAMFER_NZ + 1e-3, f"a contact normal steeper than the chamfer: n_z = {nz.max():.3f}"
+
+
+def test_chamfered_tip_normals_stay_between_bore_and_chamfer():
+    """The Ch. 3 peg: a 1 mm × 45° tip chamfer with both its edges rounded."""
+    nz = _normals(PegSpec(edge_radius=3e-4, tip_chamfer=1e-3))
+    assert len(nz) > 1000
     assert nz.max() <= CHAMFER_NZ + 1e-3, f"a contact normal steeper than the chamfer: n_z = {nz.max():.3f}"
 
 
@@ -59,7 +70,7 @@ def test_the_sweep_catches_the_sharp_rims_ledge():
 
 
 def test_peg_polytope_profile():
-    spec = PegSpec()
+    spec = ROUNDED
     V = peg_vertices(spec)
     r = spec.diameter / 2
     radius = np.hypot(V[:, 0], V[:, 1])
@@ -69,3 +80,5 @@ def test_peg_polytope_profile():
     assert np.isclose(np.hypot(tip[:, 0], tip[:, 1]).max(), (r - spec.edge_radius) / np.cos(np.pi / spec.facets))
     with pytest.raises(ValueError, match="edge_radius"):
         peg_vertices(PegSpec(edge_radius=0.02))
+    with pytest.raises(ValueError, match="edge_radius"):
+        peg_vertices(PegSpec())  # the sharp cylinder has no polytope

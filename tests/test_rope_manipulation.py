@@ -3,6 +3,7 @@ import json
 
 import numpy as np
 import pytest
+from replay_check import check_replay
 
 from scipy.spatial.transform import Rotation, Slerp
 
@@ -87,7 +88,7 @@ def test_quick_smoke(tmp_path):
     # 4 % slack of 1.4 cm), fast moves, the arms not retreating between steps: ~25 s
     cfg.write_text("tasks: [l_to_line]\nfailure_fraction: 0.0\nsettle_time: 0.2\nspeed: 0.4\npath_speed: 0.25\n"
                    "rest: false\n")
-    main(["--quick", "--trials", "1", "--no-replay", "--out", str(tmp_path), "--config", str(cfg)])
+    main(["--quick", "--trials", "1", "--out", str(tmp_path), "--config", str(cfg)])
     res = json.loads((tmp_path / "results.json").read_text())
     t = res["summary"]["tasks"]["l_to_line"]
     assert set(t) >= {"success_rate", "failures_detected", "recoveries_reused"}
@@ -98,3 +99,4 @@ def test_quick_smoke(tmp_path):
     assert trial["steps"][0]["step"] == "straighten" and trial["steps"][0]["warp_ok"]
     assert trial["error_m"] < 0.03 and not trial["broken"]
     assert (tmp_path / "l_to_line.png").exists()
+    check_replay(tmp_path / "replay.html", ["rope", "fanuc"])

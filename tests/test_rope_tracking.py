@@ -6,6 +6,7 @@ import pytest
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.perception import BaseField, DepthImageToPointCloud
 from pydrake.systems.framework import DiagramBuilder
+from replay_check import check_replay
 
 from leafsystems.deformable.perception import (CameraConfig, CloudCorruption, PerceptionConfig, hidden_test, occlude_near, segment_depth)
 from leafsystems.deformable.rope_cloud import RopeCloud
@@ -113,7 +114,7 @@ def test_quick_scenario_runs(tmp_path):
     cfg.write_text("n_links: 20\nquick_duration: 1.0\ntiming_repeats: 2\ntiming_sizes: [100, 200]\n"
                    "waypoint_t: [0.0, 1.0]\nwaypoint_x: [-0.2, -0.15]\nwaypoint_y: [0.0, 0.08]\n"
                    "waypoint_z: [0.006, 0.006]\n")
-    main(["--quick", "--out", str(tmp_path), "--config", str(cfg), "--no-replay"])
+    main(["--quick", "--out", str(tmp_path), "--config", str(cfg)])
     r = json.loads((tmp_path / "results.json").read_text())
     s = r["summary"]
     assert set(s["mean_tracking_error_mm"]) == {"clean", "noise", "outliers", "occlusion"}
@@ -122,6 +123,7 @@ def test_quick_scenario_runs(tmp_path):
     assert all(np.isfinite(v) for v in s["mean_tracking_error_mm"].values())
     assert r["simulation"]["frames"] == 10
     assert (tmp_path / "tracking_error.png").exists()
+    check_replay(tmp_path / "replay.html", ["rope"])
 
 
 def _crossings_brute_force(X):

@@ -2,6 +2,7 @@
 import json
 
 import numpy as np
+from replay_check import check_replay
 
 from scenarios.rope_tspr import RopeTsprConfig, grasp_motion, main, to_local, to_world
 
@@ -30,7 +31,7 @@ def test_quick_smoke(tmp_path):
     cfg.write_text("cases: [bend_90]\npath_speed: 0.15\ntransfer: {segments: 10, frames: 4}\n"
                    "world: {station: {time_step: 0.004, controller_period: 0.004, cartesian: {period: 0.004}, "
                    "ft: {period: 0.004}}}\n")
-    main(["--quick", "--no-replay", "--out", str(tmp_path), "--config", str(cfg)])
+    main(["--quick", "--out", str(tmp_path), "--config", str(cfg)])
     s = json.loads((tmp_path / "results.json").read_text())["summary"]
     assert s["bend_90.tspr.max_stretch"] <= 1.0 + 1e-9  # Theorem 5: the T-SPR path never asks for more rope
     assert s["bend_90.spr.max_stretch"] > 1.0  # the SPR-warped winding path asks for more rope than there is
@@ -38,3 +39,4 @@ def test_quick_smoke(tmp_path):
     assert s["bend_90.tspr.break_rate"] == 0.0
     assert s["bend_90.tspr.median_peak_tension_N"] < s["bend_90.spr.median_peak_tension_N"]
     assert (tmp_path / "bend_90.png").exists()
+    check_replay(tmp_path / "replay.html", ["rope", "fanuc"])

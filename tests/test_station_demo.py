@@ -2,6 +2,7 @@
 import json
 
 import pytest
+from replay_check import check_replay
 
 from scenarios import station_demo
 
@@ -16,4 +17,4 @@ def test_station_demo_presses_with_commanded_force(tmp_path):
     on_disk = json.loads((tmp_path / "results.json").read_text())
     assert on_disk["summary"]["completed"] is True
     assert (tmp_path / "ft.png").stat().st_size > 10_000
-    assert "meshcat" in (tmp_path / "replay.html").read_text()[:100_000].lower()
+    check_replay(tmp_path / "replay.html", ["fanuc", "hole"])

@@ -1,6 +1,7 @@
 """Smoke run of the tangent re-planning scenario (--quick): figures, Theorem 5 and the plots on disk."""
 import json
 
+from replay_check import check_replay
 from scenarios import tangent_replanning
 
 
@@ -21,3 +22,6 @@ def test_tangent_replanning_quick(tmp_path):
     assert s["L_to_vertical.spr.median_final_shape_error_m"] > 10 * s["L_to_vertical.tspr.median_final_shape_error_m"]
     on_disk = json.loads((tmp_path / "results.json").read_text())
     assert on_disk["summary"]["trials"] == 3
+    # the replay: per case the training, SPR and T-SPR rope frames showing in turn
+    check_replay(tmp_path / "replay.html", [f"/tangent/{case}/{panel}/rope/" for case in tangent_replanning.CASES
+                                            for panel in ("training", "spr", "tspr")])

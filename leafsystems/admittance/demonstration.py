@@ -37,7 +37,8 @@ One UTF-8 file per demonstration, comma separated.  Optional leading comment lin
 then the header line, exactly ``stream,t,c0,c1,c2,c3,c4,c5``, then one sample per line:
 
 - ``wrench,t,τx,τy,τz,fx,fy,fz`` — F/T sample at the sensor (Mo, in M): t in s, torques in N·m, forces in N;
-- ``twist,t,ωx,ωy,ωz,vx,vy,vz`` — motion-capture TCP twist in T: t in s, rad/s, m/s.
+- ``twist,t,ωx,ωy,ωz,vx,vy,vz`` — motion-capture TCP twist in T: t in s, rad/s, m/s;
+- ``depth,t,d,0,0,0,0,0`` — optional, at the twist stream's times: the TCP's depth below the hole's top face, m.
 
 Lines of the two streams may interleave in any order; within each stream ``t`` must increase strictly.  Both
 streams need ≥ 2 samples; every value must be a finite number.  Without an ``# X_MTcp`` line the loader needs the
@@ -102,6 +103,8 @@ class Demonstration:
     V : (m, 6) TCP twist ``[ω; v]`` in the TCP frame (rad/s, m/s).
     X_MTcp : pose of the TCP in the sensor frame M (Eq. 3.1's offset, plus a rotation if any).
     metadata : free-form, JSON-serialisable (operator, initial misalignment, ...).
+    depth : (m,) or None, the insertion depth of the TCP below the hole's top face (m) at the motion-capture times
+        (an extra gate input of a depth-gated GMR, :mod:`leafsystems.admittance.gmr`).
     """
 
     t_w: np.ndarray
@@ -110,10 +113,13 @@ class Demonstration:
     V: np.ndarray
     X_MTcp: RigidTransform = field(default_factory=RigidTransform)
     metadata: dict[str, Any] = field(default_factory=dict)
+    depth: np.ndarray | None = None
 
     def __post_init__(self):
         self.t_w, self.W_S = _check_stream(self.t_w, self.W_S, "t_w", "W_S")
         self.t_v, self.V = _check_stream(self.t_v, self.V, "t_v", "V")
+        if self.depth is not None:
+            self.depth = _check_stream(self.t_v, self.depth, "t_v", "depth", ncols=None)[1][:, 0]
         if not isinstance(self.X_MTcp, RigidTransform):
             raise ValueError(f"X_MTcp must be a pydrake RigidTransform, got {type(self.X_MTcp).__name__}")
         if not isinstance(self.metadata, dict):
@@ -136,10 +142,13 @@ class SyncedDemonstration:
     W: np.ndarray
     V: np.ndarray
     metadata: dict[str, Any] = field(default_factory=dict)
+    depth: np.ndarray | None = None  # (k,) m, when the recording has it
 
     def __post_init__(self):
         self.t, self.W = _check_stream(self.t, self.W, "t", "W")
         _, self.V = _check_stream(self.t, self.V, "t", "V")
+        if self.depth is not None:
+            self.depth = _check_stream(self.t, self.depth, "t", "depth", ncols=None)[1][:, 0]
 
 
 def wrench_to_tcp(W_S, X_MTcp: RigidTransform) -> np.ndarray:
@@ -407,13 +416,14 @@ def process(demo: Demonstration, *, rate: float | None = None, window: int | Non
     if not isinstance(demo, Demonstration):
         raise ValueError(f"demo must be a Demonstration, got {type(demo).__name__}")
     W_T = wrench_to_tcp(demo.W_S, demo.X_MTcp)
-    t, W, V = synchronize(demo.t_w, W_T, demo.t_v, demo.V, rate)
+    V_in = demo.V if demo.depth is None else np.column_stack([demo.V, demo.depth])  # depth rides on the twist clock
+    t, W, V = synchronize(demo.t_w, W_T, demo.t_v, V_in, rate)
     if window is not None or window_s is not None:
         dt = float(t[1] - t[0])
         W = moving_average(W, window, window_s=window_s, dt=dt)
         V = moving_average(V, window, window_s=window_s, dt=dt)
     meta = {**demo.metadata, "rate_hz": 1.0 / float(t[1] - t[0]), "window": window, "window_s": window_s}
-    return SyncedDemonstration(t, W, V, meta)
+    return SyncedDemonstration(t, W, V[:, :6], meta, None if demo.depth is None else V[:, 6])
 
 
 def training_data(demos: Sequence[Demonstration | SyncedDemonstration], *, rate: float | None = None,
@@ -490,7 +500,7 @@ def load_demonstration_csv(path: str | os.PathLike, X_MTcp: RigidTransform | Non
     except (OSError, UnicodeDecodeError) as e:
         raise ValueError(f"{path}: cannot be read ({e})") from e
     X_file, metadata, header_seen = None, {}, False
-    rows: dict[str, list[tuple[int, list[float]]]] = {"wrench": [], "twist": []}
+    rows: dict[str, list[tuple[int, list[float]]]] = {"wrench": [], "twist": [], "depth": []}
     for lineno, raw in enumerate(lines, start=1):
         line = raw.strip()
         where = f"{path}:{lineno}"
@@ -518,7 +528,7 @@ def load_demonstration_csv(path: str | os.PathLike, X_MTcp: RigidTransform | Non
         if len(fields) != 8:
             raise ValueError(f"{where}: expected 8 columns ({_CSV_HEADER}), got {len(fields)}")
         if fields[0] not in rows:
-            raise ValueError(f"{where}: unknown stream {fields[0]!r} (expected 'wrench' or 'twist')")
+            raise ValueError(f"{where}: unknown stream {fields[0]!r} (expected 'wrench', 'twist' or 'depth')")
         try:
             values = [float(s) for s in fields[1:]]
         except ValueError:
@@ -533,16 +543,22 @@ def load_demonstration_csv(path: str | os.PathLike, X_MTcp: RigidTransform | Non
         stream.append((lineno, values))
     if not header_seen:
         raise ValueError(f"{path}: no header line {_CSV_HEADER!r}")
-    for name, stream in rows.items():
-        if len(stream) < 2:
-            raise ValueError(f"{path}: the {name} stream needs ≥ 2 samples, found {len(stream)}")
+    for name in ("wrench", "twist"):
+        if len(rows[name]) < 2:
+            raise ValueError(f"{path}: the {name} stream needs ≥ 2 samples, found {len(rows[name])}")
     if X_MTcp is None:
         if X_file is None:
             raise ValueError(f"{path}: no '# X_MTcp:' line and no X_MTcp argument")
         X_MTcp = X_file
     w = np.array([v for _, v in rows["wrench"]])
     v = np.array([v for _, v in rows["twist"]])
-    return Demonstration(w[:, 0], w[:, 1:], v[:, 0], v[:, 1:], X_MTcp, metadata)
+    depth = None
+    if rows["depth"]:
+        d = np.array([v for _, v in rows["depth"]])
+        if d.shape[0] != v.shape[0] or not np.array_equal(d[:, 0], v[:, 0]):
+            raise ValueError(f"{path}: the depth stream must have the twist stream's times")
+        depth = d[:, 1]
+    return Demonstration(w[:, 0], w[:, 1:], v[:, 0], v[:, 1:], X_MTcp, metadata, depth)
 
 
 def _is_float(s: str) -> bool:
@@ -566,6 +582,9 @@ def save_demonstration_csv(path: str | os.PathLike, demo: Demonstration) -> None
     except (TypeError, ValueError) as e:
         raise ValueError(f"demo.metadata must be JSON-serialisable to be saved ({e})") from e
     out = [f"# X_MTcp: {_X_to_text(demo.X_MTcp)}", f"# metadata: {meta}", _CSV_HEADER]
-    for name, t, X in (("wrench", demo.t_w, demo.W_S), ("twist", demo.t_v, demo.V)):
+    streams = [("wrench", demo.t_w, demo.W_S), ("twist", demo.t_v, demo.V)]
+    if demo.depth is not None:  # c0 the depth (m), c1…c5 zero
+        streams.append(("depth", demo.t_v, np.column_stack([demo.depth, np.zeros((len(demo.depth), 5))])))
+    for name, t, X in streams:
         out.extend(",".join([name, repr(float(ti))] + [repr(float(x)) for x in row]) for ti, row in zip(t, X))
     atomic_write_text(path, "\n".join(out) + "\n")

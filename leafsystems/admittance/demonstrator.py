@@ -41,15 +41,15 @@ class ScriptedDemonstrator(LeafSystem):
     """
 
     def __init__(self, style: OperatorStyle, X_WH: RigidTransform, R_WT_upright: RotationMatrix, *,
-                 peg_radius: float, bore_radius: float, chamfer: float, period: float = 1e-3,
-                 seed: int = 0):
+                 peg_radius: float, bore_radius: float, chamfer: float, tip_chamfer: float = 0.0,
+                 period: float = 1e-3, seed: int = 0):
         super().__init__()
         if not period > 0:
             raise ValueError(f"period must be > 0, got {period}")
         self._style, self._period = style, period
         self._X_HW = X_WH.inverse()
         self._R_HT_up = X_WH.rotation().inverse() @ R_WT_upright
-        self._r, self._R, self._c = float(peg_radius), float(bore_radius), float(chamfer)
+        self._r, self._R, self._c, self._w = float(peg_radius), float(bore_radius), float(chamfer), float(tip_chamfer)
         self._rng = np.random.default_rng(seed)
         self._decay = np.exp(-period / style.tremor_time_constant) if style.tremor_time_constant > 0 else 0.0
         std = np.array([style.tremor_angular] * 3 + [style.tremor_linear] * 3)
@@ -73,7 +73,7 @@ class ScriptedDemonstrator(LeafSystem):
         if s.phase_from == "depth":
             phase = BORE if X_HT.translation()[2] <= -s.bore_depth else CHAMFER
         else:
-            phase = insertion_phase(X_HT, self._r, self._R, self._c)
+            phase = insertion_phase(X_HT, self._r, self._R, self._c, self._w)
         if s.pivot == "high_rim":
             pivot = -self._r * lowest_rim_direction(X_HT.rotation())
         elif s.pivot == "force":

@@ -123,15 +123,19 @@ def force_pivot(w_T: np.ndarray, peg_radius: float, sign: float = 1.0, min_force
     return None if n < min_force else np.r_[peg_radius * sign * f / n, 0.0]
 
 
-def insertion_phase(X_HT: RigidTransform, peg_radius: float, bore_radius: float, chamfer: float) -> int:
-    """:data:`BORE` once the peg's lowest end-face rim point is inside the bore below the chamfer, else :data:`CHAMFER`.
+def insertion_phase(X_HT: RigidTransform, peg_radius: float, bore_radius: float, chamfer: float,
+                    tip_chamfer: float = 0.0) -> int:
+    """:data:`BORE` once the peg's lowest full-radius rim point is inside the bore below the chamfer, else
+    :data:`CHAMFER`.
 
     X_HT : pose of the TCP (end-face centre, z_T along the peg axis into the hole) in the hole frame H (z up, origin
-    on the top face's bore axis).  The lowest rim point is ``p_HT + r R_HT u`` with u the unit vector in the end face
-    along the projection of −z_H; it is "in the bore" when it is deeper than ``chamfer`` and within ``bore_radius`` of
-    the axis (to 0.1 mm: it touches the wall there).
+    on the top face's bore axis).  The lowest full-radius rim point is ``p_HT + R_HT (r u − w e_z)`` with u the unit
+    vector in the end face along the projection of −z_H and w the peg's ``tip_chamfer`` (its side starts w behind the
+    tip); it is "in the bore" when it is deeper than ``chamfer`` and within ``bore_radius`` of the axis (to 0.1 mm: it
+    touches the wall there).
     """
-    p = X_HT.translation() + peg_radius * (X_HT.rotation() @ lowest_rim_direction(X_HT.rotation()))
+    R = X_HT.rotation()
+    p = X_HT.translation() + R @ (peg_radius * lowest_rim_direction(R) - np.array([0.0, 0.0, tip_chamfer]))
     inside = np.hypot(p[0], p[1]) <= bore_radius + 1e-4
     return BORE if (p[2] <= -chamfer and inside) else CHAMFER
 

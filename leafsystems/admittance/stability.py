@@ -25,6 +25,13 @@ controller at period T against a stiff velocity servo (stiffness K_s) with its w
 every frozen-damper loop must have spectral radius < 1, and a common discrete Lyapunov function (arbitrary switching
 among the dampers) is searched as well; :func:`sampled_gain_disc` gives the small-gain ball that certifies any
 switching.  Theorem 1's K_P, K_I and M play no part in (c): a stiff servo tracks the command whatever they are.
+
+Gate features (``docs/derivations/gating.md``): a model whose gates also see k features (e.g. the insertion depth)
+is checked on the vertex dampers of its wrench block, which is valid for any gate weights in the simplex, provided
+the feature columns of every A^i and every preload vanish — :func:`lyapunov_check` raises ``ValueError`` otherwise
+(:func:`leafsystems.admittance.gmr.gating_violations`).  Which results hold under arbitrary switching of the gates:
+every continuous-time certificate ("theorem1", "energy", "sdp" — each a common Lyapunov function of all vertices),
+"sampled_small_gain" and a found common discrete LMI; not the frozen-damper spectral radii of "sampled_data" alone.
 """
 from __future__ import annotations
 
@@ -34,9 +41,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
-from pydrake.solvers import ClarabelSolver, MathematicalProgram, ScsSolver
+from pydrake.solvers import ClarabelSolver, MathematicalProgram, ScsSolver, SolverOptions
 
-from leafsystems.admittance.gmr import FeedRule, GmrModel, TWIST_NAMES, _feed_vertices, _sym, embedded_dampers, embedding
+from leafsystems.admittance.gmr import (FeedRule, GmrModel, TWIST_NAMES, _feed_vertices, _sym, embedded_dampers,
+                                       embedding)
 
 __all__ = ["Condition", "SdpResult", "SampledDataResult", "LyapunovReport", "lyapunov_check", "sampled_data_check",
            "sampled_gain_disc", "closed_loop_matrix", "common_lyapunov_search"]
@@ -132,8 +140,9 @@ def _minimax_lmi(build, n: int, kappa: float):
     """min t ≥ −1 s.t. build(P, t) ⪰ 0 (symmetric expressions) and I ⪯ P ⪯ κ I. Returns (t, P, solver).
 
     The floor t ≥ −1 keeps P moderate once a certificate exists (t is homogeneous in P otherwise).  Clarabel first;
-    if it reports a numerical failure, SCS.  Callers verify the returned P themselves (:func:`_verified`): a solver's
-    "solved" is not taken as a certificate.
+    if it reports a numerical failure, Clarabel again with ten times its default static regularisation (1e-7; its
+    KKT factorisation can fail on these problems after a round-off-sized change of the data), then SCS.  Callers
+    verify the returned P themselves (:func:`_verified`): a solver's "solved" is not taken as a certificate.
     """
     prog = MathematicalProgram()
     P = prog.NewSymmetricContinuousVariables(n, "P")
@@ -148,11 +157,14 @@ def _minimax_lmi(build, n: int, kappa: float):
     prog.AddBoundingBoxConstraint(-1.0, np.inf, t)
     prog.AddLinearCost(t)
     failures = []
-    for solver in (ClarabelSolver(), ScsSolver()):
-        res = solver.Solve(prog)
+    regularised = SolverOptions()
+    regularised.SetOption(ClarabelSolver.id(), "static_regularization_constant", 1e-7)
+    for solver, options in ((ClarabelSolver(), None), (ClarabelSolver(), regularised), (ScsSolver(), None)):
+        res = solver.Solve(prog, None, options)
         if res.is_success():
             return float(res.GetSolution(t)), res.GetSolution(P), solver.solver_id().name()
-        failures.append(f"{solver.solver_id().name()}: {res.get_solution_result()}")
+        failures.append(f"{solver.solver_id().name()}{'' if options is None else ' (regularised)'}: "
+                        f"{res.get_solution_result()}")
     return math.inf, None, "; ".join(failures)
 
 
@@ -382,12 +394,13 @@ def sampled_data_check(dampers, servo_stiffness, period: float = 1e-3, filter_ti
 def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRule(), inertia=None,
                    servo_stiffness=None, period: float = 1e-3, filter_time_constant: float = 5e-3,
                    delay_steps: int = 1, sensor_filter_time_constant: float = 0.0, rtol: float = 1e-8,
-                   preload_tol: float = 1e-9, kappa: float = 1e6) -> LyapunovReport:
+                   preload_tol: float = 1e-9, kappa: float = 1e6, feature_tol: float = 1e-9) -> LyapunovReport:
     """Theorem 1 (3.13–3.16) on the 6-D embedding, the corrected conditions, and the certificates beyond it.
 
     Parameters
     ----------
-    m : a model with 6 wrench inputs and 4 (:data:`OUTPUT_NAMES`) or 6 (:data:`TWIST_NAMES`) outputs.
+    m : a model with 6 wrench inputs (optionally followed by gate features, see the module docs) and 4
+        (:data:`OUTPUT_NAMES`) or 6 (:data:`TWIST_NAMES`) outputs.
     K_P, K_I : (6, 6) or (6,) inner-loop gains on the twist [ω; v] (Theorem 1's τ_v = K_P(ẋ_c − ẋ) − K_I x).
     K_d : (6, 6) or (6,) environment damping, w = −K_d ẋ (wrench on the peg, [τ; f] ← [ω; v]).
     feed : the Sec. 3.4 feed rule included in the embedding (None for a 6-output model or no feed).
@@ -398,13 +411,20 @@ def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRu
         not run.
     rtol : a semidefinite condition holds if its margin ≥ −rtol · (scale of the matrices); a definite one needs
         margin > rtol · scale.  preload_tol : 3.15 holds if every ‖b^i‖ ≤ preload_tol (m/s, rad/s).
+    feature_tol : for a model with gate features, the tolerance of "feature columns zero"
+        (:func:`leafsystems.admittance.gmr.gating_violations`).
 
     Returns
     -------
     LyapunovReport; margins are minimum eigenvalues of symmetric parts (units of the matrix), for 3.15 −max‖b^i‖.
+
+    Raises
+    ------
+    ValueError for a model with gate features whose feature columns or preloads do not vanish (the certificate does
+    not cover it; the message names the failing condition).
     """
     K_P, K_I, K_d = _gain(K_P, "K_P"), _gain(K_I, "K_I"), _gain(K_d, "K_d")
-    dampers = embedded_dampers(m, feed)
+    dampers = embedded_dampers(m, feed, feature_tol=feature_tol, preload_tol=preload_tol)
     n_feed = len(_feed_vertices(feed))
     nP, nI, nd = (np.linalg.norm(K, 2) for K in (K_P, K_I, K_d))
     nA = max(np.linalg.norm(dampers, 2, axis=(1, 2)).max(), 1e-300)
@@ -457,7 +477,7 @@ def lyapunov_check(m: GmrModel, K_P, K_I, K_d, *, feed: FeedRule | None = FeedRu
         if _is_diagonal(K_s) and np.all(np.diag(K_s) > 0):
             g0, r = sampled_gain_disc(period, filter_time_constant, delay_steps, sensor_filter_time_constant)
             axes = np.flatnonzero(embedding(m.output_dim).any(axis=1))
-            A6 = np.einsum("ij,njk->nik", embedding(m.output_dim), m.admittances)
+            A6 = np.einsum("ij,njk->nik", embedding(m.output_dim), m.wrench_admittances)
             dev = np.linalg.norm(_loop_gains(A6, K_s, period, axes) - g0 * np.eye(axes.size), 2, axis=(1, 2))
             ball = bool(dev.max() < r)
             C["sampled_small_gain"] = Condition(

@@ -1,6 +1,8 @@
 """The stable-by-construction GMR fit (beyond the dissertation): zero preloads (3.15) and an LMI on every admittance
 (3.16 or the dissipation condition of :mod:`leafsystems.admittance.stability`), optionally inside the sampled-data
-small-gain ball of the 1 kHz loop, while minimising the training prediction error; the gates h(w) are unchanged."""
+small-gain ball of the 1 kHz loop, while minimising the training prediction error; the gates h(w) are unchanged.
+The gates may also see named features (e.g. the insertion depth), whose admittance columns are then zero
+(``docs/derivations/gating.md``)."""
 from __future__ import annotations
 
 import numpy as np
@@ -19,12 +21,13 @@ def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | 
                    ridge: float = 1e-8, standardize: bool = False, servo_stiffness=None, period: float = 1e-3,
                    filter_time_constant: float = 5e-3, delay_steps: int = 1,
                    sensor_filter_time_constant: float = 0.0, sampled_margin: float = 0.1,
-                   zero_inputs=()) -> GmrModel:
+                   zero_inputs=(), feature_names=()) -> GmrModel:
     """A GMR whose every damper satisfies 3.15 and an LMI by construction (SEDS-like, Khansari-Zadeh & Billard).
 
-    Fits :func:`fit_gmr`, keeps its gates (α^i, μ^i_w, Σ^i_w, hence h(w)), and re-solves all admittances jointly:
+    Fits :func:`fit_gmr`, keeps its gates (α^i, μ^i_u, Σ^i_u, hence h(u)), and re-solves all admittances jointly
+    (u = w, or u = [w; s] with gate features s; the sums below run over the wrench columns only):
 
-        min_{A^1..A^N}  Σ_n ‖v_n − Σ_i h^i(w_n) A^i w_n‖² + ridge·tr(G)/N ‖(A − A_0) S‖²
+        min_{A^1..A^N}  Σ_n ‖v_n − Σ_i h^i(u_n) A^i w_n‖² + ridge·tr(G)/N ‖(A − A_0) S‖²
         s.t.  sym(K_P Â^{i,k} K_d) ⪰ 0            (condition="3.16"),  or
               sym(K_P Â^{i,k} K_d + K_P + K_d) ⪰ ε (condition="dissipation", ε = 1e-4 (‖K_P‖ + ‖K_d‖)),
               ‖T K_s^½ (E A^i)_LL K_s^½ − g0 I‖₂ ≤ (1 − sampled_margin) r   (if ``servo_stiffness`` is given),
@@ -42,7 +45,8 @@ def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | 
 
     Parameters
     ----------
-    W (n, 6), V (n, 4) : as :func:`fit_gmr`.  K_P, K_d : (6, 6) or (6,) gains the certificate is for.
+    W (n, 6) or (n, 6 + k) with ``feature_names``, V (n, 4) : as :func:`fit_gmr`.  K_P, K_d : (6, 6) or (6,) gains
+        the certificate is for.
     condition : "3.16" (the printed condition) or "dissipation" (the weaker condition of the corrected proof).
     standardize : the least-squares problem and its ridge in units of the wrench channels' standard deviations
         (S = diag(std W); else S = I).  Torques (~0.1 N·m) and forces (~10 N) differ by two orders, and at a single
@@ -55,6 +59,10 @@ def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | 
     zero_inputs : names of :data:`WRENCH_NAMES` that no admittance reacts to: their columns of every A^i are held at
         zero (a structural constraint of the fit, e.g. ``("tau_z",)`` when ω_z = 0 and nothing should answer the
         twisting moment; the gates still see every channel).
+    feature_names : k names of gate features, the last k columns of W (:class:`GmrModel`).  Their columns of every
+        A^i are exactly zero (they are not unknowns of the SDP) and the preloads are zero as for every fit, so each
+        output stays linear in the wrench and the certificate covers any gate weights h(w, s)
+        (``docs/derivations/gating.md``); the returned model has :attr:`GmrModel.feature_names` set.
     """
     zero_cols = []
     for name in zero_inputs:
@@ -68,18 +76,21 @@ def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | 
         raise ValueError(f"ridge must be ≥ 0, got {ridge}")
     if not 0 <= sampled_margin < 1:
         raise ValueError(f"sampled_margin must be in [0, 1), got {sampled_margin}")
-    m0 = fit_gmr(W, V, n_components, random_state, reg_covar=reg_covar)
-    if m0.input_dim != 6 or (m0.output_dim == 6 and feed is not None):
-        raise ValueError("fit_stable_gmr needs W (n, 6) and V (n, 4) (or V (n, 6) in twist order with feed=None)")
+    m0 = fit_gmr(W, V, n_components, random_state, reg_covar=reg_covar, feature_names=feature_names)
+    k_f = m0.n_features
+    if m0.input_dim != 6 + k_f or (m0.output_dim == 6 and feed is not None):
+        raise ValueError("fit_stable_gmr needs W (n, 6) (or (n, 6 + k) with k feature_names) and V (n, 4) (or V (n, 6) "
+                         "in twist order with feed=None)")
     W, V = _check_data(W, V)
-    N, dw, dv = m0.n_components, m0.input_dim, m0.output_dim
+    U, W = W, W[:, :6]  # the gates see U = [w; s]; the dampers act on w
+    N, dw, dv = m0.n_components, 6, m0.output_dim
     E = embedding(dv)
     sw = np.maximum(W.std(axis=0), 1e-300) if standardize else np.ones(dw)
-    H = m0.weights(W)
+    H = m0.weights(U)
     F = (H[:, :, None] * (W / sw)[:, None, :]).reshape(len(W), N * dw)  # v̂ = F θ, θ = stacked (A^i S)ᵀ (N·dw, dv)
     G = F.T @ F
     lam = ridge * np.trace(G) / N
-    theta0 = (m0.admittances * sw).transpose(0, 2, 1).reshape(N * dw, dv)
+    theta0 = (m0.wrench_admittances * sw).transpose(0, 2, 1).reshape(N * dw, dv)
     try:
         L = np.linalg.cholesky(G + lam * np.eye(N * dw))
     except np.linalg.LinAlgError:
@@ -137,6 +148,11 @@ def fit_stable_gmr(W, V, K_P, K_d, *, condition: str = "3.16", feed: FeedRule | 
         raise ValueError(f"the constrained fit failed ({res.get_solution_result()}): condition {condition!r} "
                          f"{'and the sampled-data ball ' if disc is not None else ''}may be infeasible for these gains")
     theta = th_s * res.GetSolution(theta_t)
-    A = theta.reshape(N, dw, dv).transpose(0, 2, 1) / sw
-    S_cond = m0.covariances[:, dw:, dw:] - np.einsum("nij,nkj->nik", m0.admittances, m0.covariances[:, dw:, :dw])
-    return GmrModel.from_dampers(m0.priors, m0.means[:, :dw], m0.covariances[:, :dw, :dw], A, None, S_cond)
+    for col in zero_cols:  # held at zero by the bounds; exactly zero in the model
+        theta[col::dw, :] = 0.0
+    A = np.zeros((N, dv, 6 + k_f))  # the feature columns stay exactly zero
+    A[:, :, :6] = theta.reshape(N, dw, dv).transpose(0, 2, 1) / sw
+    du = m0.input_dim
+    S_cond = m0.covariances[:, du:, du:] - np.einsum("nij,nkj->nik", m0.admittances, m0.covariances[:, du:, :du])
+    return GmrModel.from_dampers(m0.priors, m0.means[:, :du], m0.covariances[:, :du, :du], A, None, S_cond,
+                                 feature_names=m0.feature_names)

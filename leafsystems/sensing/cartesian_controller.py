@@ -22,17 +22,20 @@ Vectors are in Drake's order: twists ``[ωx ωy ωz vx vy vz]`` and wrenches ``[
 frame.
 """
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.multibody.tree import JacobianWrtVariable, JointIndex
+from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import LeafSystem
+from pydrake.systems.primitives import AffineSystem, MatrixGain
 
-from leafsystems.sensing.cartesian import admittance_twist, clamp_twist, joint_velocity_for_twist
+from leafsystems.sensing.cartesian import dgesv, step_limit, twist_command
 
-__all__ = ["CartesianConfig", "CartesianController"]
+__all__ = ["CartesianConfig", "CartesianController", "add_gravity_feedforward"]
 
 
 @dataclass
@@ -53,21 +56,35 @@ class CartesianController(LeafSystem):
         compliance: (6,) per-axis compliance c (force mode; 0 = velocity axis). Optional: default from config.
         wrench_tcp: (6,) the F/T reading at the TCP (wrench of the environment on the tool). Optional.
         state: (n_x,) the plant's state (for the measured TCP pose output).
-    Discrete state: q_d (6), q̇_d (6), gravity feed-forward τ_g (6), healthy (1).
+    Discrete state: [q_d; q̇_d] (12), healthy (1), and with joints carried by the arm (a gripper's fingers) the
+    gravity feed-forward τ_g (6) (see below).
     Output ports:
         desired_state: (12,) [q_d; q̇_d] for the plant's implicit joint PD.
         feedforward_torque: (6,) τ_g(q_d), gravity compensation of arm and tool.
         position_commanded: (6,) q_d.
         X_WTcp: (abstract RigidTransform) measured TCP pose (from the plant state).
         healthy: (1,) 0 after a non-finite command or reading (the last command is then held: q̇_d = 0).
+
+    desired_state and healthy are state output ports (evaluated without calling Python).
+
+    Kinematics at q_d (the Jacobian, τ_g) are evaluated in a private plant context that holds the arm at q_d.  The
+    positions of the joints the arm carries in that context are the measured ones of the last X_WTcp evaluation (the
+    plant's defaults before one), and they enter τ_g: with such joints τ_g is computed by the update (for q_k+1, which
+    leaves the context current for the next update's Jacobian) and kept as state, output by a state output port.
+    Without them (:attr:`gravity_from_q_d`) τ_g is a function of q_d alone: feedforward_torque computes it when
+    evaluated, and :func:`add_gravity_feedforward` computes the same values in C++ (the station uses that).
+    X_WTcp uses a second private context set from the state input, evaluated only when that input changes (the
+    output port's cache).
     """
 
     def __init__(self, plant, arm_instance, tcp_frame, q_initial, config: CartesianConfig = CartesianConfig()):
         super().__init__()
         self._plant = plant
-        self._ctx = plant.CreateDefaultContext()
+        self._ctx = plant.CreateDefaultContext()  # the arm at q_d
+        self._ctx_measured = plant.CreateDefaultContext()  # the measured positions (X_WTcp)
         self._arm = arm_instance
         self._tcp = tcp_frame
+        self._world = plant.world_frame()
         self._config = config
         n = plant.num_positions(arm_instance)
         if n != 6:
@@ -78,67 +95,170 @@ class CartesianController(LeafSystem):
         self._q_lo = plant.GetPositionsFromArray(arm_instance, plant.GetPositionLowerLimits())
         self._q_hi = plant.GetPositionsFromArray(arm_instance, plant.GetPositionUpperLimits())
         self._v_max = plant.GetVelocitiesFromArray(arm_instance, plant.GetVelocityUpperLimits())
+        self._limits = (self._q_lo.tolist(), self._q_hi.tolist(), self._v_max.tolist())
         self._v_index = np.asarray(plant.GetVelocitiesFromArray(arm_instance, np.arange(plant.num_velocities())), int)
+        self._v_arm = _as_slice(self._v_index)  # a slice when contiguous (cheaper than an index array)
+        self._kV = JacobianWrtVariable.kV
+        self._nq = plant.num_positions()
+        self._carried_q_index = _carried_position_indices(plant, arm_instance)
+        self._carried_q = plant.GetPositions(self._ctx)[self._carried_q_index].tobytes()
+        self._q_ctx = None  # bytes of the arm positions in self._ctx
         self._c_default = np.asarray(config.compliance, float)
         if self._c_default.shape != (6,) or np.any(self._c_default < 0):
             raise ValueError(f"config.compliance must be 6 non-negative numbers, got {config.compliance}")
+        self._damping = config.damping**2 * np.eye(6)
+        self._zero_list = [0.0] * 6
+        self._c_list = self._c_default.tolist()
+        self._p_TcpTcp = np.zeros(3)
+        self._one = np.ones(1)
+        self._zero = np.zeros(1)
 
         self._twist = self.DeclareVectorInputPort("twist_command", 6)
         self._wrench_cmd = self.DeclareVectorInputPort("wrench_command", 6)
         self._compliance = self.DeclareVectorInputPort("compliance", 6)
         self._wrench = self.DeclareVectorInputPort("wrench_tcp", 6)
         self._state = self.DeclareVectorInputPort("state", plant.num_multibody_states())
-        self._xd = self.DeclareDiscreteState(np.concatenate([self._q0, np.zeros(6), self._gravity(self._q0), [1.0]]))
-        self.DeclareVectorOutputPort("desired_state", 12, lambda c, o: o.SetFromVector(self._x(c)[:12]),
-                                     prerequisites_of_calc={self.xd_ticket()})
-        self.DeclareVectorOutputPort("feedforward_torque", 6, lambda c, o: o.SetFromVector(self._x(c)[12:18]),
-                                     prerequisites_of_calc={self.xd_ticket()})
-        self.DeclareVectorOutputPort("position_commanded", 6, lambda c, o: o.SetFromVector(self._x(c)[:6]),
-                                     prerequisites_of_calc={self.xd_ticket()})
-        self.DeclareVectorOutputPort("healthy", 1, lambda c, o: o.SetFromVector(self._x(c)[18:]),
-                                     prerequisites_of_calc={self.xd_ticket()})
+        self._xd = self.DeclareDiscreteState(np.concatenate([self._q0, np.zeros(6)]))
+        self._ok = self.DeclareDiscreteState(self._one)
+        self._tau = None if self.gravity_from_q_d else self.DeclareDiscreteState(self._gravity(self._q0))
+        self.DeclareStateOutputPort("desired_state", self._xd)
+        if self._tau is None:
+            self.DeclareVectorOutputPort(
+                "feedforward_torque", 6,
+                lambda c, o: o.SetFromVector(self._gravity(c.get_discrete_state(self._xd).get_value()[:6].copy())),
+                prerequisites_of_calc={self.discrete_state_ticket(self._xd)})
+        else:
+            self.DeclareStateOutputPort("feedforward_torque", self._tau)
+        self.DeclareVectorOutputPort("position_commanded", 6,
+                                     lambda c, o: o.SetFromVector(c.get_discrete_state(self._xd).get_value()[:6]),
+                                     prerequisites_of_calc={self.discrete_state_ticket(self._xd)})
+        self.DeclareStateOutputPort("healthy", self._ok)
         self.DeclareAbstractOutputPort("X_WTcp", lambda: AbstractValue.Make(RigidTransform()), self._calc_X_WTcp,
                                        prerequisites_of_calc={self._state.ticket()})
         self.DeclarePeriodicDiscreteUpdateEvent(config.period, 0.0, self._update)
 
-    def _x(self, context):
-        return context.get_discrete_state(self._xd).get_value()
+    @property
+    def gravity_from_q_d(self) -> bool:
+        """True when the arm carries no joints, so that τ_g depends on q_d alone (see the class docstring)."""
+        return self._carried_q_index.size == 0
 
-    def _gravity(self, q):
+    def _gravity(self, q: np.ndarray) -> np.ndarray:
+        """τ_g(q) (6,) for the arm at ``q`` (float array (6,)); leaves the private context at q."""
         self._plant.SetPositions(self._ctx, self._arm, q)
-        return -self._plant.GetVelocitiesFromArray(self._arm, self._plant.CalcGravityGeneralizedForces(self._ctx))
+        self._q_ctx = q.tobytes()
+        return -self._plant.CalcGravityGeneralizedForces(self._ctx)[self._v_arm]
 
     def set_commanded_positions(self, context, q) -> None:
         """Resets q_d (and zeroes q̇_d) in this system's ``context``, e.g. after ``SetPositions`` between trials."""
-        q = np.asarray(q, float)
-        context.SetDiscreteState(np.concatenate([q, np.zeros(6), self._gravity(q), [1.0]]))
-
-    def _read(self, port, context, default):
-        return port.Eval(context) if port.HasValue(context) else default
+        q = np.array(q, float)
+        context.SetDiscreteState(int(self._xd), np.concatenate([q, np.zeros(6)]))
+        if self._tau is not None:
+            context.SetDiscreteState(int(self._tau), self._gravity(q))
+        context.SetDiscreteState(int(self._ok), self._one)
 
     def _update(self, context, discrete_state):
-        x = self._x(context)
+        # Drake hands this handler the current discrete state in ``discrete_state``; it is updated in place.
+        x = discrete_state.get_mutable_value(self._xd)  # [q_d; q̇_d]
         q = x[:6]
-        V_cmd = self._read(self._twist, context, np.zeros(6))
-        W_cmd = self._read(self._wrench_cmd, context, np.zeros(6))
-        c = self._read(self._compliance, context, self._c_default)
-        W_env = self._read(self._wrench, context, np.zeros(6))
-        if not (np.all(np.isfinite(V_cmd)) and np.all(np.isfinite(W_cmd)) and np.all(np.isfinite(c))
-                and np.all(np.isfinite(W_env))) or np.any(np.asarray(c) < 0):
-            discrete_state.set_value(self._xd, np.concatenate([q, np.zeros(6), x[12:18], [0.0]]))
-            return
+        port = self._twist
+        V_cmd = port.Eval(context).tolist() if port.HasValue(context) else self._zero_list
+        port = self._wrench_cmd
+        W_cmd = port.Eval(context).tolist() if port.HasValue(context) else self._zero_list
+        port = self._compliance
+        c = port.Eval(context).tolist() if port.HasValue(context) else self._c_list
+        port = self._wrench
+        W_env = port.Eval(context).tolist() if port.HasValue(context) else self._zero_list
         cfg = self._config
-        V_T = clamp_twist(admittance_twist(V_cmd, W_cmd, W_env, c), cfg.max_angular_speed, cfg.max_linear_speed)
-        self._plant.SetPositions(self._ctx, self._arm, q)
-        R_WT = self._tcp.CalcPoseInWorld(self._ctx).rotation().matrix()
-        V_W = np.concatenate([R_WT @ V_T[:3], R_WT @ V_T[3:]])
-        J = self._plant.CalcJacobianSpatialVelocity(self._ctx, JacobianWrtVariable.kV, self._tcp, np.zeros(3),
-                                                    self._plant.world_frame(), self._plant.world_frame())
-        J = J[:, self._v_index]
-        qdot, _ = joint_velocity_for_twist(J, V_W, q, self._q_lo, self._q_hi, self._v_max, cfg.period, cfg.damping)
-        q_next = q + qdot * cfg.period
-        discrete_state.set_value(self._xd, np.concatenate([q_next, qdot, self._gravity(q_next), [1.0]]))
+        V_T = twist_command(V_cmd, W_cmd, W_env, c, cfg.max_angular_speed, cfg.max_linear_speed)
+        # A non-finite input makes its entry of V_T non-finite (x·0, ∞ − ∞ and NaN are NaN); the exact test runs
+        # only then (or on an overflow of finite inputs, which it lets through as before).
+        if not math.isfinite(sum(V_T)) or min(c) < 0:
+            if not all(map(math.isfinite, V_cmd + W_cmd + c + W_env)) or min(c) < 0:
+                x[6:] = 0.0  # hold q_d; τ_g is unchanged
+                discrete_state.set_value(self._ok, self._zero)
+                return
+        if q.tobytes() != self._q_ctx:
+            self._plant.SetPositions(self._ctx, self._arm, q)
+            self._q_ctx = q.tobytes()
+        # The Jacobian expressed in the TCP frame takes the TCP-frame twist directly; the damped solution
+        # Jᵀ (J Jᵀ + λ² I)⁻¹ V does not depend on the expressed-in frame.
+        J = self._plant.CalcJacobianSpatialVelocity(self._ctx, self._kV, self._tcp, self._p_TcpTcp, self._world,
+                                                    self._tcp)[:, self._v_arm]
+        A = J @ J.T
+        A += self._damping
+        _, _, y, info = dgesv(A, V_T, overwrite_a=True)  # damped_pinv_solve, inlined
+        if info != 0:
+            raise np.linalg.LinAlgError("Singular matrix")
+        qdot = J.T @ y
+        alpha = step_limit(qdot.tolist(), q.tolist(), *self._limits, cfg.period)
+        if alpha != 1.0:
+            qdot *= alpha
+        x[6:] = qdot
+        x[:6] += qdot * cfg.period  # q_k+1 = q_k + q̇ T
+        if self._tau is not None:
+            q_next = x[:6]
+            self._plant.SetPositions(self._ctx, self._arm, q_next)
+            self._q_ctx = q_next.tobytes()
+            np.negative(self._plant.CalcGravityGeneralizedForces(self._ctx)[self._v_arm],
+                        out=discrete_state.get_mutable_value(self._tau))
+        discrete_state.set_value(self._ok, self._one)
 
     def _calc_X_WTcp(self, context, output):
-        self._plant.SetPositionsAndVelocities(self._ctx, self._state.Eval(context))
-        output.set_value(self._tcp.CalcPoseInWorld(self._ctx))
+        x = self._state.Eval(context)
+        self._plant.SetPositions(self._ctx_measured, x[:self._nq])
+        output.set_value(self._tcp.CalcPoseInWorld(self._ctx_measured))
+        if self._carried_q_index.size:
+            carried = x[self._carried_q_index]
+            if carried.tobytes() != self._carried_q:  # a gripper's fingers moved: they enter τ_g
+                self._carried_q = carried.tobytes()
+                q_all = self._plant.GetPositions(self._ctx)
+                q_all[self._carried_q_index] = carried
+                self._plant.SetPositions(self._ctx, q_all)
+
+
+def add_gravity_feedforward(builder, controller: CartesianController, name: str):
+    """Adds C++ systems computing ``controller``'s feedforward_torque τ_g(q_d) from its desired_state output, the same
+    values (Drake's ``InverseDynamics`` in gravity-compensation mode evaluates the same ``CalcGravityGeneralizedForces``
+    at the same positions): an ``AffineSystem`` placing q_d in the plant state of the controller's private context,
+    ``InverseDynamics``, and a ``MatrixGain`` selecting the arm's joints.  Requires ``controller.gravity_from_q_d``.
+    Connects the controller's desired_state; returns the τ_g (6,) output port.  Systems are named ``name`` + suffix.
+    """
+    if not controller.gravity_from_q_d:
+        raise ValueError("the arm carries joints: its τ_g depends on their positions, not on q_d alone")
+    plant = controller._plant
+    nq, nv = plant.num_positions(), plant.num_velocities()
+    q_arm = np.asarray(plant.GetPositionsFromArray(controller._arm, np.arange(nq)), int)
+    D = np.zeros((nq + nv, 12))
+    D[q_arm, np.arange(6)] = 1.0  # [q; v] ← q_d in the arm's slots
+    x0 = np.concatenate([plant.GetPositions(controller._ctx), np.zeros(nv)])
+    x0[q_arm] = 0.0
+    to_state = builder.AddNamedSystem(f"{name}_state", AffineSystem(
+        np.zeros((0, 0)), np.zeros((0, 12)), np.zeros(0), np.zeros((nq + nv, 0)), D, x0))
+    gravity = builder.AddNamedSystem(name, InverseDynamics(
+        plant, InverseDynamics.InverseDynamicsMode.kGravityCompensation))
+    select = np.zeros((6, nv))
+    select[np.arange(6), controller._v_index] = 1.0
+    arm = builder.AddNamedSystem(f"{name}_arm", MatrixGain(select))
+    builder.Connect(controller.GetOutputPort("desired_state"), to_state.get_input_port())
+    builder.Connect(to_state.get_output_port(), gravity.get_input_port_estimated_state())
+    builder.Connect(gravity.get_output_port_generalized_force(), arm.get_input_port())
+    return arm.get_output_port()
+
+
+def _as_slice(index: np.ndarray):
+    """``index`` as a slice if it is a contiguous ascending range, else unchanged."""
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
+
+
+def _carried_position_indices(plant, arm_instance) -> np.ndarray:
+    """Indices in the plant's q of the joints whose child body the arm's joints move, other than the arm's own."""
+    arm_joints = set(int(j) for j in plant.GetJointIndices(arm_instance))
+    moved = set(int(b) for b in plant.GetBodiesKinematicallyAffectedBy(list(plant.GetJointIndices(arm_instance))))
+    index = []
+    for j in range(plant.num_joints()):
+        joint = plant.get_joint(JointIndex(j))
+        if j not in arm_joints and int(joint.child_body().index()) in moved:
+            index.extend(range(joint.position_start(), joint.position_start() + joint.num_positions()))
+    return np.asarray(index, int)

@@ -14,6 +14,7 @@ wrench appears in the reading too, as on a real sensor.
 Wrenches are 6-vectors in Drake's ``SpatialForce`` order ``[τx, τy, τz, fx, fy, fz]`` (N·m, N).
 """
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,7 +22,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from leafsystems.sensing.wrench import gravity_wrench, lowpass_gain, wrench_sensor_to_tcp
+from leafsystems.sensing.wrench import gravity_wrench, gravity_wrench_matrix, lowpass_gain, wrench_transform_to_tcp
 
 __all__ = ["FtSensorConfig", "FtSensor", "mini45"]
 
@@ -33,7 +34,12 @@ class FtSensorConfig:
     The bias is ``bias`` plus, per axis, a uniform draw in ±``bias_range`` = [N·m, N] from the sensor's ``seed`` (an
     offset not zeroed since the last tool change).  With ``tare_samples`` > 0 the sensor is tared at initialisation,
     as before every real insertion: it averages that many noisy readings of the initial (resting, contact-free) state
-    and removes their mean from every later reading (the trials start at rest in free space).  :func:`mini45` gives the datasheet resolution as noise.
+    and removes their mean from every later reading (the trials start at rest in free space).  :func:`mini45` gives
+    the datasheet resolution as noise.
+
+    The random draws, all from one ``numpy.random.default_rng(seed)`` per sensor, come in this order: the bias (6
+    uniforms) at construction, the tare (``tare_samples`` × 6 normals) at each initialisation, one normal (6,) per
+    update.
     """
 
     period: float = 1e-3
@@ -63,11 +69,17 @@ class FtSensor(LeafSystem):
     Discrete state: the filtered wrench at Mo in M, (6,); health (1,); the tare offset (6,).
     Output ports:
         wrench_sensor: (6,) [τ; f] at the measurement frame origin Mo, expressed in M (N·m, N).
-        wrench_tcp: (6,) the same at the TCP, expressed in the TCP frame (Eq. 3.1).
+        wrench_tcp: (6,) the same at the TCP, expressed in the TCP frame (Eq. 3.1): ``wrench_tcp_matrix @
+            wrench_sensor``.
         X_MTcp: (abstract RigidTransform) pose of the TCP in the measurement frame.
         healthy: (1,) 1.0 while readings are finite; on a non-finite reading the last value is held and this is 0.
         wrench_measured: (6,) the unfiltered, noise-free, bias-free wrench at Mo in M (the simulator's truth, for
             evaluations such as the sensor's rated range; no skill reads it).
+
+    When every tool body is welded to the weld's child (peg, flange plate), the tool's spatial inertia about M is
+    constant: it is computed once, and each reading evaluates only the orientation R_WM (a private plant context set
+    to the state input's positions).  Otherwise (a gripper's fingers move) each reading also recomputes the spatial
+    inertia at the current positions.
     """
 
     def __init__(self, plant, weld_joint, tcp_frame, config: FtSensorConfig = FtSensorConfig(), tool_bodies=None):
@@ -79,11 +91,20 @@ class FtSensor(LeafSystem):
         self._weld_index = int(weld_joint.index())
         self._frame_M = weld_joint.frame_on_child()
         self._X_MTcp = tcp_frame.CalcPose(self._plant_context, self._frame_M)  # X_MTcp, fixed: both on the tool body
+        self._T_TcpM = wrench_transform_to_tcp(self._X_MTcp)
         self._tool_bodies = [b.index() for b in (tool_bodies or [weld_joint.child_body()])]
+        welded = {int(b.index()) for b in plant.GetBodiesWeldedTo(weld_joint.child_body())}
+        self._G = None  # gravity_wrench_matrix of a rigid tool (None: recomputed per reading)
+        if all(int(b) in welded for b in self._tool_bodies):
+            M = plant.CalcSpatialInertia(self._plant_context, self._frame_M, self._tool_bodies)
+            self._G = gravity_wrench_matrix(M.get_mass(), M.get_com())
+        self._g_W = np.array([0.0, 0.0, -9.81])  # gravity_wrench's default
+        self._G_z = None if self._G is None else self._G * self._g_W[2]
         self._config = config
         self._a = lowpass_gain(config.period, config.filter_time_constant)
         self._rng = np.random.default_rng(config.seed)
         self._noise_std = np.array([config.noise_torque_std] * 3 + [config.noise_force_std] * 3)
+        self._noisy = bool(np.any(self._noise_std > 0))
         self._bias = np.asarray(config.bias, float)
         if self._bias.shape != (6,):
             raise ValueError(f"config.bias must have 6 entries [τ; f], got {self._bias.shape}")
@@ -94,6 +115,9 @@ class FtSensor(LeafSystem):
             raise ValueError(f"config.tare_samples must be an integer >= 0, got {config.tare_samples!r}")
         if np.any(bias_range > 0):
             self._bias = self._bias + self._rng.uniform(-1.0, 1.0, 6) * np.repeat(bias_range, 3)
+        self._one = np.ones(1)
+        self._zero = np.zeros(1)
+        self._zeros = np.zeros(6)
 
         self._reaction = self.DeclareAbstractInputPort(
             "reaction_forces", plant.get_reaction_forces_output_port().Allocate())
@@ -103,7 +127,7 @@ class FtSensor(LeafSystem):
         self._tare = self.DeclareDiscreteState(6)  # the offset removed from every reading
         self.DeclareStateOutputPort("wrench_sensor", self._w)
         self.DeclareVectorOutputPort("wrench_tcp", 6, self._calc_wrench_tcp,
-                                     prerequisites_of_calc={self.xd_ticket()})
+                                     prerequisites_of_calc={self.discrete_state_ticket(self._w)})
         self.DeclareAbstractOutputPort("X_MTcp", lambda: AbstractValue.Make(RigidTransform()),
                                        self._calc_X_MTcp, prerequisites_of_calc={self.nothing_ticket()})
         self.DeclareStateOutputPort("healthy", self._health)
@@ -116,22 +140,33 @@ class FtSensor(LeafSystem):
         """Pose of the TCP in the measurement frame (the sensor-to-TCP transform of Eq. 3.1)."""
         return self._X_MTcp
 
+    @property
+    def wrench_tcp_matrix(self) -> np.ndarray:
+        """The (6, 6) map of Eq. (3.1), wrench_tcp = T wrench_sensor (:func:`wrench.wrench_transform_to_tcp`)."""
+        return self._T_TcpM.copy()
+
     def measure(self, context) -> np.ndarray:
         """The unfiltered, noise-free reading [τ; f] at Mo in M for the plant inputs in ``context``."""
-        F_joint = self._reaction.Eval(context)[self._weld_index].get_coeffs()
-        w = -np.asarray(F_joint, float)
-        if self._config.gravity_compensation:
-            self._plant.SetPositionsAndVelocities(self._plant_context, self._state.Eval(context))
-            M = self._plant.CalcSpatialInertia(self._plant_context, self._frame_M, self._tool_bodies)
-            R_WM = self._frame_M.CalcPoseInWorld(self._plant_context).rotation()
-            w = w - gravity_wrench(M.get_mass(), M.get_com(), R_WM)
-        return w
+        F = self._reaction.Eval(context)[self._weld_index].get_coeffs()
+        if not self._config.gravity_compensation:
+            return -F
+        return -(F + self._weight(context))
+
+    def _weight(self, context) -> np.ndarray:
+        """The tool's gravity wrench about Mo in M at the state input's positions, (6,)."""
+        plant, ctx = self._plant, self._plant_context
+        plant.SetPositionsAndVelocities(ctx, self._state.Eval(context))
+        if self._G is not None:  # G R_WMᵀ g_W with g_W = (0, 0, g_z): R_WMᵀ g_W = g_z R_WM[2, :]
+            return self._G_z @ self._frame_M.CalcRotationMatrixInWorld(ctx).matrix()[2]
+        M = plant.CalcSpatialInertia(ctx, self._frame_M, self._tool_bodies)
+        return gravity_wrench(M.get_mass(), M.get_com(), self._frame_M.CalcRotationMatrixInWorld(ctx), self._g_W)
 
     def _raw(self, context) -> np.ndarray:
         """One reading as the sensor's electronics give it: the measured wrench, the bias and the noise."""
-        w = self.measure(context) + self._bias
-        if np.any(self._noise_std > 0):
-            w = w + self._rng.normal(0.0, 1.0, 6) * self._noise_std
+        F = self._reaction.Eval(context)[self._weld_index].get_coeffs()
+        w = self._bias - (F + self._weight(context)) if self._config.gravity_compensation else self._bias - F
+        if self._noisy:
+            w += self._rng.normal(0.0, 1.0, 6) * self._noise_std
         return w
 
     def _initialize(self, context, discrete_state):
@@ -143,20 +178,21 @@ class FtSensor(LeafSystem):
             else np.zeros(6)
         discrete_state.set_value(self._tare, tare)
         discrete_state.set_value(self._w, np.zeros(6))
-        discrete_state.set_value(self._health, [1.0])
+        discrete_state.set_value(self._health, self._one)
 
     def _update(self, context, discrete_state):
-        w_prev = context.get_discrete_state(self._w).get_value()
-        w = self._raw(context) - context.get_discrete_state(self._tare).get_value()
-        if not np.all(np.isfinite(w)):
-            discrete_state.set_value(self._health, [0.0])
+        # Drake hands this handler the current discrete state in ``discrete_state``; it is updated in place.
+        w = self._raw(context)
+        w -= discrete_state.get_value(self._tare)
+        if not math.isfinite(w.dot(self._zeros)):  # x·0 is NaN for a non-finite x, 0 otherwise
+            discrete_state.set_value(self._health, self._zero)
             return
-        discrete_state.set_value(self._w, w_prev + self._a * (w - w_prev))
-        discrete_state.set_value(self._health, [1.0])
+        y = discrete_state.get_mutable_value(self._w)
+        y += self._a * (w - y)  # the low-pass y ← y + a (u − y)
+        discrete_state.set_value(self._health, self._one)
 
     def _calc_wrench_tcp(self, context, output: BasicVector):
-        w_M = context.get_discrete_state(self._w).get_value()
-        output.SetFromVector(wrench_sensor_to_tcp(w_M, self._X_MTcp))
+        output.SetFromVector(self._T_TcpM @ context.get_discrete_state(self._w).get_value())
 
     def _calc_X_MTcp(self, context, output):
         output.set_value(self._X_MTcp)
