@@ -52,7 +52,7 @@ class AlignmentCellConfig:
     calibration_azimuths_deg: list[float] = field(default_factory=lambda: [0.0, 90.0, 180.0, -90.0])
     tilt_range_deg: list[float] = field(default_factory=lambda: [5.0, 30.0])
     hole_offset_mm: float = 5.0  # the hole's top-face centre: uniform in ±this box around the default (x, y)
-    start_offset_mm: list[float] = field(default_factory=lambda: [0.2, 2.0])  # lead-through start, toward the far rim
+    start_offset_mm: list[float] = field(default_factory=lambda: [0.2, 1.0])  # lead-through start, toward the far rim
     start_lift_mm: float = 0.3  # lead-through start above the wedge along the hole axis
     aim_error_deg: float = 5.0  # lead-through press azimuth error: uniform in ±this
     estimator_window: float = 0.015  # s (10–20 ms during the sweep)

@@ -43,9 +43,11 @@ __all__ = ["AssemblyCellConfig", "AssemblyTrial", "assembly_trial"]
 class AssemblyCellConfig:
     alignment: AlignmentCellConfig = field(default_factory=AlignmentCellConfig)
     # The learned insertion behind the station's 5 ms F/T low-pass, the one the alignment skill is tuned with, its
-    # demonstrations recorded on the alignment's station (Ch. 2's sharp peg, μ, the Mini45): the peg it inserts.
+    # demonstrations recorded on the alignment's station (Ch. 2's sharp peg, μ, the Mini45): the peg it inserts.  The
+    # hand-over comes after the alignment (residual ≲ 0.3 mm, ≲ 1.5°), so the demonstrations start 0–1 mm off the axis
+    # (0–2 mm, Table 3.1's range, jams the learned insertion of make demo's trial: docs/notes/admittance.md).
     insertion: InsertionConfig = field(default_factory=lambda: InsertionConfig(
-        insertion_ft_filter_s=0.005, station=AlignmentCellConfig().station))
+        insertion_ft_filter_s=0.005, station=AlignmentCellConfig().station, demo_offset_mm=[0.0, 1.0]))
     insert_timeout_s: float = 4.0  # s from the hand-over (the feed caps 20 mm + the pre-approach at ≈ 2.4 s)
 
 
