@@ -9,13 +9,15 @@ Cases (each run ``--repeats`` times; medians reported):
   over the hole, descent into the 15 µm-radial-clearance bore, 10 N press in force mode, hold, retract; the
   sequencer is a Python system) at 0.1 ms plant steps, run to the sequencer's ``done`` as the demo does.
 
-The bare plant of each case (``bare_*``) is the same MultibodyPlant and SceneGraph (same models, hole, contact
-parameters and joint PD) without the controller, the sensor or the command source: its desired joint state and
-feed-forward torque come from a ``TrajectorySource`` replaying the controller's commands logged in that case's
-station run (q_d logged each controller period; q̇_d = Δq_d / period; τ_g(q_d) as the controller computes it), so it
-goes through the same motion and the same contacts.  ``replay_dq`` is the largest joint-position difference between
-the station run and the replay at the end (a check that the replay reproduced the run).  ``plant_only_free_*`` is the
-earlier reference: the plant without hole, holding its home posture under constant commands.
+The bare plant of each case (``bare``) is the same MultibodyPlant and SceneGraph (built as
+:func:`diagrams.station.make_station` builds them: same models, hole, contact parameters and joint PD) without the
+controller, the sensor or the command source: its desired joint state and feed-forward torque come from a
+``TrajectorySource`` and a ``ZeroOrderHold`` at the controller's period replaying the controller's commands logged in
+that case's station run (q_d logged each controller period; q̇_d = Δq_d / period; τ_g(q_d) as the controller
+computes it), so it goes through the same motion and the same contacts.  ``replay_dq`` is the largest joint-position
+difference (rad) between the station run and the replay at the end (a check that the replay reproduced the run).
+``plant_only_free_*`` is the earlier reference: the plant without hole, holding its home posture under constant
+commands.
 
 ``ratio`` = RTF(station) / RTF(bare), per repetition (station and bare run back to back), median over repetitions.
 Each RTF is reported from wall time (``rtf``) and from process CPU time (``rtf_cpu``, less sensitive to other

@@ -136,7 +136,9 @@ def make_station(config: StationConfig = StationConfig(), meshcat: Meshcat | Non
     """Builds the station Diagram (see the module docstring for its ports).  ``meshcat`` is optional.
 
     Subsystems by name: ``plant``, ``scene_graph``, ``{arm}.controller``, ``{ft}`` (the FtSensor),
-    ``meshcat_visualizer`` (with Meshcat).
+    ``meshcat_visualizer`` (with Meshcat); C++ helpers of the controller and sensor: ``{ft}.wrench_to_tcp`` (the
+    exported ``{ft}.wrench_tcp``), ``{arm}.desired_state_demux`` (``{arm}.position_commanded``) and, for a tool
+    without joints, ``{arm}.gravity_feedforward`` (+ ``_state``, ``_arm``: the plant's gravity feed-forward).
 
     Optional callbacks for extra models (e.g. a rope, whose PD actuators need their desired-state port fed):
     ``prefinalize(plant, scene_graph)`` runs just before ``plant.Finalize()`` (add bodies, joints, constraints,
@@ -185,16 +187,16 @@ def make_station(config: StationConfig = StationConfig(), meshcat: Meshcat | Non
         builder.Connect(plant.get_reaction_forces_output_port(), sensor.GetInputPort("reaction_forces"))
         builder.Connect(plant.get_state_output_port(), sensor.GetInputPort("state"))
         builder.Connect(plant.get_state_output_port(), controller.GetInputPort("state"))
-        # The sensor's wrench_tcp and the controller's position_commanded as C++ systems on their state outputs (the
-        # same values without a Python call per period): Eq. (3.1) as a 6 × 6 gain, q_d as the first half of
-        # [q_d; q̇_d].
+        # The sensor's wrench_tcp, the controller's position_commanded and (without carried joints) its τ_g(q_d) as
+        # C++ systems on their state outputs (the same values without a Python call per period): Eq. (3.1) as a
+        # 6 × 6 gain, q_d as the first half of [q_d; q̇_d], τ_g by InverseDynamics.
         to_tcp = builder.AddNamedSystem(f"{ft}.wrench_to_tcp", MatrixGain(wrench_transform_to_tcp(sensor.X_MTcp)))
         builder.Connect(sensor.GetOutputPort("wrench_sensor"), to_tcp.get_input_port())
         builder.Connect(to_tcp.get_output_port(), controller.GetInputPort("wrench_tcp"))
         desired = builder.AddNamedSystem(f"{arm}.desired_state_demux", Demultiplexer([6, 6]))
         builder.Connect(controller.GetOutputPort("desired_state"), desired.get_input_port())
         builder.Connect(controller.GetOutputPort("desired_state"), plant.get_desired_state_input_port(instance))
-        if controller.gravity_from_q_d:  # τ_g(q_d) in C++ (the controller's feedforward_torque values)
+        if controller.gravity_from_q_d:
             feedforward = add_gravity_feedforward(builder, controller, f"{arm}.gravity_feedforward")
         else:
             feedforward = controller.GetOutputPort("feedforward_torque")

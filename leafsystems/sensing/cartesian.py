@@ -89,8 +89,8 @@ def joint_velocity_for_twist(J: np.ndarray, V: np.ndarray, q: np.ndarray, q_lowe
 
     Parameters
     ----------
-    J : (6, n) spatial-velocity Jacobian of the TCP.  V : (6,) desired TCP twist, expressed in the frame J is
-    expressed in (the result does not depend on that frame).
+    J : (6, n) spatial-velocity Jacobian of the TCP.  V : (6,) desired TCP twist, expressed in J's expressed-in frame
+    (the world frame in :class:`~leafsystems.sensing.cartesian_controller.CartesianController`).
     q, q_lower, q_upper, v_max : (n,).  dt : integration step (s).
 
     Returns

@@ -20,6 +20,11 @@ velocity axis.  At equilibrium W_env = −W_cmd.  The sampled loop is stable onl
 
 Vectors are in Drake's order: twists ``[ωx ωy ωz vx vy vz]`` and wrenches ``[τx τy τz fx fy fz]``, both in the TCP
 frame.
+
+Per period the update is one Python call doing the work that has no Drake system: the admittance and limits on Python
+floats (:mod:`leafsystems.sensing.cartesian`), the TCP Jacobian of a private plant context set only when q_d changed,
+and the damped 6 × 6 solve by LAPACK; its outputs are state output ports.  Drake's DifferentialInverseKinematics
+systems solve a QP (to the solver's tolerance), not this closed form, so they are not used.
 """
 
 import math
@@ -32,8 +37,9 @@ from pydrake.multibody.tree import JacobianWrtVariable, JointIndex
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import AffineSystem, MatrixGain
+from scipy.linalg.lapack import dgesv
 
-from leafsystems.sensing.cartesian import dgesv, step_limit, twist_command
+from leafsystems.sensing.cartesian import step_limit, twist_command
 
 __all__ = ["CartesianConfig", "CartesianController", "add_gravity_feedforward"]
 
@@ -180,13 +186,15 @@ class CartesianController(LeafSystem):
         if q.tobytes() != self._q_ctx:
             self._plant.SetPositions(self._ctx, self._arm, q)
             self._q_ctx = q.tobytes()
-        # The Jacobian expressed in the TCP frame takes the TCP-frame twist directly; the damped solution
-        # Jᵀ (J Jᵀ + λ² I)⁻¹ V does not depend on the expressed-in frame.
+        # In the world frame, as the damped solve (ill-conditioned near a singularity) has always been done.
+        R_WT = self._tcp.CalcRotationMatrixInWorld(self._ctx).matrix()
+        V_T = np.array(V_T)
+        V_W = np.concatenate([R_WT @ V_T[:3], R_WT @ V_T[3:]])
         J = self._plant.CalcJacobianSpatialVelocity(self._ctx, self._kV, self._tcp, self._p_TcpTcp, self._world,
-                                                    self._tcp)[:, self._v_arm]
+                                                    self._world)[:, self._v_arm]
         A = J @ J.T
         A += self._damping
-        _, _, y, info = dgesv(A, V_T, overwrite_a=True)  # damped_pinv_solve, inlined
+        _, _, y, info = dgesv(A, V_W, overwrite_a=True)  # cartesian.damped_pinv_solve, inlined
         if info != 0:
             raise np.linalg.LinAlgError("Singular matrix")
         qdot = J.T @ y
