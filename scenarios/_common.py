@@ -4,9 +4,13 @@ A scenario module defines a config ``@dataclass`` and a ``run(config, ctx) -> di
 ``__main__`` block calls :func:`scenario_main`.  Common flags::
 
     --quick        small sizes (< 2 min)          --trials N   number of independent trials
-    --seed S       base seed                      --jobs J     trials in a process pool of J workers
+    --seed S       base seed                      --jobs J     J trials at a time (J pool workers / Ray tasks)
     --out DIR      default out/NAME/              --meshcat    serve Meshcat live and print its URL
     --config FILE  YAML overriding the defaults   --no-replay  skip the Meshcat recording (replay.html)
+    --backend B    process (default) or ray       --address A  Ray cluster (auto, HOST:PORT, ray://HOST:PORT)
+
+``--backend ray`` runs the trials of :func:`map_trials` as Ray tasks, on a local Ray instance of J CPUs or, with
+``--address``, on a running cluster (:func:`leafsystems.common.parallel.configure_backend`); same seeds, same results.
 
 The defaults of a scenario come from its dataclass, then from ``scenarios/NAME.yaml`` if present, then from
 ``--config``; all three are loaded with :func:`pydrake.common.yaml.yaml_load_typed` into the dataclass.
@@ -26,7 +30,8 @@ from typing import Any, Callable, Sequence
 
 
 from leafsystems.common.io import atomic_write_json
-from leafsystems.common.parallel import map_trials
+from leafsystems.common.parallel import (BACKENDS, RAY_PIP, BackendUnavailable, configure_backend, map_trials,
+                                         shutdown_backend)
 
 __all__ = ["ScenarioContext", "ConfigError", "scenario_main", "load_config", "map_trials", "save_figure",
            "frame_camera", "frame_station", "show_in_turn", "STATION_VIEW"]
@@ -139,7 +144,13 @@ def _parser(name: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="small sizes, finishes in under ~2 minutes")
     p.add_argument("--trials", type=int, default=None, help="number of trials (default: the scenario's)")
     p.add_argument("--seed", type=int, default=0, help="base random seed")
-    p.add_argument("--jobs", type=int, default=1, help="independent trials in a pool of J processes")
+    p.add_argument("--jobs", type=int, default=1, help="independent trials at a time: a pool of J processes, or J "
+                                                       "Ray tasks (a local Ray instance of J CPUs)")
+    p.add_argument("--backend", choices=BACKENDS, default="process",
+                   help="where trials run: a process pool (default) or Ray tasks")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="with --backend ray: the running Ray cluster to use (auto, HOST:PORT or ray://HOST:PORT; "
+                        "default: start a local Ray instance)")
     p.add_argument("--out", type=Path, default=None, help=f"output folder (default out/{name}/)")
     p.add_argument("--meshcat", action="store_true", help="serve Meshcat live and print its URL")
     p.add_argument("--no-replay", action="store_true", help="do not record replay.html")
@@ -161,6 +172,8 @@ def scenario_main(
         parser.error("--trials must be >= 1")
     if args.jobs < 1:
         parser.error("--jobs must be >= 1")
+    if args.address is not None and args.backend != "ray":
+        parser.error(f"--address {args.address} needs --backend ray")
     try:
         config = load_config(config_type, name, args.config)
     except ConfigError as e:
@@ -177,8 +190,20 @@ def scenario_main(
         name=name, out_dir=out_dir, quick=args.quick, trials=args.trials, seed=args.seed, jobs=args.jobs,
         meshcat=meshcat, replay=not args.no_replay,
     )
+    try:
+        configure_backend(args.backend, args.address, args.jobs)
+    except BackendUnavailable:
+        parser.exit(2, f"{parser.prog}: --backend ray needs Ray, which is not installed: {RAY_PIP}\n")
+    except ValueError as e:
+        parser.error(str(e))
+    except ConnectionError as e:
+        parser.exit(2, f"{parser.prog}: --address {args.address}: cannot connect to a Ray cluster "
+                       f"({' '.join(str(e).split())})\n")
     t0 = time.perf_counter()
-    results = run(config, ctx)
+    try:
+        results = run(config, ctx)
+    finally:
+        shutdown_backend()  # ends the Ray instance / connection configure_backend made; back to the process pool
     if "summary" not in results:
         raise RuntimeError(f"scenario {name} returned no 'summary'")
     results = {
@@ -186,7 +211,8 @@ def scenario_main(
         "summary": results["summary"],
         **{k: v for k, v in results.items() if k != "summary"},
         "config": dataclasses.asdict(config),
-        "options": {"quick": ctx.quick, "trials": ctx.trials, "seed": ctx.seed, "jobs": ctx.jobs},
+        "options": {"quick": ctx.quick, "trials": ctx.trials, "seed": ctx.seed, "jobs": ctx.jobs,
+                    "backend": args.backend},
         "wall_time_s": time.perf_counter() - t0,
     }
     atomic_write_json(out_dir / "results.json", results)
