@@ -29,7 +29,7 @@ from leafsystems.admittance.gmr import FeedRule, GmrModel
 from leafsystems.admittance.stable_fit import fit_stable_gmr
 from leafsystems.common.io import atomic_write_json, read_json
 from leafsystems.common.kinematics import solve_tcp_ik
-from leafsystems.sensing.ft_sensor import mini45
+from leafsystems.sensing.ft_sensor import FtSensorConfig, mini45
 
 #: The ATI Mini45's rated range (SI-290-10 calibration): |F_x|, |F_y| (here the lateral norm), |F_z|, |T_i|.
 MINI45_RANGE = {"lateral_N": 290.0, "axial_N": 580.0, "torque_Nm": 10.0}
@@ -239,7 +239,14 @@ def demonstration_trial(item) -> Demonstration:
             "speed": style.speed, "lateral_compliance": style.lateral_compliance,
             "rotational_compliance": style.rotational_compliance, "align_gain": style.align_gain}
     depth = -r["pose"][:, 2] if np.array_equal(r["t_pose"], r["t_twist"]) else None  # the mocap's depth in H
-    return Demonstration(r["t_wrench_sensor"], r["wrench_sensor"], r["t_twist"], r["twist"], rig.X_MTcp, meta, depth)
+    t_w, W = _finite_rows(r["t_wrench_sensor"], r["wrench_sensor"])  # F/T dropouts: the lost samples left out
+    return Demonstration(t_w, W, r["t_twist"], r["twist"], rig.X_MTcp, meta, depth)
+
+
+def _finite_rows(t: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(t, X) without the rows of X that are not finite (an F/T dropout's NaN samples); unchanged if there are none."""
+    ok = np.all(np.isfinite(X), axis=1)
+    return (t, X) if ok.all() else (t[ok], X[ok])
 
 
 
@@ -262,6 +269,7 @@ def evaluation_trial(item) -> dict:
         rig = InsertionRig(station, ("gmr", make_controller(config, GmrModel.load(model_path),
                                                         allow_unverified=(policy == "unverified"))))
     r = rig.run(start, config.gap_mm * 1e-3, config.depth_mm * 1e-3, config.timeout_s)
+    r["t_wrench_tcp"], r["wrench_tcp"] = _finite_rows(r["t_wrench_tcp"], r["wrench_tcp"])  # without lost samples
     w = r["wrench_tcp"]
     f, tau = np.linalg.norm(w[:, 3:], axis=1), np.linalg.norm(w[:, :3], axis=1)
     touch = np.flatnonzero(f > 0.2)
@@ -291,8 +299,20 @@ def evaluation_trial(item) -> dict:
 
 
 
+def _station_key(station: StationConfig) -> dict:
+    """``station`` as a dict, without the F/T fault options and the controller's wrench hold at their off values (the
+    key of the demonstrations cached before the options existed)."""
+    d = dataclasses.asdict(station)
+    for name, off in FtSensorConfig.FAULTS_OFF.items():
+        if d["ft"][name] == off:
+            del d["ft"][name]
+    if d["cartesian"]["wrench_hold_time"] == 0.0:
+        del d["cartesian"]["wrench_hold_time"]
+    return d
+
+
 def _demo_key(config: InsertionConfig, seed: int) -> dict:
-    return {"seed": seed, "station": dataclasses.asdict(config.station),
+    return {"seed": seed, "station": _station_key(config.station),
             "operator": dataclasses.asdict(config.operator), "spread": config.operator_spread,
             "offset_mm": list(config.demo_offset_mm), "tilt_deg": config.demo_tilt_deg,
             "mocap_noise": list(config.mocap_noise), "gap_mm": config.gap_mm, "timeout_s": config.demo_timeout_s,

@@ -39,7 +39,9 @@ on the bore's rim circle (``chamfer`` below the top face) and z^H along the bore
   search turns it about the estimated y^P, θ(t) = A·sin(2πft), until the resisting force falls below half of
   ``jam_force``; the tilt reached is kept.
 - *failed*: a filtered F/T force above ``force_limit`` during the compensation or the insertion, a phase timeout, no
-  valid estimate, or a non-finite input (the commands then drop to zero: the arm holds still).
+  valid estimate, or a non-finite input (the commands then drop to zero: the arm holds still) — a non-finite wrench
+  only once it has lasted longer than ``wrench_hold_time`` (default 0: at once), which the sequencer bridges with the
+  last finite wrench (an F/T dropout; ``healthy`` 0 meanwhile).
 """
 
 from dataclasses import dataclass
@@ -113,6 +115,7 @@ class AlignmentConfig:
     depth_margin: float = 0.0005  # m inserted beyond insertion_depth by the estimated depth
     insert_timeout: float = 8.0  # s (shorter stopped trials still inserting: docs/notes/alignment.md)
     force_limit: float = 45.0  # N, filtered F/T |f| that aborts the compensation or the insertion
+    wrench_hold_time: float = 0.0  # s a non-finite wrench (an F/T dropout) is bridged by the last finite one (0: none)
 
 
 def _abstract_pose():
@@ -154,6 +157,8 @@ class AlignmentSequencer(LeafSystem):
         1 while the estimator should average (press and estimate phases), else 0.
     phase : (1,)
         Index into ``PHASES``.
+    healthy : (1,)
+        0 after an update whose wrench was not finite (held, or failing with ``bad_input``), else 1.
     result : (24,)
         ``SEQUENCER_RESULT_LAYOUT``: p_WH (3, m), z_WH (3), α̂, ψ̂ (rad; NaN until latched), failure code (index into
         ``FAILURES``), peak filtered |f| since the press (N), last press error (rad), latch time (s), and the TCP pose
@@ -197,6 +202,13 @@ class AlignmentSequencer(LeafSystem):
         self.DeclareVectorOutputPort("result", _RESULT_SIZE, self._calc_result,
                                      prerequisites_of_calc={self.xd_ticket()})
         self._initialised = self.DeclareDiscreteState(1)
+        hold = check_scalar("config.wrench_hold_time", config.wrench_hold_time)
+        if hold < 0:
+            raise ValueError(f"config.wrench_hold_time must be >= 0 (s), got {hold}")
+        self._hold_updates = int(np.floor(hold / self._period + 1e-9))
+        self._w_last = self.DeclareDiscreteState(7)  # the last finite wrench (6), the updates it has been held (1)
+        self._healthy = self.DeclareDiscreteState(np.ones(1))
+        self.DeclareStateOutputPort("healthy", self._healthy)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
 
     def _calc_result(self, context, output):
@@ -216,6 +228,17 @@ class AlignmentSequencer(LeafSystem):
         hole = context.get_discrete_state(self._hole).get_value().copy()
         X_WT = self._pose.Eval(context)
         w = np.asarray(self._wrench.Eval(context), dtype=float)
+        last = context.get_discrete_state(self._w_last).get_value()
+        if np.all(np.isfinite(w)):
+            discrete_state.set_value(self._healthy, [1.0])
+            if self._hold_updates > 0:
+                discrete_state.set_value(self._w_last, np.r_[w, 0.0])
+        else:
+            discrete_state.set_value(self._healthy, [0.0])
+            if self._hold_updates > 0:
+                discrete_state.set_value(self._w_last, np.r_[last[:6], last[6] + 1.0])
+                if last[6] + 1.0 <= self._hold_updates:  # an F/T dropout: the last finite wrench stands in
+                    w = last[:6].copy()
         est = np.asarray(self._estimate.Eval(context), dtype=float)
         if context.get_discrete_state(self._initialised).get_value()[0] == 0:
             R_hold = X_WT.rotation().matrix()

@@ -51,6 +51,9 @@ class CartesianConfig:
     max_angular_speed: float = 1.0  # rad/s, TCP
     compliance: list[float] = field(default_factory=lambda: [0.0] * 6)  # default c (force mode off)
     damping: float = 1e-4  # damped least squares λ near singularities
+    # s a non-finite wrench_tcp (an F/T dropout) is bridged by the last finite reading (zero-order hold), healthy 0;
+    # 0: not bridged, a non-finite reading holds q_d at once (as does a longer gap once it is over)
+    wrench_hold_time: float = 0.0
 
 
 class CartesianController(LeafSystem):
@@ -72,6 +75,11 @@ class CartesianController(LeafSystem):
         healthy: (1,) 0 after a non-finite command or reading (the last command is then held: q̇_d = 0).
 
     desired_state and healthy are state output ports (evaluated without calling Python).
+
+    With ``config.wrench_hold_time`` > 0 (the station's F/T dropouts, :class:`leafsystems.sensing.ft_sensor.
+    FtSensorConfig`) a non-finite wrench_tcp is replaced by the last finite one (discrete state (6,), zero before the
+    first; with a count (1,) of the updates it has been held) for up to that long: the arm keeps moving on it, with
+    healthy 0, and resumes on the next finite reading; beyond it the update holds q_d as without the option.
 
     Kinematics at q_d (the Jacobian, τ_g) are evaluated in a private plant context that holds the arm at q_d.  The
     positions of the joints the arm carries in that context are the measured ones of the last X_WTcp evaluation (the
@@ -113,6 +121,11 @@ class CartesianController(LeafSystem):
         if self._c_default.shape != (6,) or np.any(self._c_default < 0):
             raise ValueError(f"config.compliance must be 6 non-negative numbers, got {config.compliance}")
         self._damping = config.damping**2 * np.eye(6)
+        hold = config.wrench_hold_time
+        if isinstance(hold, bool) or not isinstance(hold, (int, float, np.number)) or not (
+                math.isfinite(hold) and hold >= 0):
+            raise ValueError(f"config.wrench_hold_time must be a finite time >= 0 (s), got {hold!r}")
+        self._hold_updates = int(math.floor(hold / config.period + 1e-9))
         self._zero_list = [0.0] * 6
         self._c_list = self._c_default.tolist()
         self._p_TcpTcp = np.zeros(3)
@@ -127,6 +140,9 @@ class CartesianController(LeafSystem):
         self._xd = self.DeclareDiscreteState(np.concatenate([self._q0, np.zeros(6)]))
         self._ok = self.DeclareDiscreteState(self._one)
         self._tau = None if self.gravity_from_q_d else self.DeclareDiscreteState(self._gravity(self._q0))
+        if self._hold_updates > 0:
+            self._w_last = self.DeclareDiscreteState(6)  # the last finite wrench_tcp
+            self._w_held = self.DeclareDiscreteState(1)  # updates it has been held for
         self.DeclareStateOutputPort("desired_state", self._xd)
         if self._tau is None:
             self.DeclareVectorOutputPort(
@@ -174,6 +190,16 @@ class CartesianController(LeafSystem):
         c = port.Eval(context).tolist() if port.HasValue(context) else self._c_list
         port = self._wrench
         W_env = port.Eval(context).tolist() if port.HasValue(context) else self._zero_list
+        held = False
+        if self._hold_updates > 0:
+            if all(map(math.isfinite, W_env)):
+                discrete_state.set_value(self._w_last, W_env)
+                discrete_state.set_value(self._w_held, self._zero)
+            else:
+                n = discrete_state.get_value(self._w_held)[0] + 1.0
+                discrete_state.set_value(self._w_held, [n])
+                if n <= self._hold_updates:
+                    W_env, held = discrete_state.get_value(self._w_last).tolist(), True
         cfg = self._config
         V_T = twist_command(V_cmd, W_cmd, W_env, c, cfg.max_angular_speed, cfg.max_linear_speed)
         # A non-finite input makes its entry of V_T non-finite (x·0, ∞ − ∞ and NaN are NaN); the exact test runs
@@ -209,7 +235,7 @@ class CartesianController(LeafSystem):
             self._q_ctx = q_next.tobytes()
             np.negative(self._plant.CalcGravityGeneralizedForces(self._ctx)[self._v_arm],
                         out=discrete_state.get_mutable_value(self._tau))
-        discrete_state.set_value(self._ok, self._one)
+        discrete_state.set_value(self._ok, self._zero if held else self._one)
 
     def _calc_X_WTcp(self, context, output):
         x = self._state.Eval(context)

@@ -16,6 +16,7 @@ Wrenches are 6-vectors in Drake's ``SpatialForce`` order ``[τx, τy, τz, fx, f
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -24,7 +25,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from leafsystems.sensing.wrench import gravity_wrench, gravity_wrench_matrix, lowpass_gain, wrench_transform_to_tcp
 
-__all__ = ["FtSensorConfig", "FtSensor", "mini45"]
+__all__ = ["FtSensorConfig", "FtSensor", "DropoutProcess", "mini45"]
 
 
 @dataclass
@@ -40,7 +41,22 @@ class FtSensorConfig:
     The random draws, all from one ``numpy.random.default_rng(seed)`` per sensor, come in this order: the bias (6
     uniforms) at construction, the tare (``tare_samples`` × 6 normals) at each initialisation, one normal (6,) per
     update.
+
+    Faults (all off by default; off, they change no draw and no output): ``dropout_rate`` > 0 makes the sensor drop
+    samples in bursts, as a lost packet of a real sensor's stream: a fraction ``dropout_rate`` of the updates (over a
+    long run), in bursts of a uniform number of periods in [``dropout_min_s``, ``dropout_max_s``]
+    (:class:`DropoutProcess`).  During a burst ``wrench_sensor`` and ``wrench_tcp`` are NaN (the driver's missing
+    sample), ``healthy`` is 0 and the low-pass holds its last state; the noise is drawn as without the dropout, so
+    that the noise sequence is unchanged.  The bursts are drawn from their own generator,
+    ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(1,)))``.  ``bias_step`` (6, [τ; f]) is added to every
+    reading from the update at time ``bias_step_time`` (s) on (e.g. a thermal drift or a knock mid-insertion; the tare
+    taken before does not remove it).
     """
+
+    #: The fault options, with the values that turn them off (:func:`diagrams.insertion_rig._demo_key` leaves them
+    #: out of a cache key at these values).
+    FAULTS_OFF: ClassVar[dict] = {"dropout_rate": 0.0, "dropout_min_s": 1e-3, "dropout_max_s": 20e-3,
+                                  "bias_step": [0.0] * 6, "bias_step_time": 0.0}
 
     period: float = 1e-3
     filter_time_constant: float = 5e-3  # s; 0 disables the low-pass
@@ -51,6 +67,39 @@ class FtSensorConfig:
     tare_samples: int = 0  # readings averaged at rest for the tare (0: no tare)
     gravity_compensation: bool = True
     seed: int = 0
+    dropout_rate: float = 0.0  # fraction of the updates in a dropout (0: none)
+    dropout_min_s: float = 1e-3  # s, shortest burst
+    dropout_max_s: float = 20e-3  # s, longest burst
+    bias_step: list[float] = field(default_factory=lambda: [0.0] * 6)  # [τ; f] added from bias_step_time on
+    bias_step_time: float = 0.0  # s
+
+
+class DropoutProcess:
+    """The dropout bursts of :class:`FtSensorConfig`: :meth:`step` says whether one update's sample is lost.
+
+    Between bursts, each update starts a burst with probability p; a burst lasts L updates, L uniform in
+    {``n_min`` … ``n_max``} (the update that starts it included).  The fraction of lost updates of this alternating
+    renewal process is L̄ / (L̄ + (1 − p)/p) with L̄ = (n_min + n_max)/2; p = r / (r + L̄ (1 − r)) makes it ``rate`` = r.
+    Draws from ``rng``: one uniform per update outside a burst, one integer at each burst's start.
+    """
+
+    def __init__(self, rate: float, n_min: int, n_max: int, rng: np.random.Generator):
+        if not (math.isfinite(rate) and 0.0 <= rate < 1.0):
+            raise ValueError(f"dropout_rate must be in [0, 1), got {rate}")
+        if not (1 <= n_min <= n_max):
+            raise ValueError(f"dropout burst lengths must satisfy 1 <= n_min <= n_max, got {n_min}, {n_max}")
+        self.rate, self.n_min, self.n_max, self._rng = float(rate), int(n_min), int(n_max), rng
+        mean = 0.5 * (n_min + n_max)
+        self.p_start = rate / (rate + mean * (1.0 - rate)) if rate > 0 else 0.0
+
+    def step(self, remaining: int) -> tuple[bool, int]:
+        """One update: (whether its sample is lost, the updates of the burst still to come after it), given
+        ``remaining`` (the previous call's second value; 0 at the start)."""
+        if remaining > 0:
+            return True, remaining - 1
+        if self._rng.random() < self.p_start:
+            return True, int(self._rng.integers(self.n_min, self.n_max + 1)) - 1
+        return False, 0
 
 
 def mini45(**overrides) -> FtSensorConfig:
@@ -66,15 +115,18 @@ class FtSensor(LeafSystem):
     Input ports:
         reaction_forces: (abstract) the plant's reaction forces, list of SpatialForce per joint.
         state: (n_x,) the plant's state (for the tool's orientation and, with a gripper, its finger positions).
-    Discrete state: the filtered wrench at Mo in M, (6,); health (1,); the tare offset (6,).
+    Discrete state: the filtered wrench at Mo in M, (6,); health (1,); the tare offset (6,); with dropouts
+    (``config.dropout_rate`` > 0) also the output wrench (6,: the filtered one, NaN during a dropout) and the updates
+    left in the current burst (1,).
     Output ports:
-        wrench_sensor: (6,) [τ; f] at the measurement frame origin Mo, expressed in M (N·m, N).
+        wrench_sensor: (6,) [τ; f] at the measurement frame origin Mo, expressed in M (N·m, N); NaN during a dropout.
         wrench_tcp: (6,) the same at the TCP, expressed in the TCP frame (Eq. 3.1): ``wrench_tcp_matrix @
             wrench_sensor``.
         X_MTcp: (abstract RigidTransform) pose of the TCP in the measurement frame.
-        healthy: (1,) 1.0 while readings are finite; on a non-finite reading the last value is held and this is 0.
+        healthy: (1,) 1.0 while readings are finite; on a non-finite reading the last value is held and this is 0;
+            0 during a dropout (whose wrench outputs are NaN).
         wrench_measured: (6,) the unfiltered, noise-free, bias-free wrench at Mo in M (the simulator's truth, for
-            evaluations such as the sensor's rated range; no skill reads it).
+            evaluations such as the sensor's rated range; no skill reads it; no fault reaches it).
 
     When every tool body is welded to the weld's child (peg, flange plate), the tool's spatial inertia about M is
     constant: it is computed once, and each reading evaluates only the orientation R_WM (a private plant context set
@@ -115,9 +167,12 @@ class FtSensor(LeafSystem):
             raise ValueError(f"config.tare_samples must be an integer >= 0, got {config.tare_samples!r}")
         if np.any(bias_range > 0):
             self._bias = self._bias + self._rng.uniform(-1.0, 1.0, 6) * np.repeat(bias_range, 3)
+        self._dropout = _dropout_process(config)
+        self._bias_step, self._bias_step_time = _bias_step(config)
         self._one = np.ones(1)
         self._zero = np.zeros(1)
         self._zeros = np.zeros(6)
+        self._nan = np.full(6, np.nan)
 
         self._reaction = self.DeclareAbstractInputPort(
             "reaction_forces", plant.get_reaction_forces_output_port().Allocate())
@@ -125,9 +180,13 @@ class FtSensor(LeafSystem):
         self._w = self.DeclareDiscreteState(6)
         self._health = self.DeclareDiscreteState(1)
         self._tare = self.DeclareDiscreteState(6)  # the offset removed from every reading
-        self.DeclareStateOutputPort("wrench_sensor", self._w)
+        self._out = self._w  # the state the wrench outputs show
+        if self._dropout is not None:
+            self._out = self.DeclareDiscreteState(6)  # the filtered wrench, NaN during a dropout
+            self._burst = self.DeclareDiscreteState(1)  # updates of the current burst still to come
+        self.DeclareStateOutputPort("wrench_sensor", self._out)
         self.DeclareVectorOutputPort("wrench_tcp", 6, self._calc_wrench_tcp,
-                                     prerequisites_of_calc={self.discrete_state_ticket(self._w)})
+                                     prerequisites_of_calc={self.discrete_state_ticket(self._out)})
         self.DeclareAbstractOutputPort("X_MTcp", lambda: AbstractValue.Make(RigidTransform()),
                                        self._calc_X_MTcp, prerequisites_of_calc={self.nothing_ticket()})
         self.DeclareStateOutputPort("healthy", self._health)
@@ -167,6 +226,8 @@ class FtSensor(LeafSystem):
         w = self._bias - (F + self._weight(context)) if self._config.gravity_compensation else self._bias - F
         if self._noisy:
             w += self._rng.normal(0.0, 1.0, 6) * self._noise_std
+        if self._bias_step is not None and context.get_time() >= self._bias_step_time:
+            w += self._bias_step
         return w
 
     def _initialize(self, context, discrete_state):
@@ -179,20 +240,68 @@ class FtSensor(LeafSystem):
         discrete_state.set_value(self._tare, tare)
         discrete_state.set_value(self._w, np.zeros(6))
         discrete_state.set_value(self._health, self._one)
+        if self._dropout is not None:
+            discrete_state.set_value(self._out, np.zeros(6))
+            discrete_state.set_value(self._burst, self._zero)
 
     def _update(self, context, discrete_state):
         # Drake hands this handler the current discrete state in ``discrete_state``; it is updated in place.
-        w = self._raw(context)
+        w = self._raw(context)  # drawn in a dropout too: the noise sequence does not depend on the dropouts
         w -= discrete_state.get_value(self._tare)
+        if self._dropout is not None:
+            lost, left = self._dropout.step(int(discrete_state.get_value(self._burst)[0]))
+            discrete_state.set_value(self._burst, [float(left)])
+            if lost:  # the driver reports a missing sample; the low-pass holds its state
+                discrete_state.set_value(self._out, self._nan)
+                discrete_state.set_value(self._health, self._zero)
+                return
+        y = discrete_state.get_mutable_value(self._w)
         if not math.isfinite(w.dot(self._zeros)):  # x·0 is NaN for a non-finite x, 0 otherwise
+            if self._dropout is not None:
+                discrete_state.set_value(self._out, y)  # the held value, as without dropouts
             discrete_state.set_value(self._health, self._zero)
             return
-        y = discrete_state.get_mutable_value(self._w)
         y += self._a * (w - y)  # the low-pass y ← y + a (u − y)
+        if self._dropout is not None:
+            discrete_state.set_value(self._out, y)
         discrete_state.set_value(self._health, self._one)
 
     def _calc_wrench_tcp(self, context, output: BasicVector):
-        output.SetFromVector(self._T_TcpM @ context.get_discrete_state(self._w).get_value())
+        output.SetFromVector(self._T_TcpM @ context.get_discrete_state(self._out).get_value())
 
     def _calc_X_MTcp(self, context, output):
         output.set_value(self._X_MTcp)
+
+
+def _dropout_process(config: FtSensorConfig) -> DropoutProcess | None:
+    """The config's :class:`DropoutProcess` on its own generator (None without dropouts); ValueError naming a bad
+    field."""
+    rate = config.dropout_rate
+    if isinstance(rate, bool) or not isinstance(rate, (int, float, np.number)) or not (
+            math.isfinite(rate) and 0.0 <= rate < 1.0):
+        raise ValueError(f"config.dropout_rate must be a number in [0, 1), got {rate!r}")
+    lo, hi = config.dropout_min_s, config.dropout_max_s
+    if not (math.isfinite(lo) and lo > 0):
+        raise ValueError(f"config.dropout_min_s must be > 0 (s), got {lo!r}")
+    if not (math.isfinite(hi) and hi >= lo):
+        raise ValueError(f"config.dropout_max_s must be >= dropout_min_s = {lo} (s), got {hi!r}")
+    n_min = max(1, math.ceil(lo / config.period - 1e-9))  # whole periods within [lo, hi]
+    n_max = math.floor(hi / config.period + 1e-9)
+    if n_max < n_min:
+        raise ValueError(f"config.dropout_min_s, dropout_max_s = [{lo}, {hi}] s hold no whole number of periods "
+                         f"({config.period} s)")
+    if rate == 0:
+        return None
+    rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(1,)))
+    return DropoutProcess(rate, n_min, n_max, rng)
+
+
+def _bias_step(config: FtSensorConfig) -> tuple[np.ndarray | None, float]:
+    """(the step (6,), or None if it is zero; its time); ValueError naming a bad field."""
+    step = np.asarray(config.bias_step, float)
+    if step.shape != (6,) or not np.all(np.isfinite(step)):
+        raise ValueError(f"config.bias_step must be 6 finite numbers [τ; f], got {config.bias_step}")
+    t = config.bias_step_time
+    if not (isinstance(t, (int, float, np.number)) and math.isfinite(t) and t >= 0):
+        raise ValueError(f"config.bias_step_time must be a finite time >= 0 (s), got {t!r}")
+    return (step if np.any(step != 0) else None), float(t)

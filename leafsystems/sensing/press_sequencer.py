@@ -37,7 +37,8 @@ class PressSequencer(LeafSystem):
     """Approach → descend → press (force mode) → hold → retract, as a periodic discrete state machine.
 
     Inputs: X_WTcp (abstract RigidTransform), wrench_tcp (6,) [τ; f] of the environment on the tool, in TCP.
-    State: [phase, phase start time] (2,).
+    State: [phase, phase start time] (2,); the twist (6,); the last finite force of wrench_tcp (3,), which stands in
+    for a non-finite reading (an F/T dropout).
     Outputs: twist_command (6,), wrench_command (6,), compliance (6,) in the TCP frame; phase (1,).
     """
 
@@ -56,6 +57,7 @@ class PressSequencer(LeafSystem):
         self.DeclareVectorOutputPort("phase", 1, lambda c, o: o.SetFromVector(self._state(c)[:1]),
                                      prerequisites_of_calc={self.xd_ticket()})
         self._tw = self.DeclareDiscreteState(6)
+        self._f_last = self.DeclareDiscreteState(3)  # the last finite force (an F/T dropout's NaN reading is held)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
 
     def _state(self, context):
@@ -77,6 +79,10 @@ class PressSequencer(LeafSystem):
         t = context.get_time()
         X_WT = self._pose.Eval(context)
         f_env = self._wrench.Eval(context)[3:]
+        if np.all(np.isfinite(f_env)):
+            discrete_state.set_value(self._f_last, f_env)
+        else:  # zero-order hold of the last finite reading
+            f_env = context.get_discrete_state(self._f_last).get_value()
         twist = np.zeros(6)
         new_phase = phase
         if phase == APPROACH:
