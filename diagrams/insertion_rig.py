@@ -120,10 +120,13 @@ class InsertionRig:
     """The station with one policy on ``fanuc.twist_command`` and the recorders of a trial.
 
     ``policy`` is ``("demonstrator", OperatorStyle, seed)``, ``("gmr", GmrAdmittanceController)``.  With ``meshcat``
-    every :meth:`run` is recorded into it (a replay).
+    every :meth:`run` is recorded into it (a replay).  With ``log_health`` the trial also logs the commanded joint
+    positions (``position_commanded``) and the health flags of the sensor, the arm's controller and (if it has one)
+    the policy (``ft_healthy``, ``arm_healthy``, ``policy_healthy``), every period: for the F/T fault tests.
     """
 
-    def __init__(self, station_cfg: StationConfig, policy, mocap_noise=(0.0, 0.0), seed: int = 0, meshcat=None):
+    def __init__(self, station_cfg: StationConfig, policy, mocap_noise=(0.0, 0.0), seed: int = 0, meshcat=None,
+                 log_health: bool = False):
         self.cfg = station_cfg
         builder = DiagramBuilder()
         station = builder.AddNamedSystem("station", make_station(station_cfg, meshcat))
@@ -166,6 +169,14 @@ class InsertionRig:
             "twist": LogVectorOutput(mocap.GetOutputPort("twist"), builder, 1.0 / 960.0),
             "pose": LogVectorOutput(mocap.GetOutputPort("pose"), builder, 1.0 / 960.0),
         }
+        if log_health:
+            self._logs.update({
+                "position_commanded": LogVectorOutput(station.GetOutputPort("fanuc.position_commanded"), builder,
+                                                      period),
+                "ft_healthy": LogVectorOutput(station.GetOutputPort("ft.healthy"), builder, period),
+                "arm_healthy": LogVectorOutput(station.GetOutputPort("fanuc.healthy"), builder, period)})
+            if ctrl.HasOutputPort("healthy"):
+                self._logs["policy_healthy"] = LogVectorOutput(ctrl.GetOutputPort("healthy"), builder, period)
         self.X_MTcp = station.GetSubsystemByName("ft").X_MTcp
         self.diagram = builder.Build()
 

@@ -45,7 +45,7 @@ class FtSensorConfig:
     Faults (all off by default; off, they change no draw and no output): ``dropout_rate`` > 0 makes the sensor drop
     samples in bursts, as a lost packet of a real sensor's stream: a fraction ``dropout_rate`` of the updates (over a
     long run), in bursts of a uniform number of periods in [``dropout_min_s``, ``dropout_max_s``]
-    (:class:`DropoutProcess`).  During a burst ``wrench_sensor`` and ``wrench_tcp`` are NaN (the driver's missing
+    (:class:`DropoutProcess`; a healthy update separates two bursts).  During a burst ``wrench_sensor`` and ``wrench_tcp`` are NaN (the driver's missing
     sample), ``healthy`` is 0 and the low-pass holds its last state; the noise is drawn as without the dropout, so
     that the noise sequence is unchanged.  The bursts are drawn from their own generator,
     ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(1,)))``.  ``bias_step`` (6, [τ; f]) is added to every
@@ -77,28 +77,31 @@ class FtSensorConfig:
 class DropoutProcess:
     """The dropout bursts of :class:`FtSensorConfig`: :meth:`step` says whether one update's sample is lost.
 
-    Between bursts, each update starts a burst with probability p; a burst lasts L updates, L uniform in
-    {``n_min`` … ``n_max``} (the update that starts it included).  The fraction of lost updates of this alternating
-    renewal process is L̄ / (L̄ + (1 − p)/p) with L̄ = (n_min + n_max)/2; p = r / (r + L̄ (1 − r)) makes it ``rate`` = r.
-    Draws from ``rng``: one uniform per update outside a burst, one integer at each burst's start.
+    A burst lasts L updates, L uniform in {``n_min`` … ``n_max``}; the update after a burst is never lost (bursts do
+    not merge), and each later one starts a burst with probability p.  The fraction of lost updates of this
+    alternating renewal process is L̄ / (L̄ + 1/p) with L̄ = (n_min + n_max)/2, so p = r / (L̄ (1 − r)) makes it
+    ``rate`` = r (r ≤ L̄ / (L̄ + 1), where p = 1).  Draws from ``rng``: one uniform per update outside a burst but the
+    first one after it, one integer at each burst's start.
     """
 
     def __init__(self, rate: float, n_min: int, n_max: int, rng: np.random.Generator):
-        if not (math.isfinite(rate) and 0.0 <= rate < 1.0):
-            raise ValueError(f"dropout_rate must be in [0, 1), got {rate}")
         if not (1 <= n_min <= n_max):
             raise ValueError(f"dropout burst lengths must satisfy 1 <= n_min <= n_max, got {n_min}, {n_max}")
-        self.rate, self.n_min, self.n_max, self._rng = float(rate), int(n_min), int(n_max), rng
         mean = 0.5 * (n_min + n_max)
-        self.p_start = rate / (rate + mean * (1.0 - rate)) if rate > 0 else 0.0
+        if not (math.isfinite(rate) and 0.0 <= rate <= mean / (mean + 1.0)):
+            raise ValueError(f"dropout_rate must be in [0, {mean / (mean + 1.0):.4g}] for bursts of {n_min}-{n_max} "
+                             f"updates, got {rate}")
+        self.rate, self.n_min, self.n_max, self._rng = float(rate), int(n_min), int(n_max), rng
+        self.p_start = rate / (mean * (1.0 - rate))
 
-    def step(self, remaining: int) -> tuple[bool, int]:
-        """One update: (whether its sample is lost, the updates of the burst still to come after it), given
-        ``remaining`` (the previous call's second value; 0 at the start)."""
-        if remaining > 0:
-            return True, remaining - 1
-        if self._rng.random() < self.p_start:
-            return True, int(self._rng.integers(self.n_min, self.n_max + 1)) - 1
+    def step(self, left: int) -> tuple[bool, int]:
+        """One update: (whether its sample is lost, the new ``left``), given the previous call's ``left`` (0 at the
+        start): the updates of the burst still to come, or −1 right after a burst."""
+        if left > 0:
+            return True, (left - 1 if left > 1 else -1)
+        if left == 0 and self._rng.random() < self.p_start:
+            n = int(self._rng.integers(self.n_min, self.n_max + 1))
+            return True, (n - 1 if n > 1 else -1)
         return False, 0
 
 
@@ -117,7 +120,7 @@ class FtSensor(LeafSystem):
         state: (n_x,) the plant's state (for the tool's orientation and, with a gripper, its finger positions).
     Discrete state: the filtered wrench at Mo in M, (6,); health (1,); the tare offset (6,); with dropouts
     (``config.dropout_rate`` > 0) also the output wrench (6,: the filtered one, NaN during a dropout) and the updates
-    left in the current burst (1,).
+    left in the current burst (1,, :meth:`DropoutProcess.step`'s ``left``).
     Output ports:
         wrench_sensor: (6,) [τ; f] at the measurement frame origin Mo, expressed in M (N·m, N); NaN during a dropout.
         wrench_tcp: (6,) the same at the TCP, expressed in the TCP frame (Eq. 3.1): ``wrench_tcp_matrix @
@@ -183,7 +186,7 @@ class FtSensor(LeafSystem):
         self._out = self._w  # the state the wrench outputs show
         if self._dropout is not None:
             self._out = self.DeclareDiscreteState(6)  # the filtered wrench, NaN during a dropout
-            self._burst = self.DeclareDiscreteState(1)  # updates of the current burst still to come
+            self._burst = self.DeclareDiscreteState(1)  # DropoutProcess.step's ``left``
         self.DeclareStateOutputPort("wrench_sensor", self._out)
         self.DeclareVectorOutputPort("wrench_tcp", 6, self._calc_wrench_tcp,
                                      prerequisites_of_calc={self.discrete_state_ticket(self._out)})
@@ -290,6 +293,10 @@ def _dropout_process(config: FtSensorConfig) -> DropoutProcess | None:
     if n_max < n_min:
         raise ValueError(f"config.dropout_min_s, dropout_max_s = [{lo}, {hi}] s hold no whole number of periods "
                          f"({config.period} s)")
+    mean = 0.5 * (n_min + n_max)
+    if rate > mean / (mean + 1.0):
+        raise ValueError(f"config.dropout_rate must be <= {mean / (mean + 1.0):.4g} for bursts of {lo}-{hi} s (a "
+                         f"healthy sample separates two bursts), got {rate}")
     if rate == 0:
         return None
     rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(1,)))
