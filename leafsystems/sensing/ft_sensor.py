@@ -45,12 +45,12 @@ class FtSensorConfig:
     Faults (all off by default; off, they change no draw and no output): ``dropout_rate`` > 0 makes the sensor drop
     samples in bursts, as a lost packet of a real sensor's stream: a fraction ``dropout_rate`` of the updates (over a
     long run), in bursts of a uniform number of periods in [``dropout_min_s``, ``dropout_max_s``]
-    (:class:`DropoutProcess`; a healthy update separates two bursts).  During a burst ``wrench_sensor`` and ``wrench_tcp`` are NaN (the driver's missing
-    sample), ``healthy`` is 0 and the low-pass holds its last state; the noise is drawn as without the dropout, so
-    that the noise sequence is unchanged.  The bursts are drawn from their own generator,
-    ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(1,)))``.  ``bias_step`` (6, [τ; f]) is added to every
-    reading from the update at time ``bias_step_time`` (s) on (e.g. a thermal drift or a knock mid-insertion; the tare
-    taken before does not remove it).
+    (:class:`DropoutProcess`; a healthy update separates two bursts).  During a burst ``wrench_sensor`` and
+    ``wrench_tcp`` are NaN (the driver's missing sample), ``healthy`` is 0 and the low-pass holds its last state; the
+    noise is drawn as without the dropout, so that the noise sequence is unchanged.  The bursts are drawn from their
+    own generator, ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(1,)))``.  ``bias_step`` (6, [τ; f]) is
+    added to every reading from the first update at or after ``bias_step_time`` (s) on (e.g. a thermal drift or a
+    knock mid-insertion; the tare taken before does not remove it).
     """
 
     #: The fault options, with the values that turn them off (:func:`diagrams.insertion_rig._demo_key` leaves them
