@@ -39,6 +39,7 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import AffineSystem, MatrixGain
 from scipy.linalg.lapack import dgesv
 
+from leafsystems.common.checks import check_scalar
 from leafsystems.sensing.cartesian import step_limit, twist_command
 
 __all__ = ["CartesianConfig", "CartesianController", "add_gravity_feedforward"]
@@ -121,10 +122,9 @@ class CartesianController(LeafSystem):
         if self._c_default.shape != (6,) or np.any(self._c_default < 0):
             raise ValueError(f"config.compliance must be 6 non-negative numbers, got {config.compliance}")
         self._damping = config.damping**2 * np.eye(6)
-        hold = config.wrench_hold_time
-        if isinstance(hold, bool) or not isinstance(hold, (int, float, np.number)) or not (
-                math.isfinite(hold) and hold >= 0):
-            raise ValueError(f"config.wrench_hold_time must be a finite time >= 0 (s), got {hold!r}")
+        hold = check_scalar("config.wrench_hold_time", config.wrench_hold_time)
+        if hold < 0:
+            raise ValueError(f"config.wrench_hold_time must be >= 0 (s), got {hold}")
         self._hold_updates = int(math.floor(hold / config.period + 1e-9))
         self._zero_list = [0.0] * 6
         self._c_list = self._c_default.tolist()
