@@ -58,12 +58,18 @@ class AssemblyConfig(AssemblyCellConfig):
 
 
 def calibrate_mu(config: AssemblyConfig, ctx: ScenarioContext) -> float:
-    """μ of the estimator from the Fig. 2.7 presses (the alignment cell in calibration mode, all at azimuth 0;
-    --quick: two of the four tilts) and :func:`leafsystems.alignment.contact_model.fit_friction`."""
-    tilts = CALIBRATION_TILTS_DEG if not ctx.quick else CALIBRATION_TILTS_DEG[::3]
+    """μ of the estimator from the Fig. 2.7 presses (the alignment cell in calibration mode, one press per
+    calibration tilt at the azimuths ``alignment.calibration_azimuths_deg``, as ``peg_alignment`` calibrates;
+    --quick: two of the four) and :func:`leafsystems.alignment.contact_model.fit_friction`."""
     a = config.alignment
-    specs = [AlignmentTrial(k, 10_000 + ctx.seed * 100 + k, a, a.mu0, tilt_deg=t, azimuth_deg=0.0, calibration=True)
-             for k, t in enumerate(tilts)]
+    if len(a.calibration_azimuths_deg) != len(CALIBRATION_TILTS_DEG):
+        raise ValueError(f"alignment.calibration_azimuths_deg needs one azimuth per calibration tilt "
+                         f"({len(CALIBRATION_TILTS_DEG)}), got {a.calibration_azimuths_deg}")
+    pairs = list(zip(CALIBRATION_TILTS_DEG, a.calibration_azimuths_deg))
+    if ctx.quick:
+        pairs = pairs[::3]
+    specs = [AlignmentTrial(k, 10_000 + ctx.seed * 100 + k, a, a.mu0, tilt_deg=t, azimuth_deg=az, calibration=True)
+             for k, (t, az) in enumerate(pairs)]
     cal = map_trials(alignment_trial, specs, jobs=ctx.jobs, desc="calibration")
     return float(calibration_fit(cal, peg_hole_geometry(a.station), a.mu0, min_presses=1)[2]["exact"])
 
