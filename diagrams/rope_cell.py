@@ -22,7 +22,7 @@ from leafsystems.replanning.warping import PoseWarp
 from leafsystems.sensing.pose_follower import PoseFollower
 from models.rope import grasp_nearest_link, release_grasp, straight_rope_pose
 
-__all__ = ["RopeCellConfig", "RopeCell", "ArmMotion", "gripper_pose", "OPEN", "CLOSED"]
+__all__ = ["RopeCellConfig", "RopeCell", "ArmMotion", "gripper_pose", "step_trajectory", "OPEN", "CLOSED"]
 
 
 @dataclass
@@ -229,3 +229,27 @@ class RopeCell:
         self._follow({a: np.stack([now[a], goal[a]]) for a in self.world.arms},
                      np.array([0.0, max(0.5, dist / self.cfg.speed)]))
         self.advance(self.cfg.settle_time)
+
+
+def step_trajectory(motions: list, z_grasp: float, approach_height: float, lift: float, path_speed: float
+                    ) -> DualArmTrajectory:
+    """Samples the step convention (module docstring) for both arms, ``motions`` = [ArmMotion of arm 0, of arm 1],
+    on shared times: 0.7 s descent to the grasp height ``z_grasp`` (m, TCP), 0.5 s to lift by ``lift`` (m; a pinning
+    arm stays down), the paths at ``path_speed`` (m/s, at least 1 s), 0.4 s to lower, 0.6 s to rise back to
+    ``approach_height`` (m) above the grasp."""
+    P = max(len(m.path) for m in motions)
+    length = max(np.sum(np.linalg.norm(np.diff(m.path, axis=0), axis=1)) for m in motions)
+    t_move = max(1.0, length / path_speed)
+    times = np.r_[0.0, 0.7, 1.2, 1.2 + np.linspace(0.0, t_move, P)[1:], 1.6 + t_move, 2.2 + t_move]
+    X = []
+    for m in motions:
+        idx = np.minimum(np.arange(P), len(m.path) - 1)
+        path, head = m.path[idx], m.heading[idx]
+        up = z_grasp + (lift if m.lift else 0.0)
+        poses = [gripper_pose([*path[0], z_grasp + approach_height], head[0]),
+                 gripper_pose([*path[0], z_grasp], head[0])]
+        poses += [gripper_pose([*p, up], h) for p, h in zip(path, head)]
+        poses += [gripper_pose([*path[-1], up if m.drop else z_grasp], head[-1]),
+                  gripper_pose([*path[-1], z_grasp + approach_height], head[-1])]
+        X.append(np.array(poses))
+    return DualArmTrajectory(times, X[0], X[1])
