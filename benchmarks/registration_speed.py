@@ -10,8 +10,15 @@ Regimes (the issue's targets in brackets)::
               [median <= 150 ms and <= 0.1x pycpd, error no worse than CPD's]
     scaling   N = M in {50, 200, 1000, 5000}: a full registration (time, peak memory), and one E-step (dense vs
               truncated) and one M-step (dense vs low-rank) at its final sigma^2
+    chui      the Chui–Rangarajan sets (~100 points, 2-D; --chui-dir, one sample per file of every kind and level,
+              --chui-samples more): SprParams() against pycpd at pycpd's defaults, each set normalised (Sec. 4.5)
+              [median time ratio <= 1 at equal or better mean error]
+    defaults  the tracking problem above and a small one ("bend": a 1 cm bend plus a 5 mm shift, 3 mm noise) with
+              SprParams() against the tracking pycpd (lambda = 3, 30 iterations, |Δσ²| <= 1e-3)
+              [time ratio <= 0.5, error no worse than pycpd's, on each]
 
-Run:  python -m benchmarks.registration_speed [--repeats R] [--only tracking,grasp,scaling] [--out FILE.json]
+Run:  python -m benchmarks.registration_speed [--repeats R] [--only tracking,grasp,scaling,chui,defaults]
+      [--chui-dir DIR] [--out FILE.json]
 
 Each problem is timed as the best of k runs (tracking k = 3, grasp k = 2, the same k for SPR and pycpd), so other
 jobs on the shared machine inflate the figures less; medians are over the problems.  Prints each regime's figures as
@@ -153,6 +160,75 @@ def bench_grasp(repeats: int, k: int = 2) -> dict:
     }
 
 
+def bend_problem(rng: np.random.Generator):
+    """The small tracking step: 50 nodes of a 1 m 3-D curve, the curve bent by 1 cm (a smooth bump across its
+    middle) and shifted by 5 mm, 200 points along it with 3 mm noise."""
+    curve = shapes.curve3d(rng, 50, 1.0)
+    u = np.linspace(-1.0, 1.0, 50)
+    normal = rng.normal(size=3)
+    normal /= np.linalg.norm(normal)
+    shift = rng.normal(size=3)
+    moved = curve + 0.01 * np.exp(-4.0 * u**2)[:, None] * normal + 0.005 * shift / np.linalg.norm(shift)
+    s = np.linspace(0, 49, 200)
+    Y = np.stack([np.interp(s, np.arange(50), moved[:, d]) for d in range(3)], axis=1)
+    return curve, Y + rng.normal(scale=0.003, size=Y.shape), moved
+
+
+def bench_defaults(repeats: int, k: int = 3) -> dict:
+    """SprParams() against the tracking pycpd on the tracking problem and the small bend, per registration."""
+    out = {}
+    for name, make, seed in (("tracking", tracking_problem, 0), ("bend", bend_problem, 3)):
+        rng = np.random.default_rng(seed)
+        problems = [make(rng) for _ in range(repeats)]
+        register(*problems[0][:2])  # warm-up
+        t_spr, t_cpd, e_spr, e_cpd, it_spr, it_cpd = [], [], [], [], [], []
+        for X, Y, truth in problems:
+            t, res = _best(lambda: register(X, Y), k)
+            t_spr.append(t)
+            it_spr.append(res.iterations)
+            e_spr.append(np.linalg.norm(res.X_warped - truth, axis=1).mean())
+            t, (TX, it) = _best(lambda: cpd(X, Y, 3.0, 30, 1e-3), k)
+            t_cpd.append(t)
+            it_cpd.append(it)
+            e_cpd.append(np.linalg.norm(TX - truth, axis=1).mean())
+        med_spr, med_cpd = float(np.median(t_spr)), float(np.median(t_cpd))
+        out[name] = {
+            "spr_median_ms": 1e3 * med_spr, "pycpd_median_ms": 1e3 * med_cpd, "ratio": med_spr / med_cpd,
+            "spr_iterations_median": float(np.median(it_spr)), "pycpd_iterations_median": float(np.median(it_cpd)),
+            "spr_error_mm": 1e3 * float(np.mean(e_spr)), "pycpd_error_mm": 1e3 * float(np.mean(e_cpd)),
+            "target_met": bool(med_spr <= 0.5 * med_cpd and np.mean(e_spr) <= np.mean(e_cpd)),
+        }
+    return out
+
+
+def bench_chui(chui_dir: str, samples: int = 1, k: int = 2) -> dict:
+    """SprParams() against pycpd at its defaults on the CHUI sets (all shapes, kinds and levels, ``samples`` per file):
+    per-registration times (best of k) and the data README's error over the rows with ground truth."""
+    from leafsystems.registration import chui
+    from leafsystems.registration.peers import pycpd_register
+
+    t_spr, t_cpd, e_spr, e_cpd = [], [], [], []
+    for shape in chui.SHAPES:
+        for kind in chui.KINDS:
+            for lv in chui.LEVELS[kind]:
+                for s in chui.load_chui(chui_dir, shape, kind, lv, samples):
+                    t, res = _best(lambda: register(s.x, s.y), k)
+                    t_spr.append(t)
+                    e_spr.append(np.linalg.norm(res.X_warped[s.rows] - s.truth, axis=1).mean())
+                    t, TX = _best(lambda: pycpd_register(s.x, s.y), k)
+                    t_cpd.append(t)
+                    e_cpd.append(np.linalg.norm(TX[s.rows] - s.truth, axis=1).mean())
+    ratios = np.array(t_spr) / np.array(t_cpd)
+    med_spr, med_cpd = float(np.median(t_spr)), float(np.median(t_cpd))
+    return {
+        "registrations": len(t_spr), "spr_median_ms": 1e3 * med_spr, "pycpd_median_ms": 1e3 * med_cpd,
+        "ratio_of_medians": med_spr / med_cpd, "median_ratio": float(np.median(ratios)),
+        "spr_mean_ms": 1e3 * float(np.mean(t_spr)), "pycpd_mean_ms": 1e3 * float(np.mean(t_cpd)),
+        "spr_error": float(np.mean(e_spr)), "pycpd_error": float(np.mean(e_cpd)),
+        "target_met": bool(med_spr <= med_cpd and np.mean(e_spr) <= np.mean(e_cpd)),
+    }
+
+
 def bench_scaling(sizes=(50, 200, 1000, 5000)) -> list:
     """Per size N = M: a full registration (<= 60 iterations: total time, peak memory, which paths ran), and the
     cost of one E-step (dense vs KD-tree truncated) and one M-step (dense LU vs low-rank Woodbury) at its final σ²."""
@@ -203,8 +279,10 @@ def bench_scaling(sizes=(50, 200, 1000, 5000)) -> list:
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(prog="python -m benchmarks.registration_speed", description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=30)
-    p.add_argument("--only", default="tracking,grasp,scaling")
+    p.add_argument("--only", default="tracking,grasp,scaling,chui,defaults")
     p.add_argument("--out", default=None)
+    p.add_argument("--chui-dir", default="/work/shared/data/chui")
+    p.add_argument("--chui-samples", type=int, default=1)
     args = p.parse_args(argv)
     out = {}
     with threadpool_limits(1):
@@ -215,6 +293,12 @@ def main(argv=None) -> dict:
         if "grasp" in which:
             out["grasp"] = bench_grasp(max(3, args.repeats // 4))
             print("grasp:", json.dumps(out["grasp"], indent=1), flush=True)
+        if "defaults" in which:
+            out["defaults"] = bench_defaults(args.repeats)
+            print("defaults:", json.dumps(out["defaults"], indent=1), flush=True)
+        if "chui" in which:
+            out["chui"] = bench_chui(args.chui_dir, args.chui_samples)
+            print("chui:", json.dumps(out["chui"], indent=1), flush=True)
         if "scaling" in which:
             out["scaling"] = bench_scaling()
             cols = ["N", "iterations", "register_ms", "register_ms_per_iteration", "peak_MB", "final_P_sparse",

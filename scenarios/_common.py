@@ -164,9 +164,14 @@ def scenario_main(
     run: Callable[[Any, ScenarioContext], dict],
     description: str,
     argv: Sequence[str] | None = None,
+    extra_flags: Callable[[argparse.ArgumentParser], Callable[[Any, argparse.Namespace], None]] | None = None,
 ) -> dict:
-    """Parses the common flags, loads the config, runs ``run(config, ctx)`` and writes ``results.json``."""
+    """Parses the common flags, loads the config, runs ``run(config, ctx)`` and writes ``results.json``.
+
+    ``extra_flags(parser)`` may add a scenario's own flags; it returns ``apply(config, args)``, which writes them into
+    the loaded config (a ``ValueError`` it raises becomes a one-line usage error)."""
     parser = _parser(name, description)
+    apply_extra = extra_flags(parser) if extra_flags is not None else None
     args = parser.parse_args(argv)
     if args.trials is not None and args.trials < 1:
         parser.error("--trials must be >= 1")
@@ -178,6 +183,11 @@ def scenario_main(
         config = load_config(config_type, name, args.config)
     except ConfigError as e:
         parser.error(str(e))  # one line on stderr, exit status 2
+    if apply_extra is not None:
+        try:
+            apply_extra(config, args)
+        except ValueError as e:
+            parser.error(str(e))
     out_dir = (args.out or Path("out") / name).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     meshcat = None

@@ -21,6 +21,19 @@ Success measure: the error ratio to ``cpd`` of ``spr`` and ``spr_own`` per shape
 50 % ≤ 0.6, at every outlier level ≤ 1, at every deformation level ≤ 1.10 — and of ``spr_robust`` at 2×N outliers
 ≤ 0.7 (:func:`_targets`).
 
+On the Chui–Rangarajan data (``--chui-dir``, default ``../shared/data/chui`` beside the repository; its README; the
+loader :mod:`leafsystems.registration.chui`), every kind (def, noise, outlier, occlusion, rot) and level of both shapes,
+``chui_samples`` samples per file (``--quick``: ``chui_quick_samples``), three methods at their defaults:
+``spr`` (``SprParams()``), ``cpd`` (pycpd's ``DeformableRegistration`` at pycpd's defaults, each set normalised as
+in Sec. 4.5) and ``bcpd`` (probreg's ``registration_bcpd`` at probreg's defaults, the same normalisation).  Error: the
+data README's, mean |T(x1[i]) - y2[i]| over the source rows with ground truth (in the data's units; occlusion: the
+rows recovered by :func:`leafsystems.registration.chui.occlusion_rows`, started from every method's T(x1) on y2).
+Targets (:func:`_chui_targets`, per shape and kind): ``spr`` ≤ ``cpd`` at every level, ≤ 0.75 × ``cpd`` under
+occlusion and ≤ 0.9 × with outliers at the two highest levels, ≤ ``bcpd`` at the majority of levels.  Writes
+``chui_KIND.png`` (error against level, one line per method, a panel per shape) and under ``summary``
+``chui/SHAPE/KIND/LEVEL`` → per method the mean error and the mean time per registration (ms), and
+``chui/SHAPE/KIND/targets``.  ``chui: false`` (config) leaves the CHUI part out.
+
 Writes ``results.json`` (``summary``: ``trials_per_level``, ``SHAPE/FAMILY/LEVEL`` → mean error per method,
 ``SHAPE/targets`` → the ratios and whether each target is met; beside it the full ``errors``, ``standard_errors``
 and ``targets``), ``errors.png`` (error against level per family, Figs. 4.12-4.14), ``gallery_FAMILY.png`` (target,
@@ -30,11 +43,14 @@ first shape at the family's last level, SPR's and CPD's T(X) growing out of X on
 """
 
 import math
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from leafsystems.registration.peers import cpd_register
+from leafsystems.registration import chui
+from leafsystems.registration.peers import PeerFailure, bcpd_register, cpd_register, pycpd_register
 from leafsystems.registration.shapes import make_trial
 from leafsystems.registration.params import SprParams
 from leafsystems.registration.spr import register
@@ -69,6 +85,29 @@ class RegistrationBenchmarkConfig:
     cpd_max_iter: int = 150
     cpd_tol: float = 1e-5
     methods: list[str] = field(default_factory=lambda: list(METHODS))  # a subset of METHODS ("cpd" required)
+    generated: bool = True  # the generated families above (False: only the CHUI data)
+    chui: bool = True  # also the Chui–Rangarajan data (--chui-dir)
+    chui_dir: str = "../shared/data/chui"  # relative paths from the repository's root
+    chui_shapes: list[str] = field(default_factory=lambda: list(chui.SHAPES))
+    chui_kinds: list[str] = field(default_factory=lambda: list(chui.KINDS))
+    chui_levels: list[int] = field(default_factory=list)  # empty: every level of each kind
+    chui_samples: int = 60  # every sample of each file
+    chui_quick_samples: int = 2
+    chui_methods: list[str] = field(default_factory=lambda: list(CHUI_METHODS))  # a subset of CHUI_METHODS
+
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _spr_defaults(x, y):
+    return register(x, y, SprParams()).X_warped
+
+
+CHUI_METHODS = {
+    "spr": _spr_defaults,  # SprParams()
+    "cpd": pycpd_register,  # pycpd's DeformableRegistration at its defaults, Sec. 4.5 normalisation of each set
+    "bcpd": bcpd_register,  # probreg's registration_bcpd at its defaults, the same normalisation
+}
 
 
 def _error(TX: np.ndarray, truth: np.ndarray) -> float:
@@ -213,7 +252,149 @@ def _replay(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> None:
     frame_camera(meshcat, centre, (0.0, -1.5, 7.5))
 
 
+def chui_dir(config: RegistrationBenchmarkConfig) -> Path:
+    """``config.chui_dir``, a relative path taken from the repository's root; ``ValueError`` if it is no folder."""
+    d = Path(config.chui_dir).expanduser()
+    d = d if d.is_absolute() else (REPO_ROOT / d)
+    if not d.is_dir():
+        raise ValueError(f"--chui-dir: no folder {d.resolve()} with the Chui–Rangarajan data (fish_def_1.npz, ...); "
+                         f"pass --chui-dir DIR, or set chui: false in the config to leave it out")
+    return d.resolve()
+
+
+def _chui_levels(config: RegistrationBenchmarkConfig, kind: str) -> list[int]:
+    return [lv for lv in chui.LEVELS[kind] if not config.chui_levels or lv in config.chui_levels]
+
+
+def _chui_inits(x: np.ndarray, y: np.ndarray) -> list[np.ndarray]:
+    """The starts of the occlusion correspondences: the loader's own and every CHUI method's T(x1) on y2."""
+    starts = chui._default_inits(x, y)
+    for fn in (pycpd_register, bcpd_register):
+        try:
+            starts.append(fn(x, y))
+        except PeerFailure:
+            pass
+    return starts
+
+
+def _run_chui_file(job: tuple) -> dict:
+    """Every sample of one CHUI file: per method the error (data README) and the time of each registration."""
+    from threadpoolctl import threadpool_limits
+
+    directory, shape, kind, level, samples, methods = job
+    with threadpool_limits(1):  # every method on one BLAS thread (SPR's own setting), so the times compare
+        return _chui_file(directory, shape, kind, level, samples, methods)
+
+
+def _chui_file(directory, shape, kind, level, samples, methods) -> dict:
+    data = chui.load_chui(directory, shape, kind, level, samples, init=_chui_inits)
+    out = {m: {"error": [], "time": []} for m in methods}
+    out["fit_residual"] = [s.fit_residual for s in data]
+    for s in data:
+        for m in methods:
+            t0 = time.perf_counter()
+            try:
+                TX = CHUI_METHODS[m](s.x, s.y)
+                err = float(np.mean(np.linalg.norm(TX[s.rows] - s.truth, axis=1)))
+            except PeerFailure:
+                err = math.nan
+            out[m]["time"].append(time.perf_counter() - t0)
+            out[m]["error"].append(err)
+    return out
+
+
+def _chui_targets(table: dict, methods: list[str]) -> dict:
+    """The issue's targets on the CHUI data, per shape and kind (``table[shape][kind][level][method]`` = mean
+    error): ``spr`` ≤ ``cpd`` at every level; under occlusion ≤ 0.75 × ``cpd`` and with outliers ≤ 0.9 × at the
+    two highest levels; ``spr`` ≤ ``bcpd`` at more than half of the levels."""
+    checks = {}
+    for shape, kinds in table.items():
+        for kind, levels in kinds.items():
+            c = {}
+            if "spr" in methods and "cpd" in methods:
+                ratios = {lv: row["spr"] / row["cpd"] for lv, row in levels.items()}
+                c["spr_cpd_ratio"] = ratios
+                c["spr_le_cpd_all_levels"] = all(r <= 1.0 for r in ratios.values())
+                top = [ratios[lv] for lv in sorted(ratios, key=int)[-2:]]
+                bound = {"occlusion": 0.75, "outlier": 0.9}.get(kind)
+                if bound is not None and len(ratios) >= len(chui.LEVELS[kind]):
+                    c[f"top2_le_{bound}"] = all(r <= bound for r in top)
+            if "spr" in methods and "bcpd" in methods:
+                wins = [row["spr"] <= row["bcpd"] for row in levels.values() if np.isfinite(row["bcpd"])]
+                c["spr_le_bcpd_levels"] = f"{sum(wins)}/{len(levels)}"
+                c["spr_le_bcpd_majority"] = sum(wins) > len(levels) / 2
+            checks[f"{shape}/{kind}"] = c
+    return checks
+
+
+def _plot_chui(table: dict, config, ctx: ScenarioContext) -> None:
+    import matplotlib.pyplot as plt
+
+    for kind in config.chui_kinds:
+        shapes = [s for s in table if table[s].get(kind)]
+        if not shapes:
+            continue
+        fig, axes = plt.subplots(1, len(shapes), figsize=(5.5 * len(shapes), 4.2), squeeze=False)
+        for ax, shape in zip(axes[0], shapes):
+            levels = sorted(table[shape][kind], key=int)
+            for m in config.chui_methods:
+                ax.plot([int(lv) for lv in levels], [table[shape][kind][lv][m] for lv in levels], "o-", label=m)
+            ax.set_title(f"CHUI {shape}: {kind}")
+            ax.set_xlabel(f"{kind} level")
+            ax.set_ylabel("mean error |T(x1) - y2| (data units)")
+            ax.set_xticks([int(lv) for lv in levels])
+            ax.grid(alpha=0.3)
+            ax.legend()
+        save_figure(fig, ctx, f"chui_{kind}.png")
+
+
+def run_chui(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> dict:
+    """The CHUI part of :func:`run`: summary entries, the full per-sample errors and the targets."""
+    directory = chui_dir(config)
+    bad = [m for m in config.chui_methods if m not in CHUI_METHODS]
+    bad += [k for k in config.chui_kinds if k not in chui.KINDS] + [s for s in config.chui_shapes
+                                                                   if s not in chui.SHAPES]
+    if bad:
+        raise ValueError(f"chui_methods / chui_kinds / chui_shapes: unknown {bad}; methods {list(CHUI_METHODS)}, "
+                         f"kinds {chui.KINDS}, shapes {chui.SHAPES}")
+    samples = config.chui_quick_samples if ctx.quick else config.chui_samples
+    jobs = [(str(directory), shape, kind, lv, samples, list(config.chui_methods))
+            for shape in config.chui_shapes for kind in config.chui_kinds for lv in _chui_levels(config, kind)]
+    results = map_trials(_run_chui_file, jobs, jobs=ctx.jobs, desc="CHUI files")
+    table: dict = {s: {k: {} for k in config.chui_kinds} for s in config.chui_shapes}
+    summary, full = {"chui_samples_per_file": samples}, {}
+    for job, res in zip(jobs, results):
+        _, shape, kind, lv, _, methods = job
+        table[shape][kind][str(lv)] = {m: float(np.nanmean(res[m]["error"])) for m in methods}
+        summary[f"chui/{shape}/{kind}/{lv}"] = {
+            m: {"error": round(float(np.nanmean(res[m]["error"])), 5),
+                "time_ms": round(1e3 * float(np.mean(res[m]["time"])), 2),
+                **({"failures": int(np.sum(np.isnan(res[m]["error"])))} if np.any(np.isnan(res[m]["error"])) else {})}
+            for m in methods}
+        if kind == "occlusion":
+            summary[f"chui/{shape}/{kind}/{lv}"]["rows_fit_residual_median"] = round(
+                float(np.median(res["fit_residual"])), 6)
+        full[f"{shape}/{kind}/{lv}"] = res
+    _plot_chui(table, config, ctx)
+    checks = _chui_targets(table, config.chui_methods)
+    for key, c in checks.items():
+        summary[f"chui/{key}/targets"] = {k: ({lv: round(r, 3) for lv, r in v.items()} if isinstance(v, dict) else v)
+                                          for k, v in c.items()}
+    return {"summary": summary, "chui_errors": full, "chui_targets": checks}
+
+
 def run(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> dict:
+    if config.chui:
+        chui_dir(config)  # a missing folder fails before the generated families run
+    out = run_generated(config, ctx) if config.generated else {"summary": {}}
+    if config.chui:
+        c = run_chui(config, ctx)
+        out["summary"].update(c.pop("summary"))
+        out.update(c)
+    return out
+
+
+def run_generated(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> dict:
     for s in config.shapes:
         if s not in ("fish", "character"):
             raise ValueError(f"shapes: unknown shape {s!r} (use 'fish' or 'character')")
@@ -252,8 +433,22 @@ def run(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> dict:
     return {"summary": summary, "errors": table, "standard_errors": sem, "targets": checks}
 
 
+def _flags(parser):
+    parser.add_argument("--chui-dir", default=None, metavar="DIR",
+                        help="folder of the Chui–Rangarajan .npz files (default: the config's chui_dir, "
+                             "../shared/data/chui from the repository's root)")
+
+    def apply(config, args):
+        if args.chui_dir is not None:
+            config.chui_dir = str(Path(args.chui_dir).expanduser().resolve())
+        if config.chui:
+            chui_dir(config)  # a missing folder is a usage error before anything runs
+    return apply
+
+
 def main(argv=None):
-    return scenario_main("registration_benchmark", RegistrationBenchmarkConfig, run, DESCRIPTION, argv)
+    return scenario_main("registration_benchmark", RegistrationBenchmarkConfig, run, DESCRIPTION, argv,
+                         extra_flags=_flags)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ from scenarios import registration_benchmark as rb
 def test_quick_run_and_replay(tmp_path):
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text("shapes: [fish]\nmethods: [spr, cpd]\ndeformation_levels: [2.0]\nocclusion_levels: [0.3]\n"
-                   "outlier_levels: [1.0]\n")
+                   "outlier_levels: [1.0]\nchui: false\n")
     out = tmp_path / "out"
     rb.main(["--quick", "--trials", "1", "--out", str(out), "--config", str(cfg)])
     s = json.loads((out / "results.json").read_text())["summary"]

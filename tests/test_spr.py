@@ -539,7 +539,7 @@ def test_estimated_outlier_weight_tracks_the_true_fraction():
     Y = np.vstack([truth + rng.normal(scale=0.02, size=truth.shape), rng.uniform(-3, 3, (160, 2)) + [1.0, 0.5]])
     res = register(X, Y, SprParams(estimate_w=True, robust_normalize=True))
     assert 0.5 < res.w < 0.8  # true outlier fraction 2/3
-    fixed = register(X, Y, SprParams())
+    fixed = register(X, Y, SprParams(estimate_w=False))
     assert np.linalg.norm(res.X_warped - truth, axis=1).mean() < np.linalg.norm(fixed.X_warped - truth, axis=1).mean()
 
 

@@ -32,7 +32,7 @@ from leafsystems.registration.spr import register
 from leafsystems.registration.similarity import similarity, similarity_from_result
 from leafsystems.registration.transfer import transfer_poses
 
-__all__ = ["Action", "AnalogyEntry", "Reminder", "Outcome", "AnalogyMemory", "shape_descriptor"]
+__all__ = ["Action", "AnalogyEntry", "Reminder", "Outcome", "AnalogyMemory", "shape_descriptor", "analogy_spr_params"]
 
 _INDEX_FMT = "skill-learning/analogy-memory/v1"
 _ENTRY_FMT = "skill-learning/analogy-entry/v1"
@@ -65,6 +65,13 @@ class Action:
                 raise ValueError(f"action.poses[{name!r}]: the last row of a homogeneous transform must be [0 ... 0 1]")
             poses[_check_name(name)] = a
         return Action(pts, poses)
+
+
+def analogy_spr_params() -> SprParams:
+    """The analogy loop's SPR: ``SprParams()`` with the outlier weight fixed at μ = 0.1 (``estimate_w=False``): an
+    estimated μ explains the unmatched part of an unlike scene as outliers, so η rose above the threshold for
+    scenes that have no analogy."""
+    return SprParams(estimate_w=False)
 
 
 def _check_name(name) -> str:
@@ -134,13 +141,13 @@ class AnalogyMemory:
 
     Parameters
     ----------
-    params : SprParams for every registration (default ``SprParams()``).
+    params : SprParams for every registration (default :func:`analogy_spr_params`: ``SprParams()`` with μ fixed).
     threshold : η below which there is no analogy (default 0.8, Sec. 6.4).
     shortlist : number of entries registered per reminding (≥ 1).
     """
 
     def __init__(self, params: SprParams | None = None, threshold: float = 0.8, shortlist: int = 3):
-        self.params = SprParams() if params is None else params
+        self.params = analogy_spr_params() if params is None else params
         self.params.validate()
         if not (isinstance(threshold, (int, float)) and 0.0 <= threshold <= 1.0):
             raise ValueError(f"threshold must be in [0, 1], got {threshold!r}")

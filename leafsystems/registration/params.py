@@ -54,8 +54,11 @@ class SprParams:
         is absorbed exactly, but an occluded or outlier-ridden target is shifted and rescaled.
     sigma2_init : float or None
         Initial σ² in the target's units (e.g. the previous frame's ``SprResult.sigma2``); None: from the data.
-    estimate_w : bool
-        Estimate μ by EM each iteration, never below ``w`` (beyond the dissertation).
+    estimate_w : bool or "auto"
+        True: estimate μ by EM each iteration, never below ``w`` (beyond the dissertation).  ``"auto"`` (default):
+        keep μ = ``w`` unless the converged mixture leaves more than 15 % of the target unexplained (the ML outlier
+        weight of its final centroids and σ² under a uniform density 1/V of the target's bounding box), then register
+        again with μ by EM (no floor) and u = 1/V.  False: μ = ``w`` throughout.
     robust_normalize : bool
         Only with ``frame="own"``: re-estimate the target's normalisation from the correspondences of a first pass and,
         if it moved, register again in the new frame (beyond the dissertation; see :func:`_robust_target_frame`).
@@ -96,7 +99,7 @@ class SprParams:
     frame: str = "source"
     converge: str = "q"
     sigma2_init: float | None = None
-    estimate_w: bool = False
+    estimate_w: bool | str = "auto"
     robust_normalize: bool = True
     gamma: float = 10.0
     solver: str = "auto"
@@ -126,7 +129,9 @@ class SprParams:
             raise ValueError(f"SprParams.max_iter must be an integer >= 1, got {self.max_iter!r}")
         if self.sigma2_init is not None and not (math.isfinite(self.sigma2_init) and self.sigma2_init > 0):
             raise ValueError(f"SprParams.sigma2_init must be None or a finite number > 0, got {self.sigma2_init!r}")
-        for name in ("normalize", "estimate_w", "robust_normalize", "debias", "translation"):
+        if not (isinstance(self.estimate_w, (bool, np.bool_)) or self.estimate_w == "auto"):
+            raise ValueError(f"SprParams.estimate_w must be a bool or 'auto', got {self.estimate_w!r}")
+        for name in ("normalize", "robust_normalize", "debias", "translation"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"SprParams.{name} must be a bool, got {getattr(self, name)!r}")
         if self.converge not in ("q", "sigma2"):

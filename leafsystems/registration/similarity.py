@@ -37,13 +37,15 @@ def similarity(X_s: np.ndarray, X_t: np.ndarray, params: SprParams | None = None
 
     Parameters
     ----------
-    X_s : (N, D) source set, X_t : (M, D) target set (M ≥ 2), params : SprParams for the registration.
+    X_s : (N, D) source set, X_t : (M, D) target set (M ≥ 2), params : SprParams for the registration (default
+        ``SprParams(estimate_w=False)``: an estimated outlier weight would explain the unmatched part of a
+        dissimilar set as outliers and raise η).
 
     Returns
     -------
     float in [0, 1].
     """
-    params = SprParams() if params is None else params
+    params = SprParams(estimate_w=False) if params is None else params
     X_s = as_points(X_s, "X_s")
     X_t = as_points(X_t, "X_t", dim=X_s.shape[1], min_points=2)
     return similarity_from_result(register(X_s, X_t, params), X_t)

@@ -19,7 +19,9 @@ Corrections to the printed equations and extensions (derivations: ``docs/derivat
 2. Local term on the displacement: E_Local = Σ_nl |Σ_i S_ni^(l) v(x_i)|² with v = GW, not on T(X) (4.18/4.32).
 3. Woodbury: (4.37) as printed lacks the factor 1/(λσ²) in front of the inner inverse.
 4. Unpenalised translation t (``SprParams.translation``, beyond the dissertation): T(X) = X + G W + 1 tᵀ.
-5. Outlier weight μ by EM (``estimate_w``, beyond the dissertation), with the density 1/V in place of (4.4)'s 1/M.
+5. Outlier weight μ by EM (``estimate_w``, beyond the dissertation), with the density 1/V in place of (4.4)'s 1/M;
+   with ``estimate_w="auto"`` (default) only when the fixed-μ fit leaves more than ``_W_GATE`` of the target
+   unexplained (:func:`_outlier_fraction`), in a second EM from the first one's start.
 6. Robust target frame (``robust_normalize``): the target re-normalised from a first pass's correspondences.
 7. Visibility prior (``gamma``, beyond the dissertation): -γ/2 Σ_n h_n |(GW)_n|² added to (4.29).
 8. ``debias``: the mixture's own deconvolution bias subtracted from each M-step, so that T = id for Y = X.
@@ -39,6 +41,7 @@ Measured speed and accuracy: ``docs/results.md``; the speed work and tried varia
 """
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -59,6 +62,37 @@ _PASS2_SIGMA2 = 0.03  # ... starting from at least this σ² (normalised units; 
 _HIDDEN_FRAC = 0.2  # visibility pass: only if more than this fraction of X has (almost) no correspondences
 _VIS_SIGMA2_GATE = 2.0  # ... and its result only if its final σ² is at most this multiple of the first pass's
 _W_MIN, _W_MAX = 1e-4, 0.99  # range of the EM-estimated outlier weight (μ = 0 would be absorbing)
+_W_GATE = 0.15  # estimate_w="auto": re-register with μ by EM if the fixed-μ result leaves μ̂ above this
+
+
+@dataclass(frozen=True)
+class _Outliers:
+    """How an EM treats the outlier weight μ: ``w`` fixed (or, with ``estimate``, the initial value, never below
+    ``floor``), with the uniform density u = 1/V of the target's bounding box (``density``) or (4.4)'s 1/M."""
+
+    w: float
+    estimate: bool = False
+    density: bool = False
+    floor: float = _W_MIN
+
+
+def _uniform_density(Yn: np.ndarray) -> float:
+    """1/V, V the volume of the bounding box of Ŷ (each side at least 1e-3 of the longest)."""
+    ext = Yn.max(axis=0) - Yn.min(axis=0)
+    return 1.0 / float(np.prod(np.maximum(ext, 1e-3 * ext.max())))
+
+
+def _outlier_fraction(Xw: np.ndarray, Yn: np.ndarray, sigma2: float, iters: int = 30) -> float:
+    """The ML outlier weight μ̂ of the converged mixture: μ ← mean_m μu / ((1 - μ) p_m + μu) at fixed centroids X̄
+    and σ², with p_m = Σ_n N(y_m; x̄_n, σ²I) / N and u = 1/V (:func:`_uniform_density`), started at μ = 1/2."""
+    N, D = Xw.shape
+    d2 = gaussian_kernel(Yn, Xw, math.sqrt(sigma2))  # exp(-|y - x̄|² / (2σ²))
+    p = d2.sum(axis=1) / (N * (2.0 * math.pi * sigma2) ** (D / 2.0))
+    u = _uniform_density(Yn)
+    m = 0.5
+    for _ in range(iters):
+        m = float(np.mean(m * u / ((1.0 - m) * p + m * u)))
+    return m
 
 
 def _normalization(A: np.ndarray, name: str) -> tuple[np.ndarray, float]:
@@ -71,11 +105,12 @@ def _normalization(A: np.ndarray, name: str) -> tuple[np.ndarray, float]:
 
 
 def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden: np.ndarray | None = None,
-        t0: np.ndarray | None = None):
+        t0: np.ndarray | None = None, mu: "_Outliers | None" = None):
     """EM on normalised data.  Returns (W, t, X̄ = T(X), last E-step, σ², Q, iterations, converged, μ).
 
     ``hidden`` (N,) in [0, 1]: the weights h_n of the visibility prior (``SprParams.gamma``), or None.
     ``t0`` (D,): the translation of the first E-step (with ``SprParams.translation``), or None (zero).
+    ``mu``: how the outlier weight μ is treated (:class:`_Outliers`); None: fixed at ``params.w`` with (4.4)'s u = 1/M.
     """
     N, D = Xn.shape
     M = Yn.shape[0]
@@ -103,14 +138,12 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
         PhiU = Phi @ U  # (N, k)
     yy = np.einsum("ij,ij->i", Yn, Yn)
     yy_sum = float(yy.sum())
-    if params.estimate_w:
-        ext = Yn.max(axis=0) - Yn.min(axis=0)
-        u = 1.0 / float(np.prod(np.maximum(ext, 1e-3 * ext.max())))
-        w_floor = max(w, _W_MIN)  # params.w is the floor: the EM alone drives μ to 0 on clean data
-        w = min(w_floor, _W_MAX)
-    else:
-        u = 1.0 / M
-    u_self = u if params.estimate_w else 1.0 / N  # the self-E-step's uniform density (debias)
+    mu = _Outliers(w) if mu is None else mu
+    estimate_w = mu.estimate
+    w_floor = mu.floor
+    w = min(max(mu.w, w_floor), _W_MAX) if estimate_w else mu.w
+    u = _uniform_density(Yn) if mu.density else 1.0 / M
+    u_self = u if mu.density else 1.0 / N  # the self-E-step's uniform density (debias)
     trunc_ok = params.estep == "truncated" or (params.estep == "auto" and N * M >= _TRUNC_MIN)
     single = N * M >= _SINGLE_MIN
     target = _DenseTarget(Yn, yy, single)
@@ -191,7 +224,7 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
         xx = np.einsum("ij,ij->i", Xw, Xw)  # also the next dense E-step's |x̄|²
         resid = E.pt1_dot(yy, yy_sum) - 2.0 * float(np.vdot(Xw, E.PY)) + float(E.P1 @ xx)
         sigma2_new = max(resid / (E.Np * D), _SIGMA2_MIN)
-        if params.estimate_w:
+        if estimate_w:
             w = min(max(1.0 - E.Np / M, w_floor), _W_MAX)  # M-step of the mixing weight of (4.2)-(4.3)
         step = abs(sigma2_new - sigma2)
         sigma2 = sigma2_new
@@ -258,6 +291,78 @@ def _hidden_weights(E: _Estep, N: int) -> np.ndarray:
     return np.clip(1.0 - p, 0.0, 1.0) ** 3
 
 
+@dataclass
+class _Fit:
+    """The state of one registration in a fixed source frame (:func:`_fit`)."""
+
+    Xn: np.ndarray
+    Yn: np.ndarray
+    W: np.ndarray
+    t: np.ndarray
+    Xw: np.ndarray
+    E: _Estep
+    sigma2: float
+    Q: float
+    iterations: int
+    converged: bool
+    w: float
+    y_mean: np.ndarray
+    y_scale: float
+    y_rot: np.ndarray
+
+
+def _fit(Xn: np.ndarray, Y: np.ndarray, params: SprParams, y_mean, y_scale) -> _Fit:
+    """The passes of :func:`register` for the normalised source ``Xn``: the EM (twice with ``robust_normalize`` if
+    the target frame moves), the EM with μ by EM (``estimate_w="auto"``, if the fixed-μ fit leaves more than
+    ``_W_GATE`` of the target unexplained) and the visibility pass (``gamma``)."""
+    D = Xn.shape[1]
+    y_rot = np.eye(D)
+    total = 0
+    w0 = float(params.w)
+    # μ by EM from the start (True; params.w its floor), never (False), or only when needed ("auto")
+    mu = _Outliers(w0, estimate=True, density=True, floor=max(w0, _W_MIN)) if params.estimate_w is True else None
+    passes = 2 if (params.robust_normalize and params.normalize and params.frame == "own") else 1
+    for p in range(passes):
+        Yn = (Y - y_mean) @ y_rot / y_scale
+        # With the translation the EM starts from the centroids aligned, t0 = mean(Ŷ) - mean(X̂): then Y + c gives
+        # exactly T + c (translation-equivariance, docs/derivations/spr.md, 4), in either frame.  The second pass's
+        # frame is aligned by the correspondences already (an occluded target's centroid is off on purpose): t0 = 0.
+        t0 = Yn.mean(axis=0) - Xn.mean(axis=0) if (params.translation and p == 0) else np.zeros(D)
+        if params.sigma2_init is not None:
+            sigma2 = params.sigma2_init / y_scale**2
+        elif p == 0:
+            sigma2 = initial_sigma2(Xn + t0, Yn)
+        else:
+            # the frames are aligned now: a data-sized σ² would re-run the coarse phase that squeezes the unmatched
+            # part of X onto the target; start from the first pass's σ², at least _PASS2_SIGMA2
+            sigma2 = max(sigma2_y / y_scale**2, _PASS2_SIGMA2)
+        sigma2_start = sigma2
+        W, t, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2, t0=t0, mu=mu)
+        total += it
+        sigma2_y = sigma2 * y_scale**2
+        if p + 1 < passes:
+            frame = _robust_target_frame(Xn, Yn, E, y_mean, y_scale, y_rot)
+            if frame is None:
+                break
+            y_mean, y_scale, y_rot = frame
+    if params.estimate_w == "auto" and _outlier_fraction(Xw, Yn, sigma2) > _W_GATE:
+        # the fixed-μ fit leaves part of the target unexplained: register again with μ by EM (docs/derivations/spr.md,
+        # section 5); estimating μ from the start instead lets clean targets settle for partial matches
+        mu = _Outliers(w0, estimate=True, density=True)
+        W, t, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2_start, t0=t0, mu=mu)
+        total += it
+    if params.gamma > 0:
+        hidden = _hidden_weights(E, Xn.shape[0])
+        if np.mean(hidden > 0.5) > _HIDDEN_FRAC:
+            # the visibility pass keeps μ (an estimated μ is not re-estimated: under the prior's pull it can run away)
+            mu_vis = None if mu is None else _Outliers(w, density=mu.density)
+            second = _em(Xn, Yn, params, sigma2_start, hidden, t0, mu=mu_vis)
+            total += second[6]
+            if second[4] <= _VIS_SIGMA2_GATE * sigma2:  # else the prior fought the seen part: keep the first pass
+                W, t, Xw, E, sigma2, Q, it, converged, w = second
+    return _Fit(Xn, Yn, W, t, Xw, E, sigma2, Q, total, converged, w, y_mean, y_scale, y_rot)
+
+
 @one_blas_thread
 def register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> SprResult:
     """Registers the source ``X`` onto the target ``Y`` by SPR (Sec. 4.4; corrections in the module docstring).
@@ -293,36 +398,10 @@ def _register(X: np.ndarray, Y: np.ndarray, params: SprParams | None = None) -> 
         x_mean, x_scale = np.zeros(X.shape[1]), 1.0
         y_mean, y_scale = np.zeros(X.shape[1]), 1.0
     Xn = (X - x_mean) / x_scale
-    y_rot = np.eye(X.shape[1])
-    passes = 2 if (params.robust_normalize and params.normalize and params.frame == "own") else 1
-    for p in range(passes):
-        Yn = (Y - y_mean) @ y_rot / y_scale
-        # With the translation the EM starts from the centroids aligned, t0 = mean(Ŷ) - mean(X̂): then Y + c gives
-        # exactly T + c (translation-equivariance, docs/derivations/spr.md, 4), in either frame.  The second pass's
-        # frame is aligned by the correspondences already (an occluded target's centroid is off on purpose): t0 = 0.
-        t0 = Yn.mean(axis=0) - Xn.mean(axis=0) if (params.translation and p == 0) else np.zeros(X.shape[1])
-        if params.sigma2_init is not None:
-            sigma2 = params.sigma2_init / y_scale**2
-        elif p == 0:
-            sigma2 = initial_sigma2(Xn + t0, Yn)
-        else:
-            # the frames are aligned now: a data-sized σ² would re-run the coarse phase that squeezes the unmatched
-            # part of X onto the target; start from the first pass's σ², at least _PASS2_SIGMA2
-            sigma2 = max(sigma2_y / y_scale**2, _PASS2_SIGMA2)
-        sigma2_start = sigma2
-        W, t, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2, t0=t0)
-        sigma2_y = sigma2 * y_scale**2
-        if p + 1 < passes:
-            frame = _robust_target_frame(Xn, Yn, E, y_mean, y_scale, y_rot)
-            if frame is None:
-                break
-            y_mean, y_scale, y_rot = frame
-    if params.gamma > 0:
-        hidden = _hidden_weights(E, Xn.shape[0])
-        if np.mean(hidden > 0.5) > _HIDDEN_FRAC:
-            second = _em(Xn, Yn, params, sigma2_start, hidden, t0)
-            if second[4] <= _VIS_SIGMA2_GATE * sigma2:  # else the prior fought the seen part: keep the first pass
-                W, t, Xw, E, sigma2, Q, it, converged, w = second
+    fit = _fit(Xn, Y, params, y_mean, y_scale)
+    W, t, Xw, E, sigma2, Q, it, converged, w = (fit.W, fit.t, fit.Xw, fit.E, fit.sigma2, fit.Q, fit.iterations,
+                                                fit.converged, fit.w)
+    y_mean, y_scale, y_rot = fit.y_mean, fit.y_scale, fit.y_rot
     # T(z) = z̃ + G(z̃) W + t in the normalised target frame; t is folded into the output offset, i.e. the result's
     # normalised target frame is the EM's shifted by t (P and σ² do not change under a common shift).
     X_warped = (Xw * y_scale) @ y_rot.T + y_mean
