@@ -21,7 +21,7 @@ Success measure: the error ratio to ``cpd`` of ``spr`` and ``spr_own`` per shape
 50 % ≤ 0.6, at every outlier level ≤ 1, at every deformation level ≤ 1.10 — and of ``spr_robust`` at 2×N outliers
 ≤ 0.7 (:func:`_targets`).
 
-On the Chui–Rangarajan data (``--chui-dir``, default ``../shared/data/chui`` beside the repository; its README; the
+On the Chui–Rangarajan data (``--chui-dir``, default the folder ``shared/data/chui`` beside the repository's root; its README; the
 loader :mod:`leafsystems.registration.chui`), every kind (def, noise, outlier, occlusion, rot) and level of both shapes,
 ``chui_samples`` samples per file (``--quick``: ``chui_quick_samples``), three methods at their defaults:
 ``spr`` (``SprParams()``), ``cpd`` (pycpd's ``DeformableRegistration`` at pycpd's defaults, each set normalised as
@@ -87,7 +87,8 @@ class RegistrationBenchmarkConfig:
     methods: list[str] = field(default_factory=lambda: list(METHODS))  # a subset of METHODS ("cpd" required)
     generated: bool = True  # the generated families above (False: only the CHUI data)
     chui: bool = True  # also the Chui–Rangarajan data (--chui-dir)
-    chui_dir: str = "../shared/data/chui"  # relative paths from the repository's root
+    # relative paths from the repository's root; default: shared/data/chui beside it (a data folder, not a note)
+    chui_dir: str = field(default_factory=lambda: str(Path("..", "shared", "data", "chui")))
     chui_shapes: list[str] = field(default_factory=lambda: list(chui.SHAPES))
     chui_kinds: list[str] = field(default_factory=lambda: list(chui.KINDS))
     chui_levels: list[int] = field(default_factory=list)  # empty: every level of each kind
@@ -436,7 +437,7 @@ def run_generated(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> 
 def _flags(parser):
     parser.add_argument("--chui-dir", default=None, metavar="DIR",
                         help="folder of the Chui–Rangarajan .npz files (default: the config's chui_dir, "
-                             "../shared/data/chui from the repository's root)")
+                             "shared/data/chui beside the repository's root)")
 
     def apply(config, args):
         if args.chui_dir is not None:
