@@ -39,5 +39,8 @@ def test_every_cited_repository_path_exists():
 def test_no_citation_of_notes_outside_the_repository():
     offenders = [str(p.relative_to(ROOT)) for p in SOURCES if p.suffix in (".py", ".md")
                  and re.search(r"drake_notes|\.\./shared", p.read_text(errors="replace"))
-                 and p.name not in ("make_fanuc_meshes.py", "test_docs.py") and "meshes" not in p.parts]
+                 # these two read input data kept beside the repository (the meshes, the CHUI benchmark): a path, not a
+                 # citation
+                 and p.name not in ("make_fanuc_meshes.py", "registration_benchmark.py", "test_docs.py")
+                 and "meshes" not in p.parts]
     assert not offenders, f"cite files outside the repository: {offenders}"
