@@ -54,7 +54,7 @@ from diagrams.rope_tracking_rig import make_rope_tracking_rig
 from models.rope_shapes import self_crossings
 from leafsystems.deformable.observer import (ObserverParams, ObserverState, VirtualRopeParams, observer_step,
                                              register_nodes)
-from leafsystems.deformable.perception import (CloudCorruption, PerceptionConfig, corrupt, hidden_test, occlude_near,
+from leafsystems.deformable.perception import (CloudCorruption, PerceptionConfig, corrupt, hidden_test, occlude,
                                                segment_depth, voxel_down_sample)
 from scenarios._common import ScenarioContext, frame_camera, save_figure, scenario_main
 
@@ -84,7 +84,9 @@ class RopeTrackingConfig:
     bending_stiffness: float = 0.005
     noise_std: float = 0.003
     outlier_ratio: float = 0.5
-    occlusion_fraction: float = 0.3
+    # m: a fixed cylinder (the observer is told it, as a robot knows its own arm) hiding the rope within 15 cm of
+    # occlusion_center, about 30 % of the rope's points (summary.occlusion_hidden_fraction)
+    occlusion_radius: float = 0.15
     occlusion_center: list[float] = field(default_factory=lambda: [0.15, 0.0])
     voxel_size: float = 0.012
     em_iterations: int = 8
@@ -111,7 +113,7 @@ def _corruption(cfg: RopeTrackingConfig, condition: str, seed: int) -> CloudCorr
     return CloudCorruption(
         noise_std=cfg.noise_std if condition == "noise" else 0.0,
         outlier_ratio=cfg.outlier_ratio if condition == "outliers" else 0.0,
-        occlusion_fraction=cfg.occlusion_fraction if condition == "occlusion" else 0.0,
+        occlusion_radius=cfg.occlusion_radius if condition == "occlusion" else 0.0,
         occlusion_center=list(cfg.occlusion_center), seed=seed)
 
 
@@ -119,8 +121,8 @@ def frame_cloud(raw: np.ndarray, k: int, corruption: CloudCorruption, voxel_size
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Frame k's cloud (M, 3) and occluder (3,) from its segmented pixels, as :meth:`RopeCloud.cloud_array`."""
     rng = np.random.default_rng([corruption.seed, k])
-    P, r = occlude_near(raw, corruption.occlusion_center, corruption.occlusion_fraction)
-    return corrupt(voxel_down_sample(P, voxel_size), rng, corruption), np.r_[corruption.occlusion_center, r]
+    P, occluder, _ = occlude(raw, corruption)
+    return corrupt(voxel_down_sample(P, voxel_size), rng, corruption), occluder
 
 
 def simulate(cfg: RopeTrackingConfig, duration: float, seed: int, meshcat=None) -> dict:

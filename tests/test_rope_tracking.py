@@ -58,7 +58,7 @@ def test_segmented_points_match_depth_image_to_point_cloud_and_lie_on_the_rope()
 def test_rope_cloud_downsamples_and_corrupts_reproducibly():
     from scenarios.rope_tracking import frame_cloud
 
-    corr = CloudCorruption(noise_std=0.003, outlier_ratio=0.5, occlusion_fraction=0.3, occlusion_center=[0.0, 0.1],
+    corr = CloudCorruption(noise_std=0.003, outlier_ratio=0.5, occlusion_radius=0.1, occlusion_center=[0.0, 0.1],
                            seed=4)
     d, ctx, plant, rope, sensor, cloud, dipc, cam = _scene(corr)
     Y, occ = cloud.cloud_array(cloud.GetMyContextFromRoot(ctx))
@@ -69,10 +69,13 @@ def test_rope_cloud_downsamples_and_corrupts_reproducibly():
     Y_off, occ_off = frame_cloud(raw, 0, corr, 0.008)  # the scenario's offline pipeline
     np.testing.assert_allclose(Y, Y_off)
     np.testing.assert_allclose(occ, occ_off)
-    assert occ[2] > 0
+    np.testing.assert_array_equal(occ, [0.0, 0.1, 0.1])  # the configured cylinder, not one fitted to the points
     clean = frame_cloud(raw, 0, CloudCorruption(), 0.008)[0]
-    occluded = frame_cloud(raw, 0, CloudCorruption(occlusion_fraction=0.3, occlusion_center=[0.0, 0.1]), 0.008)[0]
+    occluded = frame_cloud(raw, 0, CloudCorruption(occlusion_radius=0.1, occlusion_center=[0.0, 0.1]), 0.008)[0]
     assert len(occluded) < len(clean) < len(raw)
+    assert np.all(np.hypot(occluded[:, 0], occluded[:, 1] - 0.1) > 0.1 - 0.008)  # nothing seen inside it
+    by_fraction = frame_cloud(raw, 0, CloudCorruption(occlusion_fraction=0.3, occlusion_center=[0.0, 0.1]), 0.008)
+    assert len(by_fraction[0]) < len(clean) and by_fraction[1][2] == 0.0  # hidden, but no occluder is told
     assert len(Y) == len(occluded) + round(0.5 * len(occluded))  # + 50 % outliers
     pc = cloud.GetOutputPort("point_cloud").Eval(cloud.GetMyContextFromRoot(ctx))
     np.testing.assert_allclose(pc.xyzs().T, Y, atol=1e-6)
@@ -94,6 +97,10 @@ def test_occlude_near_drops_the_nearest_fraction():
     assert hidden(np.array([[0.2, -0.1, 0.0], [5.0, 0.0, 0.0]])).all()
     with pytest.raises(ValueError, match="occlusion_fraction"):
         CloudCorruption(occlusion_fraction=1.0).validate()
+    with pytest.raises(ValueError, match="occlusion_radius"):
+        CloudCorruption(occlusion_radius=-0.1).validate()
+    with pytest.raises(ValueError, match="both"):
+        CloudCorruption(occlusion_radius=0.1, occlusion_fraction=0.2).validate()
 
 
 def _outside(P):

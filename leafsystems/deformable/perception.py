@@ -66,8 +66,13 @@ class CloudCorruption:
     outlier_ratio : float
         round(ratio · M) uniform outliers in the cloud's bounding box grown by 20 %
         (:func:`leafsystems.registration.shapes.add_outliers`).
+    occlusion_radius : float
+        m; > 0: a fixed occluder, the vertical cylinder of this radius about ``occlusion_center``, hides every
+        segmented point inside it, and the occluder the robot is told is that cylinder (a known geometry, like its
+        own arm's) (:func:`occlude`).
     occlusion_fraction : float
-        Fraction in [0, 1) of the segmented points removed around ``occlusion_center`` (:func:`occlude_near`).
+        Fraction in [0, 1) of the segmented points removed around ``occlusion_center`` (:func:`occlude_near`): an
+        occluder whose size follows the data, so the robot is told none (radius 0).  Not with ``occlusion_radius``.
     occlusion_center : list of 2 float
         World x-y point (m) the occluder is centred on.
     seed : int
@@ -79,6 +84,7 @@ class CloudCorruption:
     occlusion_fraction: float = 0.0
     occlusion_center: list[float] = field(default_factory=lambda: [0.0, 0.0])
     seed: int = 0
+    occlusion_radius: float = 0.0
 
     def validate(self) -> None:
         if not (math.isfinite(self.noise_std) and self.noise_std >= 0):
@@ -89,6 +95,10 @@ class CloudCorruption:
             raise ValueError(f"CloudCorruption.occlusion_fraction must be in [0, 1), got {self.occlusion_fraction!r}")
         if len(self.occlusion_center) != 2:
             raise ValueError(f"CloudCorruption.occlusion_center must be an x-y pair, got {self.occlusion_center!r}")
+        if not (math.isfinite(self.occlusion_radius) and self.occlusion_radius >= 0):
+            raise ValueError(f"CloudCorruption.occlusion_radius must be >= 0 (m), got {self.occlusion_radius!r}")
+        if self.occlusion_radius > 0 and self.occlusion_fraction > 0:
+            raise ValueError("CloudCorruption.occlusion_radius and occlusion_fraction cannot both be set")
 
 
 @dataclass
@@ -138,6 +148,22 @@ def occlude_near(P: np.ndarray, center_xy, fraction: float) -> tuple[np.ndarray,
     d = np.linalg.norm(P[:, :2] - np.asarray(center_xy, float), axis=1)
     order = np.argsort(d, kind="stable")
     return P[np.sort(order[n_drop:])], float(d[order[n_drop - 1]])
+
+
+def occlude(P: np.ndarray, c: CloudCorruption) -> tuple[np.ndarray, np.ndarray, int]:
+    """The segmented points P (K, 3) with the occluder of ``c`` applied (:class:`CloudCorruption`).
+
+    Returns (P_kept (K', 3), occluder (3,) = (c_x, c_y, r) the robot is told, number of points hidden): with
+    ``occlusion_radius`` the fixed cylinder hides the points within it and is the occluder told; with
+    ``occlusion_fraction`` the nearest points are hidden (:func:`occlude_near`) and no occluder is told (r = 0: its
+    size is not something the robot could know); with neither nothing is hidden.
+    """
+    center = np.asarray(c.occlusion_center, float)
+    if c.occlusion_radius > 0:
+        keep = np.hypot(P[:, 0] - center[0], P[:, 1] - center[1]) > c.occlusion_radius
+        return P[keep], np.r_[center, c.occlusion_radius], int(len(P) - keep.sum())
+    kept, _ = occlude_near(P, center, c.occlusion_fraction)
+    return kept, np.r_[center, 0.0], int(len(P) - len(kept))
 
 
 def hidden_test(camera: CameraConfig, occluder):

@@ -9,7 +9,7 @@ from pydrake.perception import PointCloud
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I
 
-from leafsystems.deformable.perception import (PerceptionConfig, corrupt, occlude_near, segment_depth,
+from leafsystems.deformable.perception import (PerceptionConfig, corrupt, occlude, segment_depth,
                                                to_point_cloud, voxel_down_sample)
 
 __all__ = ["RopeCloud"]
@@ -28,8 +28,9 @@ class RopeCloud(LeafSystem):
     point_cloud : abstract PointCloud, world frame, m (M ≈ 200 points).  Computed when evaluated (e.g. by the
         observer's 10 Hz event, so the camera renders only then); the corruption of the frame at time t draws from
         ``default_rng([seed, round(t / period)])``.
-    occluder : (3,) [c_x, c_y, r] of the injected occluder (m; r = 0: none), what a robot would know of its own
-        arm's silhouette (:func:`leafsystems.deformable.perception.hidden_test`).
+    occluder : (3,) [c_x, c_y, r] of the injected occluder the robot is told (m; r = 0: none): the configured
+        cylinder of ``corruption.occlusion_radius``, a known geometry like its own arm's silhouette; an occlusion by
+        fraction is not told (:func:`leafsystems.deformable.perception.occlude`, ``hidden_test``).
 
     Parameters
     ----------
@@ -61,8 +62,8 @@ class RopeCloud(LeafSystem):
                           self._X_WC)
         k = int(round(context.get_time() / c.period))
         rng = np.random.default_rng([c.corruption.seed, k])
-        P, r = occlude_near(P, c.corruption.occlusion_center, c.corruption.occlusion_fraction)
-        return corrupt(voxel_down_sample(P, c.voxel_size), rng, c.corruption), np.r_[c.corruption.occlusion_center, r]
+        P, occluder, _ = occlude(P, c.corruption)
+        return corrupt(voxel_down_sample(P, c.voxel_size), rng, c.corruption), occluder
 
     def _calc(self, context, output):
         output.set_value(to_point_cloud(self.cloud_array(context)[0]))
