@@ -56,7 +56,7 @@ from pydrake.multibody.tree import (
 )
 
 __all__ = ["RopeSpec", "RopeHandles", "RopeMeasurement", "add_rope", "add_table", "SHORT_ROPE", "straight_rope_pose",
-           "GraspWelds", "add_grasp_welds", "grasp_nearest_link", "release_grasp", "grasped_link"]
+           "rope_along", "GraspWelds", "add_grasp_welds", "grasp_nearest_link", "release_grasp", "grasped_link"]
 
 
 @dataclass(frozen=True)
@@ -335,6 +335,33 @@ def straight_rope_pose(plant: MultibodyPlant, plant_context, handles: RopeHandle
             j.set_translation(plant_context, v)
         plant.GetJointByName(handles.links[0].name().replace("_link0", "") + "_hold_z",
                              handles.driver_instance).set_angle(plant_context, heading)
+
+
+def rope_along(plant: MultibodyPlant, plant_context, handles: RopeHandles, joints_W) -> None:
+    """Lays a free rope (no driver) along the joint points ``joints_W`` (N + 1, 3) of its links (spacing the link
+    length, e.g. :func:`models.rope_shapes.chain_along`): link 0's free pose, then every bending pair (z, y) from the
+    next link's direction in the current link's frame (x along the link; no twist accumulates: the chain has none)."""
+    J = np.asarray(joints_W, float)
+    N = handles.spec.n_links
+    if J.shape != (N + 1, 3) or not np.all(np.isfinite(J)):
+        raise ValueError(f"joints_W must be a finite ({N + 1}, 3) array, got shape {J.shape}")
+    if handles.driver_instance is not None:
+        raise ValueError("rope_along lays a free rope; this one has a driven end")
+    d = np.diff(J, axis=0)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    x = d[0]
+    up = np.array([0.0, 0.0, 1.0]) if abs(x[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    y = np.cross(up, x)
+    y /= np.linalg.norm(y)
+    R = np.column_stack([x, y, np.cross(x, y)])
+    plant.SetFreeBodyPose(plant_context, handles.links[0],
+                          RigidTransform(RotationMatrix(R), J[0] + 0.5 * handles.spec.link_length * x))
+    for n in range(N - 1):
+        local = R.T @ d[n + 1]
+        tz, ty = np.arctan2(local[1], local[0]), -np.arcsin(np.clip(local[2], -1.0, 1.0))
+        handles.bend_joints[2 * n].set_angle(plant_context, float(tz))
+        handles.bend_joints[2 * n + 1].set_angle(plant_context, float(ty))
+        R = R @ RotationMatrix.MakeZRotation(tz).matrix() @ RotationMatrix.MakeYRotation(ty).matrix()
 
 
 # ----------------------------------------------------------------------------------------------------------------

@@ -1,9 +1,10 @@
-"""Planar rope shapes for the rope tasks (plain numpy): a chain's link centres from its headings, the inextensible path
-of a strand wound around a pin, and the distance between two chains after the best planar rigid alignment."""
+"""Rope shapes for the rope tasks (plain numpy): a chain's link centres from its headings, the inextensible path of a
+strand wound around a pin, the distance between two chains after the best planar rigid alignment, and open knotted
+curves (a rope tied in a trefoil or a figure-eight with its ends pulled out) with the chain's joints along a curve."""
 
 import numpy as np
 
-__all__ = ["polyline_nodes", "wind_path", "aligned_error", "self_crossings"]
+__all__ = ["polyline_nodes", "wind_path", "aligned_error", "self_crossings", "open_knot_curve", "chain_along"]
 
 
 def polyline_nodes(p0, headings: np.ndarray, L: float) -> np.ndarray:
@@ -65,3 +66,48 @@ def self_crossings(X: np.ndarray) -> np.ndarray:
     cross = ((side(A, U, B) * side(A, U, B + V) < 0) & (side(B, V, A) * side(B, V, A + U) < 0))
     i, j = np.nonzero(np.triu(cross, k=2))
     return np.column_stack([i, j])
+
+
+def open_knot_curve(kind: str, size: float, tail: float, lift: float = 1.5, samples: int = 600) -> np.ndarray:
+    """A knotted open curve (K, 3), m: the closed ``kind`` ("trefoil": (sin t + 2 sin 2t, cos t − 2 cos 2t,
+    −sin 3t); "figure_eight": ((2 + cos 2t) cos 3t, (2 + cos 2t) sin 3t, sin 4t)) scaled by ``size`` in x-y and
+    ``lift`` · ``size`` in z (strands apart at the crossings), cut open on its outer part and both ends carried out
+    radially (in the plane of the end) by ``tail``; lowest point at z = 0."""
+    t = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
+    if kind == "trefoil":
+        V, cut = np.c_[np.sin(t) + 2 * np.sin(2 * t), np.cos(t) - 2 * np.cos(2 * t), -np.sin(3 * t)], samples // 15
+    elif kind == "figure_eight":
+        V, cut = np.c_[(2 + np.cos(2 * t)) * np.cos(3 * t), (2 + np.cos(2 * t)) * np.sin(3 * t), np.sin(4 * t)], 0
+    else:
+        raise ValueError(f"kind must be 'trefoil' or 'figure_eight', got {kind!r}")
+    if not (np.isfinite(size) and size > 0 and np.isfinite(tail) and tail >= 0):
+        raise ValueError(f"size must be > 0 and tail >= 0 (m), got {size!r}, {tail!r}")
+    V = V * [size, size, lift * size]
+    W = np.roll(V, -cut, axis=0)
+    c = V.mean(axis=0)
+    ends = []
+    for p in (W[0], W[-1]):
+        r = np.r_[(p - c)[:2] / np.linalg.norm((p - c)[:2]), 0.0]
+        ends.append(p + np.linspace(0.0, tail, 60)[1:, None] * r)
+    C = np.vstack([ends[0][::-1], W, ends[1]])
+    return C - [0.0, 0.0, C[:, 2].min()]
+
+
+def chain_along(curve: np.ndarray, link_length: float, n_links: int) -> np.ndarray:
+    """Joint points (n_links + 1, 3) of a chain of rigid links laid along the polyline ``curve`` (K, 3) from its
+    start: each next point is the first point of the curve beyond the last one at chord distance ``link_length``.
+    ValueError if the curve is too short."""
+    C = np.asarray(curve, float)
+    fine = int(max(20, 8 * n_links))
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(C, axis=0), axis=1))]
+    ss = np.linspace(0.0, arc[-1], fine * 50)
+    P = np.stack([np.interp(ss, arc, C[:, k]) for k in range(3)], axis=1)
+    J, i = [P[0]], 0
+    for _ in range(n_links):
+        d = np.linalg.norm(P[i:] - J[-1], axis=1)
+        k = np.flatnonzero(d >= link_length)
+        if len(k) == 0:
+            raise ValueError(f"curve too short for {n_links} links of {link_length} m")
+        i += int(k[0])
+        J.append(P[i])
+    return np.array(J)
