@@ -21,14 +21,19 @@ Checks of each warped trajectory:
 * ``collision_free``: the ego's footprint (a rectangle turned to the heading of its velocity) does not overlap any
   other car's footprint at any time of a 10 ms grid over the warped trajectory's time span (separating-axis test),
   and the trajectory stays on the road;
-* ``start_error_m``: how far T moved the ego's start (x, y) at t = 0 (the ego's initial footprint is registered
-  in both scenes as an anchor; the warped trajectory starts where T puts it, which is reported, not corrected).
+* ``start_error_m``, ``goal_error_m`` (:func:`leafsystems.replanning.config_time.end_errors`): how far the
+  trajectory starts from where the ego is at t = 0 ((x, y, t) = 0) and how far it ends from its goal lane's centre.
+  T moves the start by metres (``raw_start_error_m``, reported: the ego's initial footprint is registered in both
+  scenes as an anchor, which does not hold it); with ``pin_ends`` (default) the warped trajectory is blended onto the
+  true start and the goal lane over ``blend_time`` at each end (:func:`~leafsystems.replanning.config_time.pin_ends`).
+  A trajectory off by more than ``end_tolerance`` at either end is a failure.
 
 Cases (Figs. 7.8-7.10): ``overtaking`` (pass a slower car in the ego lane and return), ``lane_switch`` (leave the
 lane of a slow car into the gap between two cars in the left lane), ``lane_switch_return`` (wait for a faster car
 in the left lane to pass, switch behind it, pass a slow car, return).  ``summary``: per case the
-``collision_free`` and ``time_monotone`` rates over randomised speeds, and ``unwarped_collision_free`` (the
-demonstration replayed unchanged in the test scene) for comparison, and ``median_start_error_m``.  Writes
+``success`` rate (time-monotone, collision-free and both ends within ``end_tolerance``), the ``collision_free`` and
+``time_monotone`` rates over randomised speeds, ``unwarped_collision_free`` (the demonstration replayed unchanged in
+the test scene, whose ends are exact) for comparison, and ``median_raw_start_error_m``.  Writes
 ``results.json`` (that ``summary``, the training checks and every trial's row), ``CASE.png`` (training and test
 scenes in configuration-time space, snapshots of the test scene) and ``replay.html`` (:func:`replay`: each case's
 plotted test scene driven in time, the demonstrated and the warped ego among the other cars).  Measured figures:
@@ -40,7 +45,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from leafsystems.registration.params import SprParams
-from leafsystems.replanning.config_time import check_trajectory, to_registration_frame, transfer
+from leafsystems.replanning.config_time import check_trajectory, end_errors, pin_ends, to_registration_frame, transfer
 from models.highway import (LANE_WIDTH, Car, HighwayConfig, car_positions, demo_trajectory, demos, occupancy_points,
                             random_test_cars)
 from scenarios._common import ScenarioContext, frame_camera, map_trials, save_figure, scenario_main
@@ -55,6 +60,16 @@ class HighwayReplanningConfig(HighwayConfig):
     spr: SprParams = field(default_factory=SprParams)
     trials: int = 50
     quick_trials: int = 5
+    pin_ends: bool = True  # blend the warp onto the ego's true start and its goal lane (module docstring)
+    blend_time: float = 1.0  # s along the demonstration, at each end
+    end_tolerance: float = 0.05  # m: a trajectory whose start or goal is off by more is a failure
+
+
+def warped(demo, cars, cfg: HighwayReplanningConfig, t: np.ndarray):
+    """The demonstration sampled at t warped into the scene with ``cars`` (:func:`transfer`), its ends pinned with
+    ``cfg.pin_ends``: (P (K, 3), P before pinning, SprResult)."""
+    P_raw, res = transfer(demo, cars, cfg, t, cfg.spr)
+    return (pin_ends(P_raw, t, demo, cfg.blend_time) if cfg.pin_ends else P_raw), P_raw, res
 
 
 def run_trial(item) -> dict:
@@ -63,13 +78,17 @@ def run_trial(item) -> dict:
     demo = demos()[case]
     cars = random_test_cars(demo, np.random.default_rng(seed), cfg.speed_delta)
     t_dense = np.arange(0.0, cfg.horizon + 1e-9, cfg.check_dt)
-    P, res = transfer(demo, cars, cfg, t_dense, cfg.spr)
-    warped = check_trajectory(P, cars, cfg)
+    P, P_raw, res = warped(demo, cars, cfg, t_dense)
+    check = check_trajectory(P, cars, cfg)
     plain = check_trajectory(demo_trajectory(demo, t_dense), cars, cfg)
-    return {"case": case, "seed": seed, "speeds": [c.speed for c in cars], "time_monotone": warped.time_monotone,
-            "collision_free": warped.collision_free, "collisions": warped.collisions, "min_dt_s": warped.min_dt,
-            "unwarped_collision_free": plain.collision_free, "spr_iterations": res.iterations,
-            "start_error_m": float(np.linalg.norm(P[0, :2] - [0.0, 0.0])), "start_time_s": float(P[0, 2])}
+    start, goal = end_errors(P, demo)
+    ends_ok = start <= cfg.end_tolerance and goal <= cfg.end_tolerance
+    return {"case": case, "seed": seed, "speeds": [c.speed for c in cars],
+            "success": bool(check.time_monotone and check.collision_free and ends_ok),
+            "time_monotone": check.time_monotone, "collision_free": check.collision_free,
+            "collisions": check.collisions, "min_dt_s": check.min_dt, "start_error_m": start, "goal_error_m": goal,
+            "raw_start_error_m": end_errors(P_raw, demo)[0], "raw_goal_error_m": end_errors(P_raw, demo)[1],
+            "unwarped_collision_free": plain.collision_free, "spr_iterations": res.iterations}
 
 
 # ------------------------------------------------------------------------------------------------------------------
@@ -87,7 +106,7 @@ def plot_case(ctx: ScenarioContext, case: str, cfg: HighwayReplanningConfig, car
     demo = demos()[case]
     t = np.arange(0.0, cfg.horizon + 1e-9, cfg.demo_dt)
     P_demo = demo_trajectory(demo, t)
-    P_warp, _ = transfer(demo, cars, cfg, t, cfg.spr)
+    P_warp = warped(demo, cars, cfg, t)[0]
     fig = plt.figure(figsize=(16, 5))
     for i, (title, scene_cars, paths) in enumerate((
             ("training", demo.cars, [(P_demo, "tab:red", "demonstration")]),
@@ -205,9 +224,10 @@ def run(cfg: HighwayReplanningConfig, ctx: ScenarioContext) -> dict:
     scenes = {}
     for case in CASES:
         r = [row for row in rows if row["case"] == case]
-        for key in ("collision_free", "time_monotone", "unwarped_collision_free"):
+        for key in ("success", "collision_free", "time_monotone", "unwarped_collision_free"):
             summary[f"{case}.{key}"] = float(np.mean([row[key] for row in r]))
-        summary[f"{case}.median_start_error_m"] = float(np.median([row["start_error_m"] for row in r]))
+        for key in ("start_error_m", "goal_error_m", "raw_start_error_m", "raw_goal_error_m"):
+            summary[f"{case}.median_{key}"] = float(np.median([row[key] for row in r]))
         rng = np.random.default_rng(ctx.seed * 100_003 + 7)
         cars = random_test_cars(demos()[case], rng, cfg.speed_delta)
         scenes[case] = (cars, *plot_case(ctx, case, cfg, cars))

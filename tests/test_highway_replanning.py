@@ -2,6 +2,7 @@
 import json
 
 import numpy as np
+import pytest
 from replay_check import check_replay
 
 from leafsystems.replanning.config_time import (check_trajectory, from_registration_frame, rect_corners,
@@ -61,6 +62,23 @@ def test_checks_catch_time_reversal_and_collisions():
     assert r.time_monotone and not r.collision_free and r.collisions > 0
 
 
+def test_pin_ends_moves_the_ends_only():
+    from leafsystems.replanning.config_time import end_errors, pin_ends
+
+    demo = demos()["lane_switch"]
+    t = np.arange(0.0, 10.0 + 1e-9, 0.1)
+    P = demo_trajectory(demo, t)
+    off = P + [2.0, 0.3, -0.2]  # a warp that moved the whole trajectory
+    assert min(end_errors(off, demo)) > 0.05
+    pinned = pin_ends(off, t, demo, blend_time=1.0)
+    assert max(end_errors(pinned, demo)) < 1e-12  # starts where the ego is, ends in its goal lane
+    middle = (t > 1.0) & (t < 9.0)
+    np.testing.assert_allclose(pinned[middle], off[middle])  # the warp itself is kept between the blends
+    assert np.all(np.diff(pinned[:, 2]) > 0)
+    with pytest.raises(ValueError, match="blend_time"):
+        pin_ends(off, t, demo, blend_time=0.0)
+
+
 def test_highway_replanning_quick(tmp_path):
     res = hw.main(["--quick", "--out", str(tmp_path)])
     s = res["summary"]
@@ -73,6 +91,10 @@ def test_highway_replanning_quick(tmp_path):
     assert s["lane_switch.collision_free"] > s["lane_switch.unwarped_collision_free"]
     for row in res["trials"]:
         assert row["collision_free"] <= row["time_monotone"]
+        assert row["success"] == (row["collision_free"] and row["start_error_m"] <= 0.05
+                                  and row["goal_error_m"] <= 0.05)
+        assert row["start_error_m"] <= 0.05  # pinned, though the warp alone moved the start by metres:
+    assert s["overtaking.median_raw_start_error_m"] > 0.5
     assert json.loads((tmp_path / "results.json").read_text())["summary"]["trials"] == 5
     # the replay: per case the road's other cars, the demonstrated and the warped ego, driven over the horizon
     replay = check_replay(tmp_path / "replay.html", [f"/highway/{case}/{body}" for case in hw.CASES

@@ -12,10 +12,11 @@ import numpy as np
 
 from leafsystems.registration.params import SprParams
 from leafsystems.registration.spr import register
-from models.highway import LANE_WIDTH, Car, Demo, HighwayConfig, car_positions, demo_trajectory, occupancy_points, road_points
+from models.highway import (LANE_WIDTH, Car, Demo, HighwayConfig, car_positions, demo_trajectory, occupancy_points,
+                            road_points, smoothstep)
 
 __all__ = ["to_registration_frame", "from_registration_frame", "rect_corners", "rectangles_overlap", "CheckResult",
-           "check_trajectory", "scene_points", "transfer"]
+           "check_trajectory", "scene_points", "transfer", "pin_ends", "end_errors"]
 
 
 def to_registration_frame(P: np.ndarray, v0: float, scale) -> np.ndarray:
@@ -105,3 +106,31 @@ def transfer(demo: Demo, test_cars: list[Car], cfg: HighwayConfig, t: np.ndarray
     res = register(X, Y, params)
     xi = to_registration_frame(demo_trajectory(demo, t), demo.speed, cfg.scale)
     return from_registration_frame(res.transform(xi), demo.speed, cfg.scale), res
+
+
+
+def end_errors(P: np.ndarray, demo: Demo) -> tuple[float, float]:
+    """(start error, goal error) of a trajectory P (K, 3) of (x, y, t) samples, m: the start's distance in (x, y)
+    from where the ego is at t = 0, (0, 0), with its time (s, as m: a start in the past or future is off too), and
+    the end's lateral distance from the demonstration's final lane centre (the goal is a lane, not a place)."""
+    goal_y = demo_trajectory(demo, np.array([np.inf]))[0, 1]
+    return float(np.linalg.norm(P[0])), float(abs(P[-1, 1] - goal_y))
+
+
+def pin_ends(P: np.ndarray, t_demo: np.ndarray, demo: Demo, blend_time: float) -> np.ndarray:
+    """The warped trajectory P (K, 3) (samples of the demonstration at times ``t_demo`` (K,) mapped by T) moved to
+    start where the ego is and end in its goal lane: the start offset (0, 0, 0) − P(0) is added with weight
+    1 − s(t/b) and the goal's lateral offset with weight s((t − t_end + b)/b) (s the quintic smoothstep, b =
+    ``blend_time`` s along the demonstration), so the middle of the warp is untouched."""
+    P = np.asarray(P, float)
+    t = np.asarray(t_demo, float)
+    if P.shape != (len(t), 3):
+        raise ValueError(f"P must be a ({len(t)}, 3) array matching t_demo, got {P.shape}")
+    if not (np.isfinite(blend_time) and blend_time > 0):
+        raise ValueError(f"blend_time must be a finite number > 0 (s), got {blend_time!r}")
+    w0 = 1.0 - smoothstep(t / blend_time)
+    out = P + w0[:, None] * (-P[0])
+    goal_y = demo_trajectory(demo, np.array([np.inf]))[0, 1]
+    w1 = smoothstep((t - t[-1] + blend_time) / blend_time)
+    out[:, 1] += w1 * (goal_y - out[-1, 1])
+    return out
