@@ -6,6 +6,13 @@ there: :func:`models.rope.grasp_nearest_link` welds the link in reach), samples 
 release (jaws open), sample K−1 above it.  An approach from the current TCP pose to sample 0 is added at run time.
 The cell's break test (peak link tension above the rope's ``tension_limit``) leaves out the 0.5 s switch-on
 transient of a grasp weld, which it records separately (``grasp_peak``).
+
+Camera faults (``RopeCellConfig.camera_faults``, off by default; off, the diagram is the one without them): a
+:class:`leafsystems.sensing.camera_faults.CameraFaults` between the station's ``rope.point_cloud`` and the observer
+drops or delays frames; the observer flags a missed frame on its ``healthy`` port and holds or predicts
+(``observer_missing_frame``).  With faults on, :meth:`RopeCell.observe` waits up to ``wait_frames`` frames for a
+registered one before the estimate is used, as a cell would not plan on a stale estimate; and with or without them
+:meth:`RopeCell.execute` refuses a trajectory that is not finite (the arms hold), so no NaN reaches a command.
 """
 
 from dataclasses import dataclass, field, replace
@@ -19,6 +26,7 @@ from leafsystems.deformable.observer import ObserverParams, VirtualRopeParams
 from leafsystems.deformable.observer_system import SprObserver
 from leafsystems.deformable.task_planner import DualArmTrajectory
 from leafsystems.replanning.warping import PoseWarp
+from leafsystems.sensing.camera_faults import CameraFaultConfig, CameraFaults
 from leafsystems.sensing.pose_follower import PoseFollower
 from models.rope import grasp_nearest_link, release_grasp, straight_rope_pose
 
@@ -34,6 +42,9 @@ class RopeCellConfig:
     retreat_xyz: list[float] = field(default_factory=lambda: [0.38, 1.12, -0.22, 0.40])  # x_left, x_right, y, z (m)
     capture_distance: float = 0.02  # m, the jaws' reach when closing
     em_iterations: int = 8  # the observer's EM iterations per frame
+    camera_faults: CameraFaultConfig = field(default_factory=CameraFaultConfig)  # off by default (module docstring)
+    observer_missing_frame: str = "hold"  # ObserverParams.missing_frame: "hold" or "predict"
+    wait_frames: int = 5  # with camera faults: frames RopeCell.observe waits for a registered one
 
 
 OPEN, CLOSED = 0.06, 0.012  # jaw widths, m
@@ -87,10 +98,16 @@ class RopeCell:
             params = ObserverParams(rope=VirtualRopeParams(link_length=spec.link_length,
                                                            node_mass=self.world.rope.links[0].default_mass(),
                                                            table_height=world_cfg.table_height, radius=spec.radius))
-            params = replace(params, spr=replace(params.spr, max_iter=cfg.em_iterations))
+            params = replace(params, spr=replace(params.spr, max_iter=cfg.em_iterations),
+                             missing_frame=cfg.observer_missing_frame)
             X0 = np.arange(spec.n_links)[:, None] * [spec.link_length, 0.0, 0.0]  # replaced by reset()
             self.observer = b.AddNamedSystem("observer", SprObserver(X0, params))
-            b.Connect(self.station.GetOutputPort("rope.point_cloud"), self.observer.GetInputPort("point_cloud"))
+            cloud = self.station.GetOutputPort("rope.point_cloud")
+            if cfg.camera_faults.enabled:
+                faults = b.AddNamedSystem("camera.faults", CameraFaults(cfg.camera_faults, params.period))
+                b.Connect(cloud, faults.GetInputPort("point_cloud"))
+                cloud = faults.GetOutputPort("point_cloud")
+            b.Connect(cloud, self.observer.GetInputPort("point_cloud"))
         self.diagram = b.Build()
         self.sim = Simulator(self.diagram)
         self.root = self.sim.get_mutable_context()
@@ -99,6 +116,8 @@ class RopeCell:
         self.z_grasp = world_cfg.table_height + spec.radius + world_cfg.grasp_depth  # TCP height at a grasp
         self.peak_tension = self.grasp_peak = 0.0
         self.broken = self.grasping = False
+        self.faults = dict(unhealthy_observations=0, waited_frames=0, nonfinite_estimates=0,
+                           refused_trajectories=0)  # counters over the cell's life (camera faults, NaN guard)
         self.meshcat = meshcat
         for arm in self.world.arms:
             for port, v in (("wrench_command", np.zeros(6)), ("compliance", np.zeros(6)),
@@ -169,6 +188,28 @@ class RopeCell:
         octx = self.observer.GetMyContextFromRoot(self.root)
         return self.observer.GetOutputPort("node_positions").Eval(octx).reshape(-1, 3).copy()
 
+    def observer_healthy(self) -> bool:
+        """Whether the observer registered its last frame (its ``healthy`` port)."""
+        octx = self.observer.GetMyContextFromRoot(self.root)
+        return bool(self.observer.GetOutputPort("healthy").Eval(octx)[0] > 0.5)
+
+    def observe(self) -> np.ndarray:
+        """The estimate (N, 3) the planner uses: with camera faults on, after waiting up to ``wait_frames`` frame
+        periods for a registered frame (counted in ``faults``); without them, :meth:`estimate` now."""
+        if self.cfg.camera_faults.enabled:
+            period = self.observer.params.period
+            if not self.observer_healthy():
+                self.faults["unhealthy_observations"] += 1
+            for _ in range(self.cfg.wait_frames):
+                if self.observer_healthy() or self.broken:
+                    break
+                self.advance(period)
+                self.faults["waited_frames"] += 1
+        X = self.estimate()
+        if not np.all(np.isfinite(X)):
+            self.faults["nonfinite_estimates"] += 1
+        return X
+
     def cloud(self) -> np.ndarray:
         pc = self.station.GetOutputPort("rope.point_cloud").Eval(self.station.GetMyContextFromRoot(self.root))
         return pc.xyzs().T.copy()
@@ -194,8 +235,12 @@ class RopeCell:
             self.station.GetInputPort(f"{arm}.gripper_width_command").FixValue(sctx, [width])
 
     def execute(self, trajectory: DualArmTrajectory) -> dict:
-        """Runs one step trajectory (the step convention of the module docstring); returns the grasped links."""
+        """Runs one step trajectory (the step convention of the module docstring); returns the grasped links.  A
+        trajectory with a non-finite time or pose is refused: nothing moves (``refused`` in the result)."""
         X = dict(zip(self.world.arms, (trajectory.X_left, trajectory.X_right)))  # one arm: the left entry
+        if not (np.all(np.isfinite(trajectory.times)) and all(np.all(np.isfinite(X[a])) for a in self.world.arms)):
+            self.faults["refused_trajectories"] += 1
+            return {"grasped": {a: None for a in self.world.arms}, "refused": True}
         t = np.asarray(trajectory.times)
         now = {a: self.world.tcp[a].CalcPoseInWorld(self.pc).GetAsMatrix4() for a in self.world.arms}
         dist = max(np.linalg.norm(X[a][0, :3, 3] - now[a][:3, 3]) for a in self.world.arms)

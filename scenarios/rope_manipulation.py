@@ -39,6 +39,14 @@ fold's carried end is dropped from its lift (``ArmMotion.drop``), the lift is 1 
 warped trajectories into the shaft-anchored demonstration (``anchor_to_shaft``, :func:`anchor_blend`): why each, from
 the failure analyses of ``line_to_z`` and ``wind_shaft``, is in ``docs/notes/deformable.md``.
 
+Camera faults (``camera_faults``, :class:`leafsystems.sensing.camera_faults.CameraFaultConfig`, off by default; off,
+the run is the one without them): the cell drops or delays the observer's frames (:class:`diagrams.rope_cell.RopeCell`:
+the observer flags and holds or predicts, an observation waits for a registered frame), in the demonstration and the
+trials alike.  ``summary.tasks.NAME.faults`` counts the
+dropped / delayed frames of the trials, the observations that found the observer unhealthy and the frames waited,
+non-finite estimates and refused trajectories (none expected), and ``survived`` (trials without a crash or a
+non-finite estimate); the success rate without faults is the same command without the config.
+
 Writes ``results.json`` (``summary.tasks.NAME.{success_rate, failures_detected, recoveries_reused, ...}``),
 ``NAME.png`` per task (demonstration states and goal, the first trial's final rope) and ``replay.html`` (the first
 trial of the first task, with the point cloud, the estimate and the true rope; the camera on the table).  Measured
@@ -53,6 +61,7 @@ import numpy as np
 from diagrams.rope_cell import ArmMotion, RopeCell, RopeCellConfig, gripper_pose
 from leafsystems.deformable.spr_settings import rope_spr_params
 from leafsystems.deformable.task_planner import DualArmTrajectory, TaskPlanner, anchor_blend
+from leafsystems.sensing.camera_faults import frame_faults
 from models.rope_shapes import aligned_error, polyline_nodes, wind_path
 from scenarios._common import ScenarioContext, frame_camera, map_trials, save_figure, scenario_main
 
@@ -244,7 +253,7 @@ def teach(cell: RopeCell, task: str, cfg: RopeManipulationConfig) -> dict:
     planner = TaskPlanner(PLANNER_SPR, cfg.eta_threshold, recovery=recovery, planar=True)
     states = []
     for name, script in demonstration(task, cfg, L, N, cell.z_grasp):
-        X_s = cell.estimate()
+        X_s = cell.observe()
         traj = script(cell.truth())  # the demonstrator sees the rope itself
         planner.add_step(name, X_s, traj)
         states.append(X_s)
@@ -263,6 +272,7 @@ def run_trial(cell: RopeCell, task: str, cfg: RopeManipulationConfig, demo: dict
             break
     cell.reset(p0, head)
     start = cell.truth()
+    t_start, counters = cell.root.get_time(), dict(cell.faults)
     planner: TaskPlanner = demo["planner"]
     f0, r0 = planner.failures_detected, planner.recoveries_reused
     final_names = {planner.names[i] for i in demo["final_steps"]}
@@ -270,7 +280,7 @@ def run_trial(cell: RopeCell, task: str, cfg: RopeManipulationConfig, demo: dict
     recovery_ends = task == "l_to_line"  # straightening is the goal itself
     done = False
     for _ in range(cfg.max_steps):
-        X_t = cell.estimate()
+        X_t = cell.observe()
         plan = planner.plan(X_t)
         traj = DualArmTrajectory(plan.left.times, plan.left.X, plan.right.X)
         if task == "wind_shaft" and cfg.anchor_to_shaft and not plan.recovery:
@@ -288,7 +298,14 @@ def run_trial(cell: RopeCell, task: str, cfg: RopeManipulationConfig, demo: dict
     err_world = float(np.mean(np.linalg.norm(final - goal, axis=1)))
     err = err_world if task == "wind_shaft" else aligned_error(final, goal)
     est_err = float(np.mean(np.linalg.norm(cell.estimate() - final, axis=1)))
-    return dict(success=bool(done and not cell.broken and err < cfg.success_distance), error_m=err,
+    faults = {}
+    if cfg.camera_faults.enabled:
+        period = cell.observer.params.period
+        frames = range(int(round(t_start / period)) + 1, int(round(cell.root.get_time() / period)) + 1)
+        dropped, delay = frame_faults(cfg.camera_faults, frames)
+        faults = dict(frames=len(frames), dropped_frames=int(dropped.sum()), delayed_frames=int(np.sum(delay > 0)),
+                      **{k: v - counters[k] for k, v in cell.faults.items()})
+    return dict(faults=faults,success=bool(done and not cell.broken and err < cfg.success_distance), error_m=err,
                 error_world_m=err_world, estimate_error_m=est_err, broken=cell.broken,
                 peak_tension_N=cell.peak_tension, grasp_peak_tension_N=cell.grasp_peak, unknown_start=unknown,
                 steps=log,
@@ -392,6 +409,13 @@ def run(cfg: RopeManipulationConfig, ctx: ScenarioContext) -> dict:
             "pool": res["pool"],
             "rtf": res["rtf"],
         }
+        if cfg.camera_faults.enabled:
+            fs = [t["faults"] for t in tr]
+            agg = {k: int(sum(f[k] for f in fs)) for k in fs[0]}
+            summary["tasks"][res["task"]]["faults"] = {
+                **agg, "drop_rate": cfg.camera_faults.drop_rate, "delay_frames": cfg.camera_faults.delay_frames,
+                "survived": int(sum(f["nonfinite_estimates"] == 0 for f in fs)),
+                "successes": int(sum(t["success"] for t in tr))}
     summary["target_success_rate"] = 0.9
     per_task = {r["task"]: [{k: v for k, v in t.items() if k not in ("start", "final")} for t in r["trials"]]
                 for r in results}

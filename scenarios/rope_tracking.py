@@ -33,6 +33,16 @@ Timing: SPR vs CPD registration (8 EM iterations, warm-started, one BLAS thread)
 points drawn from one frame's segmented pixels (Table 6.1); each observer component and the perception stages
 (Table 6.2).
 
+Camera faults (``camera_faults``, :class:`leafsystems.sensing.camera_faults.CameraFaultConfig`, off by default; off,
+nothing below runs and the results are those without it): frames dropped (an empty cloud) or delayed (frame k − d's
+cloud at frame k), drawn per frame from the config's seed (:func:`apply_camera_faults`), on every condition's
+frames.  The ``spr`` observer then runs once more per condition on the faulted frames, with a missed frame held
+and with it predicted by the virtual rope (``ObserverParams.missing_frame``; ``missing_frame`` picks the one
+reported as ``faults.mean_tracking_error_mm``); ``summary.faults`` gives the dropped / delayed frame counts, the
+errors with and without the faults and their ratio, the frames whose estimate is not finite (none expected), whether
+the observer flagged itself unhealthy exactly on the frames without a cloud, and ``survived``: the conditions whose
+error under the faults meets the 15 mm target.  ``scenarios/rope_tracking_frame_drop.yaml``: 10 % dropped frames.
+
 Success measure (``summary.targets_met``): the ``spr`` observer's mean error ≤ 15 mm in every condition, a
 registration of 200 points ≤ 2 ms, an observer step ≤ 20 ms.  Writes ``results.json`` (``summary``:
 ``mean_tracking_error_mm`` per condition (the ``spr`` observer's), ``crossing_frames``,
@@ -56,6 +66,7 @@ from leafsystems.deformable.observer import (ObserverParams, ObserverState, Virt
                                              register_nodes)
 from leafsystems.deformable.perception import (CloudCorruption, PerceptionConfig, corrupt, hidden_test, occlude_near,
                                                segment_depth, voxel_down_sample)
+from leafsystems.sensing.camera_faults import CameraFaultConfig, apply_camera_faults
 from scenarios._common import ScenarioContext, frame_camera, save_figure, scenario_main
 
 DESCRIPTION = "Rope tracking from a simulated depth camera (Sec. 6.4): SPR/CPD observers, refinement, end prior"
@@ -91,6 +102,8 @@ class RopeTrackingConfig:
     timing_sizes: list[int] = field(default_factory=lambda: [100, 200, 500, 1000])
     timing_repeats: int = 30
     six_configurations: int = 6
+    camera_faults: CameraFaultConfig = field(default_factory=CameraFaultConfig)  # off by default
+    missing_frame: str = "predict"  # the policy reported under faults: "hold" or "predict" (module docstring)
 
 
 def _observers(cfg: RopeTrackingConfig, table_height: float) -> dict[str, tuple[ObserverParams, bool]]:
@@ -182,7 +195,7 @@ def track(params: ObserverParams, clouds: list, x0: np.ndarray, camera=None) -> 
     """Runs :func:`observer_step` over the frames (``clouds``: (Y, occluder) pairs; with ``camera`` the end prior
     gets :func:`hidden_test`); returns the estimates (F, N, 3) and per-component median times (ms)."""
     st = ObserverState(x0.copy(), np.zeros_like(x0), 1e-4)
-    X, reg, prior, ref, step, healthy = [], [], [], [], [], []
+    X, reg, prior, ref, step, healthy = [], [], [], [], [], []  # healthy: per frame, whether it was registered
     for Y, occ in clouds:
         t0 = time.perf_counter()
         st, info = observer_step(st, Y, params, None if camera is None else hidden_test(camera, occ))
@@ -194,7 +207,43 @@ def track(params: ObserverParams, clouds: list, x0: np.ndarray, camera=None) -> 
         healthy.append(info.healthy)
     return dict(X=np.asarray(X), registration_ms=float(np.median(reg)), end_prior_ms=float(np.median(prior)),
                 refinement_ms=float(np.median(ref)), step_ms=float(np.median(step)),
-                healthy_fraction=float(np.mean(healthy)))
+                healthy_fraction=float(np.mean(healthy)), healthy=np.asarray(healthy, bool))
+
+
+def _fault_runs(cfg: RopeTrackingConfig, clouds: dict, params: ObserverParams, sim: dict, no_fault_mm: dict,
+                camera) -> dict:
+    """The ``spr`` observer on every condition's frames with ``cfg.camera_faults`` (module docstring), a missed
+    frame held and predicted; returns ``summary.faults``."""
+    if cfg.missing_frame not in ("hold", "predict"):
+        raise ValueError(f"missing_frame must be 'hold' or 'predict', got {cfg.missing_frame!r}")
+    fc = cfg.camera_faults
+    truth = sim["truth"]
+    by_policy, nan_frames, flags_ok = {}, 0, True
+    for c in CONDITIONS:
+        faulted, flags = apply_camera_faults(clouds[c], fc)
+        for policy in ("hold", "predict"):
+            r = track(replace(params, missing_frame=policy), faulted, sim["x0"], camera)
+            finite = np.all(np.isfinite(r["X"]), axis=(1, 2))
+            nan_frames += int(np.sum(~finite))
+            # healthy is False exactly on the frames that deliver no cloud (every delivered cloud registers here)
+            flags_ok &= bool(np.array_equal(~r["healthy"], flags["missing"]))
+            e = np.linalg.norm(r["X"][finite] - truth[finite], axis=2)
+            by_policy.setdefault(policy, {})[c] = round(1e3 * float(e.mean()), 2) if len(e) else None
+    chosen = by_policy[cfg.missing_frame]
+    return {
+        "drop_rate": fc.drop_rate, "delay_frames": fc.delay_frames, "delay_rate": fc.delay_rate,
+        "frames": int(len(truth)), "dropped_frames": int(flags["dropped"].sum()),
+        "delayed_frames": int(np.sum(flags["delay"] > 0)), "missing_frames": int(flags["missing"].sum()),
+        "missing_frame": cfg.missing_frame,
+        "mean_tracking_error_mm": chosen,
+        "no_fault_mm": {c: round(no_fault_mm[c], 2) for c in CONDITIONS},
+        "error_ratio": {c: round(chosen[c] / no_fault_mm[c], 3) for c in CONDITIONS},
+        "hold_mm": by_policy["hold"], "predict_mm": by_policy["predict"],
+        "nan_estimate_frames": nan_frames,
+        "unhealthy_exactly_on_missing_frames": flags_ok,
+        "survived": int(sum(v is not None and v <= 15.0 for v in chosen.values())),
+        "conditions": len(CONDITIONS),
+    }
 
 
 def registration_timing(raw: np.ndarray, X: np.ndarray, sizes, repeats: int, em_iterations: int, seed: int) -> dict:
@@ -281,6 +330,8 @@ def run(cfg: RopeTrackingConfig, ctx: ScenarioContext) -> dict:
                 if c == "clean":
                     timing[name] = {k: r[k] for k in ("registration_ms", "end_prior_ms", "refinement_ms", "step_ms")}
                 timing.setdefault("healthy_fraction", {})[f"{name}/{c}"] = r["healthy_fraction"]
+        faults = _fault_runs(cfg, clouds, observers["spr"][0], sim, errors["spr"], camera) \
+            if cfg.camera_faults.enabled else None
         reg_timing = registration_timing(sim["raw"][F // 2], truth[F // 2], cfg.timing_sizes, cfg.timing_repeats,
                                          cfg.em_iterations, ctx.seed)
     # the in-diagram observer saw the same clean clouds: its estimates must equal the offline run's
@@ -320,6 +371,8 @@ def run(cfg: RopeTrackingConfig, ctx: ScenarioContext) -> dict:
             "observer_step_le_20ms": step["step_ms"] <= 20.0,
         },
     }
+    if faults is not None:
+        summary["faults"] = faults
     return {
         "summary": summary,
         "errors_mm_by_observer": errors,

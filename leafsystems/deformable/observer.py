@@ -131,7 +131,12 @@ class ObserverParams:
     period : float
         Frame period, s (the virtual rope is stepped this long per frame).
     min_points : int
-        Fewer cloud points than this: hold the estimate and report unhealthy.
+        Fewer cloud points than this (e.g. a dropped camera frame, delivered as an empty cloud): a missed frame,
+        reported unhealthy and handled by ``missing_frame``.
+    missing_frame : str
+        What a missed frame (or a failed registration) does: ``"hold"`` keeps the estimate and zeroes the virtual
+        rope's velocities; ``"predict"`` steps the virtual rope one period under the tracking force of Eq. (6.1)
+        toward the last registered target (the physics model run on the last measurement, its velocities kept).
     sigma2_min : float
         Floor on the warm-start σ², m² (a σ² of zero can never catch a moving rope again).
     """
@@ -144,6 +149,7 @@ class ObserverParams:
     period: float = 0.1
     min_points: int = 10
     sigma2_min: float = 1e-6
+    missing_frame: str = "hold"
 
     def validate(self) -> None:
         if self.method not in ("spr", "cpd"):
@@ -156,15 +162,20 @@ class ObserverParams:
             raise ValueError(f"ObserverParams.min_points must be an integer >= 1, got {self.min_points!r}")
         if not (math.isfinite(self.sigma2_min) and self.sigma2_min > 0):
             raise ValueError(f"ObserverParams.sigma2_min must be > 0, got {self.sigma2_min!r}")
+        if self.missing_frame not in ("hold", "predict"):
+            raise ValueError(f"ObserverParams.missing_frame must be 'hold' or 'predict', got {self.missing_frame!r}")
 
 
 @dataclass
 class ObserverState:
-    """X̃ (N, 3) node estimates (m, world), V (N, 3) their velocities (m/s), σ² (m²) of the last registration."""
+    """X̃ (N, 3) node estimates (m, world), V (N, 3) their velocities (m/s), σ² (m²) of the last registration;
+    ``X_target`` (N, 3) the last registered target of the refinement (m; None: none yet), which a ``"predict"``
+    missed frame pulls toward."""
 
     X: np.ndarray
     V: np.ndarray
     sigma2: float
+    X_target: np.ndarray | None = None
 
 
 @dataclass
@@ -417,19 +428,18 @@ def observer_step(state: ObserverState, Y: np.ndarray, params: ObserverParams, h
 
     Returns
     -------
-    (new state, StepInfo).  With M < ``min_points`` or a failed registration the state is held (velocities
-    zeroed) and ``healthy`` is False.
+    (new state, StepInfo).  With M < ``min_points`` or a failed registration the frame is missed: ``healthy`` is
+    False and the state is held (velocities zeroed) or, with ``params.missing_frame == "predict"`` and a target
+    from an earlier frame, the virtual rope is stepped one period toward that target (:func:`_missed`).
     """
     Y = _points(Y, "Y")
     if len(Y) < params.min_points:
-        return (ObserverState(state.X.copy(), np.zeros_like(state.V), state.sigma2),
-                StepInfo(False, state.X.copy(), reason=f"{len(Y)} points < min_points = {params.min_points}"))
+        return _missed(state, params, f"{len(Y)} points < min_points = {params.min_points}")
     t0 = time.perf_counter()
     try:
         X_reg, sigma2 = register_nodes(state.X, Y, state.sigma2, params)
     except ValueError as e:  # e.g. every point explained as an outlier
-        return (ObserverState(state.X.copy(), np.zeros_like(state.V), state.sigma2),
-                StepInfo(False, state.X.copy(), reason=str(e)))
+        return _missed(state, params, str(e))
     t1 = time.perf_counter()
     if params.end_prior:
         X_reg, _ = end_anchored_resample(X_reg, Y, params.rope.link_length,
@@ -437,17 +447,36 @@ def observer_step(state: ObserverState, Y: np.ndarray, params: ObserverParams, h
     t2 = time.perf_counter()
     timing = dict(registration_ms=1e3 * (t1 - t0), end_prior_ms=1e3 * (t2 - t1))
     if not params.refine:
-        return _checked(state, X_reg, (X_reg - state.X) / params.period, sigma2, StepInfo(True, X_reg, **timing))
+        return _checked(state, X_reg, (X_reg - state.X) / params.period, sigma2, StepInfo(True, X_reg, **timing),
+                        params)
     X, V = refine(X_reg, state.X, state.V, params.period, params.rope)
     return _checked(state, X, V, sigma2, StepInfo(True, X_reg, refinement_ms=1e3 * (time.perf_counter() - t2),
-                                                  **timing))
+                                                  **timing), params)
 
 
-def _checked(state: ObserverState, X, V, sigma2, info: StepInfo) -> tuple[ObserverState, StepInfo]:
-    """The new state, or the held old one (unhealthy) if anything came out non-finite."""
+def _held(state: ObserverState) -> ObserverState:
+    return ObserverState(state.X.copy(), np.zeros_like(state.V), state.sigma2, state.X_target)
+
+
+def _missed(state: ObserverState, params: ObserverParams, reason: str) -> tuple[ObserverState, StepInfo]:
+    """A frame without a registration (``reason``): the held state, or with ``missing_frame == "predict"`` the
+    virtual rope stepped one period toward ``state.X_target`` (held if there is none or the step is not finite).
+    ``healthy`` is False either way."""
+    if params.missing_frame == "predict" and state.X_target is not None:
+        if params.refine:
+            X, V = refine(state.X_target, state.X, state.V, params.period, params.rope)
+        else:  # the estimate is the registration itself: it moves to the last target
+            X, V = state.X_target.copy(), np.zeros_like(state.V)
+        if np.all(np.isfinite(X)) and np.all(np.isfinite(V)):
+            return (ObserverState(X, V, state.sigma2, state.X_target),
+                    StepInfo(False, state.X_target.copy(), reason=f"{reason}; predicted"))
+    return _held(state), StepInfo(False, state.X.copy(), reason=reason)
+
+
+def _checked(state: ObserverState, X, V, sigma2, info: StepInfo, params: ObserverParams
+             ) -> tuple[ObserverState, StepInfo]:
+    """The new state (its target the frame's registration), or the missed frame's if anything came out
+    non-finite."""
     if np.all(np.isfinite(X)) and np.all(np.isfinite(V)) and math.isfinite(sigma2):
-        return ObserverState(X, V, sigma2), info
-    return (ObserverState(state.X.copy(), np.zeros_like(state.V), state.sigma2),
-            StepInfo(False, state.X.copy(), reason="non-finite estimate"))
-
-
+        return ObserverState(X, V, sigma2, info.X_registered), info
+    return _missed(state, params, "non-finite estimate")

@@ -32,8 +32,10 @@ class SprObserver(LeafSystem):
     nodes : (3N,) node estimates x̃_n stacked [x_0, y_0, z_0, x_1, ...], m, world frame.
     velocities : (3N,) virtual-rope node velocities, m/s.
     sigma2 : (1,) σ² of the last registration, m² (the warm start of the next one).
-    healthy : (1,) 1.0 if the last frame was registered, 0.0 if it was held (cloud with < ``min_points`` points,
-        or a failed registration).
+    healthy : (1,) 1.0 if the last frame was registered, 0.0 if it was missed (cloud with < ``min_points`` points,
+        e.g. a dropped camera frame, or a failed registration: held or predicted, ``params.missing_frame``).
+    target : (3N,) the last registered target of the refinement, m (only with ``missing_frame == "predict"``;
+        initially X0).
 
     Outputs
     -------
@@ -56,6 +58,9 @@ class SprObserver(LeafSystem):
         self._vel = self.DeclareDiscreteState(np.zeros(3 * self._N))
         self._sigma2 = self.DeclareDiscreteState(np.array([sigma2_init]))
         self._healthy = self.DeclareDiscreteState(np.array([1.0]))
+        self._target = None
+        if self._params.missing_frame == "predict":
+            self._target = self.DeclareDiscreteState(X0.ravel())
         self.DeclareStateOutputPort("node_positions", self._nodes)
         self.DeclareStateOutputPort("healthy", self._healthy)
         p = self._params.period
@@ -78,6 +83,8 @@ class SprObserver(LeafSystem):
         context.get_mutable_discrete_state(self._vel).SetFromVector(np.zeros(3 * self._N))
         context.get_mutable_discrete_state(self._sigma2).SetFromVector([sigma2])
         context.get_mutable_discrete_state(self._healthy).SetFromVector([1.0])
+        if self._target is not None:
+            context.get_mutable_discrete_state(self._target).SetFromVector(X0.ravel())
 
     def _update(self, context, discrete_state):
         xyz = self._cloud.Eval(context).xyzs().T.astype(float)
@@ -85,7 +92,9 @@ class SprObserver(LeafSystem):
         state = ObserverState(
             X=context.get_discrete_state(self._nodes).get_value().reshape(self._N, 3),
             V=context.get_discrete_state(self._vel).get_value().reshape(self._N, 3),
-            sigma2=float(context.get_discrete_state(self._sigma2).get_value()[0]))
+            sigma2=float(context.get_discrete_state(self._sigma2).get_value()[0]),
+            X_target=None if self._target is None else
+            context.get_discrete_state(self._target).get_value().reshape(self._N, 3))
         hidden = None
         if self._camera is not None:
             from leafsystems.deformable.perception import hidden_test
@@ -98,3 +107,5 @@ class SprObserver(LeafSystem):
         discrete_state.set_value(self._vel, new.V.ravel())
         discrete_state.set_value(self._sigma2, [new.sigma2])
         discrete_state.set_value(self._healthy, [1.0 if info.healthy else 0.0])
+        if self._target is not None:
+            discrete_state.set_value(self._target, new.X_target.ravel())
