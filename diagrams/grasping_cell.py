@@ -14,6 +14,14 @@ rating of Eq. 5.9 assumes), registered in ``prefinalize`` on the gripper's finge
 to ``finger_kp``: the jaws close on the object (width command 0, the finger actuators' 80 N at most) and then hold it
 with a set force kp·(q − q_d) from the measured width (:meth:`GraspingCell.grip_width`).
 
+Camera faults (``GraspingCellConfig.camera_faults``, off by default; off, the diagram is the one without them): a
+:class:`leafsystems.sensing.camera_faults.CameraFaults` per camera (stream = the camera's index, frames every
+``camera_period``) between its ``DepthImageToPointCloud`` and the fusion drops frames; :meth:`GraspingCell.capture`
+then waits for the next frame of a camera whose frame was dropped, up to ``capture_frames`` frames, and fuses what
+arrived (one camera's cloud if the other's never did).  Delays are refused here: the capture is one shot of a scene at
+rest, where a stale frame is the same cloud.  The empty-workspace capture (:meth:`GraspingCell.capture_background`)
+reads the cameras directly: it is taken at set-up, where a missed frame is simply taken again.
+
 Frames: the pinch frame G of a grasp (:mod:`models.objects`: x_G the closing axis, z_G the approach) sits
 ``pinch_above_tip`` behind the fingertips on the TCP's axis: X_TcpG = [I, (0, 0, d)] with
 d = tip_below_tcp − pinch_above_tip (:class:`leafsystems.grasping.refinement.GripperGeometry`).
@@ -36,7 +44,8 @@ from diagrams.cameras import add_depth_camera, look_at
 from diagrams.station import HoleConfig, StationConfig, make_station
 from leafsystems.grasping.cloud_system import BackgroundMask, CloudFusion
 from leafsystems.grasping.refinement import GripperGeometry
-from leafsystems.grasping.segmentation import SegmentationConfig
+from leafsystems.grasping.segmentation import SegmentationConfig, fuse_clouds
+from leafsystems.sensing.camera_faults import CameraFaultConfig, CameraFaults
 from leafsystems.sensing.cartesian_controller import CartesianConfig
 from leafsystems.sensing.ft_sensor import FtSensorConfig
 from leafsystems.sensing.gripper import MAX_WIDTH
@@ -104,6 +113,9 @@ class GraspingCellConfig:
     pad_columns: list[float] = field(default_factory=lambda: [-0.009, -0.0045, 0.0, 0.0045, 0.009])
     pinch_above_tip: float = 0.008
     object_mu: float = 0.6
+    camera_faults: CameraFaultConfig = field(default_factory=CameraFaultConfig)  # off by default (module docstring)
+    camera_period: float = 1.0 / 30.0  # s, the cameras' frame period (the faults' frame clock)
+    capture_frames: int = 3  # with camera faults: frames a capture waits for each camera
 
 
 class GraspingCell:
@@ -116,6 +128,15 @@ class GraspingCell:
                  robot: bool = True):
         self.cfg = GraspingCellConfig() if cfg is None else cfg
         self.cfg.segmentation.validate()
+        self.cfg.camera_faults.validate()
+        if self.cfg.camera_faults.delay_frames > 0:
+            raise ValueError("GraspingCellConfig.camera_faults.delay_frames must be 0: the capture is one shot of a "
+                             "scene at rest, where a delayed frame is the same cloud (module docstring)")
+        if not (np.isfinite(self.cfg.camera_period) and self.cfg.camera_period > 0):
+            raise ValueError(f"GraspingCellConfig.camera_period must be > 0 (s), got {self.cfg.camera_period!r}")
+        if not (isinstance(self.cfg.capture_frames, int) and self.cfg.capture_frames >= 1):
+            raise ValueError(f"GraspingCellConfig.capture_frames must be an integer >= 1, got "
+                             f"{self.cfg.capture_frames!r}")
         if len(self.cfg.cameras) < 1:
             raise ValueError("GraspingCellConfig.cameras must list at least one camera")
         self.spec, self.robot, self.meshcat = spec, robot, meshcat
@@ -145,6 +166,8 @@ class GraspingCell:
         self.masks = [station.GetSubsystemByName(f"camera_{i}.mask") for i in range(len(self.cfg.cameras))]
         self.fusion = station.GetSubsystemByName("cloud.fusion")
         self.sensors = [station.GetSubsystemByName(f"camera_{i}") for i in range(len(self.cfg.cameras))]
+        self.camera_faults = [station.GetSubsystemByName(f"camera_{i}.faults") for i in range(len(self.cfg.cameras))] \
+            if self.cfg.camera_faults.enabled else []
         if robot:
             sctx = self.station.GetMyContextFromRoot(self.root)
             for port, v in (("fanuc.wrench_command", np.zeros(6)), ("fanuc.compliance", np.zeros(6)),
@@ -201,7 +224,13 @@ class GraspingCell:
             builder.Connect(sensor.depth_image_32F_output_port(), mask.GetInputPort("depth_image"))
             builder.Connect(mask.GetOutputPort("depth_image"), dipc.depth_image_input_port())
             builder.Connect(sensor.body_pose_in_world_output_port(), dipc.camera_pose_input_port())
-            builder.Connect(dipc.point_cloud_output_port(), fusion.GetInputPort(f"point_cloud_{i}"))
+            cloud = dipc.point_cloud_output_port()
+            if c.camera_faults.enabled:
+                faults = builder.AddNamedSystem(f"camera_{i}.faults", CameraFaults(c.camera_faults, c.camera_period,
+                                                                                  stream=i))
+                builder.Connect(cloud, faults.GetInputPort("point_cloud"))
+                cloud = faults.GetOutputPort("point_cloud")
+            builder.Connect(cloud, fusion.GetInputPort(f"point_cloud_{i}"))
         builder.ExportOutput(fusion.GetOutputPort("point_cloud"), "cloud.point_cloud")
 
     def _bare_scene(self, out, meshcat):
@@ -254,6 +283,33 @@ class GraspingCell:
     def cloud(self) -> np.ndarray:
         """The fused foreground cloud (K, 3), world frame, m (before down-sampling and clustering)."""
         return self.fusion.points(self.fusion.GetMyContextFromRoot(self.root))
+
+    def capture(self) -> tuple[np.ndarray, dict]:
+        """The fused foreground cloud (K, 3) (world, m) a trial works on, and what the capture met.
+
+        Without camera faults: :meth:`cloud` now, {"frames": 1, "dropped": 0, "cameras": n}.  With them: each camera
+        whose current frame is dropped is read again at its next frame (the simulation advanced by
+        ``camera_period``), up to ``capture_frames`` frames; the clouds that arrived are fused (none: an empty
+        cloud).  The dict gives the frames waited over ("frames"), the dropped frames met ("dropped") and the cameras
+        whose cloud was fused ("cameras")."""
+        n = len(self.cfg.cameras)
+        if not self.camera_faults:
+            return self.cloud(), {"frames": 1, "dropped": 0, "cameras": n}
+        got, dropped, frames = [None] * n, 0, 0
+        for frames in range(1, self.cfg.capture_frames + 1):
+            for i, f in enumerate(self.camera_faults):
+                if got[i] is None:
+                    fctx = f.GetMyContextFromRoot(self.root)
+                    if f.GetOutputPort("healthy").Eval(fctx)[0] > 0.5:
+                        got[i] = f.GetOutputPort("point_cloud").Eval(fctx).xyzs().T
+                    else:
+                        dropped += 1
+            if all(g is not None for g in got) or frames == self.cfg.capture_frames:
+                break
+            self.advance(self.cfg.camera_period)
+        seg = self.cfg.segmentation
+        P = fuse_clouds([g for g in got if g is not None], seg.workspace_lo, seg.workspace_hi)
+        return P, {"frames": frames, "dropped": dropped, "cameras": sum(g is not None for g in got)}
 
     # ------------------------------------------------------------------------------------------------ the arm
 

@@ -22,6 +22,15 @@ object within it).  Classification accuracy and the confusion matrix (Fig. 5.7) 
 inputs, once each: an empty workspace, a workspace with only a few stray points, an object out of reach, an object
 of no family.
 
+Camera faults (``cell.camera_faults``, :class:`leafsystems.sensing.camera_faults.CameraFaultConfig`, off by default;
+off, the run is the one without them): each camera's frames are dropped at ``drop_rate``, from a seed per trial (the
+config's seed, the run's, the family's and the trial's); the capture reads a camera again at its next frame, up to
+``cell.capture_frames``, and fuses what arrived (:meth:`diagrams.grasping_cell.GraspingCell.capture`).
+``summary.faults`` counts the dropped frames met, the captures that waited, those fused from one camera and those
+with no cloud, the objects lifted, and ``survived``: the trials whose capture fused at least one camera's cloud, so
+that the skill went on.  The lifted count without faults is the same command without the config
+(``scenarios/grasping_frame_drop.yaml``).
+
 Writes ``results.json`` (summary: ``classification_accuracy``, ``confusion`` (6 × 6, rows true), ``families.NAME.
 {success_rate, spr_ms, points, transfer_error_mm}``, ``success_rate``, ``baselines.{icp,cpd}.{…the same…}``,
 ``ratings_example`` (Table 5.1), ``bad_inputs``), ``confusion.png`` (Fig. 5.7, all three methods),
@@ -87,13 +96,23 @@ def _database(cfg: GraspingConfig) -> GraspDatabase:
     return GraspDatabase.load(cfg.database or DEFAULT_PATH)
 
 
-def _capture(cell: GraspingCell, cfg: GraspingConfig, rng: np.random.Generator) -> list:
-    """Background capture, the scene's fused cloud with noise, its clusters (largest first)."""
+def _capture(cell: GraspingCell, cfg: GraspingConfig, rng: np.random.Generator) -> tuple[list, dict]:
+    """Background capture, the scene's fused cloud with noise, its clusters (largest first); and the capture's
+    record (:meth:`GraspingCell.capture`)."""
     cell.capture_background()
-    P = cell.cloud()
+    P, info = cell.capture()
     if cfg.cloud_noise > 0 and len(P):
         P = P + rng.normal(scale=cfg.cloud_noise, size=P.shape)
-    return segment_objects(P, cfg.cell.segmentation)
+    return segment_objects(P, cfg.cell.segmentation), info
+
+
+def _trial_faults(cfg: GraspingConfig, seed: int, family: str, k: int) -> GraspingConfig:
+    """The config with the camera faults' seed drawn for this trial (faults off: ``cfg`` itself)."""
+    fc = cfg.cell.camera_faults
+    if not fc.enabled:
+        return cfg
+    s = int(np.random.SeedSequence([fc.seed, seed, FAMILIES.index(family), k]).generate_state(1)[0])
+    return replace(cfg, cell=replace(cfg.cell, camera_faults=replace(fc, seed=s)))
 
 
 def _method_cfg(cfg: GraspingConfig, method: str) -> ClassifierConfig:
@@ -184,16 +203,17 @@ def _scene(cfg: GraspingConfig, spec, xy, yaw, meshcat=None) -> GraspingCell:
 def run_trial(item, meshcat=None) -> dict:
     """One object: capture, segment, then every method on the same cloud and scene."""
     family, k, seed, cfg, methods = item
+    cfg = _trial_faults(cfg, seed, family, k)
     rng = np.random.default_rng([seed, FAMILIES.index(family), k])
     spec = sample_object(family, rng)
     xy = np.asarray(cfg.placement_center) + rng.uniform(-1.0, 1.0, 2) * np.asarray(cfg.placement_half)
     yaw = float(rng.uniform(-np.pi, np.pi))
     db = _database(cfg)
     cell = _scene(cfg, spec, xy, yaw, meshcat)
-    clusters = _capture(cell, cfg, rng)
+    clusters, capture = _capture(cell, cfg, rng)
     X_WO = cell.object_pose().GetAsMatrix4()
     res = {"family": family, "k": k, "params": {a: float(b) for a, b in spec.params.items()}, "xy": xy.tolist(),
-           "yaw": yaw, "mass": spec.mass(), "methods": {}}
+           "yaw": yaw, "mass": spec.mass(), "methods": {}, "capture": capture}
     if not clusters:
         res["points"] = 0
         res["methods"] = {m: {"outcome": "no_object", "predicted": None, "success": False} for m in methods}
@@ -223,7 +243,7 @@ def bad_inputs(cfg: GraspingConfig) -> dict:
     rng = np.random.default_rng(0)
     out = {}
     cell = _scene(cfg, None, None, 0.0)
-    out["empty_workspace"] = "no_object" if not _capture(cell, cfg, rng) else "object found"
+    out["empty_workspace"] = "no_object" if not _capture(cell, cfg, rng)[0] else "object found"
     stray = np.r_[cfg.placement_center, 0.02] + rng.uniform(-1.0, 1.0, (25, 3)) * [0.15, 0.15, 0.015]
     out["stray_points"] = "no_object" if not segment_objects(stray, cfg.cell.segmentation) else "object found"
     # out of reach: the workspace (table, cameras) extended so that the cameras see the far object
@@ -238,7 +258,7 @@ def bad_inputs(cfg: GraspingConfig) -> dict:
     for name, c, spec, xy in (("out_of_reach", far, source_object("wrench"), cfg.out_of_reach_xy),
                               ("unknown_family", cfg, distractor_object(), cfg.placement_center)):
         cell = _scene(c, spec, xy, 0.3)
-        clusters = _capture(cell, c, rng)
+        clusters = _capture(cell, c, rng)[0]
         if not clusters:
             out[name] = "no_object"
             continue
@@ -278,6 +298,19 @@ def _aggregate(results: list, method: str, families: list) -> dict:
     return {"classification_accuracy": float(np.trace(conf)) / max(n, 1), "confusion": conf.tolist(),
             "rejected_as_unknown": rejected, "families": fams, "success_rate": float(np.mean(rates)),
             "successes_per_20": 20.0 * float(np.mean(rates))}
+
+
+def _fault_summary(cfg: GraspingConfig, results: list) -> dict:
+    """``summary.faults``: the captures under camera faults and the SPR method's lifted count (module docstring)."""
+    caps = [r["capture"] for r in results]
+    n_cam = len(cfg.cell.cameras)
+    return {"drop_rate": cfg.cell.camera_faults.drop_rate, "captures": len(caps),
+            "dropped_frames": int(sum(c["dropped"] for c in caps)),
+            "captures_waited": int(sum(c["frames"] > 1 for c in caps)),
+            "captures_fewer_cameras": int(sum(0 < c["cameras"] < n_cam for c in caps)),
+            "captures_no_cloud": int(sum(c["cameras"] == 0 for c in caps)),
+            "lifted": int(sum(r["methods"]["spr"]["success"] for r in results)), "trials": len(results),
+            "survived": int(sum(c["cameras"] > 0 for c in caps))}
 
 
 def _plot_confusion(summaries: dict, ctx: ScenarioContext) -> None:
@@ -367,6 +400,7 @@ def run(cfg: GraspingConfig, ctx: ScenarioContext) -> dict:
                             "reasons": ex.get("reasons"), "chosen": ex.get("chosen")},
         "bad_inputs": bad,
         "trials_per_family": n,
+        **({"faults": _fault_summary(cfg, results)} if cfg.cell.camera_faults.enabled else {}),
         "targets": {"classification_accuracy": 0.98, "successes_per_20": 19.5, "spr_ms": 150.0},
     }
     _plot_confusion(summaries, ctx)
