@@ -28,6 +28,14 @@ Which part carries the path: the similarity part (``warp_field = "similarity"``,
 so the warped path's free-space prefix is re-planned as a straight joint-space line.
 
 Success = the solver's success **and** no penetration anywhere along the path (dense check, joint steps ≤ 5 mrad).
+What a cell would execute (``executed``, every scene): :meth:`PathPlanner.plan_verified` from the warped guess, falling
+back to the linear one, else a hold at q_0 — never an unverified path; each executed path is checked densely once
+more (``executed.unverified``, ``executed.nan``: both expected 0).  Solver faults (``planner.solve_failure_rate``, 0 by
+default; then no draw is made): that fraction of the test scenes' solves report failure
+(:class:`leafsystems.replanning.planner.PathPlanner`, seeded per scene; scene A's training path is planned without
+them, before the trials); ``summary.faults`` counts the injected failures and ``survived``, the scenes whose executed
+path is verified or the hold (``scenarios/path_replanning_solver_failure.yaml``: 10 %).
+
 ``median_speedup`` = linear solve time / (registration + IK + warped solve time) over scenes both solve;
 ``median_speedup_solve_only`` leaves out registration and IK.  Writes ``results.json``, ``scenes.png`` (TCP paths of
 A, B, C, Figs. 7.4-7.6) and ``replay.html`` (A, B, C with both paths).
@@ -44,7 +52,7 @@ from pydrake.trajectories import BsplineTrajectory
 from diagrams.planning_world import BoxObstacle, make_planning_world
 from leafsystems.registration.params import SprParams
 from leafsystems.registration.spr import register
-from leafsystems.replanning.planner import PathPlanner, PlannerConfig, linear_guess, solve_ik
+from leafsystems.replanning.planner import PathPlanner, PlannerConfig, dense_min_distance, linear_guess, solve_ik
 from leafsystems.replanning.warm_start import closest_approach, free_prefix, similarity_registration, window_warp_guess
 from leafsystems.replanning.warping import check_homeomorphism
 from models.window_scene import WindowScene
@@ -121,7 +129,8 @@ def solve_scene_a(cfg: PathReplanningConfig):
     if not ok:
         raise RuntimeError("scene A: goal IK failed")
     q0 = np.radians(cfg.q_start_deg)
-    planner = PathPlanner(world, cfg.planner)
+    # the training path is planned before the trials, without the injected solver faults
+    planner = PathPlanner(world, dataclasses.replace(cfg.planner, solve_failure_rate=0.0))
     lin = linear_guess(q0, qf, cfg.planner)
     res = planner.plan(q0, qf, lin)
     if res.success:
@@ -142,8 +151,9 @@ def _control_points(traj) -> np.ndarray:
 
 
 def plan_scene(cfg: PathReplanningConfig, scene: WindowScene, a_traj, s_free: float,
-               s_window: float) -> tuple[dict, dict]:
-    """Linear, two-stage and warped initialisations in one test scene: (row of figures, the PlanResults)."""
+               s_window: float, fault_key=()) -> tuple[dict, dict]:
+    """Linear, two-stage and warped initialisations in one test scene, and the path a cell would execute: (row of
+    figures, the PlanResults).  ``fault_key`` seeds the injected solver failures (:class:`PathPlanner`)."""
     pc = cfg.planner
     world = make_planning_world(scene.bars())
     qf, ok = _goal(world, scene, cfg)
@@ -151,7 +161,7 @@ def plan_scene(cfg: PathReplanningConfig, scene: WindowScene, a_traj, s_free: fl
     row = {"goal_ik": ok}
     if not ok:
         return row, {}
-    planner = PathPlanner(world, pc)
+    planner = PathPlanner(world, pc, fault_key)
     lin = linear_guess(q0, qf, pc)
     plans = {"linear": planner.plan(q0, qf, lin),
              "linear_near": planner.plan(q0, qf, lin, near_margin=cfg.near_margin)}
@@ -173,8 +183,12 @@ def plan_scene(cfg: PathReplanningConfig, scene: WindowScene, a_traj, s_free: fl
     t_ik = time.process_time() - t0
     plans["warped"] = planner.plan(q0, qf, guess, near_margin=cfg.near_margin)
     plans["warped_guess"] = guess
+    executed = planner.plan_verified(q0, qf, [("warped", guess, {"near_margin": cfg.near_margin}),
+                                              ("linear", lin, {})])
+    plans["executed"] = executed
     for key in ("linear", "linear_near", "two_stage", "warped"):
         row[key] = _result_row(plans[key])
+    row["executed"] = _executed_row(world, executed, q0, qf, pc)
     row["two_stage"]["solve_time_s"] += stage1.solve_time
     target_a, target = cfg.scene_a.X_WTarget()[:3, 3], scene.X_WTarget()[:3, 3]
     row["warped"].update({
@@ -184,6 +198,22 @@ def plan_scene(cfg: PathReplanningConfig, scene: WindowScene, a_traj, s_free: fl
         "target_error_full_m": float(np.linalg.norm(reg.transform(target_a[None])[0] - target)),
     })
     return row, plans
+
+
+def _executed_row(world, v, q0: np.ndarray, qf: np.ndarray, pc: PlannerConfig) -> dict:
+    """The executed path's figures: where it came from, whether it reaches the goal, and a second dense check of it
+    (``unverified``: it penetrates an obstacle or leaves the start/goal; ``nan``: a non-finite control point)."""
+    traj = v.trajectory
+    cp = _control_points(traj)
+    finite = bool(np.all(np.isfinite(cp)))
+    dmin = dense_min_distance(world, traj, pc.dense_step) if finite else float("nan")
+    start_ok = bool(finite and np.allclose(traj.value(traj.start_time()).ravel(), q0, atol=1e-4))
+    end = qf if not v.held else q0
+    end_ok = bool(finite and np.allclose(traj.value(traj.end_time()).ravel(), end, atol=1e-4))
+    return {"source": v.source, "held": v.held, "healthy": v.healthy, "reached_goal": not v.held,
+            "solves": len(v.attempts), "injected_failures": int(sum(r.injected_failure for _, r in v.attempts)),
+            "solve_time_s": float(sum(r.solve_time for _, r in v.attempts)), "dense_min_distance_m": dmin,
+            "nan": not finite, "unverified": not (finite and dmin >= 0.0 and start_ok and end_ok)}
 
 
 def run_test_scene(item) -> dict:
@@ -196,7 +226,7 @@ def run_test_scene(item) -> dict:
     a_traj = _bspline(a_control_points, a_duration, cfg.planner)
     for rejected in range(20):
         scene = random_scene(cfg, rng)
-        row = plan_scene(cfg, scene, a_traj, s_free, s_window)[0]
+        row = plan_scene(cfg, scene, a_traj, s_free, s_window, (seed, rejected))[0]
         if row["goal_ik"]:
             row.update(seed=seed, rejected=rejected, scene=dataclasses.asdict(scene))
             return row
@@ -233,6 +263,14 @@ def summarize(rows: list[dict]) -> dict:
         "median_target_error_similarity_m": med([r["warped"]["target_error_similarity_m"] for r in rows]),
         "median_target_error_full_m": med([r["warped"]["target_error_full_m"] for r in rows]),
         "warp_field": None,
+        "executed": {
+            "reached_goal_rate": float(np.mean([r["executed"]["reached_goal"] for r in rows])),
+            "from_warped": int(sum(r["executed"]["source"] == "warped" for r in rows)),
+            "from_linear_fallback": int(sum(r["executed"]["source"] == "linear" for r in rows)),
+            "held": int(sum(r["executed"]["held"] for r in rows)),
+            "unverified": int(sum(r["executed"]["unverified"] for r in rows)),
+            "nan": int(sum(r["executed"]["nan"] for r in rows)),
+        },
     }
 
 
@@ -331,6 +369,17 @@ def run(cfg: PathReplanningConfig, ctx: ScenarioContext) -> dict:
     rows = map_trials(run_test_scene, items, ctx.jobs, desc="test scenes")
     summary = summarize(rows)
     summary["warp_field"] = cfg.warp_field
+    if cfg.planner.solve_failure_rate > 0:
+        keys = ("linear", "linear_near", "two_stage", "warped")
+        summary["faults"] = {
+            "solve_failure_rate": cfg.planner.solve_failure_rate,
+            # the rows' solves (the two-stage's stage 1, a guess never executed, is not counted)
+            "solves": int(4 * len(rows) + sum(r["executed"]["solves"] for r in rows)),
+            "injected_failures": int(sum(r[k]["status"].startswith("InjectedFailure") for r in rows for k in keys)
+                                     + sum(r["executed"]["injected_failures"] for r in rows)),
+            "survived": int(sum(not r["executed"]["unverified"] for r in rows)),
+            "trials": len(rows),
+        }
     summary["scene_a_method"] = a_method
     summary["scene_a_free_prefix_s"] = s_free
     summary["scene_a_window_s"] = s_window

@@ -16,6 +16,13 @@ counts as a success only if the solver succeeded **and** the dense check found n
 SNOPT runs with a major optimality tolerance of 1e-3 (``optimality_tolerance``), so that a feasible point it cannot
 improve counts as a success (why: ``docs/notes/replanning.md``); the major iteration limit bounds the time of a solve
 that gets stuck.  The world itself is built by :func:`diagrams.planning_world.make_planning_world`.
+
+Solver faults (issue #19; ``PlannerConfig.solve_failure_rate``, 0 by default: then no draw is made and nothing
+changes): each :meth:`PathPlanner.plan` reports failure with that probability whatever SNOPT returned
+(``PlanResult.injected_failure``), drawn from ``default_rng([solve_failure_seed, *fault_key])`` (``fault_key``: e.g.
+the scene's seed).  :meth:`PathPlanner.plan_verified` is what a cell executes: the first of several initialisations
+whose plan is a success (solver success, the dense check clear, every control point finite), else a hold at q_0 —
+an unverified path is never returned.
 """
 
 import time
@@ -29,8 +36,8 @@ from pydrake.solvers import SnoptSolver, SolverOptions
 from pydrake.trajectories import BsplineTrajectory
 
 
-__all__ = ["PlannerConfig", "PlanResult", "PlanningWorld", "PathPlanner", "min_distance", "dense_min_distance", "fit_bspline",
-           "linear_guess", "solve_ik"]
+__all__ = ["PlannerConfig", "PlanResult", "VerifiedPlan", "PlanningWorld", "PathPlanner", "min_distance",
+           "dense_min_distance", "fit_bspline", "linear_guess", "hold_trajectory", "solve_ik"]
 
 
 @dataclass
@@ -49,6 +56,8 @@ class PlannerConfig:
     optimality_tolerance: float = 1e-3  # SNOPT "Major optimality tolerance"
     major_iterations: int = 300  # SNOPT "Major iterations limit"
     dense_step: float = 0.005  # rad, largest joint step of the dense collision check
+    solve_failure_rate: float = 0.0  # fraction of plan() calls reported failed (a fault; 0: none)
+    solve_failure_seed: int = 0  # base seed of those draws
 
 
 @dataclass
@@ -60,11 +69,34 @@ class PlanResult:
     trajectory: BsplineTrajectory
     dense_min_distance: float
     solver_status: str = ""
+    injected_failure: bool = False  # the failure was injected (PlannerConfig.solve_failure_rate)
 
     @property
     def success(self) -> bool:
         """Solver success and no penetration anywhere along the densely sampled path."""
         return self.solver_success and self.dense_min_distance >= 0.0
+
+    @property
+    def verified(self) -> bool:
+        """:attr:`success`, and every control point of the path finite: a path a cell may execute."""
+        cp = np.array([c.ravel() for c in self.trajectory.control_points()])
+        return bool(self.success and np.isfinite(self.dense_min_distance) and np.all(np.isfinite(cp))
+                    and np.isfinite(self.trajectory.end_time()))
+
+
+@dataclass
+class VerifiedPlan:
+    """What :meth:`PathPlanner.plan_verified` hands to execution: a verified path or a hold at q_0.
+
+    ``trajectory``: the first verified attempt's path, or (``held``) a constant path at q_0 of 1 s; ``source``: the
+    name of the attempt it came from, or "hold"; ``attempts``: (name, PlanResult) of every solve made, in order;
+    ``healthy``: the first attempt gave it (False: a fall-back or the hold)."""
+
+    trajectory: BsplineTrajectory
+    source: str
+    attempts: list
+    held: bool
+    healthy: bool
 
 
 @dataclass
@@ -141,6 +173,12 @@ def solve_ik(world: PlanningWorld, X_WTcp: np.ndarray, q_seed: np.ndarray, *, po
     return q, ok
 
 
+def hold_trajectory(q0: np.ndarray, config: PlannerConfig, duration: float = 1.0) -> BsplineTrajectory:
+    """A path that stays at q0 (rad) for ``duration`` s, in the planner's B-spline basis (every control point q0)."""
+    q0 = np.asarray(q0, float)
+    return linear_guess(q0, q0, config, duration)
+
+
 def linear_guess(q0: np.ndarray, qf: np.ndarray, config: PlannerConfig, duration: float = 1.0) -> BsplineTrajectory:
     """The straight joint-space line q0 → qf as a B-spline with the planner's basis (control points on the line)."""
     basis = BsplineBasis(config.order, config.control_points, initial_parameter_value=0.0,
@@ -177,7 +215,9 @@ def fit_bspline(s: np.ndarray, Q: np.ndarray, config: PlannerConfig, duration: f
 class PathPlanner:
     """``KinematicTrajectoryOptimization`` of a collision-free joint path in a :class:`PlanningWorld` (see module)."""
 
-    def __init__(self, world: PlanningWorld, config: PlannerConfig | None = None):
+    def __init__(self, world: PlanningWorld, config: PlannerConfig | None = None, fault_key=()):
+        """``fault_key``: integers that, with ``config.solve_failure_seed``, seed the injected solver failures (module
+        docstring; unused when ``config.solve_failure_rate`` is 0)."""
         self.world = world
         self.config = PlannerConfig() if config is None else config
         plant = world.plant
@@ -191,6 +231,12 @@ class PathPlanner:
         self._options.SetOption(sid, "Major optimality tolerance", self.config.optimality_tolerance)
         self._options.SetOption(sid, "Major iterations limit", self.config.major_iterations)
         self._solver = SnoptSolver()
+        self._fault_rng = None
+        rate = self.config.solve_failure_rate
+        if isinstance(rate, bool) or not (isinstance(rate, (int, float)) and np.isfinite(rate) and 0 <= rate <= 1):
+            raise ValueError(f"config.solve_failure_rate must be a number in [0, 1], got {rate!r}")
+        if rate > 0:
+            self._fault_rng = np.random.default_rng([int(self.config.solve_failure_seed), *map(int, fault_key)])
 
     @property
     def velocity_limits(self) -> np.ndarray:
@@ -232,8 +278,26 @@ class PathPlanner:
         elapsed = time.process_time() - t_start
         traj = trajopt.ReconstructTrajectory(result)
         dmin = dense_min_distance(self.world, traj, self.config.dense_step) if check else float("nan")
-        return PlanResult(bool(result.is_success()), elapsed, traj, dmin,
-                          str(result.get_solution_result()).split(".")[-1])
+        status = str(result.get_solution_result()).split(".")[-1]
+        injected = self._fault_rng is not None and self._fault_rng.random() < self.config.solve_failure_rate
+        if injected:  # the fault: the result reports failure, whatever the solver found
+            return PlanResult(False, elapsed, traj, dmin, f"InjectedFailure({status})", True)
+        return PlanResult(bool(result.is_success()), elapsed, traj, dmin, status)
+
+    def plan_verified(self, q0: np.ndarray, qf: np.ndarray, attempts) -> VerifiedPlan:
+        """The path to execute: :meth:`plan` from each initialisation of ``attempts`` in turn, a list of (name,
+        guess BsplineTrajectory, keyword arguments of :meth:`plan`, e.g. ``{"near_margin": 0.06}``), stopping at
+        the first :attr:`PlanResult.verified` one; if none is, a hold at q0 (:class:`VerifiedPlan`).  The dense
+        check is always made (``check`` cannot be turned off here)."""
+        q0 = np.asarray(q0, float)
+        done = []
+        for name, guess, kwargs in attempts:
+            kwargs = {k: v for k, v in dict(kwargs).items() if k != "check"}
+            r = self.plan(q0, qf, guess, **kwargs)
+            done.append((name, r))
+            if r.verified:
+                return VerifiedPlan(r.trajectory, name, done, held=False, healthy=len(done) == 1)
+        return VerifiedPlan(hold_trajectory(q0, self.config), "hold", done, held=True, healthy=False)
 
     def _solve(self, q0: np.ndarray, qf: np.ndarray, guess: BsplineTrajectory, samples: np.ndarray):
         """Builds the program (see module) with φ ≥ d_min at path parameters ``samples`` and solves it by SNOPT."""
