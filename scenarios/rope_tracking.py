@@ -36,12 +36,13 @@ points drawn from one frame's segmented pixels (Table 6.1); each observer compon
 Camera faults (``camera_faults``, :class:`leafsystems.sensing.camera_faults.CameraFaultConfig`, off by default; off,
 nothing below runs and the results are those without it): frames dropped (an empty cloud) or delayed (frame k − d's
 cloud at frame k), drawn per frame from the config's seed (:func:`apply_camera_faults`), on every condition's
-frames.  The ``spr`` observer then runs once more per condition on the faulted frames, with a missed frame held
-and with it predicted by the virtual rope (``ObserverParams.missing_frame``; ``missing_frame`` picks the one
-reported as ``faults.mean_tracking_error_mm``); ``summary.faults`` gives the dropped / delayed frame counts, the
-errors with and without the faults and their ratio, the frames whose estimate is not finite (none expected), whether
-the observer flagged itself unhealthy exactly on the frames without a cloud, and ``survived``: the conditions whose
-error under the faults meets the 15 mm target.  ``scenarios/rope_tracking_frame_drop.yaml``: 10 % dropped frames.
+frames.  The ``spr`` observer then runs once more per condition on the faulted frames of each of ``fault_draws``
+fault seeds, with a missed frame held and with it predicted by the virtual rope (``ObserverParams.missing_frame``;
+``missing_frame`` picks the one reported as ``faults.mean_tracking_error_mm``); ``summary.faults`` gives the
+dropped / delayed frame counts per draw, the errors with (mean and largest over the draws) and without the faults and their
+ratios, the frames whose estimate is not finite (none expected), whether the observer flagged itself unhealthy
+exactly on the frames without a cloud, and ``survived``: the (draw, condition) runs whose error under the faults
+meets the 15 mm target.  ``scenarios/rope_tracking_frame_drop.yaml``: 10 % dropped frames.
 
 Success measure (``summary.targets_met``): the ``spr`` observer's mean error ≤ 15 mm in every condition, a
 registration of 200 points ≤ 2 ms, an observer step ≤ 20 ms.  Writes ``results.json`` (``summary``:
@@ -104,6 +105,7 @@ class RopeTrackingConfig:
     six_configurations: int = 6
     camera_faults: CameraFaultConfig = field(default_factory=CameraFaultConfig)  # off by default
     missing_frame: str = "predict"  # the policy reported under faults: "hold" or "predict" (module docstring)
+    fault_draws: int = 5  # fault seeds camera_faults.seed + 0 … fault_draws - 1, each on every condition
 
 
 def _observers(cfg: RopeTrackingConfig, table_height: float) -> dict[str, tuple[ObserverParams, bool]]:
@@ -213,36 +215,59 @@ def track(params: ObserverParams, clouds: list, x0: np.ndarray, camera=None) -> 
 def _fault_runs(cfg: RopeTrackingConfig, clouds: dict, params: ObserverParams, sim: dict, no_fault_mm: dict,
                 camera) -> dict:
     """The ``spr`` observer on every condition's frames with ``cfg.camera_faults`` (module docstring), a missed
-    frame held and predicted; returns ``summary.faults``."""
+    frame held and predicted, for ``fault_draws`` fault seeds (``camera_faults.seed`` + i); returns
+    ``summary.faults``: per condition the mean (``mean_tracking_error_mm``) and the largest error over the draws, their
+    ratios to the error without faults, the frame counts per draw, and ``survived``: the (draw, condition) runs whose
+    error meets the 15 mm target."""
     if cfg.missing_frame not in ("hold", "predict"):
         raise ValueError(f"missing_frame must be 'hold' or 'predict', got {cfg.missing_frame!r}")
-    fc = cfg.camera_faults
+    if not (isinstance(cfg.fault_draws, int) and cfg.fault_draws >= 1):
+        raise ValueError(f"fault_draws must be an integer >= 1, got {cfg.fault_draws!r}")
     truth = sim["truth"]
-    by_policy, nan_frames, flags_ok = {}, 0, True
-    for c in CONDITIONS:
-        faulted, flags = apply_camera_faults(clouds[c], fc)
-        for policy in ("hold", "predict"):
-            r = track(replace(params, missing_frame=policy), faulted, sim["x0"], camera)
-            finite = np.all(np.isfinite(r["X"]), axis=(1, 2))
-            nan_frames += int(np.sum(~finite))
-            # healthy is False exactly on the frames that deliver no cloud (every delivered cloud registers here)
-            flags_ok &= bool(np.array_equal(~r["healthy"], flags["missing"]))
-            e = np.linalg.norm(r["X"][finite] - truth[finite], axis=2)
-            by_policy.setdefault(policy, {})[c] = round(1e3 * float(e.mean()), 2) if len(e) else None
-    chosen = by_policy[cfg.missing_frame]
+    err = {p: {c: [] for c in CONDITIONS} for p in ("hold", "predict")}  # mm per draw (None: no finite frame)
+    counts, nan_frames, flags_ok = {"dropped": [], "delayed": [], "missing": []}, 0, True
+    for i in range(cfg.fault_draws):
+        fc = replace(cfg.camera_faults, seed=cfg.camera_faults.seed + i)
+        for c in CONDITIONS:
+            faulted, flags = apply_camera_faults(clouds[c], fc)
+            for policy in ("hold", "predict"):
+                r = track(replace(params, missing_frame=policy), faulted, sim["x0"], camera)
+                finite = np.all(np.isfinite(r["X"]), axis=(1, 2))
+                nan_frames += int(np.sum(~finite))
+                # healthy is False exactly on the frames that deliver no cloud (every delivered cloud registers)
+                flags_ok &= bool(np.array_equal(~r["healthy"], flags["missing"]))
+                e = np.linalg.norm(r["X"][finite] - truth[finite], axis=2)
+                err[policy][c].append(1e3 * float(e.mean()) if len(e) else None)
+        counts["dropped"].append(int(flags["dropped"].sum()))
+        counts["delayed"].append(int(np.sum(flags["delay"] > 0)))
+        counts["missing"].append(int(flags["missing"].sum()))
+    fc = cfg.camera_faults
+
+    def mean(v):
+        return None if None in v else round(float(np.mean(v)), 2)
+
+    def worst(v):
+        return None if None in v else round(float(np.max(v)), 2)
+
+    chosen = err[cfg.missing_frame]
     return {
         "drop_rate": fc.drop_rate, "delay_frames": fc.delay_frames, "delay_rate": fc.delay_rate,
-        "frames": int(len(truth)), "dropped_frames": int(flags["dropped"].sum()),
-        "delayed_frames": int(np.sum(flags["delay"] > 0)), "missing_frames": int(flags["missing"].sum()),
+        "draws": cfg.fault_draws, "frames": int(len(truth)), "dropped_frames": counts["dropped"],
+        "delayed_frames": counts["delayed"], "missing_frames": counts["missing"],
         "missing_frame": cfg.missing_frame,
-        "mean_tracking_error_mm": chosen,
+        "mean_tracking_error_mm": {c: mean(chosen[c]) for c in CONDITIONS},
+        "max_tracking_error_mm": {c: worst(chosen[c]) for c in CONDITIONS},
         "no_fault_mm": {c: round(no_fault_mm[c], 2) for c in CONDITIONS},
-        "error_ratio": {c: round(chosen[c] / no_fault_mm[c], 3) for c in CONDITIONS},
-        "hold_mm": by_policy["hold"], "predict_mm": by_policy["predict"],
+        "error_ratio": {c: None if mean(chosen[c]) is None else round(float(np.mean(chosen[c])) / no_fault_mm[c], 3)
+                        for c in CONDITIONS},
+        "worst_error_ratio": {c: None if worst(chosen[c]) is None else round(max(chosen[c]) / no_fault_mm[c], 3)
+                              for c in CONDITIONS},
+        "hold_mm": {c: mean(err["hold"][c]) for c in CONDITIONS},
+        "predict_mm": {c: mean(err["predict"][c]) for c in CONDITIONS},
         "nan_estimate_frames": nan_frames,
         "unhealthy_exactly_on_missing_frames": flags_ok,
-        "survived": int(sum(v is not None and v <= 15.0 for v in chosen.values())),
-        "conditions": len(CONDITIONS),
+        "survived": int(sum(v is not None and v <= 15.0 for c in CONDITIONS for v in chosen[c])),
+        "runs": cfg.fault_draws * len(CONDITIONS),
     }
 
 

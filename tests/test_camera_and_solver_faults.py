@@ -232,6 +232,34 @@ def test_spr_observer_system_behind_camera_faults_flags_dropped_frames_and_stays
     assert np.linalg.norm(X - _rope(3.0), axis=1).mean() < 0.015  # the estimate of frame 30 (t = 3 s)
 
 
+def test_rope_tracking_fault_block_on_synthetic_frames():
+    """``scenarios.rope_tracking``'s fault runs on synthetic frames (30 % dropped, 3 draws): per-draw counts as the
+    fault model draws them, no non-finite estimate, the flags exactly on the missing frames, and errors and ratios
+    that are those of the observer runs themselves."""
+    import scenarios.rope_tracking as rt
+
+    rng = np.random.default_rng(8)
+    clouds, truth = _clouds(40, rng)
+    frames = {c: [(Y, np.zeros(3)) for Y in clouds] for c in rt.CONDITIONS}
+    params = _params()
+    no_fault = {c: 1e3 * float(np.linalg.norm(_track(params, clouds, _rope(0.0))[0] - truth, axis=2).mean())
+                for c in rt.CONDITIONS}
+    cfg = replace(rt.RopeTrackingConfig(), camera_faults=CameraFaultConfig(drop_rate=0.3, seed=11), fault_draws=3)
+    out = rt._fault_runs(cfg, frames, params, {"truth": truth, "x0": _rope(0.0)}, no_fault, None)
+    assert out["dropped_frames"] == [int(frame_faults(replace(cfg.camera_faults, seed=11 + i), range(1, 41))[0].sum())
+                                     for i in range(3)]
+    assert out["nan_estimate_frames"] == 0 and out["unhealthy_exactly_on_missing_frames"]
+    e = []
+    for i in range(3):  # the draws recomputed
+        faulted, _ = apply_camera_faults(clouds, replace(cfg.camera_faults, seed=11 + i))
+        X = _track(_params(missing_frame="predict"), faulted, _rope(0.0))[0]
+        e.append(1e3 * np.linalg.norm(X - truth, axis=2).mean())
+    assert out["mean_tracking_error_mm"]["clean"] == round(float(np.mean(e)), 2)
+    assert out["max_tracking_error_mm"]["clean"] == round(float(np.max(e)), 2)
+    assert out["error_ratio"]["clean"] == round(float(np.mean(e)) / no_fault["clean"], 3)
+    assert out["survived"] == 12 and out["runs"] == 12 and out["error_ratio"]["clean"] >= 1.0
+
+
 # -- grasping capture -------------------------------------------------------------------------------------------------
 
 def test_grasping_capture_waits_for_a_dropped_camera_and_fuses_what_arrived():
@@ -366,6 +394,8 @@ def test_scenario_yamls_turn_the_camera_and_solver_faults_on():
     d = ROOT / "scenarios"
     assert load_config(RopeTrackingConfig, "rope_tracking",
                        str(d / "rope_tracking_frame_drop.yaml")).camera_faults.drop_rate == 0.1
+    late = load_config(RopeTrackingConfig, "rope_tracking", str(d / "rope_tracking_frame_delay.yaml")).camera_faults
+    assert late.delay_frames == 1 and late.delay_rate == 0.1 and late.drop_rate == 0.1
     assert load_config(RopeManipulationConfig, "rope_manipulation",
                        str(d / "rope_manipulation_frame_drop.yaml")).camera_faults.drop_rate == 0.1
     g = load_config(GraspingConfig, "grasping", str(d / "grasping_frame_drop.yaml"))
