@@ -260,6 +260,27 @@ def test_rope_tracking_fault_block_on_synthetic_frames():
     assert out["survived"] == 12 and out["runs"] == 12 and out["error_ratio"]["clean"] >= 1.0
 
 
+def test_rope_cell_refuses_a_non_finite_trajectory_before_moving():
+    """RopeCell.execute on a trajectory with a NaN pose (e.g. warped from a broken estimate) returns at once, counts
+    it and moves nothing (the stand-in cell has no simulator: any motion would raise)."""
+    from types import SimpleNamespace
+
+    from diagrams.rope_cell import RopeCell
+    from leafsystems.deformable.task_planner import DualArmTrajectory
+
+    cell = SimpleNamespace(world=SimpleNamespace(arms=["fanuc_left", "fanuc_right"]),
+                           faults={"refused_trajectories": 0})
+    X = np.tile(np.eye(4), (5, 1, 1))
+    bad = X.copy()
+    bad[2, 0, 3] = np.nan
+    out = RopeCell.execute(cell, DualArmTrajectory(np.arange(5.0), X, bad))
+    assert out["refused"] and out["grasped"] == {"fanuc_left": None, "fanuc_right": None}
+    out = RopeCell.execute(cell, DualArmTrajectory(np.array([0.0, np.inf, 2, 3, 4]), X, X))
+    assert out["refused"] and cell.faults["refused_trajectories"] == 2
+    with pytest.raises(AttributeError):  # a finite one goes on to move the arms
+        RopeCell.execute(cell, DualArmTrajectory(np.arange(5.0), X, X))
+
+
 # -- grasping capture -------------------------------------------------------------------------------------------------
 
 def test_grasping_capture_waits_for_a_dropped_camera_and_fuses_what_arrived():
