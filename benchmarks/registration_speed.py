@@ -50,8 +50,8 @@ from leafsystems.registration.spr import register
 # (SprParams.converge = "sigma2"), at pycpd's tol and iteration cap; beside it, SPR's default test (relative change
 # of Q̃ <= tol), which runs more iterations than pycpd's (docs/notes/registration.md, "Convergence tests").
 TRACKING = SprParams(max_iter=30, tol=1e-3, robust_normalize=False, converge="sigma2")
-TRACKING_Q = SprParams(max_iter=30, tol=1e-3, robust_normalize=False)
-GRASP = SprParams(lam=50.0, max_iter=30, tol=1e-4, robust_normalize=False)
+TRACKING_Q = SprParams(max_iter=30, tol=1e-3, robust_normalize=False, converge="q")
+GRASP = SprParams(lam=50.0, max_iter=30, tol=1e-4, robust_normalize=False, converge="q")
 
 
 def tracking_problem(rng: np.random.Generator):
@@ -238,7 +238,7 @@ def bench_scaling(sizes=(50, 200, 1000, 5000)) -> list:
     rng = np.random.default_rng(2)
     for n in sizes:
         X, Y = grasp_problem(rng, n)
-        params = SprParams(max_iter=60, tol=1e-5, robust_normalize=False)
+        params = SprParams(max_iter=60, tol=1e-5, robust_normalize=False, converge="q")
         tracemalloc.start()
         t0 = time.perf_counter()
         res = register(X, Y, params)

@@ -8,7 +8,8 @@ __all__ = ["rope_spr_params"]
 
 
 _PINNED_SPR = dict(beta=2.0, lam=3.0, tau=100.0, k=5, w=0.1, normalize=True, frame="own", estimate_w=False,
-                   robust_normalize=True, gamma=10.0, debias=False, translation=False, converge="q")
+                   robust_normalize=True, gamma=10.0, debias=False, translation=False, converge="q",
+                   tol=1e-6)
 
 
 

@@ -36,10 +36,11 @@ METHODS = ("spr", "cpd", "icp")
 def grasp_spr_params() -> SprParams:
     """SPR for grasp transfer: Sec. 5.4's β = 2, λ = 50, μ = 0.1, K = 5 and tolerance 1e-4, in the source's frame
     (the sets are pre-aligned), at most 50 EM iterations, without the visibility prior's second pass (γ = 0: it
-    doubled the time and did not improve the transfer, ``docs/notes/grasping.md``), μ fixed (``estimate_w=False``:
+    doubled the time and did not improve the transfer, ``docs/notes/grasping.md``), the relative-Q̃ test of Sec. 5.4's
+    tolerance (``converge="q"``, pinned when the default test changed), μ fixed (``estimate_w=False``:
     an estimated μ would explain a wrong family's unmatched parts as outliers and hide the dissimilarity)."""
-    return SprParams(beta=2.0, lam=50.0, w=0.1, k=5, tol=1e-4, max_iter=50, robust_normalize=False, gamma=0.0,
-                     estimate_w=False)
+    return SprParams(beta=2.0, lam=50.0, w=0.1, k=5, tol=1e-4, converge="q", max_iter=50, robust_normalize=False,
+                     gamma=0.0, estimate_w=False)
 
 
 @dataclass

@@ -36,10 +36,16 @@ class SprParams:
     max_iter : int
         Maximum EM iterations.
     tol : float
-        Convergence threshold of the test chosen by ``converge``.
+        Convergence threshold of the test chosen by ``converge`` (default 2e-3, for ``"step"``; the Q̃ test's former
+        default was 1e-6).
     converge : str
-        ``"q"`` (default): converged when the relative change of the objective Q̃ (4.29) between iterations is at
-        most ``tol``.  ``"sigma2"``: when the absolute change of σ² (normalised units) is at most ``tol``, the test
+        ``"step"`` (default): converged when, two iterations in a row, the RMS step of T(X) is at most ``tol``
+        (normalised units: a fraction of the source's RMS radius) and σ² changed by at most 2 % (or by at most 1e-7,
+        σ² collapsing onto an exact match); with μ by EM also |Δμ| ≤ ``tol``, and there, and in the fit that decides
+        the visibility pass (continued from where the test stopped it), both bounds are 4× tighter (why:
+        ``docs/notes/registration.md``, "The default stopping test").  ``"q"``: converged when the relative change
+        of the objective Q̃ (4.29) between iterations is at most ``tol`` (the default before; its strict 1e-6
+        ran 2-4× the iterations at the same accuracy).  ``"sigma2"``: when the absolute change of σ² (normalised units) is at most ``tol``, the test
         of pycpd's ``DeformableRegistration`` (``|σ²_k - σ²_(k-1)| <= tolerance``), for comparing like with like.
         Near convergence Q̃ ≈ -N_P D/2 (1 + log σ²) - reg/2, so a relative change ``tol`` of Q̃ is a relative
         change of σ² of about 2 tol |Q̃| / (N_P D), while the σ² test stops once σ² itself is of the order of
@@ -94,10 +100,10 @@ class SprParams:
     rho: float = _SMALL_SV
     w: float = 0.1
     max_iter: int = 150
-    tol: float = 1e-6
+    tol: float = 1e-3
     normalize: bool = True
     frame: str = "source"
-    converge: str = "q"
+    converge: str = "step"
     sigma2_init: float | None = None
     estimate_w: bool | str = "auto"
     robust_normalize: bool = True
@@ -134,8 +140,8 @@ class SprParams:
         for name in ("normalize", "robust_normalize", "debias", "translation"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"SprParams.{name} must be a bool, got {getattr(self, name)!r}")
-        if self.converge not in ("q", "sigma2"):
-            raise ValueError(f"SprParams.converge must be 'q' or 'sigma2', got {self.converge!r}")
+        if self.converge not in ("q", "sigma2", "step"):
+            raise ValueError(f"SprParams.converge must be 'step', 'q' or 'sigma2', got {self.converge!r}")
         if self.solver not in ("auto", "dense", "lowrank"):
             raise ValueError(f"SprParams.solver must be 'auto', 'dense' or 'lowrank', got {self.solver!r}")
         if self.estep not in ("auto", "dense", "truncated"):

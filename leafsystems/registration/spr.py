@@ -26,6 +26,10 @@ Corrections to the printed equations and extensions (derivations: ``docs/derivat
 7. Visibility prior (``gamma``, beyond the dissertation): -γ/2 Σ_n h_n |(GW)_n|² added to (4.29).
 8. ``debias``: the mixture's own deconvolution bias subtracted from each M-step, so that T = id for Y = X.
 
+Stopping (``SprParams.converge``, beyond the dissertation): by default when T(X) and σ² have settled (the RMS step
+of T(X) ≤ ``tol``, |Δσ²| ≤ 2 % of σ², twice in a row; 4× tighter with μ by EM and for the fit that decides the
+visibility pass); the relative change of Q̃ (``"q"``) and pycpd's |Δσ²| test (``"sigma2"``) on request.
+
 Acceleration (Sec. 4.4, chosen automatically by size; each path is tested against the dense one):
 
 * ``solver="lowrank"`` (N > 600): randomised top eigenpairs of G (:func:`kernel_eigs`, G formed once up to N = 4000,
@@ -62,6 +66,13 @@ _PASS2_SIGMA2 = 0.03  # ... starting from at least this σ² (normalised units; 
 _HIDDEN_FRAC = 0.2  # visibility pass: only if more than this fraction of X has (almost) no correspondences
 _VIS_SIGMA2_GATE = 2.0  # ... and its result only if its final σ² is at most this multiple of the first pass's
 _W_MIN, _W_MAX = 1e-4, 0.99  # range of the EM-estimated outlier weight (μ = 0 would be absorbing)
+# converge="step" (docs/notes/registration.md, "The default stopping test"): |Δσ²| <= _STEP_S σ² (or <= _STEP_ABS,
+# σ² collapsing onto an exact match) with the RMS step of T(X) <= tol, _STEP_PATIENCE iterations in a row; in an EM
+# with μ by EM and in the continued fit that decides the visibility pass, both bounds times _STEP_STRICT
+_STEP_S = 2e-2
+_STEP_ABS = 1e-7
+_STEP_PATIENCE = 2
+_STEP_STRICT = 0.25
 _W_GATE = 0.15  # estimate_w="auto": re-register with μ by EM if the fixed-μ result leaves μ̂ above this
 
 
@@ -105,12 +116,15 @@ def _normalization(A: np.ndarray, name: str) -> tuple[np.ndarray, float]:
 
 
 def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden: np.ndarray | None = None,
-        t0: np.ndarray | None = None, mu: "_Outliers | None" = None):
+        t0: np.ndarray | None = None, mu: "_Outliers | None" = None, W0: np.ndarray | None = None,
+        strict: bool = False):
     """EM on normalised data.  Returns (W, t, X̄ = T(X), last E-step, σ², Q, iterations, converged, μ).
 
     ``hidden`` (N,) in [0, 1]: the weights h_n of the visibility prior (``SprParams.gamma``), or None.
     ``t0`` (D,): the translation of the first E-step (with ``SprParams.translation``), or None (zero).
     ``mu``: how the outlier weight μ is treated (:class:`_Outliers`); None: fixed at ``params.w`` with (4.4)'s u = 1/M.
+    ``W0`` (N, D): the kernel weights to start from (continuing an EM, with its t as ``t0``), or None (zero).
+    ``strict``: with ``converge="step"``, both bounds of the test times ``_STEP_STRICT`` (as with μ by EM).
     """
     N, D = Xn.shape
     M = Yn.shape[0]
@@ -156,14 +170,22 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
     if hidden is not None and params.translation and not anchor:
         Gh = G @ hidden if not use_lowrank else U @ (lamG * (U.T @ hidden))
     t = np.zeros(D) if t0 is None else np.array(t0, dtype=float)
-    Xw = Xn + t
     xx = None  # |x̄_n|², carried from the σ² update to the next E-step
-    GW = np.zeros_like(Xn)
-    W = np.zeros_like(Xn)
+    if W0 is None:
+        GW = np.zeros_like(Xn)
+        W = np.zeros_like(Xn)
+    else:  # continue from a previous EM's field (its W, t and σ²)
+        W = np.array(W0, dtype=float)
+        GW = G @ W if not use_lowrank else U @ (lamG[:, None] * (U.T @ W))
+    Xw = Xn + GW + t
     Q_prev = None
     Q = -np.inf
     resid = None
     by_q = params.converge == "q"
+    by_step = params.converge == "step"
+    calm = 0
+    tol_x = params.tol * (_STEP_STRICT if (estimate_w or strict) else 1.0)
+    tol_s = _STEP_S * (_STEP_STRICT if (estimate_w or strict) else 1.0)
 
     def objective() -> float:
         """Q̃ of (4.29), displacement form, at the last M-step; the data term equals -N_P D/2 at its σ²."""
@@ -216,7 +238,9 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
         else:
             W = mstep_lowrank(U, lamG, PhiU, P1m, rhs, lam, tau, sigma2)
         if params.translation:
+            t_old = t
             W, t = mstep_translation(W, lam, params.gamma if Gh is not None else 0.0, Gh)
+        GW_old = GW
         GW = G @ W if not use_lowrank else U @ (lamG[:, None] * (U.T @ W))
         np.add(Xn, GW, out=Xw)
         Xw += t
@@ -224,14 +248,24 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
         xx = np.einsum("ij,ij->i", Xw, Xw)  # also the next dense E-step's |x̄|²
         resid = E.pt1_dot(yy, yy_sum) - 2.0 * float(np.vdot(Xw, E.PY)) + float(E.P1 @ xx)
         sigma2_new = max(resid / (E.Np * D), _SIGMA2_MIN)
+        dw = 0.0
         if estimate_w:
-            w = min(max(1.0 - E.Np / M, w_floor), _W_MAX)  # M-step of the mixing weight of (4.2)-(4.3)
+            w_new = min(max(1.0 - E.Np / M, w_floor), _W_MAX)  # M-step of the mixing weight of (4.2)-(4.3)
+            dw, w = abs(w_new - w), w_new
         step = abs(sigma2_new - sigma2)
         sigma2 = sigma2_new
         if by_q:
             Q = objective()
             done = Q_prev is not None and abs(Q - Q_prev) <= params.tol * max(abs(Q_prev), 1.0)
             Q_prev = Q
+        elif by_step:
+            dX = GW - GW_old
+            if params.translation:
+                dX += t - t_old
+            dx = math.sqrt(float(np.vdot(dX, dX)) / N)
+            calm = calm + 1 if (dx <= tol_x and dw <= tol_x
+                                and (step <= tol_s * sigma2 or step <= _STEP_ABS)) else 0
+            done = calm >= _STEP_PATIENCE
         else:
             done = step <= params.tol  # pycpd's DeformableRegistration test, |Δσ²| in normalised units
         if done or sigma2 <= _SIGMA2_MIN:
@@ -353,6 +387,13 @@ def _fit(Xn: np.ndarray, Y: np.ndarray, params: SprParams, y_mean, y_scale) -> _
         total += it
     if params.gamma > 0:
         hidden = _hidden_weights(E, Xn.shape[0])
+        if np.mean(hidden > 0.5) > _HIDDEN_FRAC and params.converge == "step":
+            # the gate below compares with this fit's σ²: continue it under the strict test
+            mu_now = None if mu is None else _Outliers(w, mu.estimate, mu.density, mu.floor)
+            W, t, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2, t0=t, mu=mu_now, W0=W,
+                                                           strict=True)
+            total += it
+            hidden = _hidden_weights(E, Xn.shape[0])
         if np.mean(hidden > 0.5) > _HIDDEN_FRAC:
             # the visibility pass keeps μ (an estimated μ is not re-estimated: under the prior's pull it can run away)
             mu_vis = None if mu is None else _Outliers(w, density=mu.density)
