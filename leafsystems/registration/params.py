@@ -63,8 +63,8 @@ class SprParams:
     estimate_w : bool or "auto"
         True: estimate μ by EM each iteration, never below ``w`` (beyond the dissertation).  ``"auto"`` (default):
         keep μ = ``w`` unless the converged mixture leaves more than 15 % of the target unexplained (the ML outlier
-        weight of its final centroids and σ² under a uniform density 1/V of the target's bounding box), then register
-        again with μ by EM (no floor) and u = 1/V.  False: μ = ``w`` throughout.
+        weight of its final centroids and σ² under a uniform density 1/V of the target's bounding box), then continue
+        the EM from that fit with μ by EM (no floor) and u = 1/V.  False: μ = ``w`` throughout.
     robust_normalize : bool
         Only with ``frame="own"``: re-estimate the target's normalisation from the correspondences of a first pass and,
         if it moved, register again in the new frame (beyond the dissertation; see :func:`_robust_target_frame`).

@@ -21,7 +21,7 @@ Corrections to the printed equations and extensions (derivations: ``docs/derivat
 4. Unpenalised translation t (``SprParams.translation``, beyond the dissertation): T(X) = X + G W + 1 tᵀ.
 5. Outlier weight μ by EM (``estimate_w``, beyond the dissertation), with the density 1/V in place of (4.4)'s 1/M;
    with ``estimate_w="auto"`` (default) only when the fixed-μ fit leaves more than ``_W_GATE`` of the target
-   unexplained (:func:`_outlier_fraction`), in a second EM from the first one's start.
+   unexplained (:func:`_outliers_above`), in a second EM continued from the first one's result.
 6. Robust target frame (``robust_normalize``): the target re-normalised from a first pass's correspondences.
 7. Visibility prior (``gamma``, beyond the dissertation): -γ/2 Σ_n h_n |(GW)_n|² added to (4.29).
 8. ``debias``: the mixture's own deconvolution bias subtracted from each M-step, so that T = id for Y = X.
@@ -93,17 +93,17 @@ def _uniform_density(Yn: np.ndarray) -> float:
     return 1.0 / float(np.prod(np.maximum(ext, 1e-3 * ext.max())))
 
 
-def _outlier_fraction(Xw: np.ndarray, Yn: np.ndarray, sigma2: float, iters: int = 30) -> float:
-    """The ML outlier weight μ̂ of the converged mixture: μ ← mean_m μu / ((1 - μ) p_m + μu) at fixed centroids X̄
-    and σ², with p_m = Σ_n N(y_m; x̄_n, σ²I) / N and u = 1/V (:func:`_uniform_density`), started at μ = 1/2."""
+def _outliers_above(Xw: np.ndarray, Yn: np.ndarray, sigma2: float, gate: float) -> bool:
+    """Whether the ML outlier weight μ̂ of the converged mixture (centroids X̄ and σ² fixed, u = 1/V of
+    :func:`_uniform_density`) exceeds ``gate``.  The log-likelihood L(μ) = Σ_m log((1 - μ) p_m + μ u), with
+    p_m = Σ_n N(y_m; x̄_n, σ²I) / N, is concave in μ, so μ̂ > gate exactly when
+    L'(gate) = Σ_m (u - p_m) / ((1 - gate) p_m + gate u) > 0: one pass over the target instead of a fixed-point
+    iteration for μ̂ itself (30 steps before: 170 µs of a 2 ms tracking registration)."""
     N, D = Xw.shape
     d2 = gaussian_kernel(Yn, Xw, math.sqrt(sigma2))  # exp(-|y - x̄|² / (2σ²))
     p = d2.sum(axis=1) / (N * (2.0 * math.pi * sigma2) ** (D / 2.0))
     u = _uniform_density(Yn)
-    m = 0.5
-    for _ in range(iters):
-        m = float(np.mean(m * u / ((1.0 - m) * p + m * u)))
-    return m
+    return float(np.sum((u - p) / ((1.0 - gate) * p + gate * u))) > 0.0
 
 
 def _normalization(A: np.ndarray, name: str) -> tuple[np.ndarray, float]:
@@ -115,23 +115,25 @@ def _normalization(A: np.ndarray, name: str) -> tuple[np.ndarray, float]:
     return mean, scale
 
 
-def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden: np.ndarray | None = None,
-        t0: np.ndarray | None = None, mu: "_Outliers | None" = None, W0: np.ndarray | None = None,
-        strict: bool = False):
-    """EM on normalised data.  Returns (W, t, X̄ = T(X), last E-step, σ², Q, iterations, converged, μ).
+@dataclass
+class _Setup:
+    """What every EM on one normalised source shares (built once per :func:`register`, whatever the passes):
+    the kernel G (or its top eigenpairs U, λ_G), Φ, and Cᵀ = τ G Φ + λ I (or Φ U)."""
 
-    ``hidden`` (N,) in [0, 1]: the weights h_n of the visibility prior (``SprParams.gamma``), or None.
-    ``t0`` (D,): the translation of the first E-step (with ``SprParams.translation``), or None (zero).
-    ``mu``: how the outlier weight μ is treated (:class:`_Outliers`); None: fixed at ``params.w`` with (4.4)'s u = 1/M.
-    ``W0`` (N, D): the kernel weights to start from (continuing an EM, with its t as ``t0``), or None (zero).
-    ``strict``: with ``converge="step"``, both bounds of the test times ``_STEP_STRICT`` (as with μ by EM).
-    """
-    N, D = Xn.shape
-    M = Yn.shape[0]
+    use_lowrank: bool
+    G: np.ndarray | None
+    U: np.ndarray | None
+    lamG: np.ndarray | None
+    Phi: object
+    CT: np.ndarray | None
+    PhiU: np.ndarray | None
+
+
+def _setup(Xn: np.ndarray, params: SprParams) -> _Setup:
+    N = Xn.shape[0]
     beta, lam, tau = float(params.beta), float(params.lam), float(params.tau)
-    w = float(params.w)
     use_lowrank = params.solver == "lowrank" or (params.solver == "auto" and N > 600)
-    U = lamG = None
+    G = U = lamG = None
     if use_lowrank:
         eig = kernel_eigs.__wrapped__(Xn, beta)
         if eig is None and params.solver == "lowrank":
@@ -150,6 +152,28 @@ def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden
         CT = lam * np.eye(N) if Phi is None else tau * (G @ Phi) + lam * np.eye(N)
     elif Phi is not None:
         PhiU = Phi @ U  # (N, k)
+    return _Setup(use_lowrank, G, U, lamG, Phi, CT, PhiU)
+
+
+def _em(Xn: np.ndarray, Yn: np.ndarray, params: SprParams, sigma2: float, hidden: np.ndarray | None = None,
+        t0: np.ndarray | None = None, mu: "_Outliers | None" = None, W0: np.ndarray | None = None,
+        strict: bool = False, setup: "_Setup | None" = None):
+    """EM on normalised data.  Returns (W, t, X̄ = T(X), last E-step, σ², Q, iterations, converged, μ).
+
+    ``hidden`` (N,) in [0, 1]: the weights h_n of the visibility prior (``SprParams.gamma``), or None.
+    ``t0`` (D,): the translation of the first E-step (with ``SprParams.translation``), or None (zero).
+    ``mu``: how the outlier weight μ is treated (:class:`_Outliers`); None: fixed at ``params.w`` with (4.4)'s u = 1/M.
+    ``W0`` (N, D): the kernel weights to start from (continuing an EM, with its t as ``t0``), or None (zero).
+    ``strict``: with ``converge="step"``, both bounds of the test times ``_STEP_STRICT`` (as with μ by EM).
+    ``setup``: G, Φ and the M-step's constant part (:func:`_setup`), shared by the passes of one registration.
+    """
+    N, D = Xn.shape
+    M = Yn.shape[0]
+    lam, tau = float(params.lam), float(params.tau)
+    w = float(params.w)
+    setup = _setup(Xn, params) if setup is None else setup
+    use_lowrank, G, U, lamG, Phi, CT, PhiU = (setup.use_lowrank, setup.G, setup.U, setup.lamG, setup.Phi, setup.CT,
+                                              setup.PhiU)
     yy = np.einsum("ij,ij->i", Yn, Yn)
     yy_sum = float(yy.sum())
     mu = _Outliers(w) if mu is None else mu
@@ -356,6 +380,7 @@ def _fit(Xn: np.ndarray, Y: np.ndarray, params: SprParams, y_mean, y_scale) -> _
     # μ by EM from the start (True; params.w its floor), never (False), or only when needed ("auto")
     mu = _Outliers(w0, estimate=True, density=True, floor=max(w0, _W_MIN)) if params.estimate_w is True else None
     passes = 2 if (params.robust_normalize and params.normalize and params.frame == "own") else 1
+    setup = _setup(Xn, params)  # Xn is the same in every pass
     for p in range(passes):
         Yn = (Y - y_mean) @ y_rot / y_scale
         # With the translation the EM starts from the centroids aligned, t0 = mean(Ŷ) - mean(X̂): then Y + c gives
@@ -371,7 +396,7 @@ def _fit(Xn: np.ndarray, Y: np.ndarray, params: SprParams, y_mean, y_scale) -> _
             # part of X onto the target; start from the first pass's σ², at least _PASS2_SIGMA2
             sigma2 = max(sigma2_y / y_scale**2, _PASS2_SIGMA2)
         sigma2_start = sigma2
-        W, t, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2, t0=t0, mu=mu)
+        W, t, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2, t0=t0, mu=mu, setup=setup)
         total += it
         sigma2_y = sigma2 * y_scale**2
         if p + 1 < passes:
@@ -379,11 +404,12 @@ def _fit(Xn: np.ndarray, Y: np.ndarray, params: SprParams, y_mean, y_scale) -> _
             if frame is None:
                 break
             y_mean, y_scale, y_rot = frame
-    if params.estimate_w == "auto" and _outlier_fraction(Xw, Yn, sigma2) > _W_GATE:
-        # the fixed-μ fit leaves part of the target unexplained: register again with μ by EM (docs/derivations/spr.md,
+    if params.estimate_w == "auto" and _outliers_above(Xw, Yn, sigma2, _W_GATE):
+        # the fixed-μ fit leaves part of the target unexplained: run the EM again with μ by EM (docs/derivations/spr.md,
         # section 5); estimating μ from the start instead lets clean targets settle for partial matches
         mu = _Outliers(w0, estimate=True, density=True)
-        W, t, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2_start, t0=t0, mu=mu)
+        # ... continued from the fixed-μ fit (W, t, σ²) rather than from scratch (docs/notes/registration.md)
+        W, t, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2, t0=t, mu=mu, W0=W, setup=setup)
         total += it
     if params.gamma > 0:
         hidden = _hidden_weights(E, Xn.shape[0])
@@ -391,13 +417,13 @@ def _fit(Xn: np.ndarray, Y: np.ndarray, params: SprParams, y_mean, y_scale) -> _
             # the gate below compares with this fit's σ²: continue it under the strict test
             mu_now = None if mu is None else _Outliers(w, mu.estimate, mu.density, mu.floor)
             W, t, Xw, E, sigma2, Q, it, converged, w = _em(Xn, Yn, params, sigma2, t0=t, mu=mu_now, W0=W,
-                                                           strict=True)
+                                                           strict=True, setup=setup)
             total += it
             hidden = _hidden_weights(E, Xn.shape[0])
         if np.mean(hidden > 0.5) > _HIDDEN_FRAC:
             # the visibility pass keeps μ (an estimated μ is not re-estimated: under the prior's pull it can run away)
             mu_vis = None if mu is None else _Outliers(w, density=mu.density)
-            second = _em(Xn, Yn, params, sigma2_start, hidden, t0, mu=mu_vis)
+            second = _em(Xn, Yn, params, sigma2_start, hidden, t0, mu=mu_vis, setup=setup)
             total += second[6]
             if second[4] <= _VIS_SIGMA2_GATE * sigma2:  # else the prior fought the seen part: keep the first pass
                 W, t, Xw, E, sigma2, Q, it, converged, w = second
