@@ -22,7 +22,7 @@ needs_ray = pytest.mark.skipif(ray is None, reason="ray is not installed (pip in
 ROOT = Path(__file__).resolve().parents[1]
 # One trial per level of one shape and two methods: 4 registrations (~5 s in a pool of 2).
 TINY_BENCHMARK = ("shapes: [fish]\nmethods: [spr, cpd]\ndeformation_levels: [2.0, 4.0]\nocclusion_levels: [0.3]\n"
-                  "outlier_levels: [1.0]\n")
+                  "outlier_levels: [1.0]\nchui: false\n")
 
 
 def _trial(x, meshcat=None):
