@@ -4,8 +4,8 @@ depth camera), the SPR observer on the camera's cloud, one pose follower per arm
 The step convention every step trajectory follows: sample 0 above the grasp, sample 1 at the grasp (the jaws close
 there: :func:`models.rope.grasp_nearest_link` welds the link in reach), samples 2 … K−3 the motion, sample K−2 the
 release (jaws open), sample K−1 above it.  An approach from the current TCP pose to sample 0 is added at run time.
-The cell's break test (peak link tension above the rope's ``tension_limit``) leaves out the 0.5 s switch-on
-transient of a grasp weld, which it records separately (``grasp_peak``).
+The cell's break test (peak link tension above the rope's ``tension_limit``) holds at every instant, the 0.5 s
+switch-on transient of a grasp weld included; that transient's peak is also recorded apart (``grasp_peak``).
 
 Camera faults (``RopeCellConfig.camera_faults``, off by default; off, the diagram is the one without them): a
 :class:`leafsystems.sensing.camera_faults.CameraFaults` between the station's ``rope.point_cloud`` and the observer
@@ -22,6 +22,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 
 from diagrams.rope_station import RopeStationConfig, make_rope_station
+from leafsystems.deformable.initialization import initial_nodes
 from leafsystems.deformable.observer import ObserverParams, VirtualRopeParams
 from leafsystems.deformable.observer_system import SprObserver
 from leafsystems.deformable.task_planner import DualArmTrajectory
@@ -131,9 +132,8 @@ class RopeCell:
 
     def _monitor(self, root):
         m = self.world.rope.measure(self.plant, self.plant.GetMyContextFromRoot(root))
-        if self.grasping:  # the switch-on transient of the welds: recorded, not a break (see execute)
+        if self.grasping:  # the switch-on transient of the welds: recorded apart too, and a break like any other
             self.grasp_peak = max(self.grasp_peak, float(np.max(m.tension)))
-            return EventStatus.DidNothing()
         self.peak_tension = max(self.peak_tension, float(np.max(m.tension)))
         if m.broken and not self.broken:
             self.broken = True
@@ -144,7 +144,8 @@ class RopeCell:
 
     def reset(self, p0, headings: np.ndarray) -> None:
         """Arms at rest out of the camera's view, grasps open, the rope laid out as a planar chain (p0 (2,), link
-        headings (N,)), the observer started at the true link centres (as after an initial registration)."""
+        headings (N,)), the observer started from the camera's first cloud
+        (:func:`leafsystems.deformable.initialization.initial_nodes`; no ground truth)."""
         self.world.reset(self.pc)
         if not self.rest:
             self.q_rest = self.q_home
@@ -156,8 +157,10 @@ class RopeCell:
                            for a in self.world.arms}
         self._place_arms(self.q_rest)
         self._lay_rope(p0, headings)
-        if self.observer is not None:
-            self.observer.reset(self.observer.GetMyMutableContextFromRoot(self.root), self.truth())
+        if self.observer is not None:  # its first estimate from the first cloud alone (node 0: the end with smaller x)
+            spec = self.world.rope.spec
+            self.observer.reset(self.observer.GetMyMutableContextFromRoot(self.root),
+                                initial_nodes(self.cloud(), spec.n_links, spec.link_length, surface_offset=spec.radius))
         self.peak_tension, self.grasp_peak, self.broken = 0.0, 0.0, False
         self.advance(self.cfg.settle_time)
 
@@ -250,9 +253,9 @@ class RopeCell:
         self._jaws(CLOSED)
         grasped = {a: grasp_nearest_link(self.plant, self.pc, self.world.welds[a], self.cfg.capture_distance)
                    for a in self.world.arms}
-        # A weld switched on with the link up to capture_distance away snaps it onto the grasp point; that
-        # transient (a simulation artefact: real jaws close onto the rope where it is) is kept out of the break
-        # test for the 0.5 s from the grasp to the lift, and reported as grasp_peak_tension_N.
+        # A weld switched on with the link up to capture_distance away snaps it onto the grasp point; the tension of
+        # that transient (the 0.5 s from the grasp to the lift) counts toward a break and is also reported apart,
+        # as grasp_peak_tension_N.
         self.grasping = True
         self._follow({a: X[a][1:3] for a in self.world.arms}, t[1:3])
         self.grasping = False

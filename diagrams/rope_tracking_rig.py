@@ -34,7 +34,8 @@ def make_rope_tracking_rig(waypoints: np.ndarray, time_step: float, n_links: int
                            perception: PerceptionConfig, observer: ObserverParams, meshcat=None) -> RopeTrackingRig:
     """Builds the rig.  ``waypoints`` (K, 4): rows [t (s), x, y, z (m, world)] of the handle path (linear between
     them; the driven end follows it); the observer starts from a straight rope at the first waypoint along +x, the
-    rope's known start pose (as after an initial registration)."""
+    rope's known start pose, until the caller resets it (``scenarios.rope_tracking`` does, from the first cloud:
+    :func:`leafsystems.deformable.initialization.initial_nodes`)."""
     W = np.asarray(waypoints, float)
     b = DiagramBuilder()
     plant, sg = AddMultibodyPlant(MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap"), b)

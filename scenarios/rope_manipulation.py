@@ -25,9 +25,11 @@ Every step trajectory follows one convention: sample 0 above the grasp, sample 1
 there: :func:`models.rope.grasp_nearest_link` welds the link in reach), samples 2 … K−3 the motion, sample K−2 the
 release (jaws open), sample K−1 above it.  An approach from the current TCP pose to sample 0 is added at run time.
 
-Success = no break (peak link tension below the rope's ``tension_limit``, outside the 0.5 s switch-on transient
-of a grasp weld, which is reported separately) and the final rope (true link centres)
-within ``success_distance`` mean of the goal: the demonstration's final true shape.  For the shaft task the goal is
+Success = no break (peak link tension below the rope's ``tension_limit`` at every instant, a grasp weld's switch-on
+transient included; that transient's peak is also reported apart) and the final rope (true link centres) within
+``success_distance`` (1.5 cm) mean of the goal: the demonstration's final true shape.  Beside it the do-nothing
+baseline: the same distance of the trial's start rope (``do_nothing_error_m``), which the bound must fail.  The
+observer starts each trial from the camera's first cloud (:class:`diagrams.rope_cell.RopeCell`, no ground truth).  For the shaft task the goal is
 compared in the world frame (the shaft fixes where the wrap must be); for the free-table tasks after the best planar
 rigid alignment of the goal onto the final shape (a 'Z' anywhere on the table is a 'Z').  Target: a success rate
 ≥ 0.9 per task.
@@ -58,7 +60,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from diagrams.rope_cell import ArmMotion, RopeCell, RopeCellConfig, gripper_pose
+from diagrams.rope_cell import ArmMotion, RopeCell, RopeCellConfig
+from diagrams.rope_cell import step_trajectory as cell_step_trajectory
 from leafsystems.deformable.spr_settings import rope_spr_params
 from leafsystems.deformable.task_planner import DualArmTrajectory, TaskPlanner, anchor_blend
 from leafsystems.sensing.camera_faults import frame_faults
@@ -84,7 +87,7 @@ class RopeManipulationConfig(RopeCellConfig):
     bend_std: float = 0.02  # rad, random bend per joint
     failure_fraction: float = 0.25  # trials started from a 'Π'-shaped rope (an unknown state)
     eta_threshold: float = 0.8
-    success_distance: float = 0.03  # m, mean node distance to the goal
+    success_distance: float = 0.015  # m, mean node distance to the goal (doing nothing must fail it)
     path_speed: float = 0.1  # m/s of the grasped links along a step's path
     # m, a carried link's height above the table; low, so that a fold does not lift its strand off the table
     # (a higher lift broke the rope in line_to_z: docs/notes/deformable.md)
@@ -106,25 +109,9 @@ PLANNER_SPR = rope_spr_params(max_iter=150, tol=1e-6)
 
 
 def step_trajectory(motions: dict, cfg: RopeManipulationConfig, z_grasp: float) -> DualArmTrajectory:
-    """Samples the step convention of the module docstring for both arms (``motions``: arm → ArmMotion), on shared
-    times: 0.7 s descent, 0.5 s to lift, the path at ``cfg.path_speed``, 0.4 s to lower, 0.6 s to rise."""
-    P = max(len(m.path) for m in motions.values())
-    length = max(np.sum(np.linalg.norm(np.diff(m.path, axis=0), axis=1)) for m in motions.values())
-    t_move = max(1.0, length / cfg.path_speed)
-    times = np.r_[0.0, 0.7, 1.2, 1.2 + np.linspace(0.0, t_move, P)[1:], 1.6 + t_move, 2.2 + t_move]
-    X = {}
-    for arm in ARMS:
-        m = motions[arm]
-        idx = np.minimum(np.arange(P), len(m.path) - 1)
-        path, head = m.path[idx], m.heading[idx]
-        up = z_grasp + (cfg.lift if m.lift else 0.0)
-        poses = [gripper_pose([*path[0], z_grasp + cfg.approach_height], head[0]),
-                 gripper_pose([*path[0], z_grasp], head[0])]
-        poses += [gripper_pose([*p, up], h) for p, h in zip(path, head)]
-        poses += [gripper_pose([*path[-1], up if m.drop else z_grasp], head[-1]),
-                  gripper_pose([*path[-1], z_grasp + cfg.approach_height], head[-1])]
-        X[arm] = np.array(poses)
-    return DualArmTrajectory(times, X[ARMS[0]], X[ARMS[1]])
+    """The rope cell's step convention (:func:`diagrams.rope_cell.step_trajectory`) for both arms (``motions``: arm →
+    ArmMotion) with this scenario's approach height, lift and path speed."""
+    return cell_step_trajectory([motions[a] for a in ARMS], z_grasp, cfg.approach_height, cfg.lift, cfg.path_speed)
 
 
 def pin(node_xy, heading: float, P: int = 2) -> ArmMotion:
@@ -297,6 +284,7 @@ def run_trial(cell: RopeCell, task: str, cfg: RopeManipulationConfig, demo: dict
     goal = demo["goal"]
     err_world = float(np.mean(np.linalg.norm(final - goal, axis=1)))
     err = err_world if task == "wind_shaft" else aligned_error(final, goal)
+    base = float(np.mean(np.linalg.norm(start - goal, axis=1))) if task == "wind_shaft" else aligned_error(start, goal)
     est_err = float(np.mean(np.linalg.norm(cell.estimate() - final, axis=1)))
     faults = {}
     if cfg.camera_faults.enabled:
@@ -306,6 +294,7 @@ def run_trial(cell: RopeCell, task: str, cfg: RopeManipulationConfig, demo: dict
         faults = dict(frames=len(frames), dropped_frames=int(dropped.sum()), delayed_frames=int(np.sum(delay > 0)),
                       **{k: v - counters[k] for k, v in cell.faults.items()})
     return dict(faults=faults,success=bool(done and not cell.broken and err < cfg.success_distance), error_m=err,
+                do_nothing_error_m=base,
                 error_world_m=err_world, estimate_error_m=est_err, broken=cell.broken,
                 peak_tension_N=cell.peak_tension, grasp_peak_tension_N=cell.grasp_peak, unknown_start=unknown,
                 steps=log,
@@ -402,6 +391,8 @@ def run(cfg: RopeManipulationConfig, ctx: ScenarioContext) -> dict:
             "unknown_starts": int(sum(t["unknown_start"] for t in tr)),
             "breaks": int(sum(t["broken"] for t in tr)),
             "median_error_m": float(np.median([t["error_m"] for t in tr])),
+            "median_do_nothing_error_m": float(np.median([t["do_nothing_error_m"] for t in tr])),
+            "do_nothing_success_rate": float(np.mean([t["do_nothing_error_m"] < cfg.success_distance for t in tr])),
             "max_peak_tension_N": float(max(t["peak_tension_N"] for t in tr)),
             "max_grasp_peak_tension_N": float(max(t["grasp_peak_tension_N"] for t in tr)),
             "median_estimate_error_m": float(np.median([t["estimate_error_m"] for t in tr])),

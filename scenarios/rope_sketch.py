@@ -154,7 +154,7 @@ def run_trial(args) -> dict:
     start = cell.truth()
     steps, best, stall, refine = [], np.inf, 0, False
     for _ in range(max_steps):
-        X = cell.estimate()
+        X = cell.observe()
         Gp = place_target(G, X)
         err = shape_error(X, Gp)
         if err < best - cfg.min_improvement:

@@ -63,11 +63,13 @@ from threadpoolctl import threadpool_limits
 
 from diagrams.rope_tracking_rig import make_rope_tracking_rig
 from models.rope_shapes import self_crossings
+from leafsystems.deformable.initialization import initial_nodes, min_points
 from leafsystems.deformable.observer import (ObserverParams, ObserverState, VirtualRopeParams, observer_step,
                                              register_nodes)
 from leafsystems.deformable.perception import (CloudCorruption, PerceptionConfig, corrupt, hidden_test, occlude,
                                                segment_depth, voxel_down_sample)
 from leafsystems.sensing.camera_faults import CameraFaultConfig, apply_camera_faults
+from models.rope import RopeSpec
 from scenarios._common import ScenarioContext, frame_camera, save_figure, scenario_main
 
 DESCRIPTION = "Rope tracking from a simulated depth camera (Sec. 6.4): SPR/CPD observers, refinement, end prior"
@@ -159,6 +161,10 @@ def simulate(cfg: RopeTrackingConfig, duration: float, seed: int, meshcat=None) 
     straight_rope_pose(plant, pc, rope, [W[0, 1], W[0, 2], rope.spec.radius + 0.001])
     sens_ctx = sensor.GetMyContextFromRoot(ctx)
     obs_ctx = observer.GetMyContextFromRoot(ctx)
+    # the online observer's first estimate from the camera's first cloud, not from the known start pose
+    Y0 = rig.cloud.cloud_array(rig.cloud.GetMyContextFromRoot(ctx))[0]
+    x0 = initial_nodes(Y0, rope.spec.n_links, rope.spec.link_length, surface_offset=rope.spec.radius)
+    observer.reset(observer.GetMyMutableContextFromRoot(sim.get_mutable_context()), x0)
     if meshcat is not None:
         meshcat.StartRecording(frames_per_second=10.0)
     raw, truth, online, tension = [], [], [], []
@@ -193,6 +199,17 @@ def simulate(cfg: RopeTrackingConfig, duration: float, seed: int, meshcat=None) 
                 period=params.period, sim_s=float(np.sum(t_sim)), render_ms=1e3 * np.median(t_render[1:]),
                 segment_ms=1e3 * np.median(t_segment), max_tension=float(np.max(tension)),
                 sim_rtf=frames * params.period / float(np.sum(t_sim)))
+
+
+def first_estimate(clouds: list, cfg: RopeTrackingConfig) -> np.ndarray:
+    """The observer's first estimate (N, 3) from the first delivered cloud of ``clouds`` ((Y, occluder) pairs) alone
+    (:func:`leafsystems.deformable.initialization.initial_nodes`; node 0 the end with the smaller x, as the rope
+    starts here along +x)."""
+    spec = RopeSpec(n_links=cfg.n_links)
+    Y = next((Y for Y, _ in clouds if len(Y) >= min_points(spec.n_links)), None)
+    if Y is None:
+        raise ValueError(f"clouds: no frame with the {min_points(spec.n_links)} points a first estimate needs")
+    return initial_nodes(Y, spec.n_links, spec.link_length, surface_offset=spec.radius)
 
 
 def track(params: ObserverParams, clouds: list, x0: np.ndarray, camera=None) -> dict:
@@ -233,7 +250,7 @@ def _fault_runs(cfg: RopeTrackingConfig, clouds: dict, params: ObserverParams, s
         for c in CONDITIONS:
             faulted, flags = apply_camera_faults(clouds[c], fc)
             for policy in ("hold", "predict"):
-                r = track(replace(params, missing_frame=policy), faulted, sim["x0"], camera)
+                r = track(replace(params, missing_frame=policy), faulted, first_estimate(faulted, cfg), camera)
                 finite = np.all(np.isfinite(r["X"]), axis=(1, 2))
                 nan_frames += int(np.sum(~finite))
                 # healthy is False exactly on the frames that deliver no cloud (every delivered cloud registers)
@@ -349,7 +366,7 @@ def run(cfg: RopeTrackingConfig, ctx: ScenarioContext) -> dict:
         for name, (p, sees_occluder) in observers.items():
             errors[name], per_node[name], X_all[name] = {}, {}, {}
             for c in CONDITIONS:
-                r = track(p, clouds[c], sim["x0"], camera if sees_occluder else None)
+                r = track(p, clouds[c], first_estimate(clouds[c], cfg), camera if sees_occluder else None)
                 e = np.linalg.norm(r["X"] - truth, axis=2)  # (F, N)
                 errors[name][c] = 1e3 * float(e.mean())
                 per_node[name][c] = e.mean(axis=0).tolist()

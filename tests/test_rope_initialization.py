@@ -54,6 +54,19 @@ def test_a_gap_in_the_cloud_is_bridged():
     assert np.linalg.norm(Xe - X, axis=1).mean() < 0.01
 
 
+def test_stray_points_are_dropped_before_the_tree():
+    rng = np.random.default_rng(4)
+    X, P = _rope(rng)
+    lo, hi = P.min(axis=0) - 0.1, P.max(axis=0) + 0.1
+    stray = rng.uniform(lo, hi, (200, 3))  # 50 % uniform outliers over the rope's box, as the tracking scenario's
+    stray[:, 2] = rng.uniform(0.0, 0.05, 200)
+    Y = np.vstack([P, stray])
+    good = initial_nodes(Y, N, L, first_end_near=X[0], surface_offset=R)
+    raw = initial_nodes(Y, N, L, first_end_near=X[0], surface_offset=R, cluster_eps=None)
+    assert np.linalg.norm(good - X, axis=1).mean() < 0.006
+    assert np.linalg.norm(raw - X, axis=1).mean() > 0.02  # without the filter the tree runs through the strays
+
+
 @pytest.mark.parametrize("kw, name", [(dict(n_nodes=1), "n_nodes"), (dict(link_length=0.0), "link_length"),
                                       (dict(surface_offset=-1.0), "surface_offset"),
                                       (dict(first_end_near=[0.0, 1.0]), "first_end_near"),

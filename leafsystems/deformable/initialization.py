@@ -4,6 +4,9 @@ The SPR observer (:mod:`.observer`) tracks frame to frame from its last estimate
 rope lying on a table without crossing itself is a curve whose points a Euclidean minimum spanning tree links along
 the rope, so the tree's longest path (its diameter) runs from one end of the rope to the other:
 
+0. Stray points (a depth camera's outliers) are dropped first: DBSCAN (scikit-learn) with radius ``cluster_eps``
+   (by default 2.5 × the cloud's median point spacing) keeps the core points of the clusters of at least ``min_cluster`` of them (the rope, in one piece or cut by an
+   occluder).
 1. The Euclidean minimum spanning tree of the cloud Y (M, 3) (scipy's ``minimum_spanning_tree`` on the dense
    distance matrix: a gap left by an occluder is bridged by the shortest edge across it).
 2. Its diameter path: the farthest point (tree distance, ``scipy.sparse.csgraph.dijkstra``) from any point is one
@@ -26,6 +29,7 @@ import math
 import numpy as np
 from scipy.sparse.csgraph import dijkstra, minimum_spanning_tree
 from scipy.spatial.distance import cdist
+from sklearn.cluster import DBSCAN
 
 from leafsystems.common.checks import as_points
 from leafsystems.deformable.observer import end_anchored_resample
@@ -61,18 +65,38 @@ def centre_curve(Y: np.ndarray, bin_width: float) -> np.ndarray:
     return C
 
 
+def min_points(n_nodes: int) -> int:
+    """The fewest cloud points :func:`initial_nodes` starts N nodes from: max(10, N / 2) (a 5 mm voxel grid gives
+    about four points per 2 cm link of a fully seen rope, an occluded one fewer)."""
+    return max(10, int(n_nodes) // 2)
+
+
+def rope_points(Y: np.ndarray, cluster_eps: float, min_cluster: int) -> np.ndarray:
+    """Y (M, 3) without its stray points: the core points (4 or more points within ``cluster_eps`` m, itself
+    included) of the DBSCAN clusters with at least ``min_cluster`` of them; a stray point next to the rope is a
+    border point at most, and left out."""
+    db = DBSCAN(eps=cluster_eps, min_samples=4).fit(Y)
+    core = np.zeros(len(Y), bool)
+    core[db.core_sample_indices_] = True
+    labels = np.where(core, db.labels_, -1)
+    ids, counts = np.unique(labels[labels >= 0], return_counts=True)
+    return Y[np.isin(labels, ids[counts >= min_cluster])]
+
+
 def initial_nodes(Y, n_nodes: int, link_length: float, first_end_near=None, surface_offset: float = 0.0,
-                  max_distance: float | None = None) -> np.ndarray:
+                  max_distance: float | None = None, cluster_eps="auto", min_cluster: int = 5) -> np.ndarray:
     """The rope's N nodes (N, 3), m, estimated from its point cloud alone (module docstring).
 
     Parameters
     ----------
-    Y : (M, 3) the rope's cloud in the world frame (m), 2 · n_nodes ≤ M; more than ``MAX_POINTS`` points are
-        thinned evenly.
+    Y : (M, 3) the rope's cloud in the world frame (m), M ≥ ``min_points(n_nodes)``; more than ``MAX_POINTS``
+        points are thinned evenly.
     n_nodes : N ≥ 2.   link_length : L > 0 (m), the spacing of the nodes.
     first_end_near : (3,) world point or None; node 0 is the rope end nearer it (None: the end with the smaller x).
     surface_offset : m ≥ 0 subtracted from every node's z (the camera sees the top surface).
     max_distance : m, cloud points farther than this from the curve are ignored by the end anchoring (default 2 L).
+    cluster_eps, min_cluster : the stray-point filter (module docstring, step 0): radius in m, "auto" (2.5 × the
+        median nearest-neighbour distance of Y: 2 neighbours each way along a sampled rope) or None (no filter).
     """
     n = int(n_nodes)
     if isinstance(n_nodes, bool) or n != n_nodes or n < 2:
@@ -80,7 +104,7 @@ def initial_nodes(Y, n_nodes: int, link_length: float, first_end_near=None, surf
     L = float(link_length)
     if not (math.isfinite(L) and L > 0):
         raise ValueError(f"link_length must be a finite number > 0 (m), got {link_length!r}")
-    Y = as_points(Y, "Y", dim=3, min_points=2 * n)
+    Y = as_points(Y, "Y", dim=3, min_points=min_points(n))
     off = float(surface_offset)
     if not (math.isfinite(off) and off >= 0):
         raise ValueError(f"surface_offset must be a finite number >= 0 (m), got {surface_offset!r}")
@@ -90,6 +114,16 @@ def initial_nodes(Y, n_nodes: int, link_length: float, first_end_near=None, surf
             raise ValueError(f"first_end_near must be a finite (3,) point, got {first_end_near!r}")
     if len(Y) > MAX_POINTS:
         Y = Y[np.linspace(0, len(Y) - 1, MAX_POINTS).astype(int)]
+    if cluster_eps is not None:
+        if isinstance(cluster_eps, str):
+            if cluster_eps != "auto":
+                raise ValueError(f"cluster_eps must be a radius (m), 'auto' or None, got {cluster_eps!r}")
+            d = cdist(Y, Y)
+            np.fill_diagonal(d, np.inf)
+            cluster_eps = 2.5 * float(np.median(d.min(axis=1)))
+        kept = rope_points(Y, float(cluster_eps), int(min_cluster))
+        if len(kept) >= min_points(n):
+            Y = kept
     C = centre_curve(Y, L)
     if len(C) < 2:
         raise ValueError(f"Y spans less than one link_length ({L} m): no curve to place {n} nodes on")
