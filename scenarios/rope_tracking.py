@@ -232,12 +232,14 @@ def track(params: ObserverParams, clouds: list, x0: np.ndarray, camera=None) -> 
 
 
 def _fault_runs(cfg: RopeTrackingConfig, clouds: dict, params: ObserverParams, sim: dict, no_fault_mm: dict,
-                camera) -> dict:
+                camera, first=None) -> dict:
     """The ``spr`` observer on every condition's frames with ``cfg.camera_faults`` (module docstring), a missed
     frame held and predicted, for ``fault_draws`` fault seeds (``camera_faults.seed`` + i); returns
     ``summary.faults``: per condition the mean (``mean_tracking_error_mm``) and the largest error over the draws, their
     ratios to the error without faults, the frame counts per draw, and ``survived``: the (draw, condition) runs whose
-    error meets the 15 mm target."""
+    error meets the 15 mm target.  Each run starts from its first delivered cloud (:func:`first_estimate`;
+    ``first``: another function of the faulted frames).
+    """
     if cfg.missing_frame not in ("hold", "predict"):
         raise ValueError(f"missing_frame must be 'hold' or 'predict', got {cfg.missing_frame!r}")
     if not (isinstance(cfg.fault_draws, int) and cfg.fault_draws >= 1):
@@ -250,7 +252,8 @@ def _fault_runs(cfg: RopeTrackingConfig, clouds: dict, params: ObserverParams, s
         for c in CONDITIONS:
             faulted, flags = apply_camera_faults(clouds[c], fc)
             for policy in ("hold", "predict"):
-                r = track(replace(params, missing_frame=policy), faulted, first_estimate(faulted, cfg), camera)
+                x0 = first_estimate(faulted, cfg) if first is None else first(faulted)
+                r = track(replace(params, missing_frame=policy), faulted, x0, camera)
                 finite = np.all(np.isfinite(r["X"]), axis=(1, 2))
                 nan_frames += int(np.sum(~finite))
                 # healthy is False exactly on the frames that deliver no cloud (every delivered cloud registers)

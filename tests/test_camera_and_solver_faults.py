@@ -245,7 +245,7 @@ def test_rope_tracking_fault_block_on_synthetic_frames():
     no_fault = {c: 1e3 * float(np.linalg.norm(_track(params, clouds, _rope(0.0))[0] - truth, axis=2).mean())
                 for c in rt.CONDITIONS}
     cfg = replace(rt.RopeTrackingConfig(), camera_faults=CameraFaultConfig(drop_rate=0.3, seed=11), fault_draws=3)
-    out = rt._fault_runs(cfg, frames, params, {"truth": truth, "x0": _rope(0.0)}, no_fault, None)
+    out = rt._fault_runs(cfg, frames, params, {"truth": truth}, no_fault, None, first=lambda faulted: _rope(0.0))
     assert out["dropped_frames"] == [int(frame_faults(replace(cfg.camera_faults, seed=11 + i), range(1, 41))[0].sum())
                                      for i in range(3)]
     assert out["nan_estimate_frames"] == 0 and out["unhealthy_exactly_on_missing_frames"]
