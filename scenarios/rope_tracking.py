@@ -365,6 +365,8 @@ def run(cfg: RopeTrackingConfig, ctx: ScenarioContext) -> dict:
         errors, per_node, timing, X_all = {}, {}, {}, {}
         clouds = {c: [frame_cloud(sim["raw"][k], k + 1, _corruption(cfg, c, ctx.seed), cfg.voxel_size)
                       for k in range(F)] for c in CONDITIONS}
+        occ = _corruption(cfg, "occlusion", ctx.seed)
+        hidden = [occlude(sim["raw"][k], occ)[2] / max(len(sim["raw"][k]), 1) for k in range(F)]
         camera = PerceptionConfig().camera
         for name, (p, sees_occluder) in observers.items():
             errors[name], per_node[name], X_all[name] = {}, {}, {}
@@ -408,6 +410,9 @@ def run(cfg: RopeTrackingConfig, ctx: ScenarioContext) -> dict:
     summary = {
         "mean_tracking_error_mm": {c: round(errors["spr"][c], 2) for c in CONDITIONS},
         "crossing_frames": int(crossing.sum()),
+        # the share of the rope's segmented points the fixed occluder hides, mean (min, max) over the frames
+        "occlusion_hidden_fraction": [round(float(np.mean(hidden)), 3), round(float(np.min(hidden)), 3),
+                                      round(float(np.max(hidden)), 3)],
         "mean_tracking_error_mm_crossing": split_error(crossing),
         "mean_tracking_error_mm_no_crossing": split_error(~crossing),
         "registration_ms": {k: round(v["spr"], 3) for k, v in reg_timing.items()},
