@@ -36,7 +36,7 @@ class SprParams:
     max_iter : int
         Maximum EM iterations.
     tol : float
-        Convergence threshold of the test chosen by ``converge`` (default 2e-3, for ``"step"``; the Q̃ test's former
+        Convergence threshold of the test chosen by ``converge`` (default 1e-3, for ``"step"``; the Q̃ test's former
         default was 1e-6).
     converge : str
         ``"step"`` (default): converged when, two iterations in a row, the RMS step of T(X) is at most ``tol``
@@ -45,8 +45,9 @@ class SprParams:
         the visibility pass (continued from where the test stopped it), both bounds are 4× tighter (why:
         ``docs/notes/registration.md``, "The default stopping test").  ``"q"``: converged when the relative change
         of the objective Q̃ (4.29) between iterations is at most ``tol`` (the default before; its strict 1e-6
-        ran 2-4× the iterations at the same accuracy).  ``"sigma2"``: when the absolute change of σ² (normalised units) is at most ``tol``, the test
-        of pycpd's ``DeformableRegistration`` (``|σ²_k - σ²_(k-1)| <= tolerance``), for comparing like with like.
+        ran 2-4× the iterations at the same accuracy).  ``"sigma2"``: when the absolute change of σ² (normalised
+        units) is at most ``tol``, the test of pycpd's ``DeformableRegistration`` (``|σ²_k - σ²_(k-1)| <=
+        tolerance``), for comparing like with like.
         Near convergence Q̃ ≈ -N_P D/2 (1 + log σ²) - reg/2, so a relative change ``tol`` of Q̃ is a relative
         change of σ² of about 2 tol |Q̃| / (N_P D), while the σ² test stops once σ² itself is of the order of
         ``tol`` (how the two compare: ``docs/notes/registration.md``).
