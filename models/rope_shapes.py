@@ -4,7 +4,8 @@ curves (a rope tied in a trefoil or a figure-eight with its ends pulled out) wit
 
 import numpy as np
 
-__all__ = ["polyline_nodes", "wind_path", "aligned_error", "self_crossings", "open_knot_curve", "chain_along"]
+__all__ = ["polyline_nodes", "wind_path", "planar_fit", "aligned_error", "heading_at", "unwrap_to", "self_crossings",
+           "open_knot_curve", "chain_along"]
 
 
 def polyline_nodes(p0, headings: np.ndarray, L: float) -> np.ndarray:
@@ -34,14 +35,30 @@ def wind_path(q, u, ell: float, radius: float, side: float, phis: np.ndarray) ->
 
 
 
-def aligned_error(X: np.ndarray, G: np.ndarray) -> float:
-    """Mean node distance (m) after the best planar rigid motion of G (N, 3) onto X (N, 3) (Kabsch in x-y)."""
+def planar_fit(G: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """The x-y of G (N, ≥2) moved by the planar rigid motion that best fits it onto X's (N, ≥2) (least squares,
+    node to node: Kabsch in x-y), (N, 2)."""
     a, b = G[:, :2] - G[:, :2].mean(0), X[:, :2] - X[:, :2].mean(0)
     U, _, Vt = np.linalg.svd(a.T @ b)
     D = np.diag([1.0, np.sign(np.linalg.det(U @ Vt))])
     R = (U @ D @ Vt).T
-    G2 = (a @ R.T) + X[:, :2].mean(0)
-    return float(np.mean(np.linalg.norm(np.column_stack([G2, G[:, 2]]) - X, axis=1)))
+    return (a @ R.T) + X[:, :2].mean(0)
+
+
+def aligned_error(X: np.ndarray, G: np.ndarray) -> float:
+    """Mean node distance (m) after the best planar rigid motion of G (N, 3) onto X (N, 3) (:func:`planar_fit`)."""
+    return float(np.mean(np.linalg.norm(np.column_stack([planar_fit(G, X), G[:, 2]]) - X, axis=1)))
+
+
+def heading_at(X: np.ndarray, n: int) -> float:
+    """Heading (rad) of the chain X (N, ≥2) at node n, from its neighbours (one-sided at the ends)."""
+    a, b = X[max(n - 1, 0)], X[min(n + 1, len(X) - 1)]
+    return float(np.arctan2(b[1] - a[1], b[0] - a[0]))
+
+
+def unwrap_to(h: float, ref: float) -> float:
+    """The angle h (rad) moved by whole turns to within π of ``ref``."""
+    return float(h + 2 * np.pi * np.round((ref - h) / (2 * np.pi)))
 
 
 def self_crossings(X: np.ndarray) -> np.ndarray:

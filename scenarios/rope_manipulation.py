@@ -65,7 +65,7 @@ from diagrams.rope_cell import step_trajectory as cell_step_trajectory
 from leafsystems.deformable.spr_settings import rope_spr_params
 from leafsystems.deformable.task_planner import DualArmTrajectory, TaskPlanner, anchor_blend
 from leafsystems.sensing.camera_faults import frame_faults
-from models.rope_shapes import aligned_error, polyline_nodes, wind_path
+from models.rope_shapes import aligned_error, heading_at, polyline_nodes, unwrap_to, wind_path
 from scenarios._common import ScenarioContext, frame_camera, map_trials, save_figure, scenario_main
 
 DESCRIPTION = ("Dual-arm rope manipulation (Sec. 6.3, Figs. 6.5/6.6): line->Z, L->line, 90 deg wind; observer in "
@@ -136,10 +136,10 @@ def demonstration(task: str, cfg: RopeManipulationConfig, L: float, N: int, z_gr
         q, u = X[12, :2] + 0.5 * (X[13, :2] - X[12, :2]), _unit(X[19, :2] - X[12, :2])
         ell = np.linalg.norm(X[19, :2] - q)
         path, rot = wind_path(q, u, ell, 0.025, -1.0, phis)
-        h19 = _heading(X, 19)
+        h19 = heading_at(X, 19)
         # the carried end is dropped from its lift: lowering it with both grasps welded pushes the strand back
         # through the loop into the pinned link (docs/notes/deformable.md)
-        return step_trajectory({ARMS[0]: pin(X[5, :2], _heading(X, 5)),
+        return step_trajectory({ARMS[0]: pin(X[5, :2], heading_at(X, 5)),
                                 ARMS[1]: ArmMotion(path, h19 + rot, drop=True)}, cfg, z_grasp)
 
     def fold_left(X):
@@ -147,8 +147,8 @@ def demonstration(task: str, cfg: RopeManipulationConfig, L: float, N: int, z_gr
         q, u = X[6, :2] + 0.5 * (X[7, :2] - X[6, :2]), _unit(X[0, :2] - X[7, :2])
         ell = np.linalg.norm(X[0, :2] - q)
         path, rot = wind_path(q, u, ell, 0.025, -1.0, phis)
-        return step_trajectory({ARMS[0]: ArmMotion(path, _heading(X, 0) + rot, drop=True),
-                                ARMS[1]: pin(X[14, :2], _heading(X, 14))}, cfg, z_grasp)
+        return step_trajectory({ARMS[0]: ArmMotion(path, heading_at(X, 0) + rot, drop=True),
+                                ARMS[1]: pin(X[14, :2], heading_at(X, 14))}, cfg, z_grasp)
 
     def straighten(X):
         return straighten_to(X, line_ends(cfg, L, N), cfg, z_grasp)
@@ -159,8 +159,8 @@ def demonstration(task: str, cfg: RopeManipulationConfig, L: float, N: int, z_gr
         q = c + np.array([0.0, -R])
         ell = 0.98 * (L * (N - 1) - np.linalg.norm(q - X[0, :2]))
         path, rot = wind_path(q, np.array([1.0, 0.0]), ell, R, 1.0, np.linspace(0.0, np.pi / 2, 7))
-        return step_trajectory({ARMS[0]: pin(X[0, :2], _heading(X, 0)),
-                                ARMS[1]: ArmMotion(path, _heading(X, N - 1) + rot)}, cfg, z_grasp)
+        return step_trajectory({ARMS[0]: pin(X[0, :2], heading_at(X, 0)),
+                                ARMS[1]: ArmMotion(path, heading_at(X, N - 1) + rot)}, cfg, z_grasp)
 
     return {"line_to_z": [("fold_right", fold_right), ("fold_left", fold_left)],
             "l_to_line": [("straighten", straighten)],
@@ -182,8 +182,8 @@ def straighten_to(X: np.ndarray, ends: np.ndarray, cfg: RopeManipulationConfig, 
     line = np.arctan2(*(ends[1] - ends[0])[::-1])
     motions = {}
     for arm, node, end in ((ARMS[0], 0, ends[0]), (ARMS[1], N - 1, ends[1])):
-        h0 = _heading(X, node)
-        h1 = line + 2 * np.pi * np.round((h0 - line) / (2 * np.pi))
+        h0 = heading_at(X, node)
+        h1 = unwrap_to(line, h0)
         s = np.linspace(0.0, 1.0, 6)[:, None]
         motions[arm] = ArmMotion((1 - s) * X[node, :2] + s * end, ((1 - s) * h0 + s * h1).ravel())
     return step_trajectory(motions, cfg, z_grasp)
@@ -191,12 +191,6 @@ def straighten_to(X: np.ndarray, ends: np.ndarray, cfg: RopeManipulationConfig, 
 
 def _unit(v):
     return np.asarray(v, float) / np.linalg.norm(v)
-
-
-def _heading(X: np.ndarray, n: int) -> float:
-    """Heading (rad) of the rope's direction at node n (from its neighbours)."""
-    a, b = X[max(n - 1, 0)], X[min(n + 1, len(X) - 1)]
-    return float(np.arctan2(b[1] - a[1], b[0] - a[0]))
 
 
 # ----------------------------------------------------------------------------------------------------------------

@@ -35,6 +35,7 @@ from diagrams.rope_cell import ArmMotion, RopeCell, RopeCellConfig, step_traject
 from leafsystems.deformable.task_planner import DualArmTrajectory
 from leafsystems.deformable.shape_planner import (BUILTIN_SKETCHES, inflection_nodes, place_target, plan_move,
                                                   random_sketch, shape_error, sketch_targets)
+from models.rope_shapes import heading_at, unwrap_to
 from scenarios._common import ScenarioContext, frame_camera, map_trials, save_figure, scenario_main
 
 DESCRIPTION = ("Rope to a sketched shape (Figs. 6.17/6.18): key nodes from curvature, two arms, the observer's "
@@ -63,8 +64,8 @@ class RopeSketchConfig(RopeCellConfig):
     # the goal within reach_slack · (rope length between carried and pinned node) of the pin: the welded ends fix
     # both links' headings, and a bent rope between them needs more length than the chord
     reach_slack: float = 0.7
-    # the other arm pins a node during a move; off: with both ends of the moved stretch welded the rope pulled
-    # 20 N taut (a break) where a single carried node drags its neighbours along at 2-3 N (docs/notes/deformable.md)
+    # the other arm pins a node during a move; off: with both ends of the moved stretch welded the rope was pulled
+    # taut to a break, where a single carried node drags its neighbours along (measured: docs/notes/deformable.md)
     pin: bool = False
     max_turn_deg: float = 45.0  # the carried link's heading turns toward the target's by at most this per move
     max_steps: int = 14
@@ -74,15 +75,6 @@ class RopeSketchConfig(RopeCellConfig):
     path_speed: float = 0.08  # m/s of a carried link
     lift: float = 0.008  # m, a carried link's height above the table
     rest: bool = True  # the arms leave the camera's view before every observation
-
-
-def _heading(X: np.ndarray, n: int) -> float:
-    a, b = X[max(n - 1, 0)], X[min(n + 1, len(X) - 1)]
-    return float(np.arctan2(b[1] - a[1], b[0] - a[0]))
-
-
-def _unwrap_to(h: float, ref: float) -> float:
-    return h + 2 * np.pi * np.round((ref - h) / (2 * np.pi))
 
 
 def _sketch(cfg: RopeSketchConfig, k: int, rng: np.random.Generator, N: int, L: float) -> tuple[str, np.ndarray]:
@@ -107,9 +99,9 @@ def move_trajectory(move, X: np.ndarray, G: np.ndarray, cell: RopeCell, cfg: Rop
     line would push the rope between into a buckle and pull it taut again), the other arm pinning its node where the
     estimate has it; without (``move.pin`` None): on a straight line, the other arm staying where it is."""
     c = move.carry
-    h0 = _heading(X, c)
+    h0 = heading_at(X, c)
     turn = np.radians(cfg.max_turn_deg)
-    h1 = h0 + float(np.clip(_unwrap_to(_heading(G, c), h0) - h0, -turn, turn))
+    h1 = h0 + float(np.clip(unwrap_to(heading_at(G, c), h0) - h0, -turn, turn))
     s = np.linspace(0.0, 1.0, 7)
     p = move.pin
     if p is None:
@@ -118,7 +110,7 @@ def move_trajectory(move, X: np.ndarray, G: np.ndarray, cell: RopeCell, cfg: Rop
         d0, d1 = X[c, :2] - X[p, :2], move.goal - X[p, :2]
         r0, r1 = np.hypot(*d0), np.hypot(*d1)
         b0 = np.arctan2(d0[1], d0[0])
-        b1 = _unwrap_to(np.arctan2(d1[1], d1[0]), b0)
+        b1 = unwrap_to(np.arctan2(d1[1], d1[0]), b0)
         r, b = (1 - s) * r0 + s * r1, (1 - s) * b0 + s * b1
         path = X[p, :2] + np.c_[r * np.cos(b), r * np.sin(b)]
     carry = ArmMotion(path, (1 - s) * h0 + s * h1)
@@ -128,7 +120,7 @@ def move_trajectory(move, X: np.ndarray, G: np.ndarray, cell: RopeCell, cfg: Rop
         X_idle = np.tile(cell.world.tcp[idle].CalcPoseInWorld(cell.pc).GetAsMatrix4(), (len(traj.times), 1, 1))
         return DualArmTrajectory(traj.times, *((traj.X_left, X_idle) if move.carry_arm == 0 else
                                                (X_idle, traj.X_right)))
-    pin = ArmMotion(np.tile(X[p, :2], (2, 1)), np.full(2, _heading(X, p)), lift=False)
+    pin = ArmMotion(np.tile(X[p, :2], (2, 1)), np.full(2, heading_at(X, p)), lift=False)
     motions = [carry, pin] if move.carry_arm == 0 else [pin, carry]
     return step_trajectory(motions, cell.z_grasp, cfg.approach_height, cfg.lift, cfg.path_speed)
 
@@ -184,7 +176,8 @@ def run_trial(args) -> dict:
         viz.StopRecording()
         viz.PublishRecording()
     broken = bool(cell.broken or cell.grasp_peak > spec.tension_limit)  # a grasp's switch-on transient counts too
-    error = shape_error(final, place_target(G, final))
+    target = place_target(G, final)
+    error = shape_error(final, target)
     baseline = shape_error(start, place_target(G, start))
     est = cell.estimate()
     return dict(trial=k, sketch=name, success=bool(error <= cfg.success_distance and not broken),
@@ -192,7 +185,7 @@ def run_trial(args) -> dict:
                 peak_tension_N=max(cell.peak_tension, cell.grasp_peak),
                 estimate_error_m=float(np.mean(np.linalg.norm(est - final, axis=1))),
                 estimated_final_error_m=shape_error(est, place_target(G, est)), key_nodes=keys.tolist(),
-                steps=steps, n_steps=len(steps), start=start, final=final, target=place_target(G, final),
+                steps=steps, n_steps=len(steps), start=start, final=final, target=target,
                 wall_s=time.perf_counter() - t_wall, sim_s=cell.root.get_time())
 
 

@@ -98,8 +98,8 @@ class RopeTrackingConfig:
     bending_stiffness: float = 0.005
     noise_std: float = 0.003
     outlier_ratio: float = 0.5
-    # m: a fixed cylinder (the observer is told it, as a robot knows its own arm) hiding the rope within 15 cm of
-    # occlusion_center, about 30 % of the rope's points (summary.occlusion_hidden_fraction)
+    # m: a fixed cylinder (the observer is told it, as a robot knows its own arm) hiding the rope within this of
+    # occlusion_center (the share of the rope's points it hides: summary.occlusion_hidden_fraction)
     occlusion_radius: float = 0.15
     occlusion_center: list[float] = field(default_factory=lambda: [0.15, 0.0])
     voxel_size: float = 0.012
@@ -154,7 +154,7 @@ def simulate(cfg: RopeTrackingConfig, duration: float, seed: int, meshcat=None) 
     pcfg = PerceptionConfig(voxel_size=cfg.voxel_size, corruption=CloudCorruption(seed=seed))
     params = _observers(cfg, 0.0)["spr"][0]
     rig = make_rope_tracking_rig(W, cfg.time_step, cfg.n_links, cfg.bending_stiffness, pcfg, params, meshcat)
-    diagram, plant, rope, sensor, observer, x0 = rig.diagram, rig.plant, rig.rope, rig.sensor, rig.observer, rig.x0
+    diagram, plant, rope, sensor, observer = rig.diagram, rig.plant, rig.rope, rig.sensor, rig.observer
     sim = Simulator(diagram)
     ctx = sim.get_context()
     pc = plant.GetMyContextFromRoot(ctx)

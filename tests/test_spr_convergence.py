@@ -15,8 +15,8 @@ def _error(TX, truth):
 
 def test_default_test_stops_quickly_on_a_converged_warm_start():
     """Registering a converged fit T(X) onto the same Y from its own σ² (a tracker's next frame with nothing moved)
-    stops within 12 iterations each time, where the relative-Q̃ test at 1e-6 ran up to 75, and ends within 2 % of
-    the RMS radius of where that test ends (the mixture's own shrinkage moves T(X) by 0.2-8 % on both)."""
+    stops within 12 iterations each time, in under half the relative-Q̃ test's iterations at 1e-6 in total, and ends
+    within 2 % of the RMS radius of where that test ends."""
     it_new = it_old = 0
     for seed in range(8):
         X, Y, _ = shapes.make_trial("fish" if seed % 2 else "character", "deformation", 2.0, 2.0, seed)

@@ -3,7 +3,7 @@ naming the argument."""
 
 import numpy as np
 
-__all__ = ["check_rotation", "check_vector", "check_scalar", "as_points"]
+__all__ = ["check_rotation", "check_vector", "check_scalar", "check_count", "as_points"]
 
 
 def check_rotation(name: str, R) -> np.ndarray:
@@ -26,6 +26,13 @@ def check_scalar(name: str, x, positive: bool = False) -> float:
     if not np.isfinite(x) or (positive and x <= 0):
         raise ValueError(f"{name} must be a finite{' positive' if positive else ''} number, got {x!r}")
     return float(x)
+
+
+def check_count(name: str, x, minimum: int = 0) -> int:
+    """``x`` as an int if it is an integer (not a bool) of at least ``minimum``, else ValueError naming ``name``."""
+    if isinstance(x, bool) or not isinstance(x, (int, np.integer, float, np.floating)) or int(x) != x or x < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {x!r}")
+    return int(x)
 
 
 def as_points(A, name: str, dim: int | None = None, min_points: int = 1) -> np.ndarray:

@@ -5,8 +5,8 @@ rope lying on a table without crossing itself is a curve whose points a Euclidea
 the rope, so the tree's longest path (its diameter) runs from one end of the rope to the other:
 
 0. Stray points (a depth camera's outliers) are dropped first: DBSCAN (scikit-learn) with radius ``cluster_eps``
-   (by default 2.5 × the cloud's median point spacing) keeps the core points of the clusters of at least ``min_cluster`` of them (the rope, in one piece or cut by an
-   occluder).
+   (by default 2.5 × the cloud's median point spacing) keeps the core points of the clusters of at least
+   ``min_cluster`` of them (the rope, in one piece or cut by an occluder).
 1. The Euclidean minimum spanning tree of the cloud Y (M, 3) (scipy's ``minimum_spanning_tree`` on the dense
    distance matrix: a gap left by an occluder is bridged by the shortest edge across it).
 2. Its diameter path: the farthest point (tree distance, ``scipy.sparse.csgraph.dijkstra``) from any point is one
@@ -31,7 +31,7 @@ from scipy.sparse.csgraph import dijkstra, minimum_spanning_tree
 from scipy.spatial.distance import cdist
 from sklearn.cluster import DBSCAN
 
-from leafsystems.common.checks import as_points
+from leafsystems.common.checks import as_points, check_count, check_scalar
 from leafsystems.deformable.observer import end_anchored_resample
 
 MAX_POINTS = 2000  # the dense distance matrix is M × M
@@ -98,12 +98,8 @@ def initial_nodes(Y, n_nodes: int, link_length: float, first_end_near=None, surf
     cluster_eps, min_cluster : the stray-point filter (module docstring, step 0): radius in m, "auto" (2.5 × the
         median nearest-neighbour distance of Y: 2 neighbours each way along a sampled rope) or None (no filter).
     """
-    n = int(n_nodes)
-    if isinstance(n_nodes, bool) or n != n_nodes or n < 2:
-        raise ValueError(f"n_nodes must be an integer >= 2, got {n_nodes!r}")
-    L = float(link_length)
-    if not (math.isfinite(L) and L > 0):
-        raise ValueError(f"link_length must be a finite number > 0 (m), got {link_length!r}")
+    n = check_count("n_nodes", n_nodes, 2)
+    L = check_scalar("link_length", link_length, positive=True)
     Y = as_points(Y, "Y", dim=3, min_points=min_points(n))
     off = float(surface_offset)
     if not (math.isfinite(off) and off >= 0):

@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 
-from leafsystems.common.checks import as_points
+from leafsystems.common.checks import as_points, check_count
 
 KNOWN = {
     (1,): "unknot",
@@ -188,8 +188,7 @@ def alexander_polynomial(V, seed: int = 0, eps: float = 1e-9, max_views: int = 5
     M = [[[0] for _ in range(n)] for _ in range(n)]
 
     def add(row, col, poly):
-        M[row][col] = _trim([(M[row][col][q] if q < len(M[row][col]) else 0) + (poly[q] if q < len(poly) else 0)
-                             for q in range(max(len(M[row][col]), len(poly)))])
+        M[row][col] = _sub(M[row][col], [-c for c in poly])
 
     for c, (po, pu, sign) in enumerate(cr):
         over_arc = int(np.searchsorted(sorted_under, po) - 1) % n  # arc k runs from under-passage k to k + 1
@@ -228,11 +227,10 @@ def knot_type(X, closed: bool = False, closures: int = 15, seed: int = 0) -> tup
     if closed:
         delta, agree = alexander_polynomial(X, seed=seed), 1.0
     else:
-        if isinstance(closures, bool) or int(closures) != closures or closures < 1:
-            raise ValueError(f"closures must be an integer >= 1, got {closures!r}")
+        closures = check_count("closures", closures, 1)
         rng = np.random.default_rng(seed)
         votes: dict[tuple, int] = {}
-        for k in range(int(closures)):
+        for k in range(closures):
             delta = alexander_polynomial(close_rope(X, rng.normal(size=3)), seed=seed + k)
             votes[delta] = votes.get(delta, 0) + 1
         delta = max(votes, key=votes.get)

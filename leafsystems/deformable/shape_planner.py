@@ -14,8 +14,8 @@ Plain numpy, planar (the table's x-y plane), m.
 * :func:`plan_move`: the next move, from the estimate: the key node farthest from its placed target is carried to it
   by one arm, while the other arm pins the key node on the far side nearest to it that is already within
   ``pin_tolerance`` of its target (or, if none, the nearest key node, or node, ``min_pin_gap`` or more nodes away),
-  so the rest of the rope is not dragged along; a pin from which the goal is out of the rope's reach is not taken.  The arm that carries is the one on the moved node's side of the rope (node index
-  below N/2: arm 0).
+  so the rest of the rope is not dragged along; a pin from which the goal is out of the rope's reach is not taken.
+  The arm that carries is the one on the moved node's side of the rope (node index below N/2: arm 0).
 * :func:`shape_error`: the mean node distance to the placed target.
 """
 from __future__ import annotations
@@ -25,7 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from leafsystems.common.checks import as_points
+from leafsystems.common.checks import as_points, check_count, check_scalar
+from models.rope_shapes import planar_fit
 
 
 def _resample(P: np.ndarray, n: int) -> np.ndarray:
@@ -38,12 +39,8 @@ def sketch_targets(sketch, n_nodes: int, link_length: float) -> np.ndarray:
     """Target node positions (N, 2): the sketch (K ≥ 2 points (K, 2), any length) resampled at equal arc length and
     scaled about its centroid to the length (N − 1) L."""
     P = as_points(sketch, "sketch", dim=2, min_points=2)
-    n = int(n_nodes)
-    if isinstance(n_nodes, bool) or n != n_nodes or n < 3:
-        raise ValueError(f"n_nodes must be an integer >= 3, got {n_nodes!r}")
-    L = float(link_length)
-    if not (math.isfinite(L) and L > 0):
-        raise ValueError(f"link_length must be a finite number > 0 (m), got {link_length!r}")
+    n = check_count("n_nodes", n_nodes, 3)
+    L = check_scalar("link_length", link_length, positive=True)
     length = float(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1)))
     if length <= 0:
         raise ValueError("sketch must have a positive length")
@@ -97,12 +94,7 @@ def place_target(G, X) -> np.ndarray:
     X = np.asarray(X, float)[:, :2]
     if X.shape != G.shape:
         raise ValueError(f"X must have {len(G)} nodes like G, got {X.shape}")
-    cg, cx = G.mean(axis=0), X.mean(axis=0)
-    H = (G - cg).T @ (X - cx)
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
-    return (G - cg) @ R.T + cx
+    return planar_fit(G, X)
 
 
 def shape_error(X, G_placed) -> float:

@@ -44,8 +44,8 @@ class SprParams:
         σ² collapsing onto an exact match); with μ by EM also |Δμ| ≤ ``tol``, and there, and in the fit that decides
         the visibility pass (continued from where the test stopped it), both bounds are 4× tighter (why:
         ``docs/notes/registration.md``, "The default stopping test").  ``"q"``: converged when the relative change
-        of the objective Q̃ (4.29) between iterations is at most ``tol`` (the default before; its strict 1e-6
-        ran 2-4× the iterations at the same accuracy).  ``"sigma2"``: when the absolute change of σ² (normalised
+        of the objective Q̃ (4.29) between iterations is at most ``tol`` (the default before; why not now:
+        ``docs/notes/registration.md``).  ``"sigma2"``: when the absolute change of σ² (normalised
         units) is at most ``tol``, the test of pycpd's ``DeformableRegistration`` (``|σ²_k - σ²_(k-1)| <=
         tolerance``), for comparing like with like.
         Near convergence Q̃ ≈ -N_P D/2 (1 + log σ²) - reg/2, so a relative change ``tol`` of Q̃ is a relative

@@ -98,7 +98,7 @@ def _outliers_above(Xw: np.ndarray, Yn: np.ndarray, sigma2: float, gate: float) 
     :func:`_uniform_density`) exceeds ``gate``.  The log-likelihood L(μ) = Σ_m log((1 - μ) p_m + μ u), with
     p_m = Σ_n N(y_m; x̄_n, σ²I) / N, is concave in μ, so μ̂ > gate exactly when
     L'(gate) = Σ_m (u - p_m) / ((1 - gate) p_m + gate u) > 0: one pass over the target instead of a fixed-point
-    iteration for μ̂ itself (30 steps before: 170 µs of a 2 ms tracking registration)."""
+    iteration for μ̂ itself (its cost: ``docs/notes/registration.md``)."""
     N, D = Xw.shape
     d2 = gaussian_kernel(Yn, Xw, math.sqrt(sigma2))  # exp(-|y - x̄|² / (2σ²))
     p = d2.sum(axis=1) / (N * (2.0 * math.pi * sigma2) ** (D / 2.0))
