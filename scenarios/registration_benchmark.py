@@ -329,17 +329,19 @@ def _chui_targets(table: dict, methods: list[str]) -> dict:
     return checks
 
 
-def _plot_chui(table: dict, config, ctx: ScenarioContext) -> None:
+def _plot_chui(table: dict, kinds: list[str], methods: list[str], ctx: ScenarioContext) -> None:
+    """One figure per CHUI kind: mean error against level for each method that ran (``methods``, not the configured
+    list: an optional peer that is not installed is left out)."""
     import matplotlib.pyplot as plt
 
-    for kind in config.chui_kinds:
+    for kind in kinds:
         shapes = [s for s in table if table[s].get(kind)]
         if not shapes:
             continue
         fig, axes = plt.subplots(1, len(shapes), figsize=(5.5 * len(shapes), 4.2), squeeze=False)
         for ax, shape in zip(axes[0], shapes):
             levels = sorted(table[shape][kind], key=int)
-            for m in config.chui_methods:
+            for m in methods:
                 ax.plot([int(lv) for lv in levels], [table[shape][kind][lv][m] for lv in levels], "o-", label=m)
             ax.set_title(f"CHUI {shape}: {kind}")
             ax.set_xlabel(f"{kind} level")
@@ -382,8 +384,8 @@ def run_chui(config: RegistrationBenchmarkConfig, ctx: ScenarioContext) -> dict:
             summary[f"chui/{shape}/{kind}/{lv}"]["rows_fit_residual_median"] = round(
                 float(np.median(res["fit_residual"])), 6)
         full[f"{shape}/{kind}/{lv}"] = res
-    _plot_chui(table, config, ctx)
-    checks = _chui_targets(table, config.chui_methods)
+    _plot_chui(table, config.chui_kinds, methods, ctx)
+    checks = _chui_targets(table, methods)
     for key, c in checks.items():
         summary[f"chui/{key}/targets"] = {k: ({lv: round(r, 3) for lv, r in v.items()} if isinstance(v, dict) else v)
                                           for k, v in c.items()}

@@ -1,5 +1,6 @@
 """SPR's EM outlier weight ("auto") against a fixed one, the probreg BCPD peer, the Chui–Rangarajan loader and its
 occlusion correspondences, and the CHUI part of scenarios.registration_benchmark under --quick."""
+import importlib.util
 import json
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from leafsystems.registration.spr import register
 from scenarios import registration_benchmark as rb
 
 CHUI_DIR = rb.REPO_ROOT / rb.RegistrationBenchmarkConfig().chui_dir  # the scenario's default data folder
+HAVE_PROBREG = importlib.util.find_spec("probreg") is not None  # the optional 'peers' extra
 needs_chui = pytest.mark.skipif(not (CHUI_DIR / "fish_def_1.npz").is_file(), reason=f"no CHUI data in {CHUI_DIR}")
 
 
@@ -109,7 +111,9 @@ def test_benchmark_quick_chui_two_samples(tmp_path):
     assert s["chui_samples_per_file"] == 2
     for kind in ("outlier", "occlusion"):
         row = s[f"chui/fish/{kind}/5"]
-        for m in ("spr", "cpd", "bcpd"):
+        ran = ("spr", "cpd") + (("bcpd",) if HAVE_PROBREG else ())
+        assert set(row) - {"rows_fit_residual_median"} == set(ran)  # BCPD is left out, not faked, without probreg
+        for m in ran:
             assert np.isfinite(row[m]["error"]) and row[m]["error"] > 0 and row[m]["time_ms"] > 0
         assert (out / f"chui_{kind}.png").stat().st_size > 5000
         assert "spr_le_cpd_all_levels" in s[f"chui/fish/{kind}/targets"]
