@@ -7,6 +7,12 @@ release (jaws open), sample K−1 above it.  An approach from the current TCP po
 The cell's break test (peak link tension above the rope's ``tension_limit``) holds at every instant, the 0.5 s
 switch-on transient of a grasp weld included; that transient's peak is also recorded apart (``grasp_peak``).
 
+Collisions: the cell also watches the plant's contact results (every ``collision_check_period`` s) for a robot body
+(arm link, F/T sensor, gripper or finger) touching the other arm's bodies or an arm link touching anything that is not
+the same arm (the table, the shaft, the rope).  Its peak normal force is ``collision_peak`` (N) and the pair
+``collision_pair``; a contact above ``collision_limit`` stops the simulation as a break does (``collided``), as a real
+cell's collision detection stops the arms.  The gripper's own contact with the table at a grasp is not a collision.
+
 Camera faults (``RopeCellConfig.camera_faults``, off by default; off, the diagram is the one without them): a
 :class:`leafsystems.sensing.camera_faults.CameraFaults` between the station's ``rope.point_cloud`` and the observer
 drops or delays frames; the observer flags a missed frame on its ``healthy`` port and holds or predicts
@@ -46,6 +52,8 @@ class RopeCellConfig:
     camera_faults: CameraFaultConfig = field(default_factory=CameraFaultConfig)  # off by default (module docstring)
     observer_missing_frame: str = "hold"  # ObserverParams.missing_frame: "hold" or "predict"
     wait_frames: int = 5  # with camera faults: frames RopeCell.observe waits for a registered one
+    collision_limit: float = 0.0  # N: a robot contact above this (module docstring) is a collision and stops the run
+    collision_check_period: float = 0.02  # s between two looks at the contact results
 
 
 OPEN, CLOSED = 0.06, 0.012  # jaw widths, m
@@ -65,12 +73,15 @@ def gripper_pose(p_W, heading: float) -> np.ndarray:
 @dataclass
 class ArmMotion:
     """One arm's part of a step: planar path (P, 2) of the grasped link centre and its heading (P,), lifted or
-    not (a pinning arm stays on the table); ``drop``: a lifted link is released where it is, not lowered first."""
+    not (a pinning arm stays on the table); ``drop``: a lifted link is released where it is, not lowered first;
+    ``park``: a TCP height (m) the arm holds at ``path[0]`` through the whole step, grasping nothing (an arm kept out
+    of the other's way)."""
 
     path: np.ndarray
     heading: np.ndarray
     lift: bool = True
     drop: bool = False
+    park: float | None = None
 
 
 
@@ -117,6 +128,9 @@ class RopeCell:
         self.z_grasp = world_cfg.table_height + spec.radius + world_cfg.grasp_depth  # TCP height at a grasp
         self.peak_tension = self.grasp_peak = 0.0
         self.broken = self.grasping = False
+        self.collided, self.collision_peak, self.collision_pair = False, 0.0, None
+        self._owner = self._body_owners()
+        self._next_collision_check = 0.0
         self.faults = dict(unhealthy_observations=0, waited_frames=0, nonfinite_estimates=0,
                            refused_trajectories=0)  # counters over the cell's life (camera faults, NaN guard)
         self.meshcat = meshcat
@@ -130,8 +144,48 @@ class RopeCell:
                        for arm in self.world.arms}
         self.q_rest = None
 
+    def _body_owners(self) -> dict:
+        """Body index → (arm name, is an arm link) for every robot body; other bodies are absent."""
+        owners = {}
+        for arm in self.world.arms:
+            for name, is_link in ((arm, True), (f"{arm}_tool", False)):
+                if self.plant.HasModelInstanceNamed(name):
+                    for b in self.plant.GetBodyIndices(self.plant.GetModelInstanceByName(name)):
+                        owners[int(b)] = (arm, is_link)
+        return owners
+
+    def _check_collisions(self, pc) -> bool:
+        """Updates ``collision_peak``/``collision_pair`` from the contact results; True if above the limit."""
+        results = self.plant.get_contact_results_output_port().Eval(pc)
+        found = False
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            a, b = int(info.bodyA_index()), int(info.bodyB_index())
+            oa, ob = self._owner.get(a), self._owner.get(b)
+            if oa is None and ob is None:
+                continue
+            if oa is not None and ob is not None:
+                hit = oa[0] != ob[0]  # the two arms touch
+            else:
+                hit = (oa or ob)[1]  # an arm link (not the tool) touches the world
+            if not hit:
+                continue
+            f = float(np.linalg.norm(info.contact_force()))
+            if f > self.collision_peak:
+                self.collision_peak = f
+                self.collision_pair = (self.plant.get_body(info.bodyA_index()).scoped_name().to_string(),
+                                       self.plant.get_body(info.bodyB_index()).scoped_name().to_string())
+            found = found or f > self.cfg.collision_limit
+        return found
+
     def _monitor(self, root):
-        m = self.world.rope.measure(self.plant, self.plant.GetMyContextFromRoot(root))
+        pc = self.plant.GetMyContextFromRoot(root)
+        if root.get_time() >= self._next_collision_check:
+            self._next_collision_check = root.get_time() + self.cfg.collision_check_period
+            if self._check_collisions(pc) and not self.collided:
+                self.collided = True
+                return EventStatus.ReachedTermination(self.diagram, "robot collision")
+        m = self.world.rope.measure(self.plant, pc)
         if self.grasping:  # the switch-on transient of the welds: recorded apart too, and a break like any other
             self.grasp_peak = max(self.grasp_peak, float(np.max(m.tension)))
         self.peak_tension = max(self.peak_tension, float(np.max(m.tension)))
@@ -162,6 +216,8 @@ class RopeCell:
             self.observer.reset(self.observer.GetMyMutableContextFromRoot(self.root),
                                 initial_nodes(self.cloud(), spec.n_links, spec.link_length, surface_offset=spec.radius))
         self.peak_tension, self.grasp_peak, self.broken = 0.0, 0.0, False
+        self.collided, self.collision_peak, self.collision_pair = False, 0.0, None
+        self._next_collision_check = self.root.get_time()
         self.advance(self.cfg.settle_time)
 
     def _lay_rope(self, p0, headings: np.ndarray) -> None:
@@ -204,7 +260,7 @@ class RopeCell:
             if not self.observer_healthy():
                 self.faults["unhealthy_observations"] += 1
             for _ in range(self.cfg.wait_frames):
-                if self.observer_healthy() or self.broken:
+                if self.observer_healthy() or self.stopped:
                     break
                 self.advance(period)
                 self.faults["waited_frames"] += 1
@@ -217,8 +273,13 @@ class RopeCell:
         pc = self.station.GetOutputPort("rope.point_cloud").Eval(self.station.GetMyContextFromRoot(self.root))
         return pc.xyzs().T.copy()
 
+    @property
+    def stopped(self) -> bool:
+        """The run was stopped: the rope broke or a robot collided."""
+        return self.broken or self.collided
+
     def advance(self, dt: float) -> None:
-        if not self.broken:
+        if not self.stopped:
             self.sim.AdvanceTo(self.root.get_time() + dt)
 
     # -------------------------------------------------------------------------------------------- execution
@@ -284,7 +345,7 @@ def step_trajectory(motions: list, z_grasp: float, approach_height: float, lift:
     """Samples the step convention (module docstring) for both arms, ``motions`` = [ArmMotion of arm 0, of arm 1],
     on shared times: 0.7 s descent to the grasp height ``z_grasp`` (m, TCP), 0.5 s to lift by ``lift`` (m; a pinning
     arm stays down), the paths at ``path_speed`` (m/s, at least 1 s), 0.4 s to lower, 0.6 s to rise back to
-    ``approach_height`` (m) above the grasp."""
+    ``approach_height`` (m) above the grasp; a parked arm (``ArmMotion.park``) holds one pose throughout."""
     P = max(len(m.path) for m in motions)
     length = max(np.sum(np.linalg.norm(np.diff(m.path, axis=0), axis=1)) for m in motions)
     t_move = max(1.0, length / path_speed)
@@ -294,6 +355,9 @@ def step_trajectory(motions: list, z_grasp: float, approach_height: float, lift:
         idx = np.minimum(np.arange(P), len(m.path) - 1)
         path, head = m.path[idx], m.heading[idx]
         up = z_grasp + (lift if m.lift else 0.0)
+        if m.park is not None:
+            X.append(np.array([gripper_pose([*path[0], m.park], head[0])] * len(times)))
+            continue
         poses = [gripper_pose([*path[0], z_grasp + approach_height], head[0]),
                  gripper_pose([*path[0], z_grasp], head[0])]
         poses += [gripper_pose([*p, up], h) for p, h in zip(path, head)]

@@ -5,7 +5,8 @@ Two FANUC arms with parallel-jaw grippers and a 40 cm rope of twenty 2 cm links 
 initial rope:
 
 * ``line_to_z``: a straight rope → a 'Z' (three strands) in two steps (Fig. 6.5): fold the right third back under
-  (the left arm pins link 5), then fold the left third over (the right arm pins link 14);
+  (the left arm pins link 2), then fold the left third over (the right arm parked at its rest pose: pinning a link of
+  the 13 cm Z brought the two grippers and forearms into each other, ``docs/notes/deformable.md``);
 * ``l_to_line``: an L (90° corner at link 10) → a straight line, one step (both ends pulled apart);
 * ``wind_shaft``: a straight rope passing a vertical shaft → wound 90° around it, one step (the left arm holds the
   left end, the right arm carries the right end along the inextensible wrapping path).
@@ -25,8 +26,8 @@ Every step trajectory follows one convention: sample 0 above the grasp, sample 1
 there: :func:`models.rope.grasp_nearest_link` welds the link in reach), samples 2 … K−3 the motion, sample K−2 the
 release (jaws open), sample K−1 above it.  An approach from the current TCP pose to sample 0 is added at run time.
 
-Success = no break (peak link tension below the rope's ``tension_limit`` at every instant, a grasp weld's switch-on
-transient included; that transient's peak is also reported apart) and the final rope (true link centres) within
+Success = no robot collision (the rope cell's collision watch, :mod:`diagrams.rope_cell`), no break (peak link
+tension below the rope's ``tension_limit`` at every instant, a grasp weld's switch-on transient included; that transient's peak is also reported apart) and the final rope (true link centres) within
 ``success_distance`` (1.5 cm) mean of the goal: the demonstration's final true shape.  Beside it the do-nothing
 baseline: the same distance of the trial's start rope (``do_nothing_error_m``), which the bound must fail.  The
 observer starts each trial from the camera's first cloud (:class:`diagrams.rope_cell.RopeCell`, no ground truth).  For the shaft task the goal is
@@ -131,24 +132,29 @@ def demonstration(task: str, cfg: RopeManipulationConfig, L: float, N: int, z_gr
     phis = np.linspace(0.0, np.pi, 9)
     w = cfg.world
 
+    xl, xr, y_rest, z_rest = cfg.retreat_xyz
+
     def fold_right(X):
-        # fold links 13..19 back under (toward -y) around a virtual pin 2.5 cm wide; the left arm pins link 5
+        # fold links 13..19 back under (toward -y) around a virtual pin 2.5 cm wide; the left arm pins link 2, far
+        # from where the carried end lands (pinning link 5 put the two grippers and forearms into each other)
         q, u = X[12, :2] + 0.5 * (X[13, :2] - X[12, :2]), _unit(X[19, :2] - X[12, :2])
         ell = np.linalg.norm(X[19, :2] - q)
         path, rot = wind_path(q, u, ell, 0.025, -1.0, phis)
         h19 = heading_at(X, 19)
         # the carried end is dropped from its lift: lowering it with both grasps welded pushes the strand back
         # through the loop into the pinned link (docs/notes/deformable.md)
-        return step_trajectory({ARMS[0]: pin(X[5, :2], heading_at(X, 5)),
+        return step_trajectory({ARMS[0]: pin(X[2, :2], heading_at(X, 2)),
                                 ARMS[1]: ArmMotion(path, h19 + rot, drop=True)}, cfg, z_grasp)
 
     def fold_left(X):
-        # fold links 0..6 over (toward +y); the right arm pins link 14
+        # fold links 0..6 over (toward +y) with the right arm parked at its rest pose: on the 13 cm Z no link of the
+        # folded strands is far enough from where link 0 lands for a second gripper to pin it
         q, u = X[6, :2] + 0.5 * (X[7, :2] - X[6, :2]), _unit(X[0, :2] - X[7, :2])
         ell = np.linalg.norm(X[0, :2] - q)
         path, rot = wind_path(q, u, ell, 0.025, -1.0, phis)
         return step_trajectory({ARMS[0]: ArmMotion(path, heading_at(X, 0) + rot, drop=True),
-                                ARMS[1]: pin(X[14, :2], heading_at(X, 14))}, cfg, z_grasp)
+                                ARMS[1]: ArmMotion(np.array([[xr, y_rest]]), np.array([np.pi]), park=z_rest)},
+                               cfg, z_grasp)
 
     def straighten(X):
         return straighten_to(X, line_ends(cfg, L, N), cfg, z_grasp)
@@ -240,6 +246,7 @@ def teach(cell: RopeCell, task: str, cfg: RopeManipulationConfig) -> dict:
         states.append(X_s)
         cell.execute(traj)
     return dict(planner=planner, goal=cell.truth(), initial=initial, states=states, broken=cell.broken,
+                collided=cell.collided, collision_peak_N=cell.collision_peak, collision_pair=cell.collision_pair,
                 peak_tension=cell.peak_tension, final_steps={len(states) - 1})
 
 
@@ -271,8 +278,8 @@ def run_trial(cell: RopeCell, task: str, cfg: RopeManipulationConfig, demo: dict
         out = cell.execute(traj)
         log.append(dict(step=plan.name, eta=plan.eta, failure=plan.failure, recovery=plan.recovery,
                         warp_ok=bool(plan.left.ok and plan.right.ok), **out))
-        if cell.broken or plan.name in final_names or (plan.recovery and recovery_ends):
-            done = not cell.broken
+        if cell.stopped or plan.name in final_names or (plan.recovery and recovery_ends):
+            done = not cell.stopped
             break
     final = cell.truth()
     goal = demo["goal"]
@@ -287,9 +294,10 @@ def run_trial(cell: RopeCell, task: str, cfg: RopeManipulationConfig, demo: dict
         dropped, delay = frame_faults(cfg.camera_faults, frames)
         faults = dict(frames=len(frames), dropped_frames=int(dropped.sum()), delayed_frames=int(np.sum(delay > 0)),
                       **{k: v - counters[k] for k, v in cell.faults.items()})
-    return dict(faults=faults,success=bool(done and not cell.broken and err < cfg.success_distance), error_m=err,
+    return dict(faults=faults, success=bool(done and not cell.stopped and err < cfg.success_distance), error_m=err,
                 do_nothing_error_m=base,
-                error_world_m=err_world, estimate_error_m=est_err, broken=cell.broken,
+                error_world_m=err_world, estimate_error_m=est_err, broken=cell.broken, collided=cell.collided,
+                collision_peak_N=cell.collision_peak, collision_pair=cell.collision_pair,
                 peak_tension_N=cell.peak_tension, grasp_peak_tension_N=cell.grasp_peak, unknown_start=unknown,
                 steps=log,
                 failures_detected=planner.failures_detected - f0, recoveries_reused=planner.recoveries_reused - r0,
@@ -384,6 +392,8 @@ def run(cfg: RopeManipulationConfig, ctx: ScenarioContext) -> dict:
             "trials": len(tr),
             "unknown_starts": int(sum(t["unknown_start"] for t in tr)),
             "breaks": int(sum(t["broken"] for t in tr)),
+            "collisions": int(sum(t["collided"] for t in tr)),
+            "max_collision_force_N": float(max(t["collision_peak_N"] for t in tr)),
             "median_error_m": float(np.median([t["error_m"] for t in tr])),
             "median_do_nothing_error_m": float(np.median([t["do_nothing_error_m"] for t in tr])),
             "do_nothing_success_rate": float(np.mean([t["do_nothing_error_m"] < cfg.success_distance for t in tr])),
@@ -391,6 +401,7 @@ def run(cfg: RopeManipulationConfig, ctx: ScenarioContext) -> dict:
             "max_grasp_peak_tension_N": float(max(t["grasp_peak_tension_N"] for t in tr)),
             "median_estimate_error_m": float(np.median([t["estimate_error_m"] for t in tr])),
             "demo_broken": bool(res["demo"]["broken"]),
+            "demo_collided": bool(res["demo"]["collided"]),
             "pool": res["pool"],
             "rtf": res["rtf"],
         }

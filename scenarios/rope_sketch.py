@@ -167,8 +167,9 @@ def run_trial(args) -> dict:
         steps.append(dict(carry=move.carry, pin=move.pin, arm=move.carry_arm, node_error_m=move.error,
                           goal_distance_m=float(np.linalg.norm(move.goal - X[move.carry, :2])),
                           estimated_error_m=err, refine=refine, grasped=out["grasped"], broken=cell.broken,
-                          peak_tension_N=cell.peak_tension, grasp_peak_tension_N=cell.grasp_peak))
-        if cell.broken:
+                          collided=cell.collided, peak_tension_N=cell.peak_tension,
+                          grasp_peak_tension_N=cell.grasp_peak))
+        if cell.stopped:
             break
     final = cell.truth()
     if rec:
@@ -180,8 +181,10 @@ def run_trial(args) -> dict:
     error = shape_error(final, target)
     baseline = shape_error(start, place_target(G, start))
     est = cell.estimate()
-    return dict(trial=k, sketch=name, success=bool(error <= cfg.success_distance and not broken),
-                error_m=error, do_nothing_error_m=baseline, broken=broken,
+    return dict(trial=k, sketch=name,
+                success=bool(error <= cfg.success_distance and not broken and not cell.collided),
+                error_m=error, do_nothing_error_m=baseline, broken=broken, collided=cell.collided,
+                collision_peak_N=cell.collision_peak, collision_pair=cell.collision_pair,
                 peak_tension_N=max(cell.peak_tension, cell.grasp_peak),
                 estimate_error_m=float(np.mean(np.linalg.norm(est - final, axis=1))),
                 estimated_final_error_m=shape_error(est, place_target(G, est)), key_nodes=keys.tolist(),
@@ -235,6 +238,8 @@ def run(cfg: RopeSketchConfig, ctx: ScenarioContext) -> dict:
         "do_nothing": {"mean_error_m": float(base.mean()), "min_error_m": float(base.min()),
                        "success_rate": float(np.mean(base <= cfg.success_distance))},
         "breaks": int(sum(t["broken"] for t in trials)),
+        "collisions": int(sum(t["collided"] for t in trials)),
+        "max_collision_force_N": float(max(t["collision_peak_N"] for t in trials)),
         "steps_mean": float(np.mean([t["n_steps"] for t in trials])),
         "median_estimate_error_m": float(np.median([t["estimate_error_m"] for t in trials])),
         "max_peak_tension_N": float(max(t["peak_tension_N"] for t in trials)),

@@ -136,7 +136,8 @@ def run_trial(args) -> dict:
         start, end = cell.world.rope.link_ends(cell.plant, cell.pc)
         final = to_local(np.vstack([start[:1], end])[:, :2], cfg)
         out[method] = dict(
-            broken=cell.broken, peak_tension_N=cell.peak_tension, grasp_peak_tension_N=cell.grasp_peak,
+            broken=cell.broken, collided=cell.collided, collision_peak_N=cell.collision_peak,
+            peak_tension_N=cell.peak_tension, grasp_peak_tension_N=cell.grasp_peak,
             final_shape_error_m=final_shape_error(final, train[-1], test),
             max_stretch=max_stretch(to_local(motion.path, cfg), test[0], length - 0.5 * length / n),
             grasped=res["grasped"], path=paths[method][:, -1], final=final)
@@ -185,6 +186,7 @@ def run(cfg: RopeTsprConfig, ctx: ScenarioContext) -> dict:
         _plot(c, rc[0], ctx)
         for m in METHODS:
             summary[f"{c}.{m}.break_rate"] = float(np.mean([r[m]["broken"] for r in rc]))
+            summary[f"{c}.{m}.collision_rate"] = float(np.mean([r[m]["collided"] for r in rc]))
             summary[f"{c}.{m}.median_peak_tension_N"] = float(np.median([r[m]["peak_tension_N"] for r in rc]))
             summary[f"{c}.{m}.median_final_shape_error_m"] = float(np.median(
                 [r[m]["final_shape_error_m"] for r in rc]))
