@@ -7,7 +7,9 @@ initial rope:
 * ``line_to_z``: a straight rope → a 'Z' (three strands) in two steps (Fig. 6.5): fold the right third back under
   (the left arm pins link 2), then fold the left third over (the right arm parked at its rest pose: pinning a link of
   the 13 cm Z brought the two grippers and forearms into each other, ``docs/notes/deformable.md``);
-* ``l_to_line``: an L (90° corner at link 10) → a straight line, one step (both ends pulled apart);
+* ``l_to_line``: an L (90° corner at link 10) → a straight line, one step (both ends pulled apart to 1 % slack; at
+  test the warped step is blended onto the demonstrated line ends, ``anchor_line_ends``, as ``anchor_to_shaft`` does
+  for the shaft: the warp registered on the L moves the far line ends and shortens the span, ``docs/notes/deformable.md``);
 * ``wind_shaft``: a straight rope passing a vertical shaft → wound 90° around it, one step (the left arm holds the
   left end, the right arm carries the right end along the inextensible wrapping path).
 
@@ -99,6 +101,8 @@ class RopeManipulationConfig(RopeCellConfig):
     # wind_shaft: after the grasp, the warped trajectories are blended into the demonstrated (world-frame) ones,
     # which are anchored to the shaft (see anchor_blend); False: the plain warp of Eqs. (6.4), (6.5)
     anchor_to_shaft: bool = True
+    anchor_line_ends: bool = True  # l_to_line: the ends carried onto the demonstrated line ends (anchor_blend)
+    line_slack: float = 0.01  # the straightened line's end-to-end span is (1 - slack) of the rope's (was 4 %)
 
 
 # The task planner's registrations (each set in its own frame, the Sec. 4.5 parameters, tau = 100), pinned
@@ -174,9 +178,9 @@ def demonstration(task: str, cfg: RopeManipulationConfig, L: float, N: int, z_gr
 
 
 def line_ends(cfg: RopeManipulationConfig, L: float, N: int) -> np.ndarray:
-    """(2, 2) planar positions of links 0 and N−1 on the nominal line, 4 % slack."""
+    """(2, 2) planar positions of links 0 and N−1 on the nominal line, ``cfg.line_slack`` slack."""
     p0 = np.array([0.55, 0.0])
-    span = 0.96 * L * (N - 1)
+    span = (1.0 - cfg.line_slack) * L * (N - 1)
     mid = p0 + [0.5 * L * N, 0.0]
     return np.array([mid - [span / 2, 0.0], mid + [span / 2, 0.0]])
 
@@ -271,7 +275,8 @@ def run_trial(cell: RopeCell, task: str, cfg: RopeManipulationConfig, demo: dict
         X_t = cell.observe()
         plan = planner.plan(X_t)
         traj = DualArmTrajectory(plan.left.times, plan.left.X, plan.right.X)
-        if task == "wind_shaft" and cfg.anchor_to_shaft and not plan.recovery:
+        if (task == "wind_shaft" and cfg.anchor_to_shaft and not plan.recovery) or (task == "l_to_line"
+                                                                                    and cfg.anchor_line_ends):
             demo_traj = planner.trajectory(plan.step)
             traj = DualArmTrajectory(traj.times, anchor_blend(traj.times, traj.X_left, demo_traj.X_left),
                                      anchor_blend(traj.times, traj.X_right, demo_traj.X_right))
@@ -373,6 +378,8 @@ def run(cfg: RopeManipulationConfig, ctx: ScenarioContext) -> dict:
     for t in cfg.tasks:
         if t not in TASKS:
             raise ValueError(f"tasks: unknown task {t!r}, expected some of {TASKS}")
+    if not 0.0 <= cfg.line_slack < 0.5:
+        raise ValueError(f"line_slack must be in [0, 0.5), got {cfg.line_slack!r}")
     n = ctx.trials_or(cfg.trials, cfg.quick_trials)
     meshcat = ctx.recording_meshcat()
     frame_camera(meshcat, [*cfg.world.table_xy, cfg.world.table_height], (0.0, -1.1, 0.8))  # both arms, the table
