@@ -240,6 +240,12 @@ class RopeCell:
             ctrl.set_commanded_positions(ctrl.GetMyMutableContextFromRoot(self.root), q[arm])
             self.followers[arm].set_trajectory(self.followers[arm].GetMyMutableContextFromRoot(self.root), None, t)
 
+    def arm_bases_xy(self) -> np.ndarray:
+        """(n_arms, 2) planar positions (m, world) of the arms' base links, in ``world.arms`` order."""
+        return np.array([self.plant.EvalBodyPoseInWorld(
+            self.pc, self.plant.GetBodyByName("base_link", self.plant.GetModelInstanceByName(a))).translation()[:2]
+            for a in self.world.arms])
+
     def truth(self) -> np.ndarray:
         return self.world.rope.link_centres(self.plant, self.pc)
 

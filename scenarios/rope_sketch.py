@@ -64,6 +64,9 @@ class RopeSketchConfig(RopeCellConfig):
     # the goal within reach_slack · (rope length between carried and pinned node) of the pin: the welded ends fix
     # both links' headings, and a bent rope between them needs more length than the chord
     reach_slack: float = 0.7
+    # the carrying arm is the one whose base is nearer to the carried node and its goal (plan_move's arm_xy); off:
+    # by node index (first half left), which sent an arm 1 m across the table and its elbow into it
+    reach_aware_arm: bool = True
     # the other arm pins a node during a move; off: with both ends of the moved stretch welded the rope was pulled
     # taut to a break, where a single carried node drags its neighbours along (measured: docs/notes/deformable.md)
     pin: bool = False
@@ -145,6 +148,7 @@ def run_trial(args) -> dict:
     cell.reset(p0, head)
     start = cell.truth()
     steps, best, stall, refine = [], np.inf, 0, False
+    bases = cell.arm_bases_xy() if cfg.reach_aware_arm else None
     for _ in range(max_steps):
         X = cell.observe()
         Gp = place_target(G, X)
@@ -156,16 +160,17 @@ def run_trial(args) -> dict:
             if stall >= cfg.patience:
                 break
         move = plan_move(X, Gp, np.arange(N) if refine else keys, cfg.pin_tolerance, cfg.min_pin_gap, L,
-                             cfg.reach_slack, pin=cfg.pin)
+                         cfg.reach_slack, pin=cfg.pin, arm_xy=bases)
         if move is None and not refine:
             refine = True
             move = plan_move(X, Gp, np.arange(N), cfg.pin_tolerance, cfg.min_pin_gap, L,
-                             cfg.reach_slack, pin=cfg.pin)
+                             cfg.reach_slack, pin=cfg.pin, arm_xy=bases)
         if move is None:
             break
         out = cell.execute(move_trajectory(move, X, Gp, cell, cfg))
         steps.append(dict(carry=move.carry, pin=move.pin, arm=move.carry_arm, node_error_m=move.error,
                           goal_distance_m=float(np.linalg.norm(move.goal - X[move.carry, :2])),
+                          goal_xy=[float(v) for v in move.goal],
                           estimated_error_m=err, refine=refine, grasped=out["grasped"], broken=cell.broken,
                           collided=cell.collided, peak_tension_N=cell.peak_tension,
                           grasp_peak_tension_N=cell.grasp_peak))

@@ -86,3 +86,22 @@ def test_plan_move_never_asks_the_rope_to_stretch():
     m = plan_move(X, G, np.array([0, 5, 10, 19]), pin_tolerance=0.008, min_pin_gap=5, link_length=L)
     assert m.pin == N - 1
     assert abs(np.linalg.norm(m.goal - X[m.pin]) - 0.95 * (N - 1) * L) < 1e-12
+
+
+def test_plan_move_gives_the_carry_to_the_arm_that_reaches():
+    """With the arms' bases, a node of the right half whose goal lies near the left arm is carried by the left arm;
+    without them the node index decides (the right arm); a bad arm_xy is refused."""
+    from leafsystems.deformable.shape_planner import plan_move
+    N = 20
+    X = np.c_[0.55 + 0.02 * np.arange(N), np.zeros(N)]
+    G = X.copy()
+    G[15] = [0.45, 0.10]  # node 15 (right half) wanted far to the left
+    bases = np.array([[0.0, 0.0], [1.5, 0.0]])
+    assert plan_move(X, G, [15], pin=False).carry_arm == 1
+    m = plan_move(X, G, [15], pin=False, arm_xy=bases)
+    assert m.carry == 15 and m.carry_arm == 0
+    G2 = X.copy()
+    G2[15] = [1.0, 0.05]  # to the right: the right arm keeps it
+    assert plan_move(X, G2, [15], pin=False, arm_xy=bases).carry_arm == 1
+    with pytest.raises(ValueError, match="arm_xy"):
+        plan_move(X, G, [15], arm_xy=[0.0, 1.5])

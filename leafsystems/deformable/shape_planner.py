@@ -115,14 +115,18 @@ class Move:
 
 
 def plan_move(X, G_placed, keys, pin_tolerance: float = 0.01, min_pin_gap: int = 3, link_length: float = 0.02,
-              slack: float = 0.95, exclude=(), pin: bool = True) -> Move | None:
+              slack: float = 0.95, exclude=(), pin: bool = True, arm_xy=None) -> Move | None:
     """The next move (module docstring) for the estimate X (N, ≥2), the placed target (N, 2) and the key nodes
     ``keys``; key nodes in ``exclude`` are not carried.  None if every key node is within ``pin_tolerance``.
 
     The rope between the carried and the pinned node cannot stretch: a pin p is only taken if the goal lies within
     ``slack`` · |c − p| · L of it (L = ``link_length``, m).  If no pin on that side allows the whole move, the
     farthest-gap pin is taken and the goal is pulled back onto that reach (the next step goes on from there).
-    With ``pin`` False the move has no pin (the other arm stays out)."""
+    With ``pin`` False the move has no pin (the other arm stays out).
+
+    The carrying arm: with ``arm_xy`` (2, 2), the planar base positions of arms 0 and 1 (m), the arm whose base is
+    nearer to the farther of the carried node and its goal (a long reach stretches the arm down toward the table);
+    without it, arm 0 for the first half of the nodes and arm 1 for the second."""
     X = np.asarray(X, float)[:, :2]
     N = len(X)
     keys = np.asarray(keys, int)
@@ -131,8 +135,15 @@ def plan_move(X, G_placed, keys, pin_tolerance: float = 0.01, min_pin_gap: int =
     if not cand:
         return None
     c = max(cand, key=lambda k: err[k])
-    arm = 0 if c < N / 2 else 1
     goal = G_placed[c].copy()
+    if arm_xy is None:
+        arm = 0 if c < N / 2 else 1
+    else:
+        bases = np.asarray(arm_xy, float)
+        if bases.shape != (2, 2) or not np.all(np.isfinite(bases)):
+            raise ValueError(f"arm_xy must be a finite (2, 2) array of base positions, got {bases!r}")
+        need = [max(np.linalg.norm(X[c] - b), np.linalg.norm(goal - b)) for b in bases]
+        arm = int(np.argmin(need)) if need[0] != need[1] else (0 if c < N / 2 else 1)
     if not pin:
         return Move(carry=c, goal=goal, carry_arm=arm, pin=None, error=float(err[c]))
 
