@@ -103,6 +103,7 @@ class RopeManipulationConfig(RopeCellConfig):
     anchor_to_shaft: bool = True
     anchor_line_ends: bool = True  # l_to_line: the ends carried onto the demonstrated line ends (anchor_blend)
     line_slack: float = 0.01  # the straightened line's end-to-end span is (1 - slack) of the rope's (was 4 %)
+    wrap_slack: float = 0.02  # wind_shaft: the carried end's path is (1 - slack) of the rope left beyond the shaft
 
 
 # The task planner's registrations (each set in its own frame, the Sec. 4.5 parameters, tau = 100), pinned
@@ -167,7 +168,7 @@ def demonstration(task: str, cfg: RopeManipulationConfig, L: float, N: int, z_gr
         c = np.asarray(w.shaft_xy, float)
         R = w.shaft_radius + w.rope_spec().radius + 0.001
         q = c + np.array([0.0, -R])
-        ell = 0.98 * (L * (N - 1) - np.linalg.norm(q - X[0, :2]))
+        ell = (1.0 - cfg.wrap_slack) * (L * (N - 1) - np.linalg.norm(q - X[0, :2]))
         path, rot = wind_path(q, np.array([1.0, 0.0]), ell, R, 1.0, np.linspace(0.0, np.pi / 2, 7))
         return step_trajectory({ARMS[0]: pin(X[0, :2], heading_at(X, 0)),
                                 ARMS[1]: ArmMotion(path, heading_at(X, N - 1) + rot)}, cfg, z_grasp)
@@ -378,8 +379,9 @@ def run(cfg: RopeManipulationConfig, ctx: ScenarioContext) -> dict:
     for t in cfg.tasks:
         if t not in TASKS:
             raise ValueError(f"tasks: unknown task {t!r}, expected some of {TASKS}")
-    if not 0.0 <= cfg.line_slack < 0.5:
-        raise ValueError(f"line_slack must be in [0, 0.5), got {cfg.line_slack!r}")
+    for name in ("line_slack", "wrap_slack"):
+        if not 0.0 <= getattr(cfg, name) < 0.5:
+            raise ValueError(f"{name} must be in [0, 0.5), got {getattr(cfg, name)!r}")
     n = ctx.trials_or(cfg.trials, cfg.quick_trials)
     meshcat = ctx.recording_meshcat()
     frame_camera(meshcat, [*cfg.world.table_xy, cfg.world.table_height], (0.0, -1.1, 0.8))  # both arms, the table
