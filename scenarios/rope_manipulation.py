@@ -103,7 +103,7 @@ class RopeManipulationConfig(RopeCellConfig):
     anchor_to_shaft: bool = True
     anchor_line_ends: bool = True  # l_to_line: the ends carried onto the demonstrated line ends (anchor_blend)
     line_slack: float = 0.01  # the straightened line's end-to-end span is (1 - slack) of the rope's (was 4 %)
-    wrap_slack: float = 0.02  # wind_shaft: the carried end's path is (1 - slack) of the rope left beyond the shaft
+    wrap_slack: float = 0.0  # wind_shaft: the carried end's path is (1 - slack) of the rope beyond the shaft (was 2 %)
 
 
 # The task planner's registrations (each set in its own frame, the Sec. 4.5 parameters, tau = 100), pinned
