@@ -34,7 +34,7 @@ import numpy as np
 from diagrams.rope_cell import ArmMotion, RopeCell, RopeCellConfig, step_trajectory
 from leafsystems.deformable.task_planner import DualArmTrajectory
 from leafsystems.deformable.shape_planner import (BUILTIN_SKETCHES, inflection_nodes, place_target, plan_move,
-                                                  random_sketch, shape_error, shift_into, sketch_targets)
+                                                  random_sketch, shape_error, sketch_targets)
 from models.rope_shapes import heading_at, unwrap_to
 from scenarios._common import ScenarioContext, frame_camera, map_trials, save_figure, scenario_main
 
@@ -67,10 +67,6 @@ class RopeSketchConfig(RopeCellConfig):
     # the carrying arm is the one whose base is nearer to the carried node and its goal (plan_move's arm_xy); off:
     # by node index (first half left), which sent an arm 1 m across the table and its elbow into it
     reach_aware_arm: bool = True
-    # the planner's placed target is shifted onto the table, this far inside its edges (m; None: not shifted): the
-    # best rigid fit of a sketch to a straight rope can put part of it off the table (the evaluation's placement is
-    # the rigid fit, unchanged)
-    table_margin: float | None = 0.06
     # the other arm pins a node during a move; off: with both ends of the moved stretch welded the rope was pulled
     # taut to a break, where a single carried node drags its neighbours along (measured: docs/notes/deformable.md)
     pin: bool = False
@@ -153,15 +149,9 @@ def run_trial(args) -> dict:
     start = cell.truth()
     steps, best, stall, refine = [], np.inf, 0, False
     bases = cell.arm_bases_xy() if cfg.reach_aware_arm else None
-    box = None
-    if cfg.table_margin is not None:
-        c, half = np.asarray(cfg.world.table_xy, float), 0.5 * np.asarray(cfg.world.table_size, float)
-        box = (c - half + cfg.table_margin, c + half - cfg.table_margin)
     for _ in range(max_steps):
         X = cell.observe()
         Gp = place_target(G, X)
-        if box is not None:
-            Gp = shift_into(Gp, *box)
         err = shape_error(X, Gp)
         if err < best - cfg.min_improvement:
             best, stall = err, 0
@@ -234,8 +224,6 @@ def run(cfg: RopeSketchConfig, ctx: ScenarioContext) -> dict:
             raise ValueError(f"sketches: unknown sketch {s!r}, expected 'random' or one of {sorted(BUILTIN_SKETCHES)}")
     if cfg.sketch_points is not None:
         sketch_targets(cfg.sketch_points, 3, 0.02)  # ValueError naming 'sketch' for a bad user sketch
-    if cfg.table_margin is not None and not 0.0 <= cfg.table_margin < 0.5 * min(cfg.world.table_size):
-        raise ValueError(f"table_margin must be None or in [0, half the table's size), got {cfg.table_margin!r}")
     n = ctx.trials_or(cfg.trials, cfg.quick_trials)
     meshcat = ctx.recording_meshcat()
     frame_camera(meshcat, [*cfg.world.table_xy, cfg.world.table_height], (0.0, -1.1, 0.8))

@@ -105,15 +105,3 @@ def test_plan_move_gives_the_carry_to_the_arm_that_reaches():
     assert plan_move(X, G2, [15], pin=False, arm_xy=bases).carry_arm == 1
     with pytest.raises(ValueError, match="arm_xy"):
         plan_move(X, G, [15], arm_xy=[0.0, 1.5])
-
-
-def test_shift_into_moves_a_target_onto_the_table_by_the_least_shift():
-    from leafsystems.deformable.shape_planner import shift_into
-    G = np.c_[np.linspace(0.7, 0.8, 11), np.linspace(-0.45, -0.05, 11)]  # hangs 0.16 m past y = -0.29
-    S = shift_into(G, [0.46, -0.29], [1.04, 0.29])
-    np.testing.assert_allclose(S - G, np.tile([0.0, 0.16], (11, 1)), atol=1e-12)
-    np.testing.assert_array_equal(shift_into(S, [0.46, -0.29], [1.04, 0.29]), S)  # inside: unchanged
-    wide = np.c_[np.linspace(0.0, 2.0, 5), np.zeros(5)]
-    np.testing.assert_allclose(shift_into(wide, [0.46, -0.29], [1.04, 0.29])[:, 0].mean(), 0.75)  # wider: centred
-    with pytest.raises(ValueError, match="lower and upper"):
-        shift_into(G, [1.0, 0.0], [0.5, 0.3])

@@ -97,20 +97,6 @@ def place_target(G, X) -> np.ndarray:
     return planar_fit(G, X)
 
 
-def shift_into(G, lower, upper) -> np.ndarray:
-    """G (N, 2) translated by the smallest planar shift that puts every point inside the box [lower, upper] (2,)
-    each (m); along an axis where G is wider than the box, centred on it.  (N, 2)."""
-    G = as_points(G, "G", dim=2, min_points=1)
-    lo, hi = np.asarray(lower, float), np.asarray(upper, float)
-    if lo.shape != (2,) or hi.shape != (2,) or not np.all(np.isfinite(lo)) or not np.all(np.isfinite(hi)) \
-            or np.any(hi <= lo):
-        raise ValueError(f"lower and upper must be finite (2,) with lower < upper, got {lo!r}, {hi!r}")
-    gmin, gmax = G.min(0), G.max(0)
-    shift = np.where(gmax - gmin > hi - lo, 0.5 * (lo + hi) - 0.5 * (gmin + gmax),
-                     np.maximum(lo - gmin, 0.0) + np.minimum(hi - gmax, 0.0))
-    return G + shift
-
-
 def shape_error(X, G_placed) -> float:
     """Mean planar distance (m) of the nodes X (N, ≥2) to the placed target (N, 2)."""
     return float(np.mean(np.linalg.norm(np.asarray(X, float)[:, :2] - G_placed, axis=1)))
