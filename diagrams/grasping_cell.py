@@ -419,6 +419,22 @@ class GraspingCell:
         return float(sum(self.plant.GetJointByName(j, tool).get_translation(self.pc)
                          for j in ("left_finger_joint", "right_finger_joint")))
 
+    def tool_force_world(self) -> np.ndarray:
+        """The wrist F/T sensor's force (N, world frame, (3,)): its ``ft.wrench_tcp`` reading (tool weight
+        compensated, filtered) turned into the world by the TCP's measured orientation."""
+        w = self.station.GetOutputPort("ft.wrench_tcp").Eval(self.station.GetMyContextFromRoot(self.root))
+        return self.X_WTcp().rotation().matrix() @ np.asarray(w, float)[3:]
+
+    def return_home(self, joint_speed: float = 1.0) -> None:
+        """Jaws open, then the joint-space line from the current joints home (followed as TCP poses through the
+        twist interface, as the way in, at most ``joint_speed`` rad/s)."""
+        self.set_width(MAX_WIDTH)
+        self.advance(0.3)
+        q0 = self.plant.GetPositions(self.pc, self.instance).copy()
+        poses = self._joint_line_poses(q0, self.q_home, 20)
+        t = max(float(np.max(np.abs(self.q_home - q0))) / joint_speed, 0.5)
+        self.follow(poses, np.linspace(0.0, t, len(poses)), settle=0.3)
+
     def follow(self, poses, times, settle: float = 0.2) -> None:
         """Tracks the TCP poses (list of RigidTransform) at ``times`` (s, from now; increasing), then ``settle`` s."""
         t0 = self.now()
@@ -440,7 +456,8 @@ class GraspingCell:
         Returns the measured outcome: ``reached`` (the first waypoint within 5 mm and 0.05 rad; if not, nothing else
         was done), ``rise`` (m, the object's lift), ``slip_mm`` / ``slip_deg`` (the change of the object's pose in the
         gripper frame G from the closed jaws to the end of the lift), ``width_closed`` (m, the jaws' opening once
-        closed) and ``t_end`` (s).
+        closed), ``held_N`` (N: the vertical load the wrist F/T sensor gained from the open jaws at the grasp to the
+        end of the lift — what the cell itself can tell of a drop) and ``t_end`` (s).
         """
         goals = [self.tcp_of(X) for X in np.asarray(waypoints, float)]
         self.set_width(opening)
@@ -474,6 +491,7 @@ class GraspingCell:
         self.follow([goals[1], goals[2]], [0.0, max(d2 / slow_speed, 0.3)], settle=0.2)
         # close until the jaws meet the object (command 0: the actuators' 80 N at most), then hold it with ``force``
         # from the measured width (a force-controlled close; the cloud's width estimate only sets the opening)
+        f_open = self.tool_force_world()  # at the grasp, jaws open: the reference of the held weight
         self.set_width(0.0)
         self.advance(0.4)
         self.set_width(self.grip_width(self.finger_width(), force))
@@ -484,6 +502,7 @@ class GraspingCell:
         d3 = np.linalg.norm(goals[3].translation() - goals[2].translation())
         self.follow([self.X_WTcp(), goals[3]], [0.0, max(d3 / slow_speed, 0.3)], settle=0.3)
         X_GO_1 = self.X_WG().inverse() @ self.object_pose()
+        out["held_N"] = float(f_open[2] - self.tool_force_world()[2])  # the load the lift added, as the sensor sees
         dX = X_GO_0.inverse() @ X_GO_1
         out.update(rise=float(self.object_pose().translation()[2] - z_before),
                    slip_mm=1e3 * float(np.linalg.norm(X_GO_1.translation() - X_GO_0.translation())),

@@ -13,7 +13,9 @@ configuration rests at a random position and heading; then
    (:mod:`leafsystems.grasping.planner`; none feasible: ``no_feasible_grasp``, none valid: ``no_valid_grasp``);
 4. execution: approach, close, lift 11 cm (:meth:`diagrams.grasping_cell.GraspingCell.execute_grasp`).  Success: the
    object rose ≥ ``success_lift`` and its pose in the gripper moved < ``max_slip_mm`` and < ``max_slip_deg`` during the
-   lift.
+   lift.  A drop the cell can tell by itself (the wrist F/T sensor gained less than ``min_held_N`` of load in the
+   lift) sends the arm home; the scene is captured, classified and planned again with the dropped grasp excluded,
+   up to ``grasp_attempts`` grasps per object (``drops_detected`` per family).  Success is judged on the last attempt.
 
 The same trials (the same captured cloud, the same scene) are repeated with the two baselines: classification and
 transfer by rigid ICP (open3d: template matching) and by CPD (pycpd), each from the same rigid pre-alignment and
@@ -71,6 +73,8 @@ class GraspingConfig:
     classifier: ClassifierConfig = field(default_factory=ClassifierConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     families: list[str] = field(default_factory=lambda: list(FAMILIES))
+    grasp_attempts: int = 2  # grasps tried per object when the wrist sensor reports a drop (1: no retry)
+    min_held_N: float = 0.1  # N: a lift that adds less load than this to the wrist sensor is a drop (about 10 g)
     trials: int = 20
     quick_trials: int = 1
     quick_families: list[str] = field(default_factory=lambda: ["wrench"])
@@ -185,6 +189,28 @@ def run_method(cell: GraspingCell, cfg: GraspingConfig, db: GraspDatabase, Y: np
     r = plan.refined
     ex = cell.execute_grasp(r.waypoints, r.opening, plan.ratings[plan.chosen].width, force=cfg.grip_force)
     out.update(execution=ex, refine_cost=float(r.cost), refine_shift_mm=1e3 * r.shift, refine_tested=r.tested)
+    # A drop the cell can tell (the wrist sensor gained no load in the lift): back home, look again, and try the
+    # next grasp of the new plan (the dropped one excluded), up to grasp_attempts in all.
+    tried, drops = [plan.names[plan.chosen]], 0
+    while ex["reached"] and ex.get("held_N", np.inf) < cfg.min_held_N and len(tried) < cfg.grasp_attempts:
+        drops += 1
+        cell.return_home()
+        clusters, _ = _capture(cell, cfg, np.random.default_rng(len(tried)))
+        if not clusters:
+            break
+        Y2 = clusters[0]
+        c2 = classify(Y2, db, _method_cfg(cfg, method), tz=cfg.cell.table_height)
+        if c2.family is None:
+            break
+        plan2 = plan_grasp(db[c2.family], c2.matches[c2.family].mapping, Y2, cell.reachable, cfg.cell.table_height,
+                           cfg.planner, cell.geometry, exclude=tried if c2.family == c.family else ())
+        if plan2.refined is None:
+            break
+        r2 = plan2.refined
+        ex = cell.execute_grasp(r2.waypoints, r2.opening, plan2.ratings[plan2.chosen].width, force=cfg.grip_force)
+        tried.append(plan2.names[plan2.chosen])
+        out["execution"] = ex
+    out.update(attempts=tried, drops_detected=drops)
     ok = (ex["reached"] and ex["rise"] >= cfg.success_lift and ex["slip_mm"] < cfg.max_slip_mm
           and ex["slip_deg"] < cfg.max_slip_deg)
     out["success"] = bool(ok)
@@ -293,6 +319,7 @@ def _aggregate(results: list, method: str, families: list) -> dict:
                    "spr_cpu_ms" if method == "spr" else "register_cpu_ms": float(np.mean(cpu)) if cpu else float("nan"),
                    "points": float(np.mean([r["points"] for r in rs])) if rs else float("nan"),
                    "transfer_error_mm": float(np.median(te)) if te else float("nan"),
+                   "drops_detected": int(sum(m.get("drops_detected", 0) for m in ms)),
                    "outcomes": {o: sum(1 for m in ms if m["outcome"] == o) for o in sorted({m["outcome"] for m in ms})}}
     rates = [fams[f]["success_rate"] for f in families]
     return {"classification_accuracy": float(np.trace(conf)) / max(n, 1), "confusion": conf.tolist(),
@@ -372,6 +399,10 @@ def run(cfg: GraspingConfig, ctx: ScenarioContext) -> dict:
     for f in families:
         if f not in FAMILIES:
             raise ValueError(f"families: unknown family {f!r}, expected some of {FAMILIES}")
+    if isinstance(cfg.grasp_attempts, bool) or not isinstance(cfg.grasp_attempts, int) or cfg.grasp_attempts < 1:
+        raise ValueError(f"grasp_attempts must be an integer >= 1, got {cfg.grasp_attempts!r}")
+    if not (np.isfinite(cfg.min_held_N) and cfg.min_held_N >= 0):
+        raise ValueError(f"min_held_N must be a finite number >= 0 (N), got {cfg.min_held_N!r}")
     methods = ["spr"] + list(cfg.quick_baselines if ctx.quick else cfg.baselines)
     for m in methods[1:]:
         if m not in ("icp", "cpd"):

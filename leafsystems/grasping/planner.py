@@ -53,16 +53,18 @@ class GraspPlan:
 
 
 def plan_grasp(entry: FamilyEntry, mapping, cloud: np.ndarray, reachable, table_z: float = 0.0,
-               cfg: PlannerConfig | None = None, geom: GripperGeometry | None = None) -> GraspPlan:
+               cfg: PlannerConfig | None = None, geom: GripperGeometry | None = None, exclude=()) -> GraspPlan:
     """Plans a grasp of the object whose cloud (M, 3) (world, m) the source ``entry`` was registered onto by
     ``mapping`` (a map of :mod:`leafsystems.grasping.alignment`); ``reachable(waypoints) -> bool`` is f_IK's
-    complement for the waypoints (K, 4, 4) of G (:func:`leafsystems.grasping.refinement.approach_waypoints`)."""
+    complement for the waypoints (K, 4, 4) of G (:func:`leafsystems.grasping.refinement.approach_waypoints`).
+    Grasps named in ``exclude`` (e.g. one that was just tried and dropped) are rated but not tried."""
     cfg = PlannerConfig() if cfg is None else cfg
     poses = transfer_poses(mapping, entry.grasps)
     ratings = rate_grasps(cloud, poses, cfg.rating, table_z)
     Q = np.array([r.Q for r in ratings])
     far = np.array([not (r.moment_arm <= cfg.max_moment_arm) for r in ratings])
-    order = [int(i) for i in np.lexsort((-Q, far)) if Q[i] > 0]
+    skip = set(exclude)
+    order = [int(i) for i in np.lexsort((-Q, far)) if Q[i] > 0 and entry.names[i] not in skip]
     plan = GraspPlan("no_valid_grasp", poses, list(entry.names), ratings, order)
     if not order:
         return plan
