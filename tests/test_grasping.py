@@ -318,3 +318,22 @@ def test_quick_scenario_lifts_and_reports_the_bad_inputs(tmp_path):
     assert s["bad_inputs"]["unknown_family"] == "unknown_family"
     assert (tmp_path / "confusion.png").exists() and (tmp_path / "transferred_grasps.png").exists()
     check_replay(tmp_path / "replay.html", ["object", "gripper"])
+
+
+def test_a_detected_drop_is_retried_with_the_next_grasp():
+    """Cable adapter 5 of seed 0: its strain-relief grasp closes on nothing; the wrist sensor sees no load after the
+    lift, so the arm goes home, looks again and lifts it by a plug.  With one attempt the same object is dropped."""
+    from dataclasses import replace
+
+    from scenarios.grasping import GraspingConfig, run_trial
+
+    cfg = GraspingConfig()
+    once = run_trial(("adapter", 5, 0, replace(cfg, grasp_attempts=1), ["spr"]))["methods"]["spr"]
+    assert once["outcome"] == "dropped_or_slipped" and once["drops_detected"] == 0
+    assert abs(once["execution"]["held_N"]) < cfg.min_held_N
+    twice = run_trial(("adapter", 5, 0, cfg, ["spr"]))["methods"]["spr"]
+    assert twice["drops_detected"] == 1 and len(twice["attempts"]) == 2
+    assert twice["attempts"][0] == once["attempts"][0] and twice["attempts"][1] != twice["attempts"][0]
+    assert twice["outcome"] == "lifted" and twice["success"]
+    assert twice["execution"]["held_N"] > 0.8 * 9.81 * 0.037  # the adapter's weight (37 g) is on the wrist
+
