@@ -15,7 +15,8 @@ configuration rests at a random position and heading; then
    object rose ≥ ``success_lift`` and its pose in the gripper moved < ``max_slip_mm`` and < ``max_slip_deg`` during the
    lift.  A drop the cell can tell by itself (the wrist F/T sensor gained less than ``min_held_N`` of load in the
    lift) sends the arm home; the scene is captured, classified and planned again with the dropped grasp excluded,
-   up to ``grasp_attempts`` grasps per object (``drops_detected`` per family).  Success is judged on the last attempt.
+   up to ``grasp_attempts`` grasps per object (``drops_detected`` per family).  Success is judged on the last
+   attempt.
 
 The same trials (the same captured cloud, the same scene) are repeated with the two baselines: classification and
 transfer by rigid ICP (open3d: template matching) and by CPD (pycpd), each from the same rigid pre-alignment and
@@ -159,6 +160,12 @@ def _draw_plan(meshcat, cell: GraspingCell, plan, Y: np.ndarray, prefix: str = "
             meshcat.SetTransform(path, RigidTransform(X) @ RigidTransform(c))
 
 
+def _execute(cell: GraspingCell, plan, cfg: GraspingConfig) -> dict:
+    """The plan's refined grasp executed (:meth:`GraspingCell.execute_grasp`); its measured outcome."""
+    r = plan.refined
+    return cell.execute_grasp(r.waypoints, r.opening, plan.ratings[plan.chosen].width, force=cfg.grip_force)
+
+
 def run_method(cell: GraspingCell, cfg: GraspingConfig, db: GraspDatabase, Y: np.ndarray, method: str, spec, X_WO,
                saved, meshcat=None) -> dict:
     """One method's classification, plan and execution on the captured cloud Y (the scene restored to ``saved``)."""
@@ -187,7 +194,7 @@ def run_method(cell: GraspingCell, cfg: GraspingConfig, db: GraspDatabase, Y: np
         return out
     cell.restore_state(saved)
     r = plan.refined
-    ex = cell.execute_grasp(r.waypoints, r.opening, plan.ratings[plan.chosen].width, force=cfg.grip_force)
+    ex = _execute(cell, plan, cfg)
     out.update(execution=ex, refine_cost=float(r.cost), refine_shift_mm=1e3 * r.shift, refine_tested=r.tested)
     # A drop the cell can tell (the wrist sensor gained no load in the lift): back home, look again, and try the
     # next grasp of the new plan (the dropped one excluded), up to grasp_attempts in all.
@@ -206,8 +213,7 @@ def run_method(cell: GraspingCell, cfg: GraspingConfig, db: GraspDatabase, Y: np
                            cfg.planner, cell.geometry, exclude=tried if c2.family == c.family else ())
         if plan2.refined is None:
             break
-        r2 = plan2.refined
-        ex = cell.execute_grasp(r2.waypoints, r2.opening, plan2.ratings[plan2.chosen].width, force=cfg.grip_force)
+        ex = _execute(cell, plan2, cfg)
         tried.append(plan2.names[plan2.chosen])
         out["execution"] = ex
     out.update(attempts=tried, drops_detected=drops)

@@ -9,7 +9,8 @@ initial rope:
   the 13 cm Z brought the two grippers and forearms into each other, ``docs/notes/deformable.md``);
 * ``l_to_line``: an L (90° corner at link 10) → a straight line, one step (both ends pulled apart to 1 % slack; at
   test the warped step is blended onto the demonstrated line ends, ``anchor_line_ends``, as ``anchor_to_shaft`` does
-  for the shaft: the warp registered on the L moves the far line ends and shortens the span, ``docs/notes/deformable.md``);
+  for the shaft: the warp registered on the L moves the far line ends and shortens the span,
+  ``docs/notes/deformable.md``);
 * ``wind_shaft``: a straight rope passing a vertical shaft → wound 90° around it, one step (the left arm holds the
   left end, the right arm carries the right end along the inextensible wrapping path).
 
@@ -29,13 +30,14 @@ there: :func:`models.rope.grasp_nearest_link` welds the link in reach), samples 
 release (jaws open), sample K−1 above it.  An approach from the current TCP pose to sample 0 is added at run time.
 
 Success = no robot collision (the rope cell's collision watch, :mod:`diagrams.rope_cell`), no break (peak link
-tension below the rope's ``tension_limit`` at every instant, a grasp weld's switch-on transient included; that transient's peak is also reported apart) and the final rope (true link centres) within
-``success_distance`` (1.5 cm) mean of the goal: the demonstration's final true shape.  Beside it the do-nothing
-baseline: the same distance of the trial's start rope (``do_nothing_error_m``), which the bound must fail.  The
-observer starts each trial from the camera's first cloud (:class:`diagrams.rope_cell.RopeCell`, no ground truth).  For the shaft task the goal is
-compared in the world frame (the shaft fixes where the wrap must be); for the free-table tasks after the best planar
-rigid alignment of the goal onto the final shape (a 'Z' anywhere on the table is a 'Z').  Target: a success rate
-≥ 0.9 per task.
+tension below the rope's ``tension_limit`` at every instant, a grasp weld's switch-on transient included; that
+transient's peak is also reported apart) and the final rope (true link centres) within ``success_distance``
+(1.5 cm) mean of the goal: the demonstration's final true shape.  Beside it the do-nothing baseline: the same
+distance of the trial's start rope (``do_nothing_error_m``), which the bound must fail.  The observer starts each
+trial from the camera's first cloud (:class:`diagrams.rope_cell.RopeCell`, no ground truth).  For the shaft task
+the goal is compared in the world frame (the shaft fixes where the wrap must be); for the free-table tasks after the
+best planar rigid alignment of the goal onto the final shape (a 'Z' anywhere on the table is a 'Z').  Target: a
+success rate ≥ 0.9 per task.
 
 The rope's bending stiffness here is ``world.bending_stiffness`` = 0.005 N·m/rad per joint, not Sec. 6.4's 0.5,
 with which the rope springs back straight the moment it is released, so no shape task could succeed
@@ -137,7 +139,7 @@ def demonstration(task: str, cfg: RopeManipulationConfig, L: float, N: int, z_gr
     phis = np.linspace(0.0, np.pi, 9)
     w = cfg.world
 
-    xl, xr, y_rest, z_rest = cfg.retreat_xyz
+    _, xr, y_rest, z_rest = cfg.retreat_xyz
 
     def fold_right(X):
         # fold links 13..19 back under (toward -y) around a virtual pin 2.5 cm wide; the left arm pins link 2, far

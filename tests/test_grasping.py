@@ -336,4 +336,3 @@ def test_a_detected_drop_is_retried_with_the_next_grasp():
     assert twice["attempts"][0] == once["attempts"][0] and twice["attempts"][1] != twice["attempts"][0]
     assert twice["outcome"] == "lifted" and twice["success"]
     assert twice["execution"]["held_N"] > 0.8 * 9.81 * 0.037  # the adapter's weight (37 g) is on the wrist
-

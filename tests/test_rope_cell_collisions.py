@@ -7,9 +7,12 @@ from diagrams.rope_cell import RopeCell, RopeCellConfig, gripper_pose
 
 def _cell():
     cell = RopeCell(RopeCellConfig(), "line_to_z", None, observe=False)
-    N = cell.world.rope.spec.n_links
-    cell.reset(np.array([0.55, 0.0]), np.zeros(N))
+    _lay_straight(cell)
     return cell
+
+
+def _lay_straight(cell):
+    cell.reset(np.array([0.55, 0.0]), np.zeros(cell.world.rope.spec.n_links))
 
 
 def test_arms_driven_together_collide_and_stop():
@@ -28,8 +31,8 @@ def test_arms_driven_together_collide_and_stop():
     assert t_stop < t_before + 3.1  # stopped at the collision, not run to the end
     cell.advance(1.0)
     assert cell.root.get_time() == t_stop  # a stopped cell does not move on
-    cell.reset(np.array([0.55, 0.0]), np.zeros(N := cell.world.rope.spec.n_links))
-    assert not cell.collided and cell.collision_peak == 0.0 and N == 20
+    _lay_straight(cell)
+    assert not cell.collided and cell.collision_peak == 0.0
 
 
 def test_one_arm_grasping_is_not_a_collision():

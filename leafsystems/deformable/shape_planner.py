@@ -15,7 +15,8 @@ Plain numpy, planar (the table's x-y plane), m.
   by one arm, while the other arm pins the key node on the far side nearest to it that is already within
   ``pin_tolerance`` of its target (or, if none, the nearest key node, or node, ``min_pin_gap`` or more nodes away),
   so the rest of the rope is not dragged along; a pin from which the goal is out of the rope's reach is not taken.
-  The arm that carries is the one on the moved node's side of the rope (node index below N/2: arm 0).
+  The arm that carries is the one whose base is nearer to the carried node and its goal (given the bases), else
+  the one on the moved node's side of the rope (node index below N/2: arm 0).
 * :func:`shape_error`: the mean node distance to the placed target.
 """
 from __future__ import annotations
