@@ -14,6 +14,15 @@ The rope is the limp one of the manipulation scenarios, 0.005 N·m/rad per joint
 crossing formed (``docs/notes/deformable.md``).  The earlier sequence (0.5, the end lifted 25 cm, carried over the
 body and dragged; no crossing) is ``scenarios/rope_tracking_lift.yaml``.
 
+``sequence: overhand`` (``scenarios/rope_tracking_knot.yaml``, Fig. 6.9's tracking through a knot): no driven end;
+three point hands (:class:`diagrams.rope_tracking_rig.PointHandles`, a person's fingers) tie an overhand knot in the
+same limp 1 m rope (:class:`diagrams.rope_tracking_rig.OverhandScript`: a loop laid across the rope, the loop's
+near strand lifted 5 cm, the end threaded under it and out over the far side, the end pulled 15 cm with link 0
+held), so that at each crossing the top strand hides the bottom one and the strands touch; the run ends with the
+script (22 s).  ``summary.knot`` gives the knot type (Alexander polynomial, :mod:`leafsystems.deformable.knots`) of
+the true rope's last frame and of each condition's last ``spr`` estimate.  ``self_contact`` gives every observer's
+virtual rope self-contact (:class:`leafsystems.deformable.observer.VirtualRopeParams`).
+
 The simulation runs once, with the SPR observer (:class:`leafsystems.deformable.observer_system.SprObserver`) in the
 diagram on the clean cloud; every frame's segmented full-resolution points and the ground truth are kept.  Every
 observer then runs on every condition from the same frames (:func:`frame_cloud`, the same functions as
@@ -61,7 +70,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from diagrams.rope_tracking_rig import make_rope_tracking_rig
+from diagrams.rope_tracking_rig import OverhandScript, make_rope_tracking_rig
+from leafsystems.deformable.knots import knot_type
 from models.rope_shapes import self_crossings
 from leafsystems.deformable.initialization import initial_nodes, min_points
 from leafsystems.deformable.observer import (ObserverParams, ObserverState, VirtualRopeParams, observer_step,
@@ -75,6 +85,7 @@ from scenarios._common import ScenarioContext, frame_camera, save_figure, scenar
 DESCRIPTION = "Rope tracking from a simulated depth camera (Sec. 6.4): SPR/CPD observers, refinement, end prior"
 
 CONDITIONS = ("clean", "noise", "outliers", "occlusion")
+SEQUENCES = ("drag", "overhand")
 TABLE_CENTRE = (0.0, 0.0, 0.0)  # the rig's table top (diagrams.rope_tracking_rig): the replay camera's target
 
 
@@ -91,6 +102,10 @@ class RopeTrackingConfig:
     waypoint_y: list[float] = field(default_factory=lambda: [0.00, 0.18, 0.20, 0.20, -0.15, -0.15, -0.20, -0.20])
     waypoint_z: list[float] = field(default_factory=lambda: [0.006, 0.006, 0.006, 0.06, 0.06, 0.006, 0.006, 0.006])
     quick_duration: float = 4.0
+    # "drag": the end handle along the waypoints; "overhand": three hands tie a knot (OverhandScript; the
+    # waypoints give only the rope's start, row 0; the run ends with the script)
+    sequence: str = "drag"
+    overhand: OverhandScript = field(default_factory=OverhandScript)
     time_step: float = 1e-3
     n_links: int = 50
     # N·m/rad per joint: the limp rope of the manipulation scenarios (module docstring; Sec. 6.4's 0.5 is a rod
@@ -104,6 +119,7 @@ class RopeTrackingConfig:
     occlusion_center: list[float] = field(default_factory=lambda: [0.15, 0.0])
     voxel_size: float = 0.012
     em_iterations: int = 8
+    self_contact: bool = False  # every observer's virtual rope keeps its strands apart (VirtualRopeParams)
     timing_sizes: list[int] = field(default_factory=lambda: [100, 200, 500, 1000])
     timing_repeats: int = 30
     six_configurations: int = 6
@@ -114,7 +130,7 @@ class RopeTrackingConfig:
 
 def _observers(cfg: RopeTrackingConfig, table_height: float) -> dict[str, tuple[ObserverParams, bool]]:
     """name -> (params, whether the end prior gets the camera's blind set)."""
-    base = ObserverParams(rope=VirtualRopeParams(table_height=table_height))
+    base = ObserverParams(rope=VirtualRopeParams(table_height=table_height, self_contact=cfg.self_contact))
     base = replace(base, spr=replace(base.spr, max_iter=cfg.em_iterations))
     out = {}
     for method in ("spr", "cpd"):
@@ -143,22 +159,32 @@ def frame_cloud(raw: np.ndarray, k: int, corruption: CloudCorruption, voxel_size
 
 
 def simulate(cfg: RopeTrackingConfig, duration: float, seed: int, meshcat=None) -> dict:
-    """Runs the rope, camera and in-diagram SPR observer; returns per-frame raw clouds, truth, estimates, timings."""
+    """Runs the rope, camera and in-diagram SPR observer; returns per-frame raw clouds, truth, estimates, timings.
+    ``sequence`` "drag": the end handle's waypoint path for ``duration`` s; "overhand": the three hands of
+    :class:`diagrams.rope_tracking_rig.OverhandScript` tie a knot, the run ending with the script (or at ``duration``
+    if that is shorter: ``--quick``)."""
     from pydrake.systems.analysis import Simulator
 
     from models.rope import straight_rope_pose
 
+    if cfg.sequence not in SEQUENCES:
+        raise ValueError(f"sequence must be one of {SEQUENCES}, got {cfg.sequence!r}")
     W = np.stack([cfg.waypoint_t, cfg.waypoint_x, cfg.waypoint_y, cfg.waypoint_z], axis=1).astype(float)
     if W.shape[0] < 2 or np.any(np.diff(W[:, 0]) <= 0):
         raise ValueError("waypoint_t must hold >= 2 increasing times, and waypoint_x/y/z as many values")
     pcfg = PerceptionConfig(voxel_size=cfg.voxel_size, corruption=CloudCorruption(seed=seed))
     params = _observers(cfg, 0.0)["spr"][0]
-    rig = make_rope_tracking_rig(W, cfg.time_step, cfg.n_links, cfg.bending_stiffness, pcfg, params, meshcat)
+    tying = cfg.sequence == "overhand"
+    rig = make_rope_tracking_rig(W, cfg.time_step, cfg.n_links, cfg.bending_stiffness, pcfg, params, meshcat,
+                                 point_handles=3 if tying else 0)
     diagram, plant, rope, sensor, observer = rig.diagram, rig.plant, rig.rope, rig.sensor, rig.observer
     sim = Simulator(diagram)
     ctx = sim.get_context()
     pc = plant.GetMyContextFromRoot(ctx)
-    straight_rope_pose(plant, pc, rope, [W[0, 1], W[0, 2], rope.spec.radius + 0.001])
+    mpc = plant.GetMyMutableContextFromRoot(sim.get_mutable_context())
+    straight_rope_pose(plant, mpc, rope, [W[0, 1], W[0, 2], rope.spec.radius + 0.001])
+    if tying:
+        rig.handles.reset(mpc)
     sens_ctx = sensor.GetMyContextFromRoot(ctx)
     obs_ctx = observer.GetMyContextFromRoot(ctx)
     # the online observer's first estimate from the camera's first cloud, not from the known start pose
@@ -171,9 +197,10 @@ def simulate(cfg: RopeTrackingConfig, duration: float, seed: int, meshcat=None) 
     t_render, t_segment, t_sim = [], [], []
     labels = [int(body.index()) for body in rope.links]
     info, X_WC = pcfg.camera.info(), pcfg.camera.X_WC()
-    frames = int(math.floor(duration / params.period + 1e-9))
+    limit = int(math.floor(duration / params.period + 1e-9)) if math.isfinite(duration) else 10 ** 9
     sim.Initialize()
-    for k in range(1, frames + 1):
+
+    def capture(k: int) -> None:
         t0 = time.perf_counter()
         sim.AdvanceTo(k * params.period)
         t1 = time.perf_counter()
@@ -189,6 +216,16 @@ def simulate(cfg: RopeTrackingConfig, duration: float, seed: int, meshcat=None) 
         t_sim.append(t1 - t0)
         t_render.append(t2 - t1)
         t_segment.append(t3 - t2)
+
+    k = 0
+    ends = cfg.overhand.moves(rig.handles, mpc, W[0, 1:]) if tying else iter([duration])
+    for t_end in ends:  # each move runs to its end, frame by frame
+        while k < limit and (k + 1) * params.period <= t_end + 1e-9:
+            k += 1
+            capture(k)
+        if k >= limit:
+            break
+    frames = k
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
@@ -197,7 +234,7 @@ def simulate(cfg: RopeTrackingConfig, duration: float, seed: int, meshcat=None) 
             raise RuntimeError(f"simulation produced non-finite {name}")
     return dict(raw=raw, truth=np.asarray(truth), online=np.asarray(online[1:]), x0=x0, frames=frames,
                 period=params.period, sim_s=float(np.sum(t_sim)), render_ms=1e3 * np.median(t_render[1:]),
-                segment_ms=1e3 * np.median(t_segment), max_tension=float(np.max(tension)),
+                segment_ms=1e3 * np.median(t_segment), max_tension=float(np.max(tension)), tension=np.asarray(tension),
                 sim_rtf=frames * params.period / float(np.sum(t_sim)))
 
 
@@ -354,7 +391,8 @@ def _plots(ctx: ScenarioContext, sim: dict, errors: dict, per_node: dict, six: l
 
 
 def run(cfg: RopeTrackingConfig, ctx: ScenarioContext) -> dict:
-    duration = cfg.quick_duration if ctx.quick else float(cfg.waypoint_t[-1])
+    duration = cfg.quick_duration if ctx.quick else (math.inf if cfg.sequence == "overhand"
+                                                      else float(cfg.waypoint_t[-1]))
     meshcat = ctx.recording_meshcat()
     frame_camera(meshcat, TABLE_CENTRE, (0.0, -1.0, 0.9))
     with threadpool_limits(limits=1, user_api="blas"):
@@ -425,6 +463,10 @@ def run(cfg: RopeTrackingConfig, ctx: ScenarioContext) -> dict:
     }
     if faults is not None:
         summary["faults"] = faults
+    if cfg.sequence == "overhand":
+        # the knot the hands tied (the true rope's last frame) and the one each condition's estimate shows
+        summary["knot"] = {"truth": knot_type(truth[-1])[0],
+                           **{c: knot_type(X_all["spr"][c][-1])[0] for c in CONDITIONS}}
     return {
         "summary": summary,
         "errors_mm_by_observer": errors,
@@ -435,7 +477,7 @@ def run(cfg: RopeTrackingConfig, ctx: ScenarioContext) -> dict:
         "cloud_points": {"median": float(np.median(points)), "min": int(np.min(points)), "max": int(np.max(points)),
                          "raw_median": float(np.median([len(r) for r in sim["raw"]]))},
         "online_vs_offline_max_m": online_diff,
-        "simulation": {"frames": F, "duration_s": duration, "rtf": sim["sim_rtf"], "max_tension_N": sim["max_tension"]},
+        "simulation": {"frames": F, "duration_s": round(F * sim["period"], 3), "rtf": sim["sim_rtf"], "max_tension_N": sim["max_tension"]},
     }
 
 

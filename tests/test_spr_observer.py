@@ -234,3 +234,49 @@ def test_reset_restarts_the_state():
         obs.reset(ctx, X1[:-1])
     with pytest.raises(ValueError, match="sigma2"):
         obs.reset(ctx, X1, sigma2=0.0)
+
+
+def _crossing_chains():
+    """A chain at spacing L whose end strand (along y, 2 cm higher) crosses over its first strand (along x) at the
+    origin, seen from above: the first strand along x to (0.15, 0), a detour round to (0, -0.15), then up along y.
+    Returns the nodes (N, 3) and the indices of the two nodes of each strand nearest the crossing."""
+    from models.rope_shapes import chain_along
+
+    z1 = R + 0.02
+    curve = np.array([[-0.2, 0.0, R], [0.15, 0.0, R], [0.15, -0.15, z1], [0.0, -0.15, z1], [0.0, 0.25, z1]])
+    X = chain_along(curve, L, 50)
+    low = np.argsort(np.where(X[:, 2] < R + 1e-6, np.abs(X[:, 0]), np.inf))[:2]
+    high = np.argsort(np.where(X[:, 2] > z1 - 1e-6, np.abs(X[:, 1]), np.inf))[:2]
+    return X, np.sort(low), np.sort(high)
+
+
+def test_separate_segments_pushes_a_crossing_apart_to_the_contact_distance():
+    from leafsystems.deformable.observer import separate_segments
+
+    X, low, high = _crossing_chains()
+    P = X.copy()
+    P[high.min() - 3:, 2] = R + 0.004  # the upper strand 4 mm above the lower one's axis: 6 mm into the 1 cm contact
+    before = P.copy()
+    separate_segments(P, 2 * R, L)
+    assert P[high, 2].mean() - P[low, 2].mean() >= 2 * R - 1e-3  # apart by the contact distance, upper still up
+    assert np.abs(P[:3] - before[:3]).max() == 0.0  # far nodes untouched
+    # strands already 2 cm apart are left alone
+    assert np.array_equal(separate_segments(X.copy(), 2 * R, L), X)
+
+
+def test_self_contact_keeps_a_strand_from_being_pulled_through_another():
+    # the target drags the upper strand 3 cm down through the lower one (as a registration that lost the over/under
+    # order would); the lower strand's target is where it lies
+    X, low, high = _crossing_chains()
+    target = X.copy()
+    target[X[:, 2] > R + 1e-6, 2] -= 0.03
+    for contact in (True, False):
+        rope = VirtualRopeParams(table_height=None, gravity=0.0, self_contact=contact)
+        Xr, V = X.copy(), np.zeros_like(X)
+        for _ in range(10):
+            Xr, V = refine(target, Xr, V, 0.1, rope)
+        gap = Xr[high, 2].mean() - Xr[low, 2].mean()  # the two strands' heights at the crossing
+        if contact:
+            assert gap > R / 2  # stopped on top of the lower strand (squeezed: the pull goes on)
+        else:
+            assert gap < -R  # pulled through it

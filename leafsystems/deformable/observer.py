@@ -47,7 +47,7 @@ from leafsystems.deformable.spr_settings import rope_spr_params
 
 __all__ = [
     "VirtualRopeParams", "ObserverParams", "ObserverState", "StepInfo", "register_nodes", "project_onto_chain",
-    "end_anchored_resample", "project_lengths", "refine", "observer_step",
+    "end_anchored_resample", "project_lengths", "separate_segments", "refine", "observer_step",
 ]
 
 
@@ -80,6 +80,11 @@ class VirtualRopeParams:
         m/s² along world −z.  A node the cloud does not pull on (occluded) falls to the table like the real rope
         instead of floating where it was last seen (``docs/notes/deformable.md``).  A pulled node sags m g / K_P =
         3 mm below its target.
+    self_contact : bool
+        Keep non-adjacent links of the virtual rope at least 2 ``radius`` apart (segment to segment, a projection
+        per sweep: :func:`separate_segments`), so that the virtual rope cannot pass through itself and a knot's
+        crossings keep their over/under order when the registration pulls one strand through another (the
+        dissertation's physics engine has the rope's self-contact).  Off: the strands pass freely.
     """
 
     link_length: float = 0.020
@@ -92,6 +97,7 @@ class VirtualRopeParams:
     radius: float = 0.005
     max_bend: float = 0.6
     gravity: float = 9.81
+    self_contact: bool = False
 
     def validate(self) -> None:
         for name in ("link_length", "node_mass", "kp", "dt", "radius", "max_bend"):
@@ -366,6 +372,45 @@ def project_lengths(P: np.ndarray, link_length: float, sweeps: int = 1) -> np.nd
     return P
 
 
+def separate_segments(P: np.ndarray, distance: float, link_length: float) -> np.ndarray:
+    """One projection of the chain's self-contact: every pair of non-adjacent segments [p_i, p_i+1], [p_j, p_j+1]
+    (j ≥ i + 2) closer than ``distance`` (m) is pushed apart along the line between their closest points, half each,
+    the push shared by each segment's two end nodes by their barycentric weights (position-based dynamics).  Pairs
+    whose midpoints are farther apart than ``link_length`` + ``distance`` cannot touch and are skipped.  A pair whose
+    closest points coincide is pushed apart along z (the upper segment up).  P (N, 3) is modified in place and
+    returned."""
+    A, D = P[:-1], np.diff(P, axis=0)
+    mid = A + 0.5 * D
+    i, j = np.nonzero(np.triu(np.linalg.norm(mid[:, None] - mid[None], axis=2) < link_length + distance, k=2))
+    if len(i) == 0:
+        return P
+    a, u, b, v = A[i], D[i], A[j], D[j]
+    w = a - b
+    uu, vv, uv = np.einsum("ij,ij->i", u, u), np.einsum("ij,ij->i", v, v), np.einsum("ij,ij->i", u, v)
+    uw, vw = np.einsum("ij,ij->i", u, w), np.einsum("ij,ij->i", v, w)
+    den = np.maximum(uu * vv - uv * uv, 1e-18)
+    s = np.clip((uv * vw - vv * uw) / den, 0.0, 1.0)  # closest point parameters, clamped (segment-segment)
+    t = np.clip((uv * s + vw) / np.maximum(vv, 1e-18), 0.0, 1.0)
+    s = np.clip((uv * t - uw) / np.maximum(uu, 1e-18), 0.0, 1.0)
+    d = (a + s[:, None] * u) - (b + t[:, None] * v)
+    dist = np.linalg.norm(d, axis=1)
+    hit = dist < distance
+    if not np.any(hit):
+        return P
+    i, j, s, t, d, dist = i[hit], j[hit], s[hit], t[hit], d[hit], dist[hit]
+    n = np.where(dist[:, None] > 1e-9, d / np.maximum(dist, 1e-9)[:, None],
+                 np.where((P[i, 2] + P[i + 1, 2] >= P[j, 2] + P[j + 1, 2])[:, None], [0.0, 0.0, 1.0],
+                          [0.0, 0.0, -1.0]))
+    push = 0.5 * (distance - dist)[:, None] * n  # each segment's closest point moves by this (apart)
+    for k, (wa, wb) in enumerate(((1.0 - s, s), (1.0 - t, t))):
+        norm = (wa * wa + wb * wb)[:, None]
+        sign = 1.0 if k == 0 else -1.0
+        idx = i if k == 0 else j
+        np.add.at(P, idx, sign * push * (wa[:, None] / norm))
+        np.add.at(P, idx + 1, sign * push * (wb[:, None] / norm))
+    return P
+
+
 def refine(X_target: np.ndarray, X: np.ndarray, V: np.ndarray, duration: float, rope: VirtualRopeParams
            ) -> tuple[np.ndarray, np.ndarray]:
     """Steps the virtual rope for ``duration`` s under the tracking force of Eq. (6.1) (module docstring).
@@ -408,6 +453,8 @@ def refine(X_target: np.ndarray, X: np.ndarray, V: np.ndarray, duration: float, 
                 Pb -= corr
             if z_min is not None:
                 np.maximum(P[:, 2], z_min, out=P[:, 2])
+            if rope.self_contact:
+                separate_segments(P, 2.0 * rope.radius, L)
             _sweep_links(P, L)
         V = (P - X) / h
         X = P
