@@ -146,6 +146,18 @@ def test_end_anchored_resample_with_a_hidden_end():
     assert seen_b == 1
 
 
+def test_end_anchored_resample_with_both_ends_seen_and_rope_hidden_between():
+    # the cloud's extent along the nodes is 5 links short of the rope while both of its ends are seen (rope hidden
+    # under a crossing): the nodes stay at the registration's placement, anchored at the end that agrees with it,
+    # instead of the mean of the two ends' proposals (which would put both ends 2.5 links past the cloud)
+    rng = np.random.default_rng(5)
+    X = np.c_[np.arange(N) * L, np.zeros(N), np.full(N, R)]
+    Y = np.c_[rng.uniform(-L / 2, (N - 1) * L + L / 2 - 5 * L, 300), rng.normal(0, 1e-3, 300), np.full(300, 2 * R)]
+    Xr, seen = end_anchored_resample(X, Y, L, 2 * R + 0.005, hidden=lambda Q: np.zeros(len(Q), bool))
+    assert seen == 1
+    assert np.abs(Xr[:, 0] - X[:, 0]).max() < 0.003
+
+
 def test_bad_input_raises():
     st = ObserverState(np.zeros((N, 3)), np.zeros((N, 3)), 1e-4)
     with pytest.raises(ValueError, match="Y"):

@@ -292,7 +292,9 @@ def end_anchored_resample(X: np.ndarray, Y: np.ndarray, link_length: float, max_
     end (a lifted end pulled under an occluder: ``docs/notes/deformable.md``).  Given ``hidden`` (what the camera
     cannot see, e.g. the arm's silhouette that a robot knows from its own kinematics — CDCPD2's visibility idea),
     an end is seen exactly when the point L/2 beyond the cloud's extreme along the curve is visible: the rope ends
-    there, rather than disappearing behind something.  Both seen: mean; one: that one; none: q_mid.  Node n goes to
+    there, rather than disappearing behind something.  Both seen: their mean if the extent covers the rope's length
+    (within ``reach_tol``), else (rope hidden between the seen ends, e.g. under a knot's crossings) the one nearer
+    q_mid, as the mean would put both ends past what the cloud shows; one: that one; none: q_mid.  Node n goes to
     arc coordinate q_n = q_0 + n L along the registered curve (extended straight past its ends by N L).
 
     Parameters
@@ -323,7 +325,11 @@ def end_anchored_resample(X: np.ndarray, Y: np.ndarray, link_length: float, max_
             probes = np.stack([np.interp([lo - 0.5 * L, hi + 0.5 * L], arc, A[:, k]) for k in range(3)], axis=1)
             ok = ~np.asarray(hidden(probes), dtype=bool)
             q_seen = [q for q, v in zip((q_tail, q_head), ok) if v]
-            if q_seen:
+            if len(q_seen) == 2 and hi - lo < N * L - tol:
+                # both ends seen, but the cloud's extent is shorter than the rope: rope is hidden between them (the
+                # lower strand of a crossing); averaging would push both ends past what the cloud shows
+                q0, seen = min(q_seen, key=lambda q: abs(q - q_mid)), 1
+            elif q_seen:
                 q0, seen = float(np.mean(q_seen)), len(q_seen)
         elif hi - lo >= N * L - tol:
             q0, seen = 0.5 * (q_tail + q_head), 2
