@@ -21,7 +21,10 @@ near strand lifted 5 cm, the end threaded under it and out over the far side, th
 held), so that at each crossing the top strand hides the bottom one and the strands touch; the run ends with the
 script (22 s).  ``summary.knot`` gives the knot type (Alexander polynomial, :mod:`leafsystems.deformable.knots`) of
 the true rope's last frame and of each condition's last ``spr`` estimate.  ``self_contact`` gives every observer's
-virtual rope self-contact (:class:`leafsystems.deformable.observer.VirtualRopeParams`).
+virtual rope self-contact (:class:`leafsystems.deformable.observer.VirtualRopeParams`); ``reacquire`` (on by
+default, every observer) re-routes a hidden end onto a strand of the cloud that no node explains
+(:func:`leafsystems.deformable.observer.reacquire_end`: the end re-emerging beyond an occluder or from under the
+rope's own strand).
 
 The simulation runs once, with the SPR observer (:class:`leafsystems.deformable.observer_system.SprObserver`) in the
 diagram on the clean cloud; every frame's segmented full-resolution points and the ground truth are kept.  Every
@@ -120,6 +123,7 @@ class RopeTrackingConfig:
     voxel_size: float = 0.012
     em_iterations: int = 8
     self_contact: bool = False  # every observer's virtual rope keeps its strands apart (VirtualRopeParams)
+    reacquire: bool = True  # every observer re-routes a hidden end onto a strand no node explains (ObserverParams)
     timing_sizes: list[int] = field(default_factory=lambda: [100, 200, 500, 1000])
     timing_repeats: int = 30
     six_configurations: int = 6
@@ -130,7 +134,8 @@ class RopeTrackingConfig:
 
 def _observers(cfg: RopeTrackingConfig, table_height: float) -> dict[str, tuple[ObserverParams, bool]]:
     """name -> (params, whether the end prior gets the camera's blind set)."""
-    base = ObserverParams(rope=VirtualRopeParams(table_height=table_height, self_contact=cfg.self_contact))
+    base = ObserverParams(rope=VirtualRopeParams(table_height=table_height, self_contact=cfg.self_contact),
+                          reacquire=cfg.reacquire)
     base = replace(base, spr=replace(base.spr, max_iter=cfg.em_iterations))
     out = {}
     for method in ("spr", "cpd"):

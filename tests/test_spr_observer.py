@@ -292,3 +292,37 @@ def test_self_contact_keeps_a_strand_from_being_pulled_through_another():
             assert gap > R / 2  # stopped on top of the lower strand (squeezed: the pull goes on)
         else:
             assert gap < -R  # pulled through it
+
+
+def test_reacquire_end_reroutes_a_hidden_end_onto_the_strand_it_emerged_as():
+    from leafsystems.deformable.observer import reacquire_end
+
+    rng = np.random.default_rng(6)
+    # the truth: 30 nodes along x, then 20 turning 90° toward +y (the end emerged from under an occluder, sideways)
+    th = np.r_[np.zeros(30), np.full(20, np.pi / 2)]
+    d = np.c_[np.cos(th), np.sin(th), np.zeros(N)] * L
+    truth = np.cumsum(d, axis=0) + [0.0, 0.0, R]
+    # the estimate: the first 30 nodes right, the rest carried straight on along x (the end prior's guess for a
+    # hidden end); the camera sees links 0-29 and the re-emerged 40-49 (30-39 hidden)
+    X = np.r_[truth[:30], truth[29] + np.outer(np.arange(1, 21), [L, 0.0, 0.0])]
+    visible = np.r_[np.arange(0, 30), np.arange(40, 50)]
+    Y = np.repeat(truth[visible], 4, axis=0) + rng.normal(0.0, 1e-3, (4 * len(visible), 3))
+    far = 0.025
+    Xr, end = reacquire_end(X, Y, L, far)
+    assert end == N - 1
+    # onto the emerged strand through the hidden part, within the node or so where the support ends (far of a point)
+    assert np.linalg.norm(Xr[30:] - truth[30:], axis=1).max() < 1.5 * L
+    assert np.linalg.norm(X[40:] - truth[40:], axis=1).min() > 0.1  # from far off
+    np.testing.assert_array_equal(Xr[:30], X[:30])  # the seen part untouched
+
+
+def test_reacquire_end_leaves_an_explained_cloud_and_sparse_outliers_alone():
+    from leafsystems.deformable.observer import reacquire_end
+
+    rng = np.random.default_rng(7)
+    X = np.c_[np.arange(N) * L, np.zeros(N), np.full(N, R)]
+    Y = np.repeat(X, 3, axis=0) + rng.normal(0.0, 1e-3, (3 * N, 3))
+    assert reacquire_end(X, Y, L, 0.025)[1] is None
+    outliers = np.c_[rng.uniform(-0.2, 1.2, 60), rng.uniform(-0.4, 0.4, 60), rng.uniform(0.0, 0.1, 60)]
+    Xr, end = reacquire_end(X, np.vstack([Y, outliers]), L, 0.025)
+    assert end is None and np.array_equal(Xr, X)

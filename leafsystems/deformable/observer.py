@@ -47,7 +47,7 @@ from leafsystems.deformable.spr_settings import rope_spr_params
 
 __all__ = [
     "VirtualRopeParams", "ObserverParams", "ObserverState", "StepInfo", "register_nodes", "project_onto_chain",
-    "end_anchored_resample", "project_lengths", "separate_segments", "refine", "observer_step",
+    "end_anchored_resample", "reacquire_end", "project_lengths", "separate_segments", "refine", "observer_step",
 ]
 
 
@@ -145,6 +145,10 @@ class ObserverParams:
         toward the last registered target (the physics model run on the last measurement, its velocities kept).
     sigma2_min : float
         Floor on the warm-start σ², m² (a σ² of zero can never catch a moving rope again).
+    reacquire : bool
+        After the end prior, re-route a hidden end onto a strand of the cloud that no node explains
+        (:func:`reacquire_end`): the rope's end re-emerging beyond where it was hidden.  Off: such a strand is left to
+        the registration, which does not reach it.
     """
 
     method: str = "spr"
@@ -156,6 +160,7 @@ class ObserverParams:
     min_points: int = 10
     sigma2_min: float = 1e-6
     missing_frame: str = "hold"
+    reacquire: bool = False
 
     def validate(self) -> None:
         if self.method not in ("spr", "cpd"):
@@ -470,6 +475,101 @@ def refine(X_target: np.ndarray, X: np.ndarray, V: np.ndarray, duration: float, 
     return X, V
 
 
+def _walk(C: np.ndarray, start: np.ndarray, L: float) -> np.ndarray:
+    """A nearest-neighbour walk from ``start`` (3,) through the points C (K, 3), steps of at most 2 L after the
+    first; returns the path (P, 3), ``start`` first."""
+    path, left, cur = [np.asarray(start, float)], list(range(len(C))), np.asarray(start, float)
+    while left:
+        dd = np.linalg.norm(C[left] - cur, axis=1)
+        j = int(np.argmin(dd))
+        if len(path) > 1 and dd[j] > 2.0 * L:
+            break
+        cur = C[left.pop(j)]
+        path.append(cur)
+    return np.asarray(path)
+
+
+def reacquire_end(X: np.ndarray, Y: np.ndarray, link_length: float, far: float, min_points: int = 8
+                  ) -> tuple[np.ndarray, int | None]:
+    """Re-routes a hidden end of the chain onto a strand of the cloud that the chain does not explain.
+
+    The end prior keeps a hidden end's nodes on the straight continuation of the registered curve; if the rope's end
+    re-emerges beyond the occlusion somewhere else, no node is near those points and the registration's smooth field
+    does not reach them.  Here: the cloud points farther than ``far`` (m) from the node polyline are clustered
+    (scikit-learn's DBSCAN, ε = 1.5 L, 3 samples); the largest cluster of at least ``min_points`` is a strand.  A
+    node is supported if a cloud point lies within ``far`` of it; an end whose last r ≥ 2 nodes are unsupported, whose
+    last supported node x_k is within (r + 1) L of the strand, is re-routed: its r nodes are placed at spacing L along
+    the path from x_k into the strand and along it (a nearest-neighbour walk through the strand's points, steps of at
+    most 2 L, smoothed over three points), continued straight past the walk's end.  Of two such ends the one nearer
+    the strand.
+
+    Parameters
+    ----------
+    X : (N, 3) nodes, Y : (M, 3) cloud, link_length : L (m), far : m, min_points : int.
+
+    Returns
+    -------
+    (X (N, 3), the re-routed end (0 or N − 1) or None: X unchanged).
+    """
+    from sklearn.cluster import DBSCAN
+
+    X = np.asarray(X, float)
+    Y = np.asarray(Y, float)
+    N, L = len(X), float(link_length)
+    if len(Y) < min_points or N < 4:
+        return X, None
+    _, d = project_onto_chain(X, Y, 0.0)
+    U = Y[d > far]
+    if len(U) < min_points:
+        return X, None
+    labels = DBSCAN(eps=L, min_samples=4).fit(U).labels_
+    if not np.any(labels >= 0):
+        return X, None
+    counts = np.bincount(labels[labels >= 0])
+    if counts.max() < min_points:
+        return X, None
+    C = U[labels == int(np.argmax(counts))]
+    dn = np.min(np.linalg.norm(X[:, None] - Y[None], axis=2), axis=1)
+    supported = dn <= far
+    if not np.any(supported):
+        return X, None
+    best = None
+    for end in (0, N - 1):
+        order = np.arange(N) if end == 0 else np.arange(N)[::-1]
+        r = int(np.argmax(supported[order]))  # unsupported nodes at this end
+        if r < 2:
+            continue
+        k = int(order[r])
+        gap = float(np.min(np.linalg.norm(C - X[k], axis=1)))
+        if gap <= (r + 1) * L and (best is None or gap < best[3]):
+            best = (end, r, k, gap)
+    if best is None:  # no hidden end: an end that lies beside the strand (it was dragged elsewhere unseen)
+        for end in (0, N - 1):
+            gap = float(np.min(np.linalg.norm(C - X[end], axis=1)))
+            length = float(np.sum(np.linalg.norm(np.diff(_walk(C, X[end], L), axis=0), axis=1)))
+            r = int(min(max(round(length / L), 2), N // 3))
+            if gap <= 4.0 * L and length >= 3.0 * L and (best is None or gap < best[3]):
+                best = (end, r, r if end == 0 else N - 1 - r, gap)
+    if best is None:
+        return X, None
+    end, r, k, _ = best
+    P = _walk(C, X[k], L)
+    if len(P) >= 4:  # smooth the walk's zig-zag through the voxels (the start stays at x_k)
+        P[1:-1] = (P[:-2] + P[1:-1] + P[2:]) / 3.0
+    P = P[np.r_[True, np.linalg.norm(np.diff(P, axis=0), axis=1) > 1e-9]]
+    if len(P) < 2:
+        return X, None
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))]
+    u = (P[-1] - P[-2]) / np.linalg.norm(P[-1] - P[-2])
+    q = L * np.arange(1, r + 1)
+    new = np.stack([np.interp(q, arc, P[:, i]) for i in range(3)], axis=1)
+    beyond = q > arc[-1]
+    new[beyond] = P[-1] + (q[beyond] - arc[-1])[:, None] * u
+    out = X.copy()
+    out[np.arange(k + 1, N) if end == N - 1 else np.arange(k - 1, -1, -1)] = new
+    return out, end
+
+
 def observer_step(state: ObserverState, Y: np.ndarray, params: ObserverParams, hidden=None
                   ) -> tuple[ObserverState, StepInfo]:
     """One frame of Algorithm 1: register the estimate onto Y, then refine it physically for one period.
@@ -497,6 +597,9 @@ def observer_step(state: ObserverState, Y: np.ndarray, params: ObserverParams, h
     if params.end_prior:
         X_reg, _ = end_anchored_resample(X_reg, Y, params.rope.link_length,
                                          2.0 * params.rope.radius + 2.0 * math.sqrt(sigma2), hidden=hidden)
+    if params.reacquire:
+        X_reg, _ = reacquire_end(X_reg, Y, params.rope.link_length,
+                                 2.0 * params.rope.radius + 2.0 * math.sqrt(sigma2) + params.rope.link_length)
     t2 = time.perf_counter()
     timing = dict(registration_ms=1e3 * (t1 - t0), end_prior_ms=1e3 * (t2 - t1))
     if not params.refine:
