@@ -194,7 +194,7 @@ class OverhandScript:
 
     pin_link: int = 20
     lift: float = 0.10
-    loop_path: list = field(default_factory=lambda: [[0.95, 0.0], [0.75, 0.22], [0.50, 0.22], [0.45, 0.0],
+    loop_path: list[list[float]] = field(default_factory=lambda: [[0.95, 0.0], [0.75, 0.22], [0.50, 0.22], [0.45, 0.0],
                                                      [0.45, -0.20]])
     tunnel: float = 0.05
     thread_reach: float = 1.6

@@ -482,7 +482,8 @@ def run(cfg: RopeTrackingConfig, ctx: ScenarioContext) -> dict:
         "cloud_points": {"median": float(np.median(points)), "min": int(np.min(points)), "max": int(np.max(points)),
                          "raw_median": float(np.median([len(r) for r in sim["raw"]]))},
         "online_vs_offline_max_m": online_diff,
-        "simulation": {"frames": F, "duration_s": round(F * sim["period"], 3), "rtf": sim["sim_rtf"], "max_tension_N": sim["max_tension"]},
+        "simulation": {"frames": F, "duration_s": round(F * sim["period"], 3), "rtf": sim["sim_rtf"],
+                       "max_tension_N": sim["max_tension"]},
     }
 
 

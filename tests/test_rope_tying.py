@@ -15,7 +15,7 @@ from models.rope_shapes import self_crossings
 START = np.array([-0.5, 0.0, 0.006])
 
 
-def _rig(time_step=2e-3):
+def _rig(time_step=4e-3):
     W = np.array([[0.0, *START], [1.0, *START]])
     rig = make_rope_tracking_rig(W, time_step, 50, 0.005, PerceptionConfig(), ObserverParams(), point_handles=3)
     sim = Simulator(rig.diagram)
