@@ -42,8 +42,8 @@ class PointHandles:
     lag), drawn as the end driver's 6 mm sphere (seen by the camera as a fingertip is), its desired path a
     :class:`~pydrake.systems.primitives.TrajectorySource` (:meth:`move`), and one ball constraint to every link's
     centre, all off until :meth:`grasp` switches one on (a hand closing on that link; the hand has no collision
-    geometry).  Add them
-    with :meth:`add` before ``Finalize()``, connect with :meth:`connect`."""
+    geometry).  Construct before ``Finalize()``, then :meth:`connect`.  A path lives in the handle's source system
+    (``UpdateTrajectory``), not in the context: one simulation per rig."""
 
     PARK = np.array([0.0, 0.8, 0.5])  # m: where a free handle waits (off the table, out of the camera's view)
 
@@ -82,6 +82,7 @@ class PointHandles:
         return PiecewisePolynomial.FirstOrderHold([t0, t0 + 1e3], np.hstack([p, p]))
 
     def position(self, plant_context, h: int) -> np.ndarray:
+        """Handle ``h``'s position (3,), m, world."""
         return np.array([j.get_translation(plant_context) for j in self.joints[h]])
 
     def reset(self, plant_context) -> None:
@@ -96,8 +97,17 @@ class PointHandles:
             j.set_translation_rate(plant_context, 0.0)
         self.sources[h].UpdateTrajectory(self._hold(p, t))
 
+    def _check(self, h, n=None) -> None:
+        if not (isinstance(h, (int, np.integer)) and 0 <= h < self.count):
+            raise ValueError(f"h must be a handle index in [0, {self.count}), got {h!r}")
+        N = len(self.rope.links)
+        if n is not None and not (isinstance(n, (int, np.integer)) and 0 <= n < N):
+            raise ValueError(f"n must be a link index in [0, {N}), got {n!r}")
+
     def grasp(self, plant_context, h: int, n: int) -> None:
-        """Handle ``h`` moves onto link ``n``'s centre (instantly: the hand was already there) and holds it."""
+        """Handle ``h`` is put on link ``n``'s centre (a jump: the scripted hand is taken to be there already, as
+        a person's fingers reach the rope before closing) and holds it."""
+        self._check(h, n)
         self.release(plant_context, h)
         p = self.rope.link_centres(self.plant, plant_context)[n]
         self._place(plant_context, h, p, plant_context.get_time())
@@ -105,6 +115,8 @@ class PointHandles:
         self.held[h] = n
 
     def release(self, plant_context, h: int) -> None:
+        """Handle ``h`` lets go (every one of its ball constraints off)."""
+        self._check(h)
         for cid in self.ids[h]:
             self.plant.SetConstraintActiveStatus(plant_context, cid, False)
         self.held[h] = None
@@ -117,6 +129,7 @@ class PointHandles:
         t0 = plant_context.get_time()
         legs = {}
         for h, P in paths.items():
+            self._check(h)
             P = np.vstack([self.position(plant_context, h), np.asarray(P, float).reshape(-1, 3)])
             legs[h] = (P, np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
         T = max([0.2] + [s[-1] / speed for _, s in legs.values()])

@@ -49,6 +49,10 @@ def test_hands_bad_inputs():
         rig.handles.move(pc, {0: [[0.0, 0.0, 0.1]]}, 0.0)
     with pytest.raises(ValueError, match="count"):
         PointHandles(rig.plant, rig.rope, 0)
+    with pytest.raises(ValueError, match="link index"):
+        rig.handles.grasp(pc, 0, 50)
+    with pytest.raises(ValueError, match="handle index"):
+        rig.handles.move(pc, {3: [[0.0, 0.0, 0.1]]}, 0.1)
 
 
 def test_quick_knot_tracking_run(tmp_path):
