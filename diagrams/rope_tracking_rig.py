@@ -20,6 +20,7 @@ from leafsystems.deformable.observer_system import SprObserver
 from leafsystems.deformable.perception import PerceptionConfig
 from leafsystems.deformable.rope_cloud import RopeCloud
 from models.rope import RopeHandles, RopeSpec, add_rope, add_table
+from models.rope_shapes import self_crossings
 
 __all__ = ["RopeTrackingRig", "PointHandles", "OverhandScript", "make_rope_tracking_rig"]
 
@@ -207,8 +208,8 @@ class OverhandScript:
 
     pin_link: int = 20
     lift: float = 0.10
-    loop_path: list[list[float]] = field(default_factory=lambda: [[0.95, 0.0], [0.75, 0.22], [0.50, 0.22], [0.45, 0.0],
-                                                     [0.45, -0.20]])
+    loop_path: list[list[float]] = field(
+        default_factory=lambda: [[0.95, 0.0], [0.75, 0.22], [0.50, 0.22], [0.45, 0.0], [0.45, -0.20]])
     tunnel: float = 0.05
     thread_reach: float = 1.6
     pull: float = 0.15
@@ -220,8 +221,6 @@ class OverhandScript:
     def moves(self, hands: PointHandles, plant_context, start) -> Iterator[float]:
         """Generator: commands the next move (grasps, releases, paths) and yields the time (s) the caller should
         simulate to before asking for the next one.  ``start`` (3,): link 0's start point on the table (world)."""
-        from models.rope_shapes import self_crossings
-
         o = np.r_[np.asarray(start, float)[:2], 0.0]
         N = hands.rope.spec.n_links
         z0 = hands.rope.spec.radius + 0.001

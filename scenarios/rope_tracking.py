@@ -202,7 +202,7 @@ def simulate(cfg: RopeTrackingConfig, duration: float, seed: int, meshcat=None) 
     t_render, t_segment, t_sim = [], [], []
     labels = [int(body.index()) for body in rope.links]
     info, X_WC = pcfg.camera.info(), pcfg.camera.X_WC()
-    limit = int(math.floor(duration / params.period + 1e-9)) if math.isfinite(duration) else 10 ** 9
+    limit = math.floor(duration / params.period + 1e-9) if math.isfinite(duration) else math.inf  # frames
     sim.Initialize()
 
     def capture(k: int) -> None:
@@ -239,7 +239,7 @@ def simulate(cfg: RopeTrackingConfig, duration: float, seed: int, meshcat=None) 
             raise RuntimeError(f"simulation produced non-finite {name}")
     return dict(raw=raw, truth=np.asarray(truth), online=np.asarray(online[1:]), x0=x0, frames=frames,
                 period=params.period, sim_s=float(np.sum(t_sim)), render_ms=1e3 * np.median(t_render[1:]),
-                segment_ms=1e3 * np.median(t_segment), max_tension=float(np.max(tension)), tension=np.asarray(tension),
+                segment_ms=1e3 * np.median(t_segment), max_tension=float(np.max(tension)),
                 sim_rtf=frames * params.period / float(np.sum(t_sim)))
 
 

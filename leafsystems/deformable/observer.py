@@ -496,12 +496,14 @@ def reacquire_end(X: np.ndarray, Y: np.ndarray, link_length: float, far: float, 
     The end prior keeps a hidden end's nodes on the straight continuation of the registered curve; if the rope's end
     re-emerges beyond the occlusion somewhere else, no node is near those points and the registration's smooth field
     does not reach them.  Here: the cloud points farther than ``far`` (m) from the node polyline are clustered
-    (scikit-learn's DBSCAN, ε = 1.5 L, 3 samples); the largest cluster of at least ``min_points`` is a strand.  A
-    node is supported if a cloud point lies within ``far`` of it; an end whose last r ≥ 2 nodes are unsupported, whose
+    (scikit-learn's DBSCAN, ε = L, 4 samples); the largest cluster of at least ``min_points`` is a strand.  A node
+    is supported if a cloud point lies within ``far`` of it; an end whose last r ≥ 2 nodes are unsupported, whose
     last supported node x_k is within (r + 1) L of the strand, is re-routed: its r nodes are placed at spacing L along
     the path from x_k into the strand and along it (a nearest-neighbour walk through the strand's points, steps of at
     most 2 L, smoothed over three points), continued straight past the walk's end.  Of two such ends the one nearer
-    the strand.
+    the strand.  If no end is unsupported (a lagging end lying on other strands of a knot counts as supported), an
+    end node within 4 L of a strand whose walk from it is at least 3 L long takes it: its last r = walk length / L
+    nodes (2 ≤ r ≤ N/3) are re-routed the same way from node r in from that end.
 
     Parameters
     ----------
