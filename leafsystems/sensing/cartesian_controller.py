@@ -212,15 +212,13 @@ class CartesianController(LeafSystem):
         if q.tobytes() != self._q_ctx:
             self._plant.SetPositions(self._ctx, self._arm, q)
             self._q_ctx = q.tobytes()
-        # In the world frame, as the damped solve (ill-conditioned near a singularity) has always been done.
-        R_WT = self._tcp.CalcRotationMatrixInWorld(self._ctx).matrix()
-        V_T = np.array(V_T)
-        V_W = np.concatenate([R_WT @ V_T[:3], R_WT @ V_T[3:]])
+        # J expressed in the TCP frame: J_T = R J_W with R = diag(R_TW, R_TW) orthogonal, so J_Tᵀ (J_T J_Tᵀ + λ² I)⁻¹
+        # V_T = J_Wᵀ (J_W J_Wᵀ + λ² I)⁻¹ V_W: the world-frame solve, without rotating V_T into the world.
         J = self._plant.CalcJacobianSpatialVelocity(self._ctx, self._kV, self._tcp, self._p_TcpTcp, self._world,
-                                                    self._world)[:, self._v_arm]
+                                                    self._tcp)[:, self._v_arm]
         A = J @ J.T
         A += self._damping
-        _, _, y, info = dgesv(A, V_W, overwrite_a=True)  # cartesian.damped_pinv_solve, inlined
+        _, _, y, info = dgesv(A, V_T, overwrite_a=True)  # cartesian.damped_pinv_solve, inlined
         if info != 0:
             raise np.linalg.LinAlgError("Singular matrix")
         qdot = J.T @ y
