@@ -124,6 +124,10 @@ class RopeTrackingConfig:
     em_iterations: int = 8
     self_contact: bool = False  # every observer's virtual rope keeps its strands apart (VirtualRopeParams)
     reacquire: bool = True  # every observer re-routes a hidden end onto a strand no node explains (ObserverParams)
+    # m: every observer drops cloud points with fewer than outlier_neighbors others this close (0: keeps them all;
+    # ObserverParams.outlier_radius, docs/notes/deformable.md)
+    outlier_radius: float = 0.016
+    outlier_neighbors: int = 1
     timing_sizes: list[int] = field(default_factory=lambda: [100, 200, 500, 1000])
     timing_repeats: int = 30
     six_configurations: int = 6
@@ -135,7 +139,8 @@ class RopeTrackingConfig:
 def _observers(cfg: RopeTrackingConfig, table_height: float) -> dict[str, tuple[ObserverParams, bool]]:
     """name -> (params, whether the end prior gets the camera's blind set)."""
     base = ObserverParams(rope=VirtualRopeParams(table_height=table_height, self_contact=cfg.self_contact),
-                          reacquire=cfg.reacquire)
+                          reacquire=cfg.reacquire, outlier_radius=cfg.outlier_radius,
+                          outlier_neighbors=cfg.outlier_neighbors)
     base = replace(base, spr=replace(base.spr, max_iter=cfg.em_iterations))
     out = {}
     for method in ("spr", "cpd"):

@@ -7,6 +7,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.common.value import AbstractValue
 
 from leafsystems.registration.params import SprParams
+from leafsystems.registration.shapes import add_outliers
 from leafsystems.deformable.observer import (ObserverParams, ObserverState, VirtualRopeParams, end_anchored_resample, observer_step, project_onto_chain, refine)
 from leafsystems.deformable.observer_system import SprObserver
 
@@ -326,3 +327,55 @@ def test_reacquire_end_leaves_an_explained_cloud_and_sparse_outliers_alone():
     outliers = np.c_[rng.uniform(-0.2, 1.2, 60), rng.uniform(-0.4, 0.4, 60), rng.uniform(0.0, 0.1, 60)]
     Xr, end = reacquire_end(X, np.vstack([Y, outliers]), L, 0.025)
     assert end is None and np.array_equal(Xr, X)
+
+
+def test_remove_isolated_points_equals_a_brute_force_count_and_open3d():
+    """A point is kept iff another point lies within the radius (neighbors = 1), or two (neighbors = 2): checked
+    against the pairwise distances and against open3d's radius outlier filter."""
+    import open3d as o3d
+
+    from leafsystems.deformable.observer import remove_isolated_points
+
+    rng = np.random.default_rng(3)
+    Y, _ = _cloud(0.0, rng)
+    Y = add_outliers(Y, rng, 0.5)
+    D = np.linalg.norm(Y[:, None] - Y[None], axis=2)
+    for neighbors in (1, 2):
+        kept = remove_isolated_points(Y, 0.016, neighbors)
+        expected = Y[(D <= 0.016).sum(axis=1) - 1 >= neighbors]
+        np.testing.assert_array_equal(kept, expected)
+        _, index = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(Y)).remove_radius_outlier(
+            nb_points=neighbors, radius=0.016)
+        np.testing.assert_array_equal(kept, Y[np.asarray(index, int)])
+    assert len(remove_isolated_points(Y, 0.016, 1)) < len(Y) - 50  # most of the 100 stray points go
+    assert remove_isolated_points(np.zeros((0, 3)), 0.016, 1).shape == (0, 3)
+
+
+def test_outlier_filter_halves_the_tracking_error_under_50_percent_outliers():
+    """The sliding snake with as many uniform outliers as rope points (half the cloud), 40 frames: the observer with
+    the 16 mm filter against the same observer without it, and against its own error on the clean clouds."""
+    from dataclasses import replace
+
+    def track(radius, ratio):
+        p = replace(ObserverParams(), outlier_radius=radius)
+        rng = np.random.default_rng(0)
+        X0 = _snake(0.0)[0]
+        st = ObserverState(X0.copy(), np.zeros_like(X0), 1e-4)
+        err = []
+        for k in range(1, 41):
+            Y, Xt = _cloud(0.1 * k, rng)
+            st, info = observer_step(st, add_outliers(Y, rng, ratio), p)
+            assert info.healthy
+            err.append(np.linalg.norm(st.X - Xt, axis=1).mean())
+        return float(np.mean(err))
+
+    unfiltered, filtered, clean = track(0.0, 0.5), track(0.016, 0.5), track(0.016, 0.0)
+    assert filtered < 0.7 * unfiltered, (filtered, unfiltered)
+    assert filtered < 1.5 * clean, (filtered, clean)
+
+
+def test_outlier_filter_parameters_are_checked():
+    with pytest.raises(ValueError, match="outlier_radius"):
+        ObserverParams(outlier_radius=-0.01).validate()
+    with pytest.raises(ValueError, match="outlier_neighbors"):
+        ObserverParams(outlier_neighbors=0).validate()

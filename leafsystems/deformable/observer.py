@@ -39,6 +39,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from leafsystems.registration.params import SprParams
 from leafsystems.registration.spr import register
@@ -47,7 +48,8 @@ from leafsystems.deformable.spr_settings import rope_spr_params
 
 __all__ = [
     "VirtualRopeParams", "ObserverParams", "ObserverState", "StepInfo", "register_nodes", "project_onto_chain",
-    "end_anchored_resample", "reacquire_end", "project_lengths", "separate_segments", "refine", "observer_step",
+    "end_anchored_resample", "reacquire_end", "project_lengths", "separate_segments", "refine", "remove_isolated_points",
+    "observer_step",
 ]
 
 
@@ -149,6 +151,12 @@ class ObserverParams:
         After the end prior, re-route a hidden end onto a strand of the cloud that no node explains
         (:func:`reacquire_end`): the rope's end re-emerging beyond where it was hidden.  Off: such a strand is left to
         the registration, which does not reach it.
+    outlier_radius : float
+        m; > 0: before anything else, drop every cloud point with fewer than ``outlier_neighbors`` other points within
+        this distance (:func:`remove_isolated_points`, a radius outlier filter: stray returns are isolated, the rope's
+        points lie a voxel apart along it).  0 (default): every point is kept.
+    outlier_neighbors : int
+        The neighbours a point needs within ``outlier_radius`` to be kept.
     """
 
     method: str = "spr"
@@ -161,6 +169,8 @@ class ObserverParams:
     sigma2_min: float = 1e-6
     missing_frame: str = "hold"
     reacquire: bool = False
+    outlier_radius: float = 0.0
+    outlier_neighbors: int = 1
 
     def validate(self) -> None:
         if self.method not in ("spr", "cpd"):
@@ -175,6 +185,10 @@ class ObserverParams:
             raise ValueError(f"ObserverParams.sigma2_min must be > 0, got {self.sigma2_min!r}")
         if self.missing_frame not in ("hold", "predict"):
             raise ValueError(f"ObserverParams.missing_frame must be 'hold' or 'predict', got {self.missing_frame!r}")
+        if not (math.isfinite(self.outlier_radius) and self.outlier_radius >= 0):
+            raise ValueError(f"ObserverParams.outlier_radius must be >= 0 (m), got {self.outlier_radius!r}")
+        if not (isinstance(self.outlier_neighbors, (int, np.integer)) and self.outlier_neighbors >= 1):
+            raise ValueError(f"ObserverParams.outlier_neighbors must be an integer >= 1, got {self.outlier_neighbors!r}")
 
 
 @dataclass
@@ -572,6 +586,16 @@ def reacquire_end(X: np.ndarray, Y: np.ndarray, link_length: float, far: float, 
     return out, end
 
 
+def remove_isolated_points(Y: np.ndarray, radius: float, neighbors: int) -> np.ndarray:
+    """The points of Y (M, 3) with at least ``neighbors`` other points of Y within ``radius`` (m): a radius outlier
+    filter (scipy's ``cKDTree.query_ball_point``; open3d's ``remove_radius_outlier`` with ``nb_points = neighbors``
+    keeps the same points).  (M', 3), M' ≤ M, in Y's order."""
+    if len(Y) == 0:
+        return Y
+    counts = cKDTree(Y).query_ball_point(Y, radius, return_length=True)
+    return Y[counts > neighbors]  # the count includes the point itself
+
+
 def observer_step(state: ObserverState, Y: np.ndarray, params: ObserverParams, hidden=None
                   ) -> tuple[ObserverState, StepInfo]:
     """One frame of Algorithm 1: register the estimate onto Y, then refine it physically for one period.
@@ -588,6 +612,8 @@ def observer_step(state: ObserverState, Y: np.ndarray, params: ObserverParams, h
     from an earlier frame, the virtual rope is stepped one period toward that target (:func:`_missed`).
     """
     Y = _points(Y, "Y")
+    if params.outlier_radius > 0:
+        Y = remove_isolated_points(Y, params.outlier_radius, params.outlier_neighbors)
     if len(Y) < params.min_points:
         return _missed(state, params, f"{len(Y)} points < min_points = {params.min_points}")
     t0 = time.perf_counter()
