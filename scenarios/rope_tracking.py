@@ -24,7 +24,9 @@ the true rope's last frame and of each condition's last ``spr`` estimate.  ``sel
 virtual rope self-contact (:class:`leafsystems.deformable.observer.VirtualRopeParams`); ``reacquire`` (on by
 default, every observer) re-routes a hidden end onto a strand of the cloud that no node explains
 (:func:`leafsystems.deformable.observer.reacquire_end`: the end re-emerging beyond an occluder or from under the
-rope's own strand).
+rope's own strand); ``outlier_radius`` (16 mm by default, every observer) drops the cloud's points with fewer than
+``outlier_neighbors`` others that close before anything else (:func:`leafsystems.deformable.observer.
+remove_isolated_points`; 0 keeps every point).
 
 The simulation runs once, with the SPR observer (:class:`leafsystems.deformable.observer_system.SprObserver`) in the
 diagram on the clean cloud; every frame's segmented full-resolution points and the ground truth are kept.  Every
