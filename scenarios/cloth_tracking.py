@@ -49,7 +49,7 @@ from leafsystems.deformable.cloth_observer import (
     cloth_observer_step,
     downsample_cloud,
     first_cloth_estimate,
-    grasped_nodes,
+    update_holds,
 )
 from leafsystems.deformable.observer import ObserverState
 from leafsystems.deformable.perception import CameraConfig
@@ -107,21 +107,8 @@ def track(name: str, clouds: list, run, params: ClothObserverParams, X0: np.ndar
     for k, Y in enumerate(tqdm(clouds, desc=name, leave=False)):
         held, occluders = None, None
         if name == "spr_gripper":
-            parts = []
-            for h in range(2):
-                start = run.hands_start[k, h]
-                if not np.all(np.isfinite(start)):
-                    holding[h] = None
-                    continue
-                if holding[h] is None:  # the gripper closes: the nodes of the estimate it takes
-                    nodes, offsets = grasped_nodes(st.X, start, run.grasp_radius, run.layer[k])
-                    taken = set().union(*(set(x[0].tolist()) for x in holding if x is not None))
-                    keep = np.array([n not in taken for n in nodes.tolist()], bool)
-                    holding[h] = (nodes[keep], offsets[keep])
-                nodes, offsets = holding[h]
-                parts.append((nodes, start + offsets, run.hands[k, h] + offsets))
-            if parts:
-                held = tuple(np.concatenate([part[i] for part in parts]) for i in range(3))
+            holding, held = update_holds(holding, st.X, run.hands_start[k], run.hands[k], [run.layer[k]] * 2,
+                                         run.grasp_radius)
             hands = run.hands_start[k][np.all(np.isfinite(run.hands_start[k]), axis=1)]
             occluders = hand_spheres(hands, run.hand_radius) if len(hands) else None
         t0 = time.perf_counter()

@@ -209,3 +209,44 @@ def test_cloth_tracking_quick_run(tmp_path):
     assert err["spr"] < 0.8 * err["hold"], err
     assert err["spr"] <= 20.0, err
     assert (tmp_path / "tracking_error.png").exists() and (tmp_path / "configurations.png").exists()
+
+
+def test_cloth_observer_leafsystem_matches_the_functions():
+    """The LeafSystem on PointClouds fed each frame gives the node estimates of the function loop on the same
+    down-sampled clouds; a gripper closed over frames 3-6 moves the nodes it pinched with it."""
+    from pydrake.systems.analysis import Simulator
+
+    from leafsystems.deformable.cloth_observer import update_holds
+    from leafsystems.deformable.cloth_observer_system import GRIPPER_OPEN, GRIPPER_PINCH_ALL, ClothObserver
+    from leafsystems.deformable.perception import to_point_cloud
+
+    mesh = tshirt_mesh()
+    p = ClothObserverParams()
+    truth = [mesh.X0 + [0.002 * k, 0.0, 0.002] for k in range(9)]
+    raw = []
+    for X in truth:
+        depth, label = render_depth(CAMERA, X, mesh.triangles)
+        raw.append(segment_depth(depth, label, [CLOTH_LABEL], CAMERA.info(), CAMERA.X_WC()))
+    X0 = truth[0]
+    pinch = lambda k: X0[0] + [0.0, 0.0, 0.01 * k]  # noqa: E731  the hem corner lifted 1 cm a frame
+    modes = [GRIPPER_PINCH_ALL if 3 <= k <= 6 else GRIPPER_OPEN for k in range(9)]
+    system = ClothObserver(mesh, X0, p, grippers=1)
+    sim = Simulator(system)
+    ctx = sim.get_mutable_context()
+    st = ObserverState(X0.copy(), np.zeros_like(X0), 1e-4)
+    ex = neighbour_pairs(mesh)
+    holding = [None]
+    for k in range(1, 9):
+        system.GetInputPort("point_cloud").FixValue(ctx, to_point_cloud(raw[k]))
+        system.GetInputPort("grippers").FixValue(ctx, np.r_[pinch(k), modes[k]])
+        sim.AdvanceTo((k + 0.5) * p.period)  # the update at k periods
+        Y = downsample_cloud(raw[k].astype(np.float32).astype(float), p, np.random.default_rng([0, k]))
+        closed = modes[k - 1] != GRIPPER_OPEN and modes[k] != GRIPPER_OPEN
+        start = np.array([pinch(k - 1) if closed else np.full(3, np.nan)])
+        holding, held = update_holds(holding, st.X, start, np.array([pinch(k)]), ["all"], 0.035)
+        st, info = cloth_observer_step(st, Y, mesh, p, ex, held=held)
+        X_sys = system.GetOutputPort("node_positions").Eval(system.GetMyContextFromRoot(ctx)).reshape(-1, 3)
+        np.testing.assert_allclose(X_sys, st.X, atol=1e-9)
+        if k == 6:  # the hem corner, on the table when the gripper closed (frame 3), went up with it by 3 cm
+            assert abs(st.X[0, 2] - (0.002 + 0.03)) < 1e-3
+    assert st.X[0, 2] < 0.03  # let go: it falls

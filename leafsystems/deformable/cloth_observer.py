@@ -45,6 +45,7 @@ __all__ = [
     "downsample_cloud",
     "first_cloth_estimate",
     "grasped_nodes",
+    "update_holds",
     "visible_nodes",
 ]
 
@@ -201,6 +202,30 @@ def visible_nodes(X: np.ndarray, mesh, camera, tolerance: float = 0.01, occluder
     seen = np.zeros(len(X), bool)
     seen[inside] = p_C[inside, 2] <= depth[v[inside], u[inside]] + tolerance
     return seen
+
+
+def update_holds(holding: list, X: np.ndarray, start: np.ndarray, end: np.ndarray, layers, radius: float):
+    """The grippers' holds for one frame.  ``holding`` (H,) per gripper None or (node indices, offsets) from the frame
+    it closed; ``start``, ``end`` (H, 3) its pinch point at the frame's start and end (NaN: open); ``layers`` (H,)
+    its pinch's layer rule.  A gripper that is open drops its hold; one that closes takes :func:`grasped_nodes` of the
+    estimate X (N, 3) (a node already held by another gripper stays with that one).  Returns (the new ``holding``,
+    ``held`` for :func:`cloth_observer_step`: (indices, start positions, end positions), or None)."""
+    holding = list(holding)
+    parts = []
+    for h in range(len(holding)):
+        if not np.all(np.isfinite(start[h])):
+            holding[h] = None
+            continue
+        if holding[h] is None:
+            nodes, offsets = grasped_nodes(X, start[h], radius, layers[h])
+            taken = set().union(*(set(x[0].tolist()) for x in holding if x is not None))
+            keep = np.array([n not in taken for n in nodes.tolist()], bool)
+            holding[h] = (nodes[keep], offsets[keep])
+        nodes, offsets = holding[h]
+        parts.append((nodes, start[h] + offsets, end[h] + offsets))
+    if not parts:
+        return holding, None
+    return holding, tuple(np.concatenate([part[i] for part in parts]) for i in range(3))
 
 
 def cloth_observer_step(state: ObserverState, Y: np.ndarray, mesh, params: ClothObserverParams,
