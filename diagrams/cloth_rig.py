@@ -60,8 +60,8 @@ class FoldStep:
     turned by ``turn_deg`` (counter-clockwise) about their centroid and shifted by ``shift`` (2,) (m).  ``lift``: the
     arc's height per metre of travel."""
 
-    name: str
-    grasp: list[list[float]]
+    name: str = ""
+    grasp: list[list[float]] = field(default_factory=list)
     kind: str = "fold"
     line: list[list[float]] = field(default_factory=list)
     shift: list[float] = field(default_factory=lambda: [0.0, 0.0])
@@ -74,8 +74,8 @@ class FoldStep:
             raise ValueError(f"FoldStep {self.name!r}: kind must be 'fold' or 'carry', got {self.kind!r}")
         if self.layer not in ("all", "top"):
             raise ValueError(f"FoldStep {self.name!r}: layer must be 'all' or 'top', got {self.layer!r}")
-        if np.asarray(self.grasp, float).reshape(-1, 2).shape[0] < 1:
-            raise ValueError(f"FoldStep {self.name!r}: grasp needs at least one material point")
+        if np.asarray(self.grasp, float).size == 0 or np.asarray(self.grasp, float).shape[-1] != 2:
+            raise ValueError(f"FoldStep {self.name!r}: grasp needs at least one material point [x, y]")
         if self.kind == "fold" and np.asarray(self.line, float).shape != (2, 2):
             raise ValueError(f"FoldStep {self.name!r}: a fold needs line = two material points [[x, y], [x, y]]")
 

@@ -31,8 +31,8 @@ estimate's labelling is matched to the truth's once, at the first frame (the bet
 Success measure (``summary.targets_met``): the mean error of ``spr`` and of ``spr_gripper`` each ≤ 20 mm over the eight
 steps, one registration of 200 points ≤ 20 ms (``spr``'s median over the frames, one BLAS thread), and the ``hold``
 baseline above 20 mm.  Writes ``results.json``, ``tracking_error.png`` (error against time, per observer, the steps shaded),
-``configurations.png`` (the end of every step: cloud, truth, estimate) and ``replay.html`` (the truth and the
-``spr`` estimate at the end of each step, in turn).  Measured figures: ``docs/results.md``.
+``configurations.png`` (the end of every step: cloud, truth, the ``spr_gripper`` estimate) and ``replay.html`` (the
+truth and the ``spr_gripper`` estimate at the end of each step, in turn).  Measured figures: ``docs/results.md``.
 """
 
 
@@ -152,8 +152,8 @@ def run(cfg: ClothTrackingConfig, ctx: ScenarioContext) -> dict:
     reg_ms = float(np.median(results["spr"]["registration_ms"]))
     step_ms = float(np.median(results["spr"]["step_ms"]))
     points = [len(c) for c in clouds]
-    _plots(ctx, sim, err, results["spr"]["X"], clouds)
-    _replay(ctx, sim, results["spr"]["X"])
+    _plots(ctx, sim, err, results["spr_gripper"]["X"], clouds)
+    _replay(ctx, sim, results["spr_gripper"]["X"])
     summary = {
         "mean_node_error_mm": mean_mm,
         "max_node_error_mm": {name: round(1e3 * float(e.max()), 1) for name, e in err.items()},
@@ -181,7 +181,8 @@ def run(cfg: ClothTrackingConfig, ctx: ScenarioContext) -> dict:
     }
 
 
-def _plots(ctx: ScenarioContext, sim, err: dict, X_spr: np.ndarray, clouds: list) -> None:
+def _plots(ctx: ScenarioContext, sim, err: dict, X_est: np.ndarray, clouds: list) -> None:
+    """tracking_error.png (every observer) and configurations.png (``X_est``, the ``spr_gripper`` estimates)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -208,10 +209,10 @@ def _plots(ctx: ScenarioContext, sim, err: dict, X_spr: np.ndarray, clouds: list
     rows = int(np.ceil(len(frames) / cols))
     fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
     for a, k in zip(axs.ravel(), frames):
-        T, X, Y = sim.truth[k], X_spr[k], clouds[k]
+        T, X, Y = sim.truth[k], X_est[k], clouds[k]
         a.plot(Y[:, 0], Y[:, 1], ".", color="0.6", ms=3, label="cloud")
         a.scatter(T[:, 0], T[:, 1], s=6, c="tab:green", label="truth")
-        a.scatter(X[:, 0], X[:, 1], s=6, c="tab:red", label="spr")
+        a.scatter(X[:, 0], X[:, 1], s=6, c="tab:red", label="spr_gripper")
         title = "start" if k == 0 else sim.step_names[sim.step[k]]
         a.set_title(f"{title}: {1e3 * np.linalg.norm(X - T, axis=1).mean():.0f} mm", fontsize=9)
         a.set_aspect("equal")
@@ -223,7 +224,8 @@ def _plots(ctx: ScenarioContext, sim, err: dict, X_spr: np.ndarray, clouds: list
     save_figure(fig, ctx, "configurations.png")
 
 
-def _replay(ctx: ScenarioContext, sim, X_spr: np.ndarray) -> None:
+def _replay(ctx: ScenarioContext, sim, X_est: np.ndarray) -> None:
+    """replay.html: the truth (green) and the ``spr_gripper`` estimate (red) at the start and the end of each step."""
     meshcat = ctx.recording_meshcat()
     if meshcat is None:
         return
@@ -236,7 +238,7 @@ def _replay(ctx: ScenarioContext, sim, X_spr: np.ndarray) -> None:
     meshcat.SetTransform("/cloth/table", RigidTransform([0.0, 0.0, -0.01]))
     ends = [0] + [int(np.nonzero(sim.step == i)[0][-1]) for i in range(len(sim.step_names)) if np.any(sim.step == i)]
     for n, k in enumerate(ends):
-        for what, P, rgba in (("truth", sim.truth[k], Rgba(0.1, 0.7, 0.2, 1.0)), ("estimate", X_spr[k],
+        for what, P, rgba in (("truth", sim.truth[k], Rgba(0.1, 0.7, 0.2, 1.0)), ("estimate", X_est[k],
                                                                                  Rgba(0.9, 0.1, 0.1, 1.0))):
             meshcat.SetObject(f"/cloth/{what}_{n}", to_point_cloud(P + [0.0, 0.0, 0.002]), 0.012, rgba)
     meshcat.StartRecording(set_visualizations_while_recording=False)

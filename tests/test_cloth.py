@@ -145,6 +145,8 @@ def test_fold_step_mirrors_across_its_line_and_checks_its_fields():
         FoldStep("x", [[0.0, 0.0]], kind="twist").validate()
     with pytest.raises(ValueError, match="line"):
         FoldStep("x", [[0.0, 0.0]]).validate()
+    with pytest.raises(ValueError, match="grasp"):
+        FoldStep("x").validate()
     assert FoldScript().total_time() == pytest.approx(0.5 + 8 * 3.7)
 
 
