@@ -8,7 +8,7 @@ Per frame (:func:`cloth_observer_step`):
 2. the node estimate X̃ (N, 3) is registered onto it by SPR, warm-started from the last frame's estimate and σ²
    (:func:`leafsystems.deformable.observer.register_nodes`, the rope observer's registration);
 3. the virtual sheet (the shirt's mesh, its stretch springs, the table, self-collision) is stepped one period under
-   the tracking force of Eq. (6.1), f = K_P (x_reg − x̃) − K_D ẋ̃ (the dissertation's K_P = 10 N/m, K_D = 0.5 N·s/m):
+   the tracking force of Eq. (6.1), f = K_P (x_reg − x̃) − K_D ẋ̃ (K_P = 10 N/m, the dissertation's; K_D = 0.02 N·s/m):
    the sheet's springs keep the mesh's lengths where the registration stretched it, the table and the layers keep
    nodes out of each other.
 
@@ -50,24 +50,22 @@ __all__ = [
 ]
 
 
-def _default_sheet() -> SheetParams:
-    return SheetParams(substeps=4, iterations=10, friction=0.0)
-
-
 @dataclass
 class ClothObserverParams:
     """Parameters of :func:`cloth_observer_step` (SI units).  ``spr``: the registration (the dissertation's β = 2,
     λ = 3, μ = 0.1, K = 5, pinned as for the rope; ``max_iter`` EM iterations a frame); ``refine``: step the virtual
-    sheet (False: the registration is the estimate); ``sheet``: the virtual sheet; ``kp``, ``kd``: the tracking force
-    of Eq. (6.1); ``period``: s a frame; ``points``, ``voxel_size``: the down-sampling; ``min_points``: fewer is a
+    sheet (False: the registration is the estimate); ``sheet``: the virtual sheet (by default the simulated shirt's
+    model: the observer knows the cloth and its friction on the table); ``kp``, ``kd``: the tracking force of
+    Eq. (6.1) (the dissertation's K_P = 10 N/m; K_D 0.02 N·s/m, not its 0.5: at 0.5 the damped pull on a 0.9 g node
+    moves it less per substep than the table's friction holds it); ``period``: s a frame; ``points``, ``voxel_size``: the down-sampling; ``min_points``: fewer is a
     missed frame (held); ``sigma2_min``: floor of the warm-start σ² (m²); ``subdivision``: the registration's source is
     the sheet refined this many times (:func:`models.cloth.subdivision_matrix`; 1: the nodes)."""
 
     spr: SprParams = field(default_factory=lambda: rope_spr_params(max_iter=8))
     refine: bool = True
-    sheet: SheetParams = field(default_factory=_default_sheet)
+    sheet: SheetParams = field(default_factory=SheetParams)
     kp: float = 10.0
-    kd: float = 0.5
+    kd: float = 0.02
     period: float = 0.1
     points: int = 200
     voxel_size: float = 0.01
@@ -172,18 +170,24 @@ def first_cloth_estimate(Y: np.ndarray, mesh, params: ClothObserverParams, itera
 
 
 def grasped_nodes(X: np.ndarray, pinch, radius: float, layer: str = "all") -> tuple[np.ndarray, np.ndarray]:
-    """The estimate's nodes a gripper closing at ``pinch`` (3,) takes, as the rig's hands take the true sheet's: the
-    node nearest to the pinch point and every node within ``radius`` (m) of it in x-y (``layer`` "all") or only those
-    no more than 1 cm below it ("top").  Returns (node indices (P,), their offsets from the pinch point (P, 3))."""
+    """The estimate's nodes a gripper closing at ``pinch`` (3,) takes: ``layer`` "all", as the rig's hands take the
+    true sheet's, the node nearest to the pinch point and every node within ``radius`` (m) of it in x-y (the stack
+    there); "top", the nodes within ``radius`` of the pinch point in x-y that are no more than 1 cm below the highest
+    of them (the layer the camera sees there: the estimate's node nearest to the pinch may be one of a lower layer).
+    Returns (node indices (P,), their offsets from the pinch point (P, 3))."""
     X = np.asarray(X, float)
     pinch = np.asarray(pinch, float)
     node = int(np.argmin(np.linalg.norm(X - pinch, axis=1)))
-    near = np.linalg.norm(X[:, :2] - X[node, :2], axis=1) <= radius
     if layer == "top":
-        near &= X[:, 2] >= X[node, 2] - 0.01
-    elif layer != "all":
+        near = np.linalg.norm(X[:, :2] - pinch[:2], axis=1) <= radius
+        if near.any():
+            near &= X[:, 2] >= X[near, 2].max() - 0.01
+        sel = np.nonzero(near)[0] if near.any() else np.array([node])
+    elif layer == "all":
+        near = np.linalg.norm(X[:, :2] - X[node, :2], axis=1) <= radius
+        sel = np.union1d(np.nonzero(near)[0], [node])
+    else:
         raise ValueError(f"layer must be 'all' or 'top', got {layer!r}")
-    sel = np.union1d(np.nonzero(near)[0], [node])
     return sel, X[sel] - pinch
 
 
