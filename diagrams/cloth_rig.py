@@ -1,12 +1,11 @@
 """The cloth tracking rig (Fig. 6.10): a T-shirt on a table folded in eight steps by a person's two hands, seen by a
 depth camera above.
 
-Why not a MultibodyPlant: Drake's deformable bodies are volumetric FEM meshes (a thin sheet of tetrahedra is slow and
-stiff here, and it has no self-contact), and its render engines draw rigid geometry only, so the sheet's changing
-shape cannot be given to an ``RgbdSensor``.  The sheet is the mass-spring cloth of
-:mod:`leafsystems.deformable.sheet` (the dissertation's cloth model), and the camera is a z-buffer renderer of the
-same pinhole model as the rope's camera (:class:`leafsystems.deformable.perception.CameraConfig`; ``segment_depth``
-back-projects its pixels as ``DepthImageToPointCloud`` does).
+Why not a MultibodyPlant: the issue allows Drake's deformable FEM body or a mass-spring sheet; Drake's FEM sheet was
+not tried or timed here.  The sheet is the mass-spring cloth of :mod:`leafsystems.deformable.sheet` (the
+dissertation's cloth model, and the observer's virtual sheet), and the camera a z-buffer renderer of the same pinhole
+model as the rope's camera (:class:`leafsystems.deformable.perception.CameraConfig`; ``segment_depth`` back-projects
+its pixels as ``DepthImageToPointCloud`` does), so that the sheet's changing mesh is what the camera sees.
 
 **The hands** (:class:`FoldStep`, :class:`FoldScript`): at the start of a step each hand pinches the sheet at a point
 of the table plane, taking every node within ``grasp_radius`` of it in x-y (the whole stack of a folded part), carries
@@ -322,7 +321,7 @@ def simulate_folding(script: FoldScript | None = None, spec: TShirtSpec | None =
         hands.append(_two(hand_now))
         hands_start.append(_two(hand_start))
         layers.append(layer)
-        steps.append(i if moving or (i >= 0) else -1)
+        steps.append(i)
         if progress is not None:
             progress(k + 1, n_frames)
     return ClothRun(truth=np.asarray(truth), raw=raw, hands=np.asarray(hands), hands_start=np.asarray(hands_start),

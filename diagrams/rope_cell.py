@@ -51,6 +51,7 @@ class RopeCellConfig:
     em_iterations: int = 8  # the observer's EM iterations per frame
     camera_faults: CameraFaultConfig = field(default_factory=CameraFaultConfig)  # off by default (module docstring)
     observer_missing_frame: str = "hold"  # ObserverParams.missing_frame: "hold" or "predict"
+    observer_reacquire: bool = False  # ObserverParams.reacquire: re-route a hidden end onto a strand no node explains
     wait_frames: int = 5  # with camera faults: frames RopeCell.observe waits for a registered one
     collision_limit: float = 0.0  # N: a robot contact above this (module docstring) is a collision and stops the run
     collision_check_period: float = 0.02  # s between two looks at the contact results
@@ -111,7 +112,7 @@ class RopeCell:
                                                            node_mass=self.world.rope.links[0].default_mass(),
                                                            table_height=world_cfg.table_height, radius=spec.radius))
             params = replace(params, spr=replace(params.spr, max_iter=cfg.em_iterations),
-                             missing_frame=cfg.observer_missing_frame)
+                             missing_frame=cfg.observer_missing_frame, reacquire=cfg.observer_reacquire)
             X0 = np.arange(spec.n_links)[:, None] * [spec.link_length, 0.0, 0.0]  # replaced by reset()
             self.observer = b.AddNamedSystem("observer", SprObserver(X0, params))
             cloud = self.station.GetOutputPort("rope.point_cloud")

@@ -15,9 +15,10 @@ Each frame (10 Hz) the cloth's pixels are back-projected, voxel down-sampled (1 
 (:func:`leafsystems.deformable.cloth_observer.first_cloth_estimate`, the flat template placed on it), none told the
 truth:
 
-* ``spr``: SPR on the sheet refined once (633 points), the virtual sheet stepped under the tracking force of
-  Eq. (6.1) on the nodes the camera sees (the estimate rendered from the camera; nodes under a layer are left to the
-  physics); it is told nothing about the hands (a person folding);
+* ``spr``: SPR on the sheet refined once (633 points), the virtual sheet (the simulated shirt's own model, K_P 10 N/m,
+  K_D 0.02 N·s/m) stepped under the tracking force of Eq. (6.1) on the nodes the camera sees (the estimate rendered
+  from the camera; nodes under a layer are left to the physics); it is told nothing about the hands (a person
+  folding);
 * ``spr_gripper``: the same, also told each hand's pinch point and when it closes and opens (as a robot knows its own
   gripper's commanded pose): the nodes of its estimate that such a pinch takes (:func:`leafsystems.deformable.
   cloth_observer.grasped_nodes`) move with the hand, and the hands hide the nodes under them;
