@@ -7,18 +7,19 @@ dissertation's cloth model, and the observer's virtual sheet), and the camera a 
 model as the rope's camera (:class:`leafsystems.deformable.perception.CameraConfig`; ``segment_depth`` back-projects
 its pixels as ``DepthImageToPointCloud`` does), so that the sheet's changing mesh is what the camera sees.
 
-**The hands** (:class:`FoldStep`, :class:`FoldScript`): at the start of a step each hand pinches the sheet at a point
-of the table plane, taking every node within ``grasp_radius`` of it in x-y (the whole stack of a folded part), carries
-those nodes rigidly along an arc to its target — lerp(p0, p1, s) lifted by ``lift`` · |p1 − p0| · sin(π s), with s a
-minimum-jerk time law over ``duration`` — and lets go; ``rest`` s follow.  A fold's target is the grasp point
-mirrored across the fold line; a carry's is given.  Each hand is drawn for the camera as a 4 cm sphere above the
-pinch and a forearm of spheres reaching to the person, who stands at −y: the hands hide the cloth under them.
+**The hands** (:class:`FoldStep`, :class:`FoldScript`): at the start of a step each hand pinches the sheet where a
+material point of the shirt now is, taking the nodes within ``grasp_radius`` of it in x-y (the whole stack, or the
+top layer to unfold it), carries those nodes rigidly along an arc to its target — lerp(p0, p1, s) lifted by
+``lift`` · |p1 − p0| · sin(π s), with s a minimum-jerk time law over ``duration`` — and lets go; ``rest`` s follow.
+A fold's target is the pinch point mirrored across the fold line; a carry's the pinch points turned and shifted.
+Each hand is drawn for the camera as a 4 cm sphere above the pinch and a forearm of spheres reaching to the person,
+who stands at −y: the hands hide the cloth under them.
 
 **The camera** (:func:`render_depth`): every triangle of the sheet is rasterised (perspective-correct depth, 1/z
 interpolated, at the pixels whose centre lies inside the projected triangle; pixel (u, v) is centred on the
-projection (u, v), as ``segment_depth`` and ``DepthImageToPointCloud`` back-project it) and every hand sphere ray-cast; the nearest surface wins
-each pixel, labelled :data:`CLOTH_LABEL` or :data:`HAND_LABEL` (the colour filter of Sec. 6.4 that separates the red
-shirt from the rest).
+projection (u, v), as ``segment_depth`` and ``DepthImageToPointCloud`` back-project it) and every hand sphere
+ray-cast; the nearest surface wins each pixel, labelled :data:`CLOTH_LABEL` or :data:`HAND_LABEL` (the colour filter
+of Sec. 6.4 that separates the red shirt from the rest).
 """
 
 
@@ -176,12 +177,12 @@ def render_depth(camera: CameraConfig, X: np.ndarray, triangles: np.ndarray, sph
         pu = u0[:, None] + ou.ravel()[None]  # (T, B²) candidate pixel columns
         pv = v0[:, None] + ov.ravel()[None]
         inside_box = (pu <= u1[:, None]) & (pv <= v1[:, None])
-        qx, qy = pu, pv  # pixel (u, v) is centred on (u, v) of the projection (CameraInfo's c_x, c_y convention)
+        # barycentric coordinates of the pixel (u, v), centred on (u, v) of the projection (CameraInfo's convention)
         (ax, bx, cx_), (ay, by, cy_) = U.T[:, :, None], V.T[:, :, None]
         den = (by - cy_) * (ax - cx_) + (cx_ - bx) * (ay - cy_)
         den = np.where(np.abs(den) < 1e-12, np.nan, den)
-        l0 = ((by - cy_) * (qx - cx_) + (cx_ - bx) * (qy - cy_)) / den
-        l1 = ((cy_ - ay) * (qx - cx_) + (ax - cx_) * (qy - cy_)) / den
+        l0 = ((by - cy_) * (pu - cx_) + (cx_ - bx) * (pv - cy_)) / den
+        l1 = ((cy_ - ay) * (pu - cx_) + (ax - cx_) * (pv - cy_)) / den
         l2 = 1.0 - l0 - l1
         inside = inside_box & (l0 >= 0) & (l1 >= 0) & (l2 >= 0)
         inv_z = l0 / Z[:, 0, None] + l1 / Z[:, 1, None] + l2 / Z[:, 2, None]
@@ -221,9 +222,10 @@ def render_depth(camera: CameraConfig, X: np.ndarray, triangles: np.ndarray, sph
 class ClothRun:
     """One folding run at the camera's frame rate: ``truth`` (F, N, 3) node positions, ``raw`` the frames' cloth points
     (K_f, 3) (world, m); ``hands_start`` and ``hands`` (F, 2, 3) the hands' pinch points at the start and the end of
-    each frame (NaN where a hand holds nothing), ``layer`` (F,) the pinch's layer rule ("all", "top"; "" when
-    not holding), ``grasp_radius`` and ``hand_radius`` (m, the script's); ``step`` (F,) the step index under way (−1 while settling), ``step_names``,
-    ``period`` (s), ``mesh``, ``max_strain`` (the largest relative stretch of a stretch edge over the run)."""
+    each frame (NaN where a hand holds nothing), ``layer`` (F,) the pinch's layer rule ("all", "top"; "" when not
+    holding), ``grasp_radius`` and ``hand_radius`` (m, the script's); ``step`` (F,) the step index under way (−1 while
+    settling), ``step_names``, ``period`` (s), ``mesh``, ``max_strain`` (the largest relative stretch of a stretch
+    edge over the run)."""
 
     truth: np.ndarray
     raw: list
@@ -256,7 +258,7 @@ def simulate_folding(script: FoldScript | None = None, spec: TShirtSpec | None =
     per_step = script.duration + script.rest
     truth, raw, hands, hands_start, layers, steps = [], [], [], [], [], []
     strain = 0.0
-    grasp = None  # (step index, node index arrays per hand, offsets per hand, p0 (H, 3), p1 (H, 3))
+    grasp = None  # (step index, node indices per hand, their offsets, p0 (H, 3), p1 (H, 3), lift)
     for k in range(n_frames):
         t0 = k * period
         i = int((t0 - script.settle) // per_step) if t0 >= script.settle else -1
@@ -271,7 +273,7 @@ def simulate_folding(script: FoldScript | None = None, spec: TShirtSpec | None =
                 step.validate()
                 nodes, offsets, p0 = [], [], []
                 for g in np.asarray(step.grasp, float).reshape(-1, 2):
-                    node = int(np.argmin(np.linalg.norm(mesh.X0[:, :2] - g, axis=1)))
+                    node = _material_node(mesh, g)
                     near = np.linalg.norm(x[:, :2] - x[node, :2], axis=1) <= script.grasp_radius
                     if step.layer == "top":
                         near &= x[:, 2] >= x[node, 2] - 0.01
@@ -288,8 +290,7 @@ def simulate_folding(script: FoldScript | None = None, spec: TShirtSpec | None =
                 p0 = np.asarray(p0)
                 line = None
                 if step.kind == "fold":
-                    line = np.array([x[int(np.argmin(np.linalg.norm(mesh.X0[:, :2] - m, axis=1))), :2]
-                                     for m in np.asarray(step.line, float)])
+                    line = np.array([x[_material_node(mesh, m), :2] for m in np.asarray(step.line, float)])
                 p1 = np.c_[step.targets(p0[:, :2], line), p0[:, 2]]
                 grasp = (i, nodes, offsets, p0, p1, step.lift)
             _, nodes, offsets, p0, p1, lift = grasp
@@ -328,6 +329,11 @@ def simulate_folding(script: FoldScript | None = None, spec: TShirtSpec | None =
                     layer=layers, step=np.asarray(steps), step_names=[s.name for s in script.steps], period=period,
                     mesh=mesh, max_strain=strain, grasp_radius=script.grasp_radius,
                     hand_radius=script.hand_radius)
+
+
+def _material_node(mesh: ClothMesh, point) -> int:
+    """The node of the flat shirt nearest to the material point (2,) (its own frame, m)."""
+    return int(np.argmin(np.linalg.norm(mesh.X0[:, :2] - np.asarray(point, float), axis=1)))
 
 
 def _two(P: np.ndarray) -> np.ndarray:

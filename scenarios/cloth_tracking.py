@@ -31,8 +31,8 @@ estimate's labelling is matched to the truth's once, at the first frame (the bet
 
 Success measure (``summary.targets_met``): the mean error of ``spr`` and of ``spr_gripper`` each ≤ 20 mm over the eight
 steps, one registration of 200 points ≤ 20 ms (``spr``'s median over the frames, one BLAS thread), and the ``hold``
-baseline above 20 mm.  Writes ``results.json``, ``tracking_error.png`` (error against time, per observer, the steps shaded),
-``configurations.png`` (the end of every step: cloud, truth, the ``spr_gripper`` estimate) and ``replay.html`` (the
+baseline above 20 mm.  Writes ``results.json``, ``tracking_error.png`` (error against time, per observer, the steps
+shaded), ``configurations.png`` (the end of every step: cloud, truth, the ``spr_gripper`` estimate) and ``replay.html`` (the
 truth and the ``spr_gripper`` estimate at the end of each step, in turn).  Measured figures: ``docs/results.md``.
 """
 
@@ -86,7 +86,8 @@ class ClothTrackingConfig:
 
 
 def mirror_permutation(mesh) -> np.ndarray:
-    """(N,) node index of each node's mirror image across the shirt's centre line (grid column i ↦ i_min + i_max − i)."""
+    """(N,) node index of each node's mirror image across the shirt's centre line (grid column i ↦ i_min + i_max −
+    i)."""
     g = mesh.grid
     key = {tuple(r): k for k, r in enumerate(g.tolist())}
     s = g[:, 0].max() + g[:, 0].min()
@@ -139,7 +140,8 @@ def run(cfg: ClothTrackingConfig, ctx: ScenarioContext) -> dict:
     truth = sim.truth
     F = len(truth)
     with threadpool_limits(1, "blas"):
-        clouds = [downsample_cloud(P, cfg.observer, np.random.default_rng([ctx.seed, k])) for k, P in enumerate(sim.raw)]
+        clouds = [downsample_cloud(P, cfg.observer, np.random.default_rng([ctx.seed, k]))
+                  for k, P in enumerate(sim.raw)]
         X0, sigma2 = first_cloth_estimate(clouds[0], sim.mesh, cfg.observer)
         mirror = mirror_permutation(sim.mesh)
         if np.linalg.norm(X0[mirror] - truth[0], axis=1).mean() < np.linalg.norm(X0 - truth[0], axis=1).mean():
@@ -182,6 +184,11 @@ def run(cfg: ClothTrackingConfig, ctx: ScenarioContext) -> dict:
     }
 
 
+def _step_ends(sim) -> list[int]:
+    """Frame 0 and the last frame of every step the run reached."""
+    return [0] + [int(np.nonzero(sim.step == i)[0][-1]) for i in range(len(sim.step_names)) if np.any(sim.step == i)]
+
+
 def _plots(ctx: ScenarioContext, sim, err: dict, X_est: np.ndarray, clouds: list) -> None:
     """tracking_error.png (every observer) and configurations.png (``X_est``, the ``spr_gripper`` estimates)."""
     import matplotlib
@@ -204,8 +211,7 @@ def _plots(ctx: ScenarioContext, sim, err: dict, X_est: np.ndarray, clouds: list
     ax.set_ylabel("mean node error (mm)")
     ax.legend(fontsize=8, loc="upper left")
     save_figure(fig, ctx, "tracking_error.png")
-    ends = [int(np.nonzero(sim.step == i)[0][-1]) for i in range(len(sim.step_names)) if np.any(sim.step == i)]
-    frames = [0] + ends
+    frames = _step_ends(sim)
     cols = 3
     rows = int(np.ceil(len(frames) / cols))
     fig, axs = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
@@ -237,7 +243,7 @@ def _replay(ctx: ScenarioContext, sim, X_est: np.ndarray) -> None:
 
     meshcat.SetObject("/cloth/table", Box(1.2, 1.0, 0.02), Rgba(0.6, 0.5, 0.4, 1.0))
     meshcat.SetTransform("/cloth/table", RigidTransform([0.0, 0.0, -0.01]))
-    ends = [0] + [int(np.nonzero(sim.step == i)[0][-1]) for i in range(len(sim.step_names)) if np.any(sim.step == i)]
+    ends = _step_ends(sim)
     for n, k in enumerate(ends):
         for what, P, rgba in (("truth", sim.truth[k], Rgba(0.1, 0.7, 0.2, 1.0)), ("estimate", X_est[k],
                                                                                  Rgba(0.9, 0.1, 0.1, 1.0))):

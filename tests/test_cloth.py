@@ -74,8 +74,9 @@ def test_sheet_settles_on_the_table_and_hangs_from_a_pinch(solver, bound):
     corner = int(np.argmin(mesh.X0[:, 0] + mesh.X0[:, 1]))  # the hem's left corner, lifted 15 cm in 1.5 s
     start = x[corner].copy()
     for k in range(25):
-        x, v = sheet_step(x, v, mesh, p, 0.1, pinned=[corner], exclude=ex,
-                          pinned_positions=lambda tau, k=k: (start + [0.0, 0.0, min(0.1 * (0.1 * k + tau), 0.15)])[None])
+        def lift(tau, k=k):
+            return (start + [0.0, 0.0, min(0.1 * (0.1 * k + tau), 0.15)])[None]
+        x, v = sheet_step(x, v, mesh, p, 0.1, pinned=[corner], exclude=ex, pinned_positions=lift)
     np.testing.assert_allclose(x[corner], start + [0.0, 0.0, 0.15])
     assert _strain(mesh, x) < bound
     assert np.sum(x[:, 2] > 0.05) >= 5  # the corner lifts the cloth next to it

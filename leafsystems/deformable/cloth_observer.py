@@ -3,8 +3,8 @@
 
 Per frame (:func:`cloth_observer_step`):
 
-1. the segmented cloud is down-sampled to at most ``points`` points (open3d's voxel grid at ``voxel_size``, then a
-   random subset; the dissertation's 200 points);
+1. the segmented cloud is down-sampled to at most ``points`` points (open3d's voxel grid at ``voxel_size``, then
+   open3d's farthest-point sampling or a random subset; the dissertation's 200 points);
 2. the node estimate X̃ (N, 3) is registered onto it by SPR, warm-started from the last frame's estimate and σ²
    (:func:`leafsystems.deformable.observer.register_nodes`, the rope observer's registration);
 3. the virtual sheet (the shirt's mesh, its stretch springs, the table, self-collision) is stepped one period under
@@ -14,7 +14,8 @@ Per frame (:func:`cloth_observer_step`):
 
 The first estimate comes from the first cloud, not from the truth (:func:`first_cloth_estimate`): the flat mesh
 template (the observer knows the garment, as the rope observer knows the rope) placed on the cloud's centroid at the
-best turn about the vertical in 5° steps (least symmetric mean nearest-point distance), then registered by SPR.
+best turn about the vertical in 5° steps (least dissimilarity (5.7), the symmetric mean nearest-point distance),
+moved by rigid ICP in the table plane, then registered by SPR.
 The shirt is mirror-symmetric: its cloud cannot tell the left sleeve from the right, and this estimate may label
 them either way.
 """
@@ -35,8 +36,10 @@ from leafsystems.deformable.observer import (
 from leafsystems.deformable.perception import voxel_down_sample
 from leafsystems.deformable.sheet import SheetParams, neighbour_pairs, sheet_step
 from leafsystems.deformable.spr_settings import rope_spr_params
+from leafsystems.grasping.alignment import mean_min_distance
 from leafsystems.registration.params import SprParams
 from models.cloth import subdivision_matrix
+from models.rope_shapes import planar_fit
 
 __all__ = [
     "ClothObserverParams",
@@ -57,9 +60,11 @@ class ClothObserverParams:
     sheet (False: the registration is the estimate); ``sheet``: the virtual sheet (by default the simulated shirt's
     model: the observer knows the cloth and its friction on the table); ``kp``, ``kd``: the tracking force of
     Eq. (6.1) (the dissertation's K_P = 10 N/m; K_D 0.02 N·s/m, not its 0.5: at 0.5 the damped pull on a 0.9 g node
-    moves it less per substep than the table's friction holds it); ``period``: s a frame; ``points``, ``voxel_size``: the down-sampling; ``min_points``: fewer is a
-    missed frame (held); ``sigma2_min``: floor of the warm-start σ² (m²); ``subdivision``: the registration's source is
-    the sheet refined this many times (:func:`models.cloth.subdivision_matrix`; 1: the nodes)."""
+    moves it less per substep than the table's friction holds it); ``period``: s a frame; ``points``,
+    ``voxel_size``, ``sampling`` ("farthest" or "random"): the down-sampling (:func:`downsample_cloud`);
+    ``min_points``: fewer is a missed frame (held); ``sigma2_min``: floor of the warm-start σ² (m²); ``subdivision``:
+    the registration's source is the sheet refined this many times (:func:`models.cloth.subdivision_matrix`; 1: the
+    nodes)."""
 
     spr: SprParams = field(default_factory=lambda: rope_spr_params(max_iter=8))
     refine: bool = True
@@ -87,6 +92,8 @@ class ClothObserverParams:
             value = getattr(self, name)
             if not (isinstance(value, (int, np.integer)) and value >= 1):
                 raise ValueError(f"ClothObserverParams.{name} must be an integer >= 1, got {value!r}")
+        if self.sampling not in ("farthest", "random"):
+            raise ValueError(f"ClothObserverParams.sampling must be 'farthest' or 'random', got {self.sampling!r}")
 
 
 @dataclass
@@ -103,7 +110,8 @@ class ClothStepInfo:
 
 
 def downsample_cloud(P: np.ndarray, params: ClothObserverParams, rng: np.random.Generator) -> np.ndarray:
-    """P (K, 3) → at most ``params.points`` points: voxel grid at ``params.voxel_size``, then a random subset."""
+    """P (K, 3) → at most ``params.points`` points: voxel grid at ``params.voxel_size``, then open3d's farthest-point
+    sampling (``params.sampling`` "farthest") or a random subset drawn from ``rng`` ("random")."""
     Y = voxel_down_sample(np.asarray(P, float).reshape(-1, 3), params.voxel_size)
     if len(Y) > params.points:
         if params.sampling == "farthest":
@@ -125,8 +133,8 @@ _SUBDIVISION_CACHE: dict = {}
 
 
 def _subdivision(mesh, levels: int) -> tuple[np.ndarray, np.ndarray]:
-    """(S, S⁺) of :func:`models.cloth.subdivision_matrix`, cached per mesh and level."""
-    key = (id(mesh), levels)
+    """(S, S⁺) of :func:`models.cloth.subdivision_matrix`, cached for the last mesh (keyed by its grid) and level."""
+    key = (mesh.grid.tobytes(), levels)
     if key not in _SUBDIVISION_CACHE:
         S = subdivision_matrix(mesh, levels)
         _SUBDIVISION_CACHE.clear()
@@ -156,16 +164,12 @@ def first_cloth_estimate(Y: np.ndarray, mesh, params: ClothObserverParams, itera
     for a in np.radians(np.arange(0.0, 360.0, turn_step_deg)):
         R = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
         X = T @ R.T + c
-        score = float(tree.query(X)[0].mean() + cKDTree(X).query(Y)[0].mean())
+        score = mean_min_distance(X, Y, tree) + mean_min_distance(Y, X)  # D(X, Y) of Eq. (5.7)
         if best is None or score < best[0]:
             best = (score, X)
     X = best[1]
-    for _ in range(icp_iterations):  # rigid ICP in the table plane (Kabsch on nearest points)
-        _, j = tree.query(X)
-        A, B = X[:, :2] - X[:, :2].mean(0), Y[j, :2] - Y[j, :2].mean(0)
-        U, _, Vt = np.linalg.svd(A.T @ B)
-        R2 = (U @ np.diag([1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt).T
-        X = np.c_[A @ R2.T + Y[j, :2].mean(0), X[:, 2]]
+    for _ in range(icp_iterations):  # rigid ICP in the table plane: Kabsch onto the nearest points
+        X = np.c_[planar_fit(X, Y[tree.query(X)[1]]), X[:, 2]]
     return _register_sheet(X, Y, None, mesh, params, iterations)
 
 

@@ -48,8 +48,8 @@ from leafsystems.deformable.spr_settings import rope_spr_params
 
 __all__ = [
     "VirtualRopeParams", "ObserverParams", "ObserverState", "StepInfo", "register_nodes", "project_onto_chain",
-    "end_anchored_resample", "reacquire_end", "project_lengths", "separate_segments", "refine", "remove_isolated_points",
-    "observer_step",
+    "end_anchored_resample", "reacquire_end", "project_lengths", "separate_segments", "refine",
+    "remove_isolated_points", "observer_step",
 ]
 
 
@@ -188,7 +188,8 @@ class ObserverParams:
         if not (math.isfinite(self.outlier_radius) and self.outlier_radius >= 0):
             raise ValueError(f"ObserverParams.outlier_radius must be >= 0 (m), got {self.outlier_radius!r}")
         if not (isinstance(self.outlier_neighbors, (int, np.integer)) and self.outlier_neighbors >= 1):
-            raise ValueError(f"ObserverParams.outlier_neighbors must be an integer >= 1, got {self.outlier_neighbors!r}")
+            raise ValueError(f"ObserverParams.outlier_neighbors must be an integer >= 1, got "
+                             f"{self.outlier_neighbors!r}")
 
 
 @dataclass

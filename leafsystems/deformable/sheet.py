@@ -1,5 +1,5 @@
-"""A mass-spring sheet by position-based dynamics (plain numpy): the simulated T-shirt of the cloth tracking scenario and
-the observer's virtual sheet (Sec. 6.4: the cloth "simulated as mass spring systems on triangular meshes").
+"""A mass-spring sheet by position-based dynamics (plain numpy): the simulated T-shirt of the cloth tracking scenario
+and the observer's virtual sheet (Sec. 6.4: the cloth "simulated as mass spring systems on triangular meshes").
 
 One :func:`sheet_step` of length ``dt`` runs ``substeps`` substeps of h = dt / substeps (Müller et al. 2007):
 
@@ -9,13 +9,12 @@ One :func:`sheet_step` of length ``dt`` runs ``substeps`` substeps of h = dt / s
 2. predicted positions x* = x + h v⁺; pinned nodes (a hand's grasp) are set to their given positions;
 3. ``iterations`` sweeps over the constraints: the stretch springs |x_i − x_j| = L (stiffness 1) and the bending
    springs at stiffness ``bend_stiffness`` ∈ [0, 1] per sweep, by Jacobi (``solver`` "jacobi": every node's
-   corrections averaged and over-relaxed by ``relaxation``; the springs give a little, a few per cent at rest) or by
-   Gauss-Seidel in colour batches ("gauss_seidel", :func:`edge_colors`: no two constraints of a batch share a node;
-   nearly inextensible), then the table
-   z ≥ ``table_height`` + ``thickness`` / 2 and, with ``self_collision``
-   every pair of nodes that are not mesh neighbours pushed apart to ``collision_distance`` (pairs from scipy's
-   ``cKDTree.query_pairs``, recomputed every substep; the layers of a fold then rest on each other; a Jacobi sweep, each
-   node's corrections averaged and over-relaxed by ``relaxation``);
+   corrections averaged and over-relaxed by ``relaxation``; the springs give more) or by Gauss-Seidel in colour
+   batches ("gauss_seidel", :func:`edge_colors`: no two constraints of a batch share a node; how much each stretches:
+   ``docs/notes/deformable.md``), then the table z ≥ ``table_height`` + ``thickness`` / 2 and, with
+   ``self_collision``, every pair of nodes that are not mesh neighbours pushed apart to ``collision_distance``
+   (pairs from scipy's ``cKDTree.query_pairs``, recomputed every substep; the layers of a fold then rest on each
+   other; a Jacobi sweep, each node's corrections averaged and over-relaxed by ``relaxation``);
 4. Coulomb friction, position-based (Macklin et al. 2014): on the table, with d the depth the free move x* went into
    it, a tangential move of the substep shorter than ``friction`` · d is undone, a longer one shortened by it;
    between layers the same with d a pair's penetration at x* and ``layer_friction``, on the upper node's move relative
@@ -103,34 +102,36 @@ _COLORS: dict = {}
 
 
 def _mesh_batches(mesh) -> tuple[list, list]:
-    """Cached :func:`edge_colors` of the mesh's stretch and bending edges."""
-    key = id(mesh)
+    """:func:`edge_colors` of the mesh's stretch and bending edges, cached for the last mesh (keyed by its edges)."""
+    key = (mesh.n, mesh.stretch.tobytes(), mesh.bend.tobytes())
     if key not in _COLORS:
         _COLORS.clear()
         _COLORS[key] = (edge_colors(mesh.stretch, mesh.n), edge_colors(mesh.bend, mesh.n))
     return _COLORS[key]
 
 
-def _project_batch(x, E, rest, w, stiffness):
-    """Projects the distance constraints |x_i − x_j| = rest of one colour batch (no shared node) in place."""
+def _corrections(x, E, rest, w, stiffness):
+    """The position corrections of the distance constraints |x_i − x_j| = rest (inverse masses w): (i, j, s, ok) with
+    x_i += w_i s and x_j −= w_j s, ``ok`` the constraints that act."""
     i, j = E[:, 0], E[:, 1]
     d = x[j] - x[i]
     length = np.linalg.norm(d, axis=1)
     wsum = w[i] + w[j]
     ok = (length > 1e-12) & (wsum > 0)
     s = np.where(ok, stiffness * (length - rest) / np.where(ok, length * wsum, 1.0), 0.0)[:, None] * d
+    return i, j, s, ok
+
+
+def _project_batch(x, E, rest, w, stiffness):
+    """Projects the constraints of one colour batch (no shared node) in place (Gauss-Seidel)."""
+    i, j, s, _ = _corrections(x, E, rest, w, stiffness)
     x[i] += w[i, None] * s
     x[j] -= w[j, None] * s
 
 
 def _project_edges(x, E, rest, w, stiffness, dx, count):
-    """Accumulates the corrections of the distance constraints |x_i − x_j| = rest (inverse masses w) into dx, count."""
-    i, j = E[:, 0], E[:, 1]
-    d = x[j] - x[i]
-    length = np.linalg.norm(d, axis=1)
-    wsum = w[i] + w[j]
-    ok = (length > 1e-12) & (wsum > 0)
-    s = np.where(ok, stiffness * (length - rest) / np.where(ok, length * wsum, 1.0), 0.0)[:, None] * d
+    """Accumulates the corrections of the constraints into dx, and how many act on each node into count (Jacobi)."""
+    i, j, s, ok = _corrections(x, E, rest, w, stiffness)
     np.add.at(dx, i, w[i, None] * s)
     np.add.at(dx, j, -w[j, None] * s)
     np.add.at(count, i, ok & (w[i] > 0))
@@ -162,8 +163,8 @@ def sheet_step(x: np.ndarray, v: np.ndarray, mesh, params: SheetParams, dt: floa
 
     ``pinned`` (P,) node indices held at ``pinned_positions`` (P, 3) — or a callable of the substep's end time
     t ∈ (0, dt] returning them (a hand moving during the step).  ``target`` (N, 3) with gains ``kp`` (N/m) and ``kd``
-    (N·s/m), each one number or one per node (N,): the tracking force of Eq. (6.1) on every unpinned node.  ``exclude``: :func:`neighbour_pairs` of the
-    mesh (computed here if None and self-collision is on).
+    (N·s/m), each one number or one per node (N,): the tracking force of Eq. (6.1) on every unpinned node.
+    ``exclude``: :func:`neighbour_pairs` of the mesh (computed here if None and self-collision is on).
     """
     x = np.array(x, float)
     v = np.array(v, float)
