@@ -148,16 +148,20 @@ class PointHandles:
 
 def make_rope_tracking_rig(waypoints: np.ndarray, time_step: float, n_links: int, bending_stiffness: float,
                            perception: PerceptionConfig, observer: ObserverParams, meshcat=None,
-                           point_handles: int = 0) -> RopeTrackingRig:
+                           point_handles: int = 0, scene=None) -> RopeTrackingRig:
     """Builds the rig.  ``waypoints`` (K, 4): rows [t (s), x, y, z (m, world)] of the handle path (linear between
     them; the driven end follows it); the observer starts from a straight rope at the first waypoint along +x, the
     rope's known start pose, until the caller resets it (``scenarios.rope_tracking`` does, from the first cloud:
     :func:`leafsystems.deformable.initialization.initial_nodes`).  ``point_handles`` > 0: no driven end; the rope
-    is held by that many :class:`PointHandles` (``waypoints`` then gives only the start point, row 0)."""
+    is held by that many :class:`PointHandles` (``waypoints`` then gives only the start point, row 0).  ``scene``:
+    a callable ``scene(plant)`` adding more fixed geometry (e.g. :func:`models.wire_board.add_fixtures`) before
+    ``Finalize()``."""
     W = np.asarray(waypoints, float)
     b = DiagramBuilder()
     plant, sg = AddMultibodyPlant(MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap"), b)
     add_table(plant, size=(1.6, 1.2))
+    if scene is not None:
+        scene(plant)
     rope = add_rope(plant, RopeSpec(n_links=n_links, driven_end=point_handles == 0,
                                     bending_stiffness=bending_stiffness), scene_graph=sg)
     hands = PointHandles(plant, rope, point_handles) if point_handles else None

@@ -1,0 +1,204 @@
+"""The wire-harness cell (Ch. 6, Fig. 6.19): the rope-tracking rig (:mod:`diagrams.rope_tracking_rig`) with fixtures on
+the board (:mod:`models.wire_board`), two point hands (hand 0 holds the wire's connector end, link 0, hand 1 routes
+it) and the SPR observer on the overhead camera's cloud, started from its first cloud.
+
+One trial (:func:`harness_trial`) routes the wire into the fixtures in order.  Each placement is planned from the
+observer's estimate only: the node whose arc length from the last seated fixture is the span's straight length times
+``1 + allowance`` is grasped, lifted over the posts, carried above the slot and lowered into it.  After it settles the
+estimate is checked (:func:`leafsystems.deformable.harness.assess`): the fixture seated, its incoming span not loose.
+A failed check is redone (``max_redos``): a loose span is first pulled out (the node in the slot lifted and laid down
+the excess length further along the route), then the placement is planned again from the new estimate.  Planted
+failures (``plant``: ``("drop", j)``, the wire laid ``drop_offset`` beside fixture j; ``("slack", j)``, the node
+``slack_length`` further along taken to fixture j) are made in the first placement of fixture j only.  Every check
+is scored against the same verdicts on the simulated rope (the truth).
+"""
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from diagrams.rope_tracking_rig import make_rope_tracking_rig
+from leafsystems.deformable.harness import assess, node_at_arc, passage
+from leafsystems.deformable.initialization import initial_nodes
+from leafsystems.deformable.observer import ObserverParams, VirtualRopeParams
+from leafsystems.deformable.perception import CloudCorruption, PerceptionConfig
+from models.rope import straight_rope_pose
+from models.wire_board import BoardLayout, FixtureSpec, add_fixtures, random_layout
+
+__all__ = ["HarnessConfig", "harness_trial", "PLANTS"]
+
+PLANTS = ("none", "drop", "slack")
+
+
+@dataclass
+class HarnessConfig:
+    """The cell and the routing skill (m, s, m/s)."""
+
+    fixtures: int = 4
+    spacing: list[float] = field(default_factory=lambda: [0.15, 0.20])  # x step between fixtures
+    lateral: list[float] = field(default_factory=lambda: [0.06, 0.12])  # |y| of a fixture off the connector's line
+    anchor: list[float] = field(default_factory=lambda: [-0.45, 0.0])
+    fixture: FixtureSpec = field(default_factory=FixtureSpec)
+    time_step: float = 1e-3
+    n_links: int = 50
+    bending_stiffness: float = 0.005  # N·m/rad: the limp rope of the rope scenarios
+    voxel_size: float = 0.012
+    allowance: float = 0.03  # the length routed into a span beyond its straight length (fraction)
+    lift: float = 0.03  # height above the posts' tops a carried node travels at
+    speed: float = 0.12
+    settle: float = 0.6
+    seat_tolerance: float = 0.012  # the estimate's passage within this of a slot centre: seated
+    slack_ratio: float = 1.15  # a span longer than this times its straight distance: loose
+    max_redos: int = 2
+    drop_offset: float = 0.045  # a planted drop: laid this far beside the slot (across its axis)
+    slack_length: float = 0.10  # a planted slack: this much more wire taken into the span
+    pull_fraction: float = 0.8  # a loose span's redo first pulls this fraction of its estimated excess out
+    em_iterations: int = 8
+
+
+def _observer(cfg: HarnessConfig) -> ObserverParams:
+    base = ObserverParams(rope=VirtualRopeParams(table_height=0.0), reacquire=True)
+    return replace(base, spr=replace(base.spr, max_iter=cfg.em_iterations))
+
+
+class _Cell:
+    """One trial's simulator, rig and the hands' routines."""
+
+    def __init__(self, cfg: HarnessConfig, layout: BoardLayout, meshcat=None):
+        from pydrake.systems.analysis import Simulator
+
+        self.cfg, self.layout = cfg, layout
+        W = np.array([[0.0, layout.anchor[0], layout.anchor[1], 0.006]])
+        pcfg = PerceptionConfig(voxel_size=cfg.voxel_size, corruption=CloudCorruption())
+        self.params = _observer(cfg)
+        rig = make_rope_tracking_rig(W, cfg.time_step, cfg.n_links, cfg.bending_stiffness, pcfg, self.params,
+                                     meshcat, point_handles=2, scene=lambda plant: add_fixtures(plant, layout))
+        self.rig = rig
+        self.sim = Simulator(rig.diagram)
+        root = self.sim.get_mutable_context()
+        self.pc = rig.plant.GetMyMutableContextFromRoot(root)
+        self.spec = rig.rope.spec
+        straight_rope_pose(rig.plant, self.pc, rig.rope, [layout.anchor[0], layout.anchor[1], self.spec.radius + 1e-3])
+        rig.handles.reset(self.pc)
+        rig.handles.grasp(self.pc, 0, 0)  # the connector
+        Y0 = rig.cloud.cloud_array(rig.cloud.GetMyContextFromRoot(root))[0]
+        x0 = initial_nodes(Y0, cfg.n_links, self.spec.link_length, first_end_near=[*layout.anchor, 0.0],
+                           surface_offset=self.spec.radius)
+        rig.observer.reset(rig.observer.GetMyMutableContextFromRoot(root), x0)
+        self.obs_ctx = rig.observer.GetMyContextFromRoot(root)
+        self.sim.Initialize()
+        self.max_tension = 0.0
+
+    def advance(self, t: float) -> None:
+        self.sim.AdvanceTo(t)
+        self.max_tension = max(self.max_tension, float(self.rig.rope.measure(self.rig.plant, self.pc).tension.max()))
+
+    def estimate(self) -> np.ndarray:
+        """The observer's nodes (N, 3) after its next frame."""
+        t = self.pc.get_time()
+        self.advance(math.ceil(t / self.params.period + 1e-9) * self.params.period + 1e-6)
+        return self.rig.observer.GetOutputPort("node_positions").Eval(self.obs_ctx).reshape(-1, 3).copy()
+
+    def truth(self) -> np.ndarray:
+        return self.rig.rope.link_centres(self.rig.plant, self.pc)
+
+    def carry(self, n: int, target_xy) -> None:
+        """Hand 1 takes node n up over the posts, above ``target_xy`` and down onto the board; lets go; settles."""
+        h, cfg, z0 = self.rig.handles, self.cfg, self.spec.radius + 1e-3
+        h.grasp(self.pc, 1, int(n))
+        p = h.position(self.pc, 1)
+        up = cfg.fixture.post_height + cfg.lift
+        x, y = float(target_xy[0]), float(target_xy[1])
+        self.advance(h.move(self.pc, {1: [[p[0], p[1], up], [x, y, up], [x, y, z0]]}, cfg.speed))
+        h.release(self.pc, 1)
+        h._place(self.pc, 1, h.position(self.pc, 1), self.pc.get_time())
+        self.advance(self.pc.get_time() + cfg.settle)
+        h.sources[1].UpdateTrajectory(h._hold(h.PARK, self.pc.get_time()))
+
+    def verdict(self, X: np.ndarray, upto: int):
+        c = self.cfg
+        return assess(X, self.layout.anchor, self.layout.slots[:upto + 1], c.seat_tolerance,
+                      c.fixture.post_height, c.slack_ratio, anchor_arc=-0.5 * self.spec.link_length)
+
+
+def _placement(cell: _Cell, X: np.ndarray, j: int, extra: float = 0.0) -> int:
+    """The node to take into fixture j, from the estimate X: the arc of the previous route point's passage (the
+    connector for j = 0) plus the span's straight length times 1 + allowance (+ ``extra``)."""
+    lay, cfg = cell.layout, cell.cfg
+    start = -0.5 * cell.spec.link_length if j == 0 else passage(X, lay.slots[j - 1]).arc
+    return node_at_arc(X, start + lay.span_lengths()[j] * (1.0 + cfg.allowance) + extra)
+
+
+def harness_trial(item) -> dict:
+    """``item = (config, seed, plant, meshcat)``; ``plant`` = (kind, fixture) with kind in :data:`PLANTS`.
+
+    Returns the layout, every check (``checks``: fixture, attempt, the estimate's and the truth's verdicts for the
+    fixture and its span, and whether a failure was planted there), the final truth (``success``: every fixture
+    seated and no span loose), redo counts, the peak tension and the final estimate's mean node error."""
+    cfg, seed, plant, meshcat = item
+    wall = time.perf_counter()
+    kind, planted_at = plant
+    if kind not in PLANTS:
+        raise ValueError(f"plant kind must be one of {PLANTS}, got {kind!r}")
+    rng = np.random.default_rng([seed, 7])
+    layout = random_layout(rng, cfg.fixtures, cfg.anchor, cfg.spacing, cfg.lateral, cfg.fixture)
+    cell = _Cell(cfg, layout, meshcat)
+    if meshcat is not None:
+        meshcat.StartRecording(frames_per_second=10.0)
+    checks, redos = [], 0
+    attempts = np.zeros(cfg.fixtures, int)  # placements of each fixture so far
+    n_axis = np.stack([-layout.axes[:, 1], layout.axes[:, 0]], axis=1)
+    routed = 0  # fixtures 0 … routed - 1 have been placed at least once
+    X = cell.estimate()
+    while True:
+        failing = []
+        if routed:
+            est = cell.verdict(X, routed - 1)
+            failing = [k for k in range(routed) if not est.ok[k]]
+        k = failing[0] if failing else None
+        if k is not None and attempts[k] <= cfg.max_redos:  # redo the first failed fixture
+            redos += 1
+            if est.loose[k]:  # pull the span's excess out first: the node in the slot laid further along the route
+                excess = (est.ratio[k] - 1.0 - cfg.allowance) * layout.span_lengths()[k]
+                cell.carry(est.passages[k].node, layout.slots[k] + cfg.pull_fraction * max(excess, 0.0)
+                           * layout.axes[k])
+                X = cell.estimate()
+            j, planted = k, "none"
+            cell.carry(_placement(cell, X, j), layout.slots[j])
+        elif routed < cfg.fixtures and k is None:
+            j = routed
+            routed += 1
+            planted = kind if (kind != "none" and planted_at == j) else "none"
+            target, extra = layout.slots[j], 0.0
+            if planted == "drop":
+                outward = np.sign(n_axis[j, 1] * (layout.slots[j, 1] - layout.anchor[1])) or 1.0
+                target = target + outward * cfg.drop_offset * n_axis[j]  # beside the slot, away from the line
+            if planted == "slack":
+                extra = cfg.slack_length
+            cell.carry(_placement(cell, X, j, extra), target)
+        else:
+            break  # all routed and checked, or a fixture out of redos
+        attempts[j] += 1
+        X = cell.estimate()
+        est, tru = cell.verdict(X, routed - 1), cell.verdict(cell.truth(), routed - 1)
+        checks.append({"placed": j, "attempt": int(attempts[j]), "planted": planted, "routed": routed,
+                       "est_seated": est.seated.tolist(), "est_loose": est.loose.tolist(),
+                       "true_seated": tru.seated.tolist(), "true_loose": tru.loose.tolist(),
+                       "est_ratio": est.ratio.tolist(), "true_ratio": tru.ratio.tolist(),
+                       "est_distance_mm": [1e3 * p.distance for p in est.passages],
+                       "true_distance_mm": [1e3 * p.distance for p in tru.passages]})
+    X = cell.estimate()
+    final_est, final = cell.verdict(X, cfg.fixtures - 1), cell.verdict(cell.truth(), cfg.fixtures - 1)
+    if meshcat is not None:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+    return {"seed": seed, "plant": [kind, int(planted_at)], "slots": layout.slots.tolist(),
+            "checks": checks, "redos": redos,
+            "success": bool(np.all(final.ok) and cell.max_tension <= cell.spec.tension_limit),
+            "final_seated": final.seated.tolist(), "final_ratio": final.ratio.tolist(),
+            "final_est_ok": final_est.ok.tolist(),
+            "final_error_mm": float(1e3 * np.linalg.norm(X - cell.truth(), axis=1).mean()),
+            "max_tension_N": cell.max_tension, "sim_time_s": float(cell.pc.get_time()),
+            "final_estimate": X.tolist(), "final_truth": cell.truth().tolist(), "wall_s": time.perf_counter() - wall}
