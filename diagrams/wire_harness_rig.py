@@ -3,8 +3,9 @@ the board (:mod:`models.wire_board`), two point hands (hand 0 holds the wire's c
 it) and the SPR observer on the overhead camera's cloud, started from its first cloud.
 
 One trial (:func:`harness_trial`) routes the wire into the fixtures in order.  Each placement is planned from the
-observer's estimate only: the node whose arc length from the last seated fixture is the span's straight length times
-``1 + allowance`` is grasped, lifted over the posts, carried above the slot and lowered into it.  After it settles the
+observer's estimate only: the node whose arc length from the last seated fixture is ``1 + allowance`` times the
+span's length as carried (:func:`_placement`) is grasped, lifted over the posts, carried above the slot and lowered
+into it.  After it settles the
 estimate is checked (:func:`leafsystems.deformable.harness.assess`): the fixture seated, its incoming span not loose.
 A failed check is redone (``max_redos``): a loose span is first pulled out (the node in the slot lifted and laid down
 the excess length further along the route), then the placement is planned again from the new estimate.  Planted
@@ -45,17 +46,20 @@ class HarnessConfig:
     n_links: int = 50
     bending_stiffness: float = 0.005  # N·m/rad: the limp rope of the rope scenarios
     voxel_size: float = 0.012
-    allowance: float = 0.03  # the length routed into a span beyond its straight length (fraction)
-    lift: float = 0.03  # height above the posts' tops a carried node travels at
+    allowance: float = 0.02  # the length routed into a span beyond its carried length (fraction, _placement)
+    lift: float = 0.02  # height above the posts' tops a carried node travels at
     speed: float = 0.12
     settle: float = 0.6
     seat_tolerance: float = 0.012  # the estimate's passage within this of a slot centre: seated
-    slack_ratio: float = 1.15  # a span longer than this times its straight distance: loose
+    # a span longer than this times its straight distance: loose (a placement routes up to ≈ 1.12 into the shortest
+    # span, the allowance and the node spacing; a planted slack ≥ 1.33 into the longest)
+    slack_ratio: float = 1.2
     max_redos: int = 2
     drop_offset: float = 0.045  # a planted drop: laid this far beside the slot (across its axis)
     slack_length: float = 0.10  # a planted slack: this much more wire taken into the span
     pull_fraction: float = 0.8  # a loose span's redo first pulls this fraction of its estimated excess out
     em_iterations: int = 8
+    tension_sample: float = 0.01  # s between the readings of the rope's tension (a break above its limit fails)
 
 
 def _observer(cfg: HarnessConfig) -> ObserverParams:
@@ -92,8 +96,14 @@ class _Cell:
         self.max_tension = 0.0
 
     def advance(self, t: float) -> None:
-        self.sim.AdvanceTo(t)
-        self.max_tension = max(self.max_tension, float(self.rig.rope.measure(self.rig.plant, self.pc).tension.max()))
+        """Simulates to ``t``, the rope's largest joint tension read every ``tension_sample`` s on the way."""
+        t_now = self.pc.get_time()
+        for tt in np.append(np.arange(t_now + self.cfg.tension_sample, t, self.cfg.tension_sample), t):
+            if tt <= self.pc.get_time():
+                continue
+            self.sim.AdvanceTo(float(tt))
+            T = float(self.rig.rope.measure(self.rig.plant, self.pc).tension.max())
+            self.max_tension = max(self.max_tension, T)
 
     def estimate(self) -> np.ndarray:
         """The observer's nodes (N, 3) after its next frame."""
@@ -105,13 +115,16 @@ class _Cell:
         return self.rig.rope.link_centres(self.rig.plant, self.pc)
 
     def carry(self, n: int, target_xy) -> None:
-        """Hand 1 takes node n up over the posts, above ``target_xy`` and down onto the board; lets go; settles."""
+        """Hand 1 takes node n over the posts to above ``target_xy`` and down onto the board; lets go; settles.  It
+        rises on its way (at 60 % of the horizontal distance it is at the carrying height): a node lifted straight up
+        off a straight wire would pull it taut against the connector or the last fixture."""
         h, cfg, z0 = self.rig.handles, self.cfg, self.spec.radius + 1e-3
         h.grasp(self.pc, 1, int(n))
         p = h.position(self.pc, 1)
         up = cfg.fixture.post_height + cfg.lift
         x, y = float(target_xy[0]), float(target_xy[1])
-        self.advance(h.move(self.pc, {1: [[p[0], p[1], up], [x, y, up], [x, y, z0]]}, cfg.speed))
+        q = p[:2] + 0.6 * (np.array([x, y]) - p[:2])
+        self.advance(h.move(self.pc, {1: [[q[0], q[1], up], [x, y, up], [x, y, z0]]}, cfg.speed))
         h.release(self.pc, 1)
         h._place(self.pc, 1, h.position(self.pc, 1), self.pc.get_time())
         self.advance(self.pc.get_time() + cfg.settle)
@@ -125,10 +138,14 @@ class _Cell:
 
 def _placement(cell: _Cell, X: np.ndarray, j: int, extra: float = 0.0) -> int:
     """The node to take into fixture j, from the estimate X: the arc of the previous route point's passage (the
-    connector for j = 0) plus the span's straight length times 1 + allowance (+ ``extra``)."""
+    connector for j = 0) plus 1 + allowance times the span's length as carried — from the previous route point on
+    the board to the node above the slot at the carrying height h, √(d² + h²), so that the wire is not pulled taut
+    (and the previous fixture not unseated) while it is lifted — plus ``extra``."""
     lay, cfg = cell.layout, cell.cfg
     start = -0.5 * cell.spec.link_length if j == 0 else passage(X, lay.slots[j - 1]).arc
-    return node_at_arc(X, start + lay.span_lengths()[j] * (1.0 + cfg.allowance) + extra)
+    h = cfg.fixture.post_height + cfg.lift
+    return node_at_arc(X, start + math.hypot(lay.span_lengths()[j], h) * (1.0 + cfg.allowance) + extra,
+                       at_least=True)
 
 
 def harness_trial(item) -> dict:
@@ -160,7 +177,8 @@ def harness_trial(item) -> dict:
         k = failing[0] if failing else None
         if k is not None and attempts[k] <= cfg.max_redos:  # redo the first failed fixture
             redos += 1
-            if est.loose[k]:  # pull the span's excess out first: the node in the slot laid further along the route
+            if est.loose[k] and est.seated[k]:  # slack: pull the excess out first, the node in the slot laid
+                #                                   further along the route
                 excess = (est.ratio[k] - 1.0 - cfg.allowance) * layout.span_lengths()[k]
                 cell.carry(est.passages[k].node, layout.slots[k] + cfg.pull_fraction * max(excess, 0.0)
                            * layout.axes[k])

@@ -90,6 +90,10 @@ def assess(X: np.ndarray, anchor, slots, seat_tolerance: float, post_height: flo
     return HarnessVerdict(seated, ratio, ratio > ratio_max, ps)
 
 
-def node_at_arc(X: np.ndarray, arc: float) -> int:
-    """The node of ``X`` (N, 3) whose arc length from node 0 is nearest ``arc`` (m)."""
-    return int(np.argmin(np.abs(arc_lengths(X) - float(arc))))
+def node_at_arc(X: np.ndarray, arc: float, at_least: bool = False) -> int:
+    """The node of ``X`` (N, 3) whose arc length from node 0 is nearest ``arc`` (m); with ``at_least`` the first
+    node at or beyond it (the last node if none is)."""
+    s = arc_lengths(X)
+    if at_least:
+        return int(min(np.searchsorted(s, float(arc) - 1e-12), len(s) - 1))
+    return int(np.argmin(np.abs(s - float(arc))))
