@@ -4,8 +4,9 @@ it) and the SPR observer on the overhead camera's cloud, started from its first 
 
 One trial (:func:`harness_trial`) routes the wire into the fixtures in order.  Each placement is planned from the
 observer's estimate only: the node whose arc length from the last seated fixture is ``1 + allowance`` times the
-span's length as carried (:func:`_placement`) is grasped, lifted over the posts, carried above the slot and lowered
-into it.  After it settles the
+span's length as carried (:func:`_placement`) is grasped where the estimate puts it (the hand closes on the
+simulated wire's nearest link there, or on nothing: :meth:`_Cell.carry`), lifted over the posts, carried above the
+slot and lowered into it.  After it settles the
 estimate is checked (:func:`leafsystems.deformable.harness.assess`): the fixture seated, its incoming span not loose.
 A failed check is redone (``max_redos``): a loose span is first pulled out (the node in the slot lifted and laid down
 the excess length further along the route), then the placement is planned again from the new estimate.  Planted
@@ -60,6 +61,7 @@ class HarnessConfig:
     pull_fraction: float = 0.8  # a loose span's redo first pulls this fraction of its estimated excess out
     em_iterations: int = 8
     tension_sample: float = 0.01  # s between the readings of the rope's tension (a break above its limit fails)
+    capture: float = 0.015  # m: a hand closing farther than this from every link of the wire holds nothing
 
 
 def _observer(cfg: HarnessConfig) -> ObserverParams:
@@ -94,6 +96,7 @@ class _Cell:
         self.obs_ctx = rig.observer.GetMyContextFromRoot(root)
         self.sim.Initialize()
         self.max_tension = 0.0
+        self.misses = 0  # carries whose hand closed on no wire
 
     def advance(self, t: float) -> None:
         """Simulates to ``t``, the rope's largest joint tension read every ``tension_sample`` s on the way."""
@@ -114,12 +117,18 @@ class _Cell:
     def truth(self) -> np.ndarray:
         return self.rig.rope.link_centres(self.rig.plant, self.pc)
 
-    def carry(self, n: int, target_xy) -> None:
-        """Hand 1 takes node n over the posts to above ``target_xy`` and down onto the board; lets go; settles.  It
-        rises on its way (at 60 % of the horizontal distance it is at the carrying height): a node lifted straight up
-        off a straight wire would pull it taut against the connector or the last fixture."""
+    def carry(self, X: np.ndarray, n: int, target_xy) -> bool:
+        """Hand 1 closes where the estimate X puts node n, takes the wire there over the posts to above
+        ``target_xy`` and down onto the board; lets go; settles.  The link it holds is the simulated wire's nearest
+        to that point (a hand closes on what is there); none within ``capture`` is a miss (returns False, nothing
+        moves).  It rises on its way (at the carrying height 60 % of the horizontal distance across): a node lifted
+        straight up off a straight wire would pull it taut against the connector or the last fixture."""
         h, cfg, z0 = self.rig.handles, self.cfg, self.spec.radius + 1e-3
-        h.grasp(self.pc, 1, int(n))
+        d = np.linalg.norm(self.truth() - X[int(n)], axis=1)
+        if d.min() > cfg.capture:
+            self.misses += 1
+            return False
+        h.grasp(self.pc, 1, int(np.argmin(d)))
         p = h.position(self.pc, 1)
         up = cfg.fixture.post_height + cfg.lift
         x, y = float(target_xy[0]), float(target_xy[1])
@@ -129,6 +138,7 @@ class _Cell:
         h._place(self.pc, 1, h.position(self.pc, 1), self.pc.get_time())
         self.advance(self.pc.get_time() + cfg.settle)
         h.sources[1].UpdateTrajectory(h._hold(h.PARK, self.pc.get_time()))
+        return True
 
     def verdict(self, X: np.ndarray, upto: int):
         c = self.cfg
@@ -180,11 +190,11 @@ def harness_trial(item) -> dict:
             if est.loose[k] and est.seated[k]:  # slack: pull the excess out first, the node in the slot laid
                 #                                   further along the route
                 excess = (est.ratio[k] - 1.0 - cfg.allowance) * layout.span_lengths()[k]
-                cell.carry(est.passages[k].node, layout.slots[k] + cfg.pull_fraction * max(excess, 0.0)
+                cell.carry(X, est.passages[k].node, layout.slots[k] + cfg.pull_fraction * max(excess, 0.0)
                            * layout.axes[k])
                 X = cell.estimate()
             j, planted = k, "none"
-            cell.carry(_placement(cell, X, j), layout.slots[j])
+            cell.carry(X, _placement(cell, X, j), layout.slots[j])
         elif routed < cfg.fixtures and k is None:
             j = routed
             routed += 1
@@ -195,7 +205,7 @@ def harness_trial(item) -> dict:
                 target = target + outward * cfg.drop_offset * n_axis[j]  # beside the slot, away from the line
             if planted == "slack":
                 extra = cfg.slack_length
-            cell.carry(_placement(cell, X, j, extra), target)
+            cell.carry(X, _placement(cell, X, j, extra), target)
         else:
             break  # all routed and checked, or a fixture out of redos
         attempts[j] += 1
@@ -218,5 +228,5 @@ def harness_trial(item) -> dict:
             "final_seated": final.seated.tolist(), "final_ratio": final.ratio.tolist(),
             "final_est_ok": final_est.ok.tolist(),
             "final_error_mm": float(1e3 * np.linalg.norm(X - cell.truth(), axis=1).mean()),
-            "max_tension_N": cell.max_tension, "sim_time_s": float(cell.pc.get_time()),
+            "max_tension_N": cell.max_tension, "missed_grasps": cell.misses, "sim_time_s": float(cell.pc.get_time()),
             "final_estimate": X.tolist(), "final_truth": cell.truth().tolist(), "wall_s": time.perf_counter() - wall}

@@ -134,6 +134,7 @@ def run(cfg: WireHarnessConfig, ctx: ScenarioContext) -> dict:
         "redos_mean": float(np.mean([t["redos"] for t in trials])),
         "final_estimate_error_mm": float(np.mean([t["final_error_mm"] for t in trials])),
         "max_tension_N": float(max(t["max_tension_N"] for t in trials)),
+        "missed_grasps": int(sum(t["missed_grasps"] for t in trials)),
         "wall_s_per_trial": float(np.mean([t["wall_s"] for t in trials])),
         "fixtures": cfg.fixtures, "seat_tolerance_m": cfg.seat_tolerance, "slack_ratio": cfg.slack_ratio,
     }
