@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from diagrams.rope_tracking_rig import make_rope_tracking_rig
-from leafsystems.deformable.harness import assess, node_at_arc, passage
+from leafsystems.deformable.harness import HarnessVerdict, assess, node_at_arc, passage
 from leafsystems.deformable.initialization import initial_nodes
 from leafsystems.deformable.observer import ObserverParams, VirtualRopeParams
 from leafsystems.deformable.perception import CloudCorruption, PerceptionConfig
@@ -124,6 +124,8 @@ class _Cell:
         moves).  It rises on its way (at the carrying height 60 % of the horizontal distance across): a node lifted
         straight up off a straight wire would pull it taut against the connector or the last fixture."""
         h, cfg, z0 = self.rig.handles, self.cfg, self.spec.radius + 1e-3
+        if not np.all(np.isfinite(target_xy)):
+            raise ValueError(f"target_xy must be finite, got {target_xy!r}")
         d = np.linalg.norm(self.truth() - X[int(n)], axis=1)
         if d.min() > cfg.capture:
             self.misses += 1
@@ -163,7 +165,9 @@ def harness_trial(item) -> dict:
 
     Returns the layout, every check (``checks``: fixture, attempt, the estimate's and the truth's verdicts for the
     fixture and its span, and whether a failure was planted there), the final truth (``success``: every fixture
-    seated and no span loose), redo counts, the peak tension and the final estimate's mean node error."""
+    seated and no span loose, no link above the rope's tension limit, the simulation intact), redo counts, missed
+    grasps, the peak tension and the final estimate's mean node error.  A simulation that fails (a RuntimeError from
+    Drake) ends the trial as failed, its first line in ``error``."""
     cfg, seed, plant, meshcat = item
     wall = time.perf_counter()
     kind, planted_at = plant
@@ -174,11 +178,52 @@ def harness_trial(item) -> dict:
     cell = _Cell(cfg, layout, meshcat)
     if meshcat is not None:
         meshcat.StartRecording(frames_per_second=10.0)
-    checks, redos = [], 0
+    try:
+        checks, redos = _route(cell, kind, planted_at)
+        error = None
+    except RuntimeError as e:  # the simulation failed (e.g. a contact solve on non-finite values): a failed trial
+        checks, redos, error = getattr(e, "checks", []), getattr(e, "redos", 0), str(e).splitlines()[0][:200]
+    X = cell.estimate() if error is None else np.full((cfg.n_links, 3), np.nan)
+    final_est = cell.verdict(X, cfg.fixtures - 1) if error is None else None
+    truth = cell.truth()
+    if np.all(np.isfinite(truth)):
+        final = cell.verdict(truth, cfg.fixtures - 1)
+    else:  # the simulation blew up: nothing is assembled
+        final = HarnessVerdict(np.zeros(cfg.fixtures, bool), np.full(cfg.fixtures, np.inf),
+                               np.ones(cfg.fixtures, bool), [])
+    if meshcat is not None:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+    return {"seed": seed, "plant": [kind, int(planted_at)], "slots": layout.slots.tolist(), "axes": layout.axes.tolist(),
+            "checks": checks, "redos": redos, "error": error,
+            "success": bool(error is None and np.all(final.ok) and cell.max_tension <= cell.spec.tension_limit),
+            "final_seated": final.seated.tolist(), "final_ratio": final.ratio.tolist(),
+            "final_est_ok": None if final_est is None else final_est.ok.tolist(),
+            "final_error_mm": float(1e3 * np.linalg.norm(X - truth, axis=1).mean()),
+            "max_tension_N": cell.max_tension, "missed_grasps": cell.misses, "sim_time_s": float(cell.pc.get_time()),
+            "final_estimate": X.tolist(), "final_truth": truth.tolist(), "wall_s": time.perf_counter() - wall}
+
+
+def _route(cell: _Cell, kind: str, planted_at: int) -> tuple[list, int]:
+    """The routing loop of :func:`harness_trial` (module docstring); returns (checks, redos).  A RuntimeError from the
+    simulation carries the checks so far as its ``checks`` and ``redos`` attributes."""
+    cfg, layout = cell.cfg, cell.layout
+    checks = []
     attempts = np.zeros(cfg.fixtures, int)  # placements of each fixture so far
     n_axis = np.stack([-layout.axes[:, 1], layout.axes[:, 0]], axis=1)
-    routed = 0  # fixtures 0 … routed - 1 have been placed at least once
     X = cell.estimate()
+    try:
+        _route_loop(cell, kind, planted_at, checks, attempts, n_axis, X)
+    except RuntimeError as e:
+        e.checks, e.redos = checks, sum(c["attempt"] > 1 for c in checks)
+        raise
+    return checks, sum(c["attempt"] > 1 for c in checks)
+
+
+def _route_loop(cell: _Cell, kind: str, planted_at: int, checks: list, attempts: np.ndarray, n_axis: np.ndarray,
+                X: np.ndarray) -> None:
+    cfg, layout = cell.cfg, cell.layout
+    routed = 0  # fixtures 0 … routed - 1 have been placed at least once
     while True:
         failing = []
         if routed:
@@ -186,12 +231,11 @@ def harness_trial(item) -> dict:
             failing = [k for k in range(routed) if not est.ok[k]]
         k = failing[0] if failing else None
         if k is not None and attempts[k] <= cfg.max_redos:  # redo the first failed fixture
-            redos += 1
-            if est.loose[k] and est.seated[k]:  # slack: pull the excess out first, the node in the slot laid
-                #                                   further along the route
+            if est.loose[k] and est.seated[k] and np.isfinite(est.ratio[k]):  # slack: pull the excess out first,
+                # the node in the slot laid further along the route (at most twice a planted slack's length)
                 excess = (est.ratio[k] - 1.0 - cfg.allowance) * layout.span_lengths()[k]
-                cell.carry(X, est.passages[k].node, layout.slots[k] + cfg.pull_fraction * max(excess, 0.0)
-                           * layout.axes[k])
+                pull = min(cfg.pull_fraction * max(excess, 0.0), 2.0 * cfg.slack_length)
+                cell.carry(X, est.passages[k].node, layout.slots[k] + pull * layout.axes[k])
                 X = cell.estimate()
             j, planted = k, "none"
             cell.carry(X, _placement(cell, X, j), layout.slots[j])
@@ -217,16 +261,3 @@ def harness_trial(item) -> dict:
                        "est_ratio": est.ratio.tolist(), "true_ratio": tru.ratio.tolist(),
                        "est_distance_mm": [1e3 * p.distance for p in est.passages],
                        "true_distance_mm": [1e3 * p.distance for p in tru.passages]})
-    X = cell.estimate()
-    final_est, final = cell.verdict(X, cfg.fixtures - 1), cell.verdict(cell.truth(), cfg.fixtures - 1)
-    if meshcat is not None:
-        meshcat.StopRecording()
-        meshcat.PublishRecording()
-    return {"seed": seed, "plant": [kind, int(planted_at)], "slots": layout.slots.tolist(),
-            "checks": checks, "redos": redos,
-            "success": bool(np.all(final.ok) and cell.max_tension <= cell.spec.tension_limit),
-            "final_seated": final.seated.tolist(), "final_ratio": final.ratio.tolist(),
-            "final_est_ok": final_est.ok.tolist(),
-            "final_error_mm": float(1e3 * np.linalg.norm(X - cell.truth(), axis=1).mean()),
-            "max_tension_N": cell.max_tension, "missed_grasps": cell.misses, "sim_time_s": float(cell.pc.get_time()),
-            "final_estimate": X.tolist(), "final_truth": cell.truth().tolist(), "wall_s": time.perf_counter() - wall}

@@ -89,7 +89,9 @@ def _plot(trials: list, cfg: WireHarnessConfig, ctx: ScenarioContext) -> None:
     for ax, t in zip(axes[0], shown):
         S = np.asarray(t["slots"])
         ax.plot(*np.vstack([cfg.anchor, S]).T, ":", color="0.6", label="route")
-        ax.plot(*S.T, "ks", ms=7, mfc="none", label="fixtures")
+        A = np.asarray(t["axes"])
+        posts = np.concatenate([S + sgn * cfg.fixture.post_offset * np.c_[-A[:, 1], A[:, 0]] for sgn in (1, -1)])
+        ax.plot(*posts.T, "o", color="0.3", ms=4, label="fixture posts")
         ax.plot(*np.asarray(t["final_truth"])[:, :2].T, "-", color="tab:orange", lw=3, alpha=0.6, label="wire")
         ax.plot(*np.asarray(t["final_estimate"])[:, :2].T, ".-", color="tab:blue", ms=3, label="estimate")
         kind, at = t["plant"]
@@ -132,7 +134,8 @@ def run(cfg: WireHarnessConfig, ctx: ScenarioContext) -> dict:
         "all_planted_detected": det["planted_detected"] == det["planted"],
         "no_false_alarm": det["false_alarms"] == 0,
         "redos_mean": float(np.mean([t["redos"] for t in trials])),
-        "final_estimate_error_mm": float(np.mean([t["final_error_mm"] for t in trials])),
+        "final_estimate_error_mm": float(np.nanmean([t["final_error_mm"] for t in trials])),
+        "simulation_failures": [{"seed": t["seed"], "error": t["error"]} for t in trials if t["error"]],
         "max_tension_N": float(max(t["max_tension_N"] for t in trials)),
         "missed_grasps": int(sum(t["missed_grasps"] for t in trials)),
         "wall_s_per_trial": float(np.mean([t["wall_s"] for t in trials])),

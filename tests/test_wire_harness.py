@@ -57,6 +57,15 @@ def test_wire_routed_out_of_order_is_loose():
     assert v.loose[1] and np.isinf(v.ratio[1])
 
 
+def test_wire_passing_a_fixture_out_of_route_order_does_not_seat_it():
+    """The wire passes through fixture 1's slot before it reaches the connector, then through fixture 0 and away
+    from fixture 1: fixture 1's passage is sought beyond fixture 0's along the wire, so it is not seated."""
+    wire = _wire([[0.45, -0.1], ANCHOR, SLOTS[0], [0.5, 0.3]], n=120)  # through fixture 1 before the anchor only
+    v = assess(wire, ANCHOR, SLOTS, 0.012, 0.025, 1.2, anchor_arc=passage(wire, ANCHOR).arc)
+    assert v.seated.tolist() == [True, False]
+    assert passage(wire, SLOTS[1]).distance < 0.012  # overall, the part before the anchor would seat it
+
+
 def test_passage_and_arc_helpers():
     X = _wire([[0.0, 0.0], [1.0, 0.0]], n=11, z=0.0)
     assert arc_lengths(X)[-1] == pytest.approx(1.0)
