@@ -26,7 +26,7 @@ from leafsystems.deformable.harness import HarnessVerdict, assess, node_at_arc, 
 from leafsystems.deformable.initialization import initial_nodes
 from leafsystems.deformable.observer import ObserverParams, VirtualRopeParams
 from leafsystems.deformable.perception import CloudCorruption, PerceptionConfig
-from models.rope import straight_rope_pose
+from models.rope import RopeSpec, straight_rope_pose
 from models.wire_board import BoardLayout, FixtureSpec, add_fixtures, random_layout
 
 __all__ = ["HarnessConfig", "harness_trial", "PLANTS"]
@@ -39,8 +39,11 @@ class HarnessConfig:
     """The cell and the routing skill (m, s, m/s)."""
 
     fixtures: int = 4
-    spacing: list[float] = field(default_factory=lambda: [0.15, 0.20])  # x step between fixtures
-    lateral: list[float] = field(default_factory=lambda: [0.06, 0.12])  # |y| of a fixture off the connector's line
+    spacing: list[float] = field(default_factory=lambda: [0.13, 0.17])  # x step between fixtures
+    lateral: list[float] = field(default_factory=lambda: [0.05, 0.10])  # |y| of a fixture off the connector's line
+    # the route (connector → last fixture) at most this fraction of the wire's length: the wire reaches the last
+    # fixture with length to spare (a route of 0.98 m on the 1 m wire pulled it taut into the last one, 25 N)
+    max_route_fraction: float = 0.8
     anchor: list[float] = field(default_factory=lambda: [-0.45, 0.0])
     fixture: FixtureSpec = field(default_factory=FixtureSpec)
     time_step: float = 1e-3
@@ -148,16 +151,17 @@ class _Cell:
                       c.fixture.post_height, c.slack_ratio, anchor_arc=-0.5 * self.spec.link_length)
 
 
-def _placement(cell: _Cell, X: np.ndarray, j: int, extra: float = 0.0) -> int:
+def _placement(cell: _Cell, X: np.ndarray, j: int, extra: float = 0.0, target=None) -> int:
     """The node to take into fixture j, from the estimate X: the arc of the previous route point's passage (the
     connector for j = 0) plus 1 + allowance times the span's length as carried — from the previous route point on
-    the board to the node above the slot at the carrying height h, √(d² + h²), so that the wire is not pulled taut
-    (and the previous fixture not unseated) while it is lifted — plus ``extra``."""
+    the board to the node above the slot (or above ``target``, where a planted drop lays it) at the carrying height
+    h, √(d² + h²), so that the wire is not pulled taut (and the previous fixture not unseated) while it is lifted —
+    plus ``extra``."""
     lay, cfg = cell.layout, cell.cfg
     start = -0.5 * cell.spec.link_length if j == 0 else passage(X, lay.slots[j - 1]).arc
     h = cfg.fixture.post_height + cfg.lift
-    return node_at_arc(X, start + math.hypot(lay.span_lengths()[j], h) * (1.0 + cfg.allowance) + extra,
-                       at_least=True)
+    d = lay.span_lengths()[j] if target is None else float(np.linalg.norm(np.asarray(target) - lay.route[j]))
+    return node_at_arc(X, start + math.hypot(d, h) * (1.0 + cfg.allowance) + extra, at_least=True)
 
 
 def harness_trial(item) -> dict:
@@ -174,7 +178,8 @@ def harness_trial(item) -> dict:
     if kind not in PLANTS:
         raise ValueError(f"plant kind must be one of {PLANTS}, got {kind!r}")
     rng = np.random.default_rng([seed, 7])
-    layout = random_layout(rng, cfg.fixtures, cfg.anchor, cfg.spacing, cfg.lateral, cfg.fixture)
+    layout = random_layout(rng, cfg.fixtures, cfg.anchor, cfg.spacing, cfg.lateral, cfg.fixture,
+                           max_route=cfg.max_route_fraction * cfg.n_links * RopeSpec().link_length)
     cell = _Cell(cfg, layout, meshcat)
     if meshcat is not None:
         meshcat.StartRecording(frames_per_second=10.0)
@@ -249,7 +254,7 @@ def _route_loop(cell: _Cell, kind: str, planted_at: int, checks: list, attempts:
                 target = target + outward * cfg.drop_offset * n_axis[j]  # beside the slot, away from the line
             if planted == "slack":
                 extra = cfg.slack_length
-            cell.carry(X, _placement(cell, X, j, extra), target)
+            cell.carry(X, _placement(cell, X, j, extra, target), target)
         else:
             break  # all routed and checked, or a fixture out of redos
         attempts[j] += 1

@@ -67,10 +67,12 @@ def _axes(route: np.ndarray) -> np.ndarray:
     return axes / np.linalg.norm(axes, axis=1, keepdims=True)
 
 
-def random_layout(rng: np.random.Generator, count: int = 4, anchor=(-0.45, 0.0), spacing=(0.15, 0.20),
-                  lateral=(0.06, 0.12), spec: FixtureSpec | None = None) -> BoardLayout:
+def random_layout(rng: np.random.Generator, count: int = 4, anchor=(-0.45, 0.0), spacing=(0.13, 0.17),
+                  lateral=(0.05, 0.10), spec: FixtureSpec | None = None, max_route: float = np.inf) -> BoardLayout:
     """``count`` fixtures: the i-th ``spacing`` (uniform, m) further along +x than the one before it, alternately
-    ``lateral`` (uniform, m) to the +y and the −y side of the connector's line, starting to +y."""
+    ``lateral`` (uniform, m) to the +y and the −y side of the connector's line, starting to +y; drawn again (up to
+    1000 times, else ValueError) until the route (connector → slots) is at most ``max_route`` long (m): the wire must
+    reach the last fixture with length to spare."""
     if not (isinstance(count, (int, np.integer)) and count >= 1):
         raise ValueError(f"count must be an integer >= 1, got {count!r}")
     for name, rng_ in (("spacing", spacing), ("lateral", lateral)):
@@ -78,10 +80,15 @@ def random_layout(rng: np.random.Generator, count: int = 4, anchor=(-0.45, 0.0),
         if not (0 <= lo <= hi):
             raise ValueError(f"{name} must be (lo, hi) with 0 <= lo <= hi, got {rng_!r}")
     a = np.asarray(anchor, float)
-    x = a[0] + np.cumsum(rng.uniform(*spacing, count))
-    y = a[1] + rng.uniform(*lateral, count) * np.where(np.arange(count) % 2 == 0, 1.0, -1.0)
-    slots = np.stack([x, y], axis=1)
-    return BoardLayout(a, slots, _axes(np.vstack([a, slots])), spec or FixtureSpec())
+    for _ in range(1000):
+        x = a[0] + np.cumsum(rng.uniform(*spacing, count))
+        y = a[1] + rng.uniform(*lateral, count) * np.where(np.arange(count) % 2 == 0, 1.0, -1.0)
+        slots = np.stack([x, y], axis=1)
+        route = np.vstack([a, slots])
+        if np.linalg.norm(np.diff(route, axis=0), axis=1).sum() <= max_route:
+            return BoardLayout(a, slots, _axes(route), spec or FixtureSpec())
+    raise ValueError(f"max_route = {max_route} m: no layout of {count} fixtures with spacing {spacing} and lateral "
+                     f"{lateral} is that short")
 
 
 def add_fixtures(plant, layout: BoardLayout) -> list:

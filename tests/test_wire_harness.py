@@ -94,6 +94,10 @@ def test_random_layout_zigzags_along_x():
     assert np.all(np.sign(lay.slots[:, 1]) == [1, -1, 1, -1])
     assert np.allclose(np.linalg.norm(lay.axes, axis=1), 1.0)
     assert FixtureSpec().post_offset > FixtureSpec().half_width > FixtureSpec().wire_radius
+    short = random_layout(np.random.default_rng(3), 4, max_route=0.8)
+    assert short.span_lengths().sum() <= 0.8
+    with pytest.raises(ValueError, match="max_route"):
+        random_layout(np.random.default_rng(3), 4, max_route=0.1)
 
 
 def test_planted_drop_is_detected_and_redone():
