@@ -122,6 +122,16 @@ class PointHandles:
             self.plant.SetConstraintActiveStatus(plant_context, cid, False)
         self.held[h] = None
 
+    def hold(self, plant_context, h: int) -> None:
+        """Handle ``h`` stops where it is: its velocity zeroed and its desired position held there."""
+        self._check(h)
+        self._place(plant_context, h, self.position(plant_context, h), plant_context.get_time())
+
+    def park(self, plant_context, h: int) -> None:
+        """Handle ``h``'s desired position set to :attr:`PARK` (it goes there under its PD)."""
+        self._check(h)
+        self.sources[h].UpdateTrajectory(self._hold(self.PARK, plant_context.get_time()))
+
     def move(self, plant_context, paths: dict, speed: float) -> float:
         """Commands every handle h of ``paths`` (h → (P, 3) waypoints, m) from its current position through its
         waypoints at a common pace: the longest path at ``speed`` (m/s, at least 0.2 s); returns the end time."""

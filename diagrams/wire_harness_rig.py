@@ -42,7 +42,7 @@ class HarnessConfig:
     spacing: list[float] = field(default_factory=lambda: [0.13, 0.17])  # x step between fixtures
     lateral: list[float] = field(default_factory=lambda: [0.05, 0.10])  # |y| of a fixture off the connector's line
     # the route (connector → last fixture) at most this fraction of the wire's length: the wire reaches the last
-    # fixture with length to spare (a route of 0.98 m on the 1 m wire pulled it taut into the last one, 25 N)
+    # fixture with length to spare (why: docs/notes/deformable.md, "Wire-harness assembly")
     max_route_fraction: float = 0.8
     anchor: list[float] = field(default_factory=lambda: [-0.45, 0.0])
     fixture: FixtureSpec = field(default_factory=FixtureSpec)
@@ -55,8 +55,7 @@ class HarnessConfig:
     speed: float = 0.12
     settle: float = 0.6
     seat_tolerance: float = 0.012  # the estimate's passage within this of a slot centre: seated
-    # a span longer than this times its straight distance: loose (a placement routes up to ≈ 1.12 into the shortest
-    # span, the allowance and the node spacing; a planted slack ≥ 1.33 into the longest)
+    # a span longer than this times its straight distance: loose (the choice: docs/notes/deformable.md)
     slack_ratio: float = 1.2
     max_redos: int = 2
     drop_offset: float = 0.045  # a planted drop: laid this far beside the slot (across its axis)
@@ -140,9 +139,9 @@ class _Cell:
         q = p[:2] + 0.6 * (np.array([x, y]) - p[:2])
         self.advance(h.move(self.pc, {1: [[q[0], q[1], up], [x, y, up], [x, y, z0]]}, cfg.speed))
         h.release(self.pc, 1)
-        h._place(self.pc, 1, h.position(self.pc, 1), self.pc.get_time())
+        h.hold(self.pc, 1)
         self.advance(self.pc.get_time() + cfg.settle)
-        h.sources[1].UpdateTrajectory(h._hold(h.PARK, self.pc.get_time()))
+        h.park(self.pc, 1)
         return True
 
     def verdict(self, X: np.ndarray, upto: int):
@@ -212,22 +211,20 @@ def harness_trial(item) -> dict:
 def _route(cell: _Cell, kind: str, planted_at: int) -> tuple[list, int]:
     """The routing loop of :func:`harness_trial` (module docstring); returns (checks, redos).  A RuntimeError from the
     simulation carries the checks so far as its ``checks`` and ``redos`` attributes."""
-    cfg, layout = cell.cfg, cell.layout
     checks = []
-    attempts = np.zeros(cfg.fixtures, int)  # placements of each fixture so far
-    n_axis = np.stack([-layout.axes[:, 1], layout.axes[:, 0]], axis=1)
-    X = cell.estimate()
     try:
-        _route_loop(cell, kind, planted_at, checks, attempts, n_axis, X)
+        _route_loop(cell, kind, planted_at, checks)
     except RuntimeError as e:
         e.checks, e.redos = checks, sum(c["attempt"] > 1 for c in checks)
         raise
     return checks, sum(c["attempt"] > 1 for c in checks)
 
 
-def _route_loop(cell: _Cell, kind: str, planted_at: int, checks: list, attempts: np.ndarray, n_axis: np.ndarray,
-                X: np.ndarray) -> None:
+def _route_loop(cell: _Cell, kind: str, planted_at: int, checks: list) -> None:
+    """Appends one record to ``checks`` after every placement (a redo is a placement whose attempt is > 1)."""
     cfg, layout = cell.cfg, cell.layout
+    attempts = np.zeros(cfg.fixtures, int)  # placements of each fixture so far
+    X = cell.estimate()
     routed = 0  # fixtures 0 … routed - 1 have been placed at least once
     while True:
         failing = []
@@ -250,8 +247,9 @@ def _route_loop(cell: _Cell, kind: str, planted_at: int, checks: list, attempts:
             planted = kind if (kind != "none" and planted_at == j) else "none"
             target, extra = layout.slots[j], 0.0
             if planted == "drop":
-                outward = np.sign(n_axis[j, 1] * (layout.slots[j, 1] - layout.anchor[1])) or 1.0
-                target = target + outward * cfg.drop_offset * n_axis[j]  # beside the slot, away from the line
+                n = layout.normals[j]
+                outward = np.sign(n[1] * (layout.slots[j, 1] - layout.anchor[1])) or 1.0
+                target = target + outward * cfg.drop_offset * n  # beside the slot, away from the line
             if planted == "slack":
                 extra = cfg.slack_length
             cell.carry(X, _placement(cell, X, j, extra, target), target)

@@ -53,6 +53,11 @@ class BoardLayout:
         """(F + 1, 2): the anchor, then the slot centres."""
         return np.vstack([self.anchor, self.slots])
 
+    @property
+    def normals(self) -> np.ndarray:
+        """(F, 2): the unit slot axes turned +90° in the board's plane (across the slot, towards its "l" post)."""
+        return np.stack([-self.axes[:, 1], self.axes[:, 0]], axis=1)
+
     def span_lengths(self) -> np.ndarray:
         """(F,) straight distances anchor → slot 0 → slot 1 → … (m)."""
         return np.linalg.norm(np.diff(self.route, axis=0), axis=1)
@@ -101,8 +106,7 @@ def add_fixtures(plant, layout: BoardLayout) -> list:
     props.AddProperty("material", "hunt_crossley_dissipation", 20.0)
     world = plant.world_body()
     names = []
-    for i, (c, u) in enumerate(zip(layout.slots, layout.axes)):
-        n = np.array([-u[1], u[0]])
+    for i, (c, n) in enumerate(zip(layout.slots, layout.normals)):
         for side, sgn in (("l", 1.0), ("r", -1.0)):
             p = c + sgn * s.post_offset * n
             X = RigidTransform([p[0], p[1], 0.5 * s.post_height])
