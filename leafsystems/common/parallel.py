@@ -244,7 +244,15 @@ def _map_ray(fn: Callable, items: list, jobs: int, desc: str, first_meshcat) -> 
                     results[pending.pop(ref)] = pickle.loads(ray.get(ref))  # a trial's exception is raised here
                     bar.update(1)
                 submit()
-    finally:
+    except Exception:
+        # A trial failed: let the (at most jobs - 1) tasks still in flight finish, then raise.  Not ray.cancel: in
+        # Ray 2.60 cancelling a task whose reply is arriving fails a check in the driver's task manager ("Tried to
+        # complete task that was not pending"), which aborts this process (docs/notes/station.md, "Ray").
+        if pending:
+            ray.wait(list(pending), num_returns=len(pending))
+        raise
+    except BaseException:  # Ctrl-C: the user is leaving; do not wait for the trials in flight
         for ref in pending:
             ray.cancel(ref)
+        raise
     return results
