@@ -64,6 +64,13 @@ class HarnessConfig:
     em_iterations: int = 8
     tension_sample: float = 0.01  # s between the readings of the rope's tension (a break above its limit fails)
     capture: float = 0.015  # m: a hand closing farther than this from every link of the wire holds nothing
+    # m: an estimate whose node 0 is farther than this from the connector hand (which holds link 0) has slid along
+    # the wire; the observer is started again from the current cloud (_Cell.estimate; docs/notes/deformable.md)
+    restart_distance: float = 0.02
+    # m: each fixture's wire is laid this far across its slot from the centre, away from the side its incoming wire
+    # comes from (half the slot's clearance): the wire hanging from the hand to the previous route point then passes the
+    # near post beside it instead of over its top (docs/notes/deformable.md)
+    seat_bias: float = 0.0015
 
 
 def _observer(cfg: HarnessConfig) -> ObserverParams:
@@ -99,6 +106,7 @@ class _Cell:
         self.sim.Initialize()
         self.max_tension = 0.0
         self.misses = 0  # carries whose hand closed on no wire
+        self.restarts = 0  # estimates found slid along the wire, the observer started again from the cloud
 
     def advance(self, t: float) -> None:
         """Simulates to ``t``, the rope's largest joint tension read every ``tension_sample`` s on the way."""
@@ -110,11 +118,30 @@ class _Cell:
             T = float(self.rig.rope.measure(self.rig.plant, self.pc).tension.max())
             self.max_tension = max(self.max_tension, T)
 
-    def estimate(self) -> np.ndarray:
-        """The observer's nodes (N, 3) after its next frame."""
+    def _cloud_nodes(self) -> np.ndarray:
+        """The nodes (N, 3) estimated from the current cloud alone (node 0 the wire's end nearer the connector)."""
+        root = self.sim.get_mutable_context()
+        Y = self.rig.cloud.cloud_array(self.rig.cloud.GetMyContextFromRoot(root))[0]
+        return initial_nodes(Y, self.cfg.n_links, self.spec.link_length,
+                             first_end_near=[*self.layout.anchor, 0.0], surface_offset=self.spec.radius)
+
+    def _next_frame(self) -> np.ndarray:
         t = self.pc.get_time()
         self.advance(math.ceil(t / self.params.period + 1e-9) * self.params.period + 1e-6)
         return self.rig.observer.GetOutputPort("node_positions").Eval(self.obs_ctx).reshape(-1, 3).copy()
+
+    def estimate(self) -> np.ndarray:
+        """The observer's nodes (N, 3) after its next frame.  The skill knows where its connector hand holds link 0:
+        an estimate whose node 0 is more than ``restart_distance`` from that hand has slid along the wire, and the
+        observer is started again from the current cloud (as it was at the start, :meth:`_cloud_nodes`) and the
+        next frame taken."""
+        X = self._next_frame()
+        if np.linalg.norm(X[0] - self.rig.handles.position(self.pc, 0)) > self.cfg.restart_distance:
+            self.restarts += 1
+            self.rig.observer.reset(self.rig.observer.GetMyMutableContextFromRoot(self.sim.get_mutable_context()),
+                                    self._cloud_nodes())
+            X = self._next_frame()
+        return X
 
     def truth(self) -> np.ndarray:
         return self.rig.rope.link_centres(self.rig.plant, self.pc)
@@ -163,6 +190,15 @@ def _placement(cell: _Cell, X: np.ndarray, j: int, extra: float = 0.0, target=No
     return node_at_arc(X, start + math.hypot(d, h) * (1.0 + cfg.allowance) + extra, at_least=True)
 
 
+def _seat_point(layout: BoardLayout, j: int, bias: float) -> np.ndarray:
+    """Where fixture j's wire is laid (2,): the slot centre moved ``bias`` across the slot, away from the side of its
+    axis the previous route point lies on (the side the incoming wire crosses the clip from); the centre itself when
+    that point lies on the axis (the last fixture's axis is its incoming direction)."""
+    n = layout.normals[j]
+    across = float(np.dot(layout.route[j] - layout.slots[j], n))
+    return layout.slots[j] - np.sign(across) * bias * n if abs(across) > 1e-6 else layout.slots[j].copy()
+
+
 def harness_trial(item) -> dict:
     """``item = (config, seed, plant, meshcat)``; ``plant`` = (kind, fixture) with kind in :data:`PLANTS`.
 
@@ -204,7 +240,7 @@ def harness_trial(item) -> dict:
             "final_seated": final.seated.tolist(), "final_ratio": final.ratio.tolist(),
             "final_est_ok": None if final_est is None else final_est.ok.tolist(),
             "final_error_mm": float(1e3 * np.linalg.norm(X - truth, axis=1).mean()),
-            "max_tension_N": cell.max_tension, "missed_grasps": cell.misses, "sim_time_s": float(cell.pc.get_time()),
+            "max_tension_N": cell.max_tension, "missed_grasps": cell.misses, "observer_restarts": cell.restarts, "sim_time_s": float(cell.pc.get_time()),
             "final_estimate": X.tolist(), "final_truth": truth.tolist(), "wall_s": time.perf_counter() - wall}
 
 
@@ -240,16 +276,16 @@ def _route_loop(cell: _Cell, kind: str, planted_at: int, checks: list) -> None:
                 cell.carry(X, est.passages[k].node, layout.slots[k] + pull * layout.axes[k])
                 X = cell.estimate()
             j, planted = k, "none"
-            cell.carry(X, _placement(cell, X, j), layout.slots[j])
+            cell.carry(X, _placement(cell, X, j), _seat_point(layout, j, cfg.seat_bias))
         elif routed < cfg.fixtures and k is None:
             j = routed
             routed += 1
             planted = kind if (kind != "none" and planted_at == j) else "none"
-            target, extra = layout.slots[j], 0.0
+            target, extra = _seat_point(layout, j, cfg.seat_bias), 0.0
             if planted == "drop":
                 n = layout.normals[j]
                 outward = np.sign(n[1] * (layout.slots[j, 1] - layout.anchor[1])) or 1.0
-                target = target + outward * cfg.drop_offset * n  # beside the slot, away from the line
+                target = layout.slots[j] + outward * cfg.drop_offset * n  # beside the slot, away from the line
             if planted == "slack":
                 extra = cfg.slack_length
             cell.carry(X, _placement(cell, X, j, extra, target), target)

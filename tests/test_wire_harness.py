@@ -113,3 +113,40 @@ def test_planted_drop_is_detected_and_redone():
     last = r["checks"][-1]
     assert last["true_seated"][0] and last["est_seated"][0] and r["redos"] == 1
     assert r["success"] and r["max_tension_N"] < 5.0
+
+
+def test_seat_point_moves_away_from_the_incoming_side():
+    """The wire is laid ``bias`` across the slot, on the side away from the previous route point (which the
+    incoming wire crosses the clip from)."""
+    from diagrams.wire_harness_rig import _seat_point
+
+    lay = random_layout(np.random.default_rng(3), 3)
+    assert np.array_equal(_seat_point(lay, 2, 0.0015), lay.slots[2])  # the last: the wire comes in along its axis
+    for j in range(2):
+        p = _seat_point(lay, j, 0.0015)
+        n = lay.normals[j]
+        assert np.linalg.norm(p - lay.slots[j]) == pytest.approx(0.0015)
+        assert np.dot(p - lay.slots[j], n) * np.dot(lay.route[j] - lay.slots[j], n) < 0
+    assert np.allclose(_seat_point(lay, 1, 0.0), lay.slots[1])
+
+
+def test_estimate_slid_along_the_wire_is_restarted_from_the_cloud():
+    """A tracked estimate whose nodes slid 5 cm along the wire (node 0 away from the connector hand) makes the cell
+    start the observer again from the cloud, and the next frame is back on the wire; one on the wire is left
+    alone."""
+    from diagrams.wire_harness_rig import HarnessConfig, _Cell
+
+    cfg = HarnessConfig(fixtures=1, n_links=25)
+    lay = random_layout(np.random.default_rng(0), 1, cfg.anchor)
+    cell = _Cell(cfg, lay)
+    X = cell.estimate()
+    assert cell.restarts == 0 and np.linalg.norm(X - cell.truth(), axis=1).mean() < 0.006
+    frame, calls = cell._next_frame, []
+
+    def slid_once():  # the tracker's next frame, its nodes slid 5 cm along the (straight) wire the first time
+        calls.append(1)
+        return frame() + ([0.05, 0.0, 0.0] if len(calls) == 1 else 0.0)
+
+    cell._next_frame = slid_once
+    X = cell.estimate()
+    assert cell.restarts == 1 and len(calls) == 2 and np.linalg.norm(X - cell.truth(), axis=1).mean() < 0.006
