@@ -138,6 +138,7 @@ def run(cfg: WireHarnessConfig, ctx: ScenarioContext) -> dict:
         "simulation_failures": [{"seed": t["seed"], "error": t["error"]} for t in trials if t["error"]],
         "max_tension_N": float(max(t["max_tension_N"] for t in trials)),
         "missed_grasps": int(sum(t["missed_grasps"] for t in trials)),
+        "observer_restarts": int(sum(t["observer_restarts"] for t in trials)),
         "wall_s_per_trial": float(np.mean([t["wall_s"] for t in trials])),
         "fixtures": cfg.fixtures, "seat_tolerance_m": cfg.seat_tolerance, "slack_ratio": cfg.slack_ratio,
     }
