@@ -9,12 +9,11 @@ simulated wire's nearest link there, or on nothing: :meth:`_Cell.carry`), lifted
 slot (``seat_bias`` across it, away from the side the incoming wire comes from) and lowered into it.  After it settles
 the estimate is checked (:func:`leafsystems.deformable.harness.assess`): the fixture seated, its incoming span not
 loose.  A failed check is redone (``max_redos``): a loose span is first pulled out (the node in the slot lifted and
-laid down the excess length further along the route), an unseated fixture's wire first re-laid ``relay`` past the
-slot along its axis, then the placement is planned again from the new estimate.  An estimate whose node 0 has left
-the connector hand (the tracker slid along the wire) restarts the observer from the cloud (:meth:`_Cell.estimate`).
-Planted failures (``plant``: ``("drop", j)``, the wire laid ``drop_offset`` beside fixture j; ``("slack", j)``, the
-node ``slack_length`` further along taken to fixture j) are made in the first placement of fixture j only.  Every
-check is scored against the same verdicts on the simulated rope (the truth).
+laid down the excess length further along the route), then the placement is planned again from the new estimate.  An
+estimate whose node 0 has left the connector hand (the tracker slid along the wire) restarts the observer from the
+cloud (:meth:`_Cell.estimate`).  Planted failures (``plant``: ``("drop", j)``, the wire laid ``drop_offset`` beside
+fixture j; ``("slack", j)``, the node ``slack_length`` further along taken to fixture j) are made in the first
+placement of fixture j only.  Every check is scored against the same verdicts on the simulated rope (the truth).
 """
 
 import math
@@ -63,9 +62,6 @@ class HarnessConfig:
     drop_offset: float = 0.045  # a planted drop: laid this far beside the slot (across its axis)
     slack_length: float = 0.10  # a planted slack: this much more wire taken into the span
     pull_fraction: float = 0.8  # a loose span's redo first pulls this fraction of its estimated excess out
-    # m: an unseated fixture's redo first carries the wire to this far past the slot along its axis and lets it fall
-    # there (0: off; docs/notes/deformable.md)
-    relay: float = 0.06
     em_iterations: int = 8
     tension_sample: float = 0.01  # s between the readings of the rope's tension (a break above its limit fails)
     capture: float = 0.015  # m: a hand closing farther than this from every link of the wire holds nothing
@@ -76,9 +72,6 @@ class HarnessConfig:
     # comes from (half the slot's clearance): the wire hanging from the hand to the previous route point then passes the
     # near post beside it instead of over its top (docs/notes/deformable.md)
     seat_bias: float = 0.0015
-    # m: a placement comes down this far before its slot along the slot's axis and slides the wire in (0: lowered
-    # from above the slot; _Cell.carry)
-    slide: float = 0.03
 
 
 def _observer(cfg: HarnessConfig) -> ObserverParams:
@@ -154,17 +147,12 @@ class _Cell:
     def truth(self) -> np.ndarray:
         return self.rig.rope.link_centres(self.rig.plant, self.pc)
 
-    def carry(self, X: np.ndarray, n: int, target_xy, lower: bool = True, slide_axis=None) -> bool:
+    def carry(self, X: np.ndarray, n: int, target_xy) -> bool:
         """Hand 1 closes where the estimate X puts node n, takes the wire there over the posts to above
-        ``target_xy`` and (``lower``) down onto the board; lets go; settles.  With ``slide_axis`` (a unit (2,) slot
-        axis) it comes down ``slide`` before ``target_xy`` along that axis, clear of the posts, and slides the wire
-        in along the axis on the board: lowered from above, the wire hanging from the hand to the previous route
-        point lands on the near post's top when it crosses the clip more than acos(the posts' clearance of the wire
-        / their offset) = 40° off its axis (the docs' "Wire-harness assembly").  The link it holds is the simulated
-        wire's nearest to that point (a hand closes on what is there); none within ``capture`` is a miss (returns
-        False, nothing moves).  It rises on its way (at the carrying height 60 % of the horizontal distance across):
-        a node lifted straight up off a straight wire would pull it taut against the connector or the last
-        fixture."""
+        ``target_xy`` and down onto the board; lets go; settles.  The link it holds is the simulated wire's nearest
+        to that point (a hand closes on what is there); none within ``capture`` is a miss (returns False, nothing
+        moves).  It rises on its way (at the carrying height 60 % of the horizontal distance across): a node lifted
+        straight up off a straight wire would pull it taut against the connector or the last fixture."""
         h, cfg, z0 = self.rig.handles, self.cfg, self.spec.radius + 1e-3
         if not np.all(np.isfinite(target_xy)):
             raise ValueError(f"target_xy must be finite, got {target_xy!r}")
@@ -175,15 +163,9 @@ class _Cell:
         h.grasp(self.pc, 1, int(np.argmin(d)))
         p = h.position(self.pc, 1)
         up = cfg.fixture.post_height + cfg.lift
-        goal = np.asarray(target_xy, float)[:2]
-        if lower and slide_axis is not None and cfg.slide > 0:
-            pre = goal - cfg.slide * np.asarray(slide_axis, float)[:2]
-            q = p[:2] + 0.6 * (pre - p[:2])
-            path = [[q[0], q[1], up], [pre[0], pre[1], up], [pre[0], pre[1], z0], [goal[0], goal[1], z0]]
-        else:
-            q = p[:2] + 0.6 * (goal - p[:2])
-            path = [[q[0], q[1], up], [goal[0], goal[1], up]] + ([[goal[0], goal[1], z0]] if lower else [])
-        self.advance(h.move(self.pc, {1: path}, cfg.speed))
+        x, y = float(target_xy[0]), float(target_xy[1])
+        q = p[:2] + 0.6 * (np.array([x, y]) - p[:2])
+        self.advance(h.move(self.pc, {1: [[q[0], q[1], up], [x, y, up], [x, y, z0]]}, cfg.speed))
         h.release(self.pc, 1)
         h.hold(self.pc, 1)
         self.advance(self.pc.get_time() + cfg.settle)
@@ -296,13 +278,8 @@ def _route_loop(cell: _Cell, kind: str, planted_at: int, checks: list) -> None:
                 pull = min(cfg.pull_fraction * max(excess, 0.0), 2.0 * cfg.slack_length)
                 cell.carry(X, est.passages[k].node, layout.slots[k] + pull * layout.axes[k])
                 X = cell.estimate()
-            if not est.seated[k] and cfg.relay > 0:  # out of its clip: first re-laid along the route past the clip,
-                # its tail then trailing along the slot's axis (not across the posts, where a drop left it)
-                beyond = layout.slots[k] + cfg.relay * layout.axes[k]
-                cell.carry(X, _placement(cell, X, k, cell.spec.link_length, beyond), beyond, lower=False)  # falls there
-                X = cell.estimate()
             j, planted = k, "none"
-            cell.carry(X, _placement(cell, X, j), _seat_point(layout, j, cfg.seat_bias), slide_axis=layout.axes[j])
+            cell.carry(X, _placement(cell, X, j), _seat_point(layout, j, cfg.seat_bias))
         elif routed < cfg.fixtures and k is None:
             j = routed
             routed += 1
@@ -314,8 +291,7 @@ def _route_loop(cell: _Cell, kind: str, planted_at: int, checks: list) -> None:
                 target = layout.slots[j] + outward * cfg.drop_offset * n  # beside the slot, away from the line
             if planted == "slack":
                 extra = cfg.slack_length
-            cell.carry(X, _placement(cell, X, j, extra, target), target,
-                       slide_axis=None if planted == "drop" else layout.axes[j])
+            cell.carry(X, _placement(cell, X, j, extra, target), target)
         else:
             break  # all routed and checked, or a fixture out of redos
         attempts[j] += 1
