@@ -99,10 +99,7 @@ class _Cell:
         straight_rope_pose(rig.plant, self.pc, rig.rope, [layout.anchor[0], layout.anchor[1], self.spec.radius + 1e-3])
         rig.handles.reset(self.pc)
         rig.handles.grasp(self.pc, 0, 0)  # the connector
-        Y0 = rig.cloud.cloud_array(rig.cloud.GetMyContextFromRoot(root))[0]
-        x0 = initial_nodes(Y0, cfg.n_links, self.spec.link_length, first_end_near=[*layout.anchor, 0.0],
-                           surface_offset=self.spec.radius)
-        rig.observer.reset(rig.observer.GetMyMutableContextFromRoot(root), x0)
+        self._start_observer()
         self.obs_ctx = rig.observer.GetMyContextFromRoot(root)
         self.sim.Initialize()
         self.max_tension = 0.0
@@ -119,12 +116,14 @@ class _Cell:
             T = float(self.rig.rope.measure(self.rig.plant, self.pc).tension.max())
             self.max_tension = max(self.max_tension, T)
 
-    def _cloud_nodes(self) -> np.ndarray:
-        """The nodes (N, 3) estimated from the current cloud alone (node 0 the wire's end nearer the connector)."""
+    def _start_observer(self) -> None:
+        """The observer (re)started from the nodes found in the current cloud alone (node 0 the wire's end nearer the
+        connector)."""
         root = self.sim.get_mutable_context()
         Y = self.rig.cloud.cloud_array(self.rig.cloud.GetMyContextFromRoot(root))[0]
-        return initial_nodes(Y, self.cfg.n_links, self.spec.link_length,
-                             first_end_near=[*self.layout.anchor, 0.0], surface_offset=self.spec.radius)
+        x0 = initial_nodes(Y, self.cfg.n_links, self.spec.link_length,
+                           first_end_near=[*self.layout.anchor, 0.0], surface_offset=self.spec.radius)
+        self.rig.observer.reset(self.rig.observer.GetMyMutableContextFromRoot(root), x0)
 
     def _next_frame(self) -> np.ndarray:
         t = self.pc.get_time()
@@ -134,13 +133,12 @@ class _Cell:
     def estimate(self) -> np.ndarray:
         """The observer's nodes (N, 3) after its next frame.  The skill knows where its connector hand holds link 0:
         an estimate whose node 0 is more than ``restart_distance`` from that hand has slid along the wire, and the
-        observer is started again from the current cloud (as it was at the start, :meth:`_cloud_nodes`) and the
+        observer is started again from the current cloud (as it was at the start, :meth:`_start_observer`) and the
         next frame taken."""
         X = self._next_frame()
         if np.linalg.norm(X[0] - self.rig.handles.position(self.pc, 0)) > self.cfg.restart_distance:
             self.restarts += 1
-            self.rig.observer.reset(self.rig.observer.GetMyMutableContextFromRoot(self.sim.get_mutable_context()),
-                                    self._cloud_nodes())
+            self._start_observer()
             X = self._next_frame()
         return X
 

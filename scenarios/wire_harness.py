@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from diagrams.wire_harness_rig import PLANTS, HarnessConfig, harness_trial
+from models.wire_board import BoardLayout
 from scenarios._common import ScenarioContext, frame_camera, map_trials, save_figure, scenario_main
 
 DESCRIPTION = ("Wire harness (Fig. 6.19): a wire routed into four fixtures, the SPR observer's estimate checked for "
@@ -89,8 +90,8 @@ def _plot(trials: list, cfg: WireHarnessConfig, ctx: ScenarioContext) -> None:
     for ax, t in zip(axes[0], shown):
         S = np.asarray(t["slots"])
         ax.plot(*np.vstack([cfg.anchor, S]).T, ":", color="0.6", label="route")
-        A = np.asarray(t["axes"])
-        posts = np.concatenate([S + sgn * cfg.fixture.post_offset * np.c_[-A[:, 1], A[:, 0]] for sgn in (1, -1)])
+        normals = BoardLayout(np.asarray(cfg.anchor), S, np.asarray(t["axes"])).normals
+        posts = np.concatenate([S + sgn * cfg.fixture.post_offset * normals for sgn in (1, -1)])
         ax.plot(*posts.T, "o", color="0.3", ms=4, label="fixture posts")
         ax.plot(*np.asarray(t["final_truth"])[:, :2].T, "-", color="tab:orange", lw=3, alpha=0.6, label="wire")
         ax.plot(*np.asarray(t["final_estimate"])[:, :2].T, ".-", color="tab:blue", ms=3, label="estimate")
